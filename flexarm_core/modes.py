@@ -1,0 +1,117 @@
+"""Clamped-free beam eigenfunctions with a tip mass and a tip rotary inertia.
+
+A uniform beam clamped at x = r and free at x = l carries a tip body of mass Mt and rotary
+inertia Jt. With L = l - r, xi = (x - r)/L, lambda = beta L, mu = Mt/(rho L) and
+j = Jt/(rho L^3), the shapes are
+
+    phi(xi) = A (cosh - cos)(lambda xi) + B (sinh - sin)(lambda xi)
+
+(clamped: phi(0) = phi'(0) = 0) and the tip conditions EI phi'' = omega^2 Jt phi' and
+EI phi''' = -omega^2 Mt phi fix B/A and the frequency equation (MODEL.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import brentq
+
+# Gauss-Legendre nodes on [0, 1] for the modal integrals (Eqs. 17, 19); 48 nodes integrate
+# the products of up to six modes to machine precision.
+_GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
+QUAD_XI = 0.5 * (_GL_X + 1.0)
+QUAD_W = 0.5 * _GL_W
+
+
+def frequency_equation(lam: float, mu: float, j: float) -> float:
+    """MODEL.md's clamped-free frequency equation with tip mass ratio mu and inertia ratio j."""
+    c, s, ch, sh = np.cos(lam), np.sin(lam), np.cosh(lam), np.sinh(lam)
+    return (1 + c * ch + mu * lam * (c * sh - s * ch) - j * lam**3 * (s * ch + c * sh)
+            + mu * j * lam**4 * (1 - c * ch))
+
+
+def eigenvalues(mu: float, j: float, n: int) -> np.ndarray:
+    """The first n roots lambda of the frequency equation (sign changes, then Brent)."""
+    # Scale by cosh so the scan stays well conditioned for large lambda.
+    def g(lam: float) -> float:
+        return frequency_equation(lam, mu, j) / np.cosh(lam)
+
+    roots: list[float] = []
+    step = 0.01
+    lo = 1e-6
+    g_lo = g(lo)
+    while len(roots) < n:
+        hi = lo + step
+        g_hi = g(hi)
+        if g_lo == 0.0:
+            roots.append(lo)
+        elif g_lo * g_hi < 0.0:
+            roots.append(brentq(g, lo, hi, xtol=1e-14, rtol=1e-15))
+        lo, g_lo = hi, g_hi
+    return np.array(roots[:n])
+
+
+@dataclass(frozen=True)
+class BeamModes:
+    """Mass-normalised clamped-free modes of one beam on [r, l].
+
+    Shapes: phi_i(x) = amp_i [(cosh - cos)(lam_i xi) + ratio_i (sinh - sin)(lam_i xi)],
+    normalised so that  int rho phi_i phi_j + Mt phi_i(l) phi_j(l) + Jt phi_i' phi_j' = delta_ij.
+    """
+
+    r: float  # root position [m]
+    l: float  # tip position [m]
+    EI: float  # [N m^2]
+    rho: float  # [kg/m]
+    tip_mass: float  # Mt used for the eigenproblem [kg]
+    tip_inertia: float  # Jt used for the eigenproblem [kg m^2]
+    lam: np.ndarray  # (n,) dimensionless eigenvalues lambda_i = beta_i L
+    ratio: np.ndarray  # (n,) B/A of each shape
+    amp: np.ndarray  # (n,) normalising amplitude A
+
+    @property
+    def n(self) -> int:
+        return len(self.lam)
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Clamped natural frequencies [rad/s]: lambda^2 sqrt(EI / (rho L^4))."""
+        L = self.l - self.r
+        return self.lam**2 * np.sqrt(self.EI / (self.rho * L**4))
+
+    def shape(self, x: np.ndarray | float, derivative: int = 0) -> np.ndarray:
+        """d^k phi_i / dx^k at positions x [m]: array of shape (len(x), n)."""
+        L = self.l - self.r
+        xi = (np.atleast_1d(np.asarray(x, dtype=float)) - self.r) / L
+        z = xi[:, None] * self.lam[None, :]
+        ch, c, sh, s = np.cosh(z), np.cos(z), np.sinh(z), np.sin(z)
+        # Derivatives of (cosh - cos) and (sinh - sin) cycle with period 4.
+        first = [ch - c, sh + s, ch + c, sh - s][derivative % 4]
+        second = [sh - s, ch - c, sh + s, ch + c][derivative % 4]
+        scale = (self.lam / L) ** derivative
+        return self.amp * scale * (first + self.ratio * second)
+
+
+def beam_modes(r: float, l: float, EI: float, rho: float, tip_mass: float, tip_inertia: float,
+               n: int) -> BeamModes:
+    """The first n mass-normalised modes of a clamped-free beam with a tip body."""
+    L = l - r
+    mu = tip_mass / (rho * L)
+    j = tip_inertia / (rho * L**3)
+    lam = eigenvalues(mu, j, n)
+    c, s, ch, sh = np.cos(lam), np.sin(lam), np.cosh(lam), np.sinh(lam)
+    # Tip conditions as rows [coefficient of A, coefficient of B]; use the better-conditioned
+    # row for B/A (both are satisfied at a root).
+    moment = np.stack([(ch + c) - j * lam**3 * (sh + s), (sh + s) - j * lam**3 * (ch - c)])
+    shear = np.stack([(sh - s) + mu * lam * (ch - c), (ch + c) + mu * lam * (sh - s)])
+    use_moment = np.abs(moment[1]) >= np.abs(shear[1])
+    ratio = np.where(use_moment, -moment[0] / moment[1], -shear[0] / shear[1])
+    modes = BeamModes(r, l, EI, rho, tip_mass, tip_inertia, lam, ratio, np.ones(n))
+    # Normalise with the modal mass, and make every tip deflection positive.
+    x = r + L * QUAD_XI
+    phi = modes.shape(x)
+    tip, tip_slope = modes.shape(l)[0], modes.shape(l, 1)[0]
+    mass = rho * L * QUAD_W @ phi**2 + tip_mass * tip**2 + tip_inertia * tip_slope**2
+    amp = np.sign(tip) / np.sqrt(mass)
+    return BeamModes(r, l, EI, rho, tip_mass, tip_inertia, lam, ratio, amp)

@@ -1,0 +1,333 @@
+"""The rigid-link near-minimum-time reference maneuver (paper Sec. II).
+
+Two kinds of reference share the smoothed bang-bang profile of Eq. 4:
+
+- "paper": the profile drives eta = M(theta) theta from eta0 to etaf (Eqs. 2-3), each axis with
+  its own peak, and the computed-torque rigid arm of Eq. 6 tracks it. As MODEL.md warns, the
+  map theta -> M(theta2) theta is not one-to-one, so the rigid arm may come to rest at other
+  angles with the same eta; `plan_reference` refuses such a maneuver (UnreachableTargetError).
+- "joint": the profile drives the joint angles along the straight line from the initial to the
+  target angles, time-scaled so the computed torques M theta'' + N peak at the actuator limits
+  eta_ddot_max. It always ends at the target.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy.interpolate import PPoly
+from scipy.optimize import brentq
+
+from .config import ConfigError, Maneuver
+from .integrator import GAUSS_A, GAUSS_C, GAUSS_D
+from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
+
+REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
+
+
+class UnreachableTargetError(ValueError):
+    """The paper's eta = M(theta) theta reference comes to rest away from the target."""
+
+
+def move_time(distance_over_peak: float, delta: float) -> float:
+    """tf of the Eq. 4 profile covering distance/peak (Delta eta / u_max) with smoothing delta:
+    Delta eta = u_max (tf^2/4 - delta tf/2 + delta^2/10) (MODEL.md)."""
+    return delta + math.sqrt(0.6 * delta**2 + 4.0 * distance_over_peak)
+
+
+def profile_distance(tf: float, delta: float) -> float:
+    """Distance covered by the unit-peak Eq. 4 profile in time tf."""
+    return tf**2 / 4 - delta * tf / 2 + delta**2 / 10
+
+
+@dataclass(frozen=True)
+class Profile:
+    """The unit-peak smoothed bang-bang profile of Eq. 4 and its integrals, as piecewise
+    polynomials in time: accel (Eq. 4), its first integral and second integral. Zero after tf."""
+
+    tf: float  # final time [s]
+    delta: float  # smoothing [s]
+    accel: PPoly
+    rate: PPoly
+    position: PPoly
+
+    def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(position, rate, accel) of the unit profile at times t, held constant after tf."""
+        tc = np.clip(t, 0.0, self.tf)
+        return self.position(tc), self.rate(tc) * (t <= self.tf), self.accel(tc) * (t <= self.tf)
+
+
+def smoothed_bang_bang(tf: float, delta: float) -> Profile:
+    """The five segments of Eq. 4 (with Eq. 5's switch times) for a unit peak; tf >= 4 delta."""
+    if tf < 4 * delta * (1 - 1e-12):
+        raise ValueError(f"tf = {tf:g} s is shorter than 4 delta = {4 * delta:g} s")
+    t1, t2, t3 = tf / 2 - delta, tf / 2 + delta, tf - delta  # Eq. 5
+    d = max(delta, 1e-300)
+    # Cubic coefficients, highest power first, in the local time s = t - t_start of a segment.
+    segments = [
+        (0.0, [-2 / d**3, 3 / d**2, 0.0, 0.0]),  # 3 s^2/d^2 - 2 s^3/d^3
+        (delta, [0.0, 0.0, 0.0, 1.0]),  # +1
+        (t1, [1 / (2 * d**3), -3 / (2 * d**2), 0.0, 1.0]),  # 1 - 3s^2/(2d^2) + s^3/(2d^3)
+        (t2, [0.0, 0.0, 0.0, -1.0]),  # -1 (the segment Eq. 4 as printed omits)
+        (t3, [-2 / d**3, 3 / d**2, 0.0, -1.0]),  # 3 s^2/d^2 - 2 s^3/d^3 - 1
+    ]
+    ends = [s for s, _ in segments[1:]] + [tf]
+    keep = [(s, c) for (s, c), e in zip(segments, ends, strict=True) if e - s > 1e-15 * tf]
+    breaks = np.array([s for s, _ in keep] + [tf])
+    accel = PPoly(np.array([c for _, c in keep]).T, breaks)
+    rate = accel.antiderivative()
+    return Profile(tf, delta, accel, rate, rate.antiderivative())
+
+
+@dataclass(frozen=True)
+class ReferencePlan:
+    """What the reference maneuver will do, before it is integrated."""
+
+    kind: str  # "paper" or "joint"
+    profile: Profile
+    theta0: np.ndarray  # (2,) initial [theta1, theta2] [rad]
+    theta_target: np.ndarray  # (2,) target [rad]
+    peaks: np.ndarray  # (2,) signed profile amplitudes: eta'' peaks [N m] ("paper"), or joint
+    #                    accelerations [rad/s^2] ("joint")
+    eta0: np.ndarray  # (2,) eta at the start ("paper"; theta0 for "joint")
+    kp: float
+    kv: float
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def tf(self) -> float:
+        return self.profile.tf
+
+
+def eta(model: ArmModel, theta: np.ndarray) -> np.ndarray:
+    """eta = M(theta) theta with the rigid mass matrix (Eq. 2); theta (..., 2)."""
+    return np.einsum("...ij,...j->...i", rigid_mass_matrix(model, theta[..., 1]), theta)
+
+
+def rigid_torques(model: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
+                  theta_ddot: np.ndarray) -> np.ndarray:
+    """u = M(theta) theta'' + N(theta, theta') for the rigid arm (Eq. 1); arrays (..., 2)."""
+    M = rigid_mass_matrix(model, theta[..., 1])
+    return (np.einsum("...ij,...j->...i", M, theta_ddot)
+            + rigid_bias_forces(model, theta[..., 1], theta_dot))
+
+
+def _stretch_for_smoothing(tf: float, delta: float, warnings: list[str]) -> float:
+    """The documented rule for a move too short for its smoothing: tf is raised to 4 delta and
+    the peaks are lowered so the profile keeps the Eq. 4 shape."""
+    if tf >= 4 * delta:
+        return tf
+    warnings.append(f"the move needs only tf = {tf:.3f} s < 4 delta = {4 * delta:.3f} s; tf "
+                    f"is set to 4 delta and the torque peaks are lowered to match")
+    return 4 * delta
+
+
+def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
+    """tf and the per-axis peaks of the reference maneuver."""
+    theta0 = np.radians(np.array(maneuver.initial_deg, dtype=float))
+    target = np.radians(np.array(maneuver.target_deg, dtype=float))
+    u_max = np.array(maneuver.eta_ddot_max, dtype=float)
+    delta = maneuver.delta
+    warnings: list[str] = []
+    if np.allclose(theta0, target, rtol=0, atol=1e-12):
+        raise ConfigError("maneuver.target_deg", "must differ from maneuver.initial_deg: "
+                                                 "there is no move to make")
+    if maneuver.reference == "paper":
+        eta0, etaf = eta(model, theta0), eta(model, target)
+        d_eta = etaf - eta0
+        # The slower axis sets tf; the other axis's peak is reduced to meet it (Sec. II).
+        tf = max(move_time(abs(d) / u, delta) for d, u in zip(d_eta, u_max, strict=True))
+        tf = _stretch_for_smoothing(tf, delta, warnings)
+        peaks = d_eta / profile_distance(tf, delta)
+        return ReferencePlan("paper", smoothed_bang_bang(tf, delta), theta0, target, peaks,
+                             eta0, maneuver.kp, maneuver.kv, tuple(warnings))
+
+    # "joint": the smallest tf whose computed torques stay within the actuator peaks.
+    d_theta = target - theta0
+
+    def peak_ratio(tf: float) -> float:
+        profile = smoothed_bang_bang(tf, delta)
+        t = np.linspace(0.0, tf, 801)
+        x, v, a = profile(t)
+        scale = d_theta / profile_distance(tf, delta)
+        u = rigid_torques(model, theta0 + np.outer(x, scale), np.outer(v, scale),
+                          np.outer(a, scale))
+        return float(np.max(np.abs(u) / u_max))
+
+    if delta > 0 and peak_ratio(4 * delta) <= 1.0:
+        tf = 4 * delta
+        warnings.append(f"at full torque the move would be shorter than 4 delta; tf is set to "
+                        f"4 delta = {tf:.3f} s and the torques stay below their peaks")
+    else:
+        lo = 4 * delta if delta > 0 else 1.0
+        while delta == 0 and peak_ratio(lo) <= 1.0:
+            lo /= 2
+        hi = 2 * lo
+        while peak_ratio(hi) > 1.0:
+            hi *= 2
+        tf = brentq(lambda t: peak_ratio(t) - 1.0, lo, hi, xtol=1e-9)
+    peaks = d_theta / profile_distance(tf, delta)
+    return ReferencePlan("joint", smoothed_bang_bang(tf, delta), theta0, target, peaks,
+                         theta0, maneuver.kp, maneuver.kv, tuple(warnings))
+
+
+@njit(cache=True)
+def _profile_eval(t, breaks, coefs):
+    """Value of a piecewise polynomial (PPoly layout: coefs[k, seg], highest power first),
+    clamped to the last breakpoint."""
+    if t >= breaks[-1]:
+        t = breaks[-1]
+    seg = 0
+    while seg < breaks.shape[0] - 2 and t >= breaks[seg + 1]:
+        seg += 1
+    s = t - breaks[seg]
+    value = 0.0
+    for k in range(coefs.shape[0]):
+        value = value * s + coefs[k, seg]
+    return value
+
+
+@njit(cache=True)
+def _paper_reference_rhs(t, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
+                         m11, m12, m22, l1e20, out):
+    """Rigid arm under the Eq. 6 computed torque: y = [theta1, theta2, theta1', theta2']."""
+    if t <= tf:
+        p_acc = _profile_eval(t, breaks, c_acc)
+        p_rate = _profile_eval(t, breaks, c_rate)
+    else:
+        p_acc = 0.0
+        p_rate = 0.0
+    p_pos = _profile_eval(t, breaks, c_pos)
+    c = math.cos(y[1])
+    M11 = m11 + 2 * l1e20 * c
+    M12 = m12 + l1e20 * c
+    det = M11 * m22 - M12 * M12
+    # Eq. 6: M theta'' + N = u + Kp (eta - M theta) + Kv (eta' - M theta') + N
+    r1 = peaks[0] * p_acc + kp * (eta0[0] + peaks[0] * p_pos - M11 * y[0] - M12 * y[1]) \
+        + kv * (peaks[0] * p_rate - M11 * y[2] - M12 * y[3])
+    r2 = peaks[1] * p_acc + kp * (eta0[1] + peaks[1] * p_pos - M12 * y[0] - m22 * y[1]) \
+        + kv * (peaks[1] * p_rate - M12 * y[2] - m22 * y[3])
+    out[0] = y[2]
+    out[1] = y[3]
+    out[2] = (m22 * r1 - M12 * r2) / det
+    out[3] = (M11 * r2 - M12 * r1) / det
+
+
+@njit(cache=True)
+def _integrate_paper_reference(h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0,
+                               kp, kv, m11, m12, m22, l1e20, gauss_a, gauss_c, gauss_d):
+    """Gauss-Legendre steps of the (non-stiff) Eq. 6 rigid arm, stages by fixed-point
+    iteration. Returns states at the steps (n_steps+1, 4) and at the stages (n_steps, 2, 4)."""
+    steps = np.empty((n_steps + 1, 4))
+    stages = np.empty((n_steps, 2, 4))
+    steps[0] = y0
+    y = y0.copy()
+    f = np.zeros((2, 4))
+    Y = np.empty(4)
+    for k in range(n_steps):
+        t = k * h
+        for i in range(2):  # explicit Euler predictor for the stages
+            _paper_reference_rhs(t, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
+                                 m11, m12, m22, l1e20, f[i])
+        for it in range(50):
+            change = 0.0
+            for i in range(2):
+                for m in range(4):
+                    value = y[m] + h * (gauss_a[i, 0] * f[0, m] + gauss_a[i, 1] * f[1, m])
+                    if it > 0:
+                        change = max(change, abs(value - stages[k, i, m]))
+                    stages[k, i, m] = value
+            for i in range(2):
+                for m in range(4):
+                    Y[m] = stages[k, i, m]
+                _paper_reference_rhs(t + gauss_c[i] * h, Y, tf, breaks, c_acc, c_rate, c_pos,
+                                     peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
+            if it > 0 and change < 1e-14 * (1.0 + abs(y[0]) + abs(y[1])):
+                break
+        for m in range(4):
+            y[m] += gauss_d[0] * (stages[k, 0, m] - y[m]) + gauss_d[1] * (stages[k, 1, m] - y[m])
+        steps[k + 1] = y
+    return steps, stages
+
+
+@dataclass(frozen=True)
+class Reference:
+    """The rigid reference maneuver sampled at times t (any shape (...)): angles, rates and
+    accelerations (..., 2) [rad, rad/s, rad/s^2], torques u_ref (..., 2) [N m], and the
+    reference root moment R_ref = I_hub1 theta1''_ref - u1_ref (...) [N m]."""
+
+    t: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    theta_ddot: np.ndarray
+    torque: np.ndarray
+    root_moment: np.ndarray
+
+
+def _reference_from_states(model: ArmModel, plan: ReferencePlan, t: np.ndarray,
+                           theta: np.ndarray, theta_dot: np.ndarray) -> Reference:
+    """Complete a paper-kind reference from its integrated states (accelerations from Eq. 6)."""
+    x, v, a = plan.profile(t)
+    M = rigid_mass_matrix(model, theta[..., 1])
+    eta_ = plan.eta0 + x[..., None] * plan.peaks
+    eta_dot = v[..., None] * plan.peaks
+    rhs = (a[..., None] * plan.peaks + plan.kp * (eta_ - np.einsum("...ij,...j->...i", M, theta))
+           + plan.kv * (eta_dot - np.einsum("...ij,...j->...i", M, theta_dot)))
+    theta_ddot = np.linalg.solve(M, rhs[..., None])[..., 0]
+    return _complete(model, t, theta, theta_dot, theta_ddot)
+
+
+def _complete(model: ArmModel, t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray,
+              theta_ddot: np.ndarray) -> Reference:
+    torque = rigid_torques(model, theta, theta_dot, theta_ddot)
+    root = model.params.link1.hub_inertia * theta_ddot[..., 0] - torque[..., 0]
+    return Reference(t, theta, theta_dot, theta_ddot, torque, root)
+
+
+def joint_reference(model: ArmModel, plan: ReferencePlan, t: np.ndarray) -> Reference:
+    """The "joint" reference in closed form at times t."""
+    x, v, a = plan.profile(t)
+    theta = plan.theta0 + x[..., None] * plan.peaks
+    return _complete(model, t, theta, v[..., None] * plan.peaks, a[..., None] * plan.peaks)
+
+
+def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
+                        n_steps: int) -> tuple[Reference, Reference]:
+    """The reference at the step times k h (n_steps+1,) and at the Gauss stage times
+    k h + c_i h (n_steps, 2) used by the arm integrator."""
+    t_steps = h * np.arange(n_steps + 1)
+    t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
+    if plan.kind == "joint":
+        return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
+    M0 = model.M0
+    pr = plan.profile
+    breaks = pr.accel.x
+    y0 = np.concatenate([plan.theta0, [0.0, 0.0]])
+    steps, stages = _integrate_paper_reference(
+        h, n_steps, y0, pr.tf, breaks, pr.accel.c, pr.rate.c, pr.position.c, plan.peaks,
+        plan.eta0, plan.kp, plan.kv, M0[0, 0], M0[0, 1], M0[1, 1],
+        model.alpha[0] * model.beta[0], GAUSS_A, GAUSS_C, GAUSS_D)
+    return (_reference_from_states(model, plan, t_steps, steps[:, :2], steps[:, 2:]),
+            _reference_from_states(model, plan, t_stages, stages[..., :2], stages[..., 2:]))
+
+
+def check_reaches_target(model: ArmModel, plan: ReferencePlan, h: float) -> np.ndarray:
+    """Where the reference comes to rest [rad]; raise UnreachableTargetError if that is not the
+    target. The rigid arm is followed for at least 1 s after tf (Eq. 6 converges at the rate
+    of Kp, Kv) so its resting angles are known."""
+    if plan.kind == "joint":
+        return plan.theta_target
+    n_steps = math.ceil((plan.tf + max(1.0, 20.0 / plan.kv)) / h)
+    steps, _ = integrate_reference(model, plan, h, n_steps)
+    final = steps.theta[-1]
+    if np.max(np.abs(final - plan.theta_target)) > REACH_TOLERANCE_RAD:
+        got = ", ".join(f"{v:.2f}" for v in np.degrees(final))
+        want = ", ".join(f"{v:.2f}" for v in np.degrees(plan.theta_target))
+        raise UnreachableTargetError(
+            f"the paper reference (eta = M(theta) theta) cannot reach the target [{want}] deg: "
+            f"the rigid arm comes to rest at [{got}] deg, which has the same eta. Choose "
+            f"reference = \"joint\" for this target.")
+    return final

@@ -1,0 +1,146 @@
+"""Simulate a configured maneuver: reference, controller and flexible arm, end to end."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .config import Config, ControllerGains
+from .integrator import GAUSS_A, GAUSS_D, GAUSS_P, integrate_arm
+from .model import (
+    ArmModel,
+    accelerations,
+    build_model,
+    mass_matrix,
+    potential_energy,
+    tip_deflections,
+)
+from .reference import (
+    Reference,
+    check_reaches_target,
+    integrate_reference,
+    plan_reference,
+)
+from .result import Metrics, SimResult, compute_metrics
+
+MAX_STEP = 5e-4  # integrator step bound [s]; see integrator.py and bench/ for the accuracy
+
+
+class SimulationError(RuntimeError):
+    """The integrator could not continue (e.g. the arm left the model's range)."""
+
+
+def time_grid(duration: float, sample_rate: float) -> tuple[float, int, int]:
+    """(step h, number of steps, steps per output sample): h divides the sample period."""
+    stride = max(1, math.ceil(1.0 / (sample_rate * MAX_STEP)))
+    h = 1.0 / (sample_rate * stride)
+    n_samples = max(1, math.ceil(duration * sample_rate - 1e-9))
+    return h, n_samples * stride, stride
+
+
+def feedback_matrices(model: ArmModel, gains: ControllerGains) -> tuple[np.ndarray, np.ndarray]:
+    """Gq, Gv (2, N) with u = w(t) - Gq q - Gv q' (Eqs. 9 and 21); zero for open loop."""
+    N = model.n_coords
+    Gq, Gv = np.zeros((2, N)), np.zeros((2, N))
+    if gains.kind != "open-loop":
+        Gq[0, 0], Gv[0, 0] = gains.g11, gains.g12
+        Gq[0] += gains.g13 * model.root_moment_row  # g13 (R_ref - R), R from strain gauges
+        Gq[1], Gv[1] = gains.g21 * model.encoder_row, gains.g22 * model.encoder_row
+    return Gq, Gv
+
+
+def control_input(gains: ControllerGains, ref: Reference) -> np.ndarray:
+    """The known part w(t) of the control law, (..., 2), from the reference it tracks."""
+    if gains.kind == "open-loop":
+        return ref.torque
+    # Eq. 21: u1 = u1ref + g11 (th1ref - th1) + g12 (th1ref' - th1') + g13 (Rref - R), etc.
+    w1 = (ref.torque[..., 0] + gains.g11 * ref.theta[..., 0] + gains.g12 * ref.theta_dot[..., 0]
+          + gains.g13 * ref.root_moment)
+    w2 = ref.torque[..., 1] + gains.g21 * ref.theta[..., 1] + gains.g22 * ref.theta_dot[..., 1]
+    return np.stack([w1, w2], axis=-1)
+
+
+def held_reference(target: np.ndarray, t: np.ndarray) -> Reference:
+    """Eq. 9's reference: the target, at rest, with u_ref = R_ref = 0."""
+    zeros = np.zeros((*t.shape, 2))
+    return Reference(t, zeros + target, zeros, zeros, zeros, np.zeros(t.shape))
+
+
+def liapunov(model: ArmModel, gains: ControllerGains, q: np.ndarray, q_dot: np.ndarray,
+             theta_ref: np.ndarray, theta_ref_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """U (MODEL.md's normalisation: a1 = 1, a2 = a3 = a4 = 1 - g13, b1 = g11, b2 = a2 g21) and
+    its dissipation g12 de1'^2 + a2 g22 de2'^2, for arrays with time on axis 0."""
+    a2 = 1.0 - gains.g13
+    hub = model.params.link1.hub_inertia
+    dq = q_dot.copy()
+    dq[:, :2] -= theta_ref_dot
+    e1 = q[:, 0] - theta_ref[:, 0]
+    e2 = q @ model.encoder_row - theta_ref[:, 1]
+    structure = 0.5 * np.einsum("ti,tij,tj->t", dq, mass_matrix(model, q), dq)
+    hub_kinetic = 0.5 * hub * dq[:, 0] ** 2
+    U = (hub_kinetic + a2 * (structure - hub_kinetic + potential_energy(model, q))
+         + 0.5 * gains.g11 * e1**2 + 0.5 * a2 * gains.g21 * e2**2)
+    de2 = q_dot @ model.encoder_row - theta_ref_dot[:, 1]
+    dissipation = gains.g12 * dq[:, 0] ** 2 + a2 * gains.g22 * de2**2
+    return U, dissipation
+
+
+def simulate(config: Config) -> SimResult:
+    """Run the configured maneuver. Raises UnreachableTargetError (reference ends elsewhere)
+    or SimulationError (integrator failure); the config itself is validated on construction."""
+    model = build_model(config.arm)
+    gains = config.controller
+    plan = plan_reference(model, config.maneuver)
+    h, n_steps, stride = time_grid(plan.tf + config.simulation.settle,
+                                   config.simulation.sample_rate)
+    if gains.kind == "nontracking":
+        t_steps = h * np.arange(n_steps + 1)
+        steps = held_reference(plan.theta_target, t_steps)
+        stages = held_reference(plan.theta_target, t_steps[:-1, None] + h * np.array([0, 0]))
+        reference_final = plan.theta_target
+    else:
+        reference_final = check_reaches_target(model, plan, h)
+        steps, stages = integrate_reference(model, plan, h, n_steps)
+    Gq, Gv = feedback_matrices(model, gains)
+    B = model.input_matrix
+    q0 = np.zeros(model.n_coords)
+    q0[:2] = plan.theta0
+    q, q_dot, failed = integrate_arm(
+        h, n_steps, stride, q0, np.zeros_like(q0), np.ascontiguousarray(control_input(gains,
+                                                                                      stages)),
+        model.M0, model.C, model.alpha, model.beta, model.gamma, model.K + B @ Gq, B @ Gv, B,
+        GAUSS_A, GAUSS_D, GAUSS_P)
+    if failed >= 0:
+        raise SimulationError(f"the integrator failed at t = {failed * h:.4f} s (the mass "
+                              f"matrix lost positive definiteness or the state diverged)")
+    ref = Reference(*(getattr(steps, f.name)[::stride] for f in dataclasses.fields(Reference)))
+    return assemble_result(config, model, plan.tf, q, q_dot, ref, Gq, Gv,
+                           list(plan.warnings), reference_final)
+
+
+def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
+                    q_dot: np.ndarray, ref: Reference, Gq: np.ndarray, Gv: np.ndarray,
+                    warnings: list[str], reference_final: np.ndarray) -> SimResult:
+    """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
+    gains = config.controller
+    torque = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
+    q_ddot = accelerations(model, q, q_dot, torque)
+    U, dissipation = liapunov(model, gains, q, q_dot, ref.theta, ref.theta_dot)
+    enc = model.encoder_row
+    result = SimResult(
+        config=config, model=model, t=ref.t, q=q, q_dot=q_dot,
+        theta=np.stack([q[:, 0], q @ enc], axis=1),
+        theta_dot=np.stack([q_dot[:, 0], q_dot @ enc], axis=1),
+        theta_ref=ref.theta, theta_ref_dot=ref.theta_dot,
+        torque=torque, torque_ref=ref.torque,
+        root_moment=q @ model.root_moment_row,
+        root_moment_true=model.params.link1.hub_inertia * q_ddot[:, 0] - torque[:, 0],
+        root_moment_ref=ref.root_moment,
+        liapunov=U, dissipation=dissipation,
+        tip_deflection=tip_deflections(model, q),
+        tf=tf, metrics=None,  # type: ignore[arg-type]
+    )
+    metrics: Metrics = compute_metrics(result, warnings, reference_final)
+    return dataclasses.replace(result, metrics=metrics)
