@@ -168,7 +168,7 @@ def lu_solve(LU, piv, b):
         b[i] = s / LU[i, i]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def integrate_arm(h, n_steps, stride, q0, v0, w_stages, M0, C, alpha, beta, gamma, Keff, Deff,
                   B, gauss_a, gauss_d, gauss_p):
     """Gauss-Legendre steps of the closed-loop arm.
