@@ -17,6 +17,10 @@ import tyro
 
 import flexarm_core as fc
 
+from .figures import figures
+from .rerun_log import record
+from .server import serve
+
 EXIT_INVALID, EXIT_UNREACHABLE, EXIT_FAILED = 2, 3, 4
 
 CSV_COLUMNS = ("t,theta1,theta2,theta1_ref,theta2_ref,theta1_dot,theta2_dot,u1,u2,u1_ref,u2_ref,"
@@ -114,7 +118,7 @@ def simulate(
         print(format_metrics(result.metrics))
 
 
-COMMANDS = {"simulate": simulate}
+COMMANDS = {"simulate": simulate, "serve": serve, "record": record, "figures": figures}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,340 @@
+"""The explorer: a viser server with one independent `Session` per browser tab.
+
+A session owns its parameters, last good result, playback state, GUI and scene. Changing a
+value builds (and so validates) a new Config and asks for a run; runs happen on a shared
+thread pool, one at a time per session, always of the latest configuration (changes made
+while a run is in progress coalesce into one more run, which throttles a dragged slider and
+still finishes on its final value). A thread per session animates the last good result.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Executor, ThreadPoolExecutor
+from typing import Any, Literal
+
+import numpy as np
+import viser
+
+import flexarm_core as fc
+from flexarm_core.model import link_modes
+
+from .gui import (
+    PARAMS,
+    build_controls,
+    frequencies_markdown,
+    get_value,
+    metrics_markdown,
+    set_value,
+    show_value,
+    status_html,
+)
+from .scene import ArmScene, set_initial_view, view_from_above
+
+FRAME_S = 1 / 30  # animation frame period [s]
+MARKER_S = 0.25  # while playing, the chart marker moves this often [s]
+
+
+def describe_failure(exc: Exception) -> str:
+    """A one-line message for a run that produced no result."""
+    if isinstance(exc, fc.ConfigError):
+        return f"Invalid configuration: {exc}"
+    if isinstance(exc, fc.UnreachableTargetError):
+        return f"The reference cannot reach the target: {exc}"
+    if isinstance(exc, fc.SimulationError):
+        return f"The simulation failed: {exc}"
+    return f"The simulation failed unexpectedly ({type(exc).__name__}: {exc})"
+
+
+class Session:
+    """One browser tab. `client` is a viser ClientHandle (or, in tests, the server itself)."""
+
+    def __init__(self, client: viser.ClientHandle | viser.ViserServer, preset: str,
+                 executor: Executor,
+                 on_result: Callable[[fc.SimResult], None] | None = None) -> None:
+        self.client = client
+        self.executor = executor
+        self.on_result = on_result
+        self.lock = threading.Lock()
+        self.closed = False
+        self.params: dict[str, Any] = fc.config_to_dict(fc.load_preset(preset))
+        self.pending: fc.Config | None = None  # the newest config not yet simulated
+        self.running = False
+        self.result: fc.SimResult | None = None  # the last good result
+        self.runs = 0  # simulations started
+        self.run_seconds = 0.0  # duration of the last good run
+        self.input_error: str | None = None  # the current values do not form a Config
+        self.run_error: str | None = None  # the last run failed
+        self.syncing = False  # the handles are being set from self.params
+        self.playing = True
+        self.t_now = 0.0
+        self.redraw = False
+        self.last_marker = 0.0
+        self.controls = build_controls(client.gui, preset, self.params)
+        self.arm = ArmScene(client.scene)
+        self._connect_callbacks()
+        self.apply_params()
+        self.animator = threading.Thread(target=self._animate, daemon=True)
+        self.animator.start()
+
+    # Parameters -------------------------------------------------------------------------
+
+    def _connect_callbacks(self) -> None:
+        c = self.controls
+        for path, handle in c.params.items():
+            handle.on_update(lambda event, path=path: self.on_param(path, event.target.value))
+        c.preset.on_update(lambda _: self.load_preset(c.preset.value))
+        c.reset.on_click(lambda _: self.load_preset(c.preset.value))
+        c.play.on_click(lambda _: self.toggle_play())
+        c.time.on_update(self._on_time)
+        for handle in (c.magnification, c.ghost):
+            handle.on_update(lambda _: self._request_redraw())
+        c.top_down.on_click(self._on_top_down)
+        c.download.on_click(self._on_download)
+
+    def on_param(self, path: str, value: Any) -> None:
+        if self.syncing:
+            return
+        with self.lock:
+            set_value(self.params, path, value)
+        self.apply_params()
+
+    def load_preset(self, name: str) -> None:
+        """Every value from a preset file, then one run."""
+        with self.lock:
+            self.params = fc.config_to_dict(fc.load_preset(name))
+        self.syncing = True
+        try:
+            for param in PARAMS:
+                show_value(self.controls.params[param.path], get_value(self.params, param.path))
+        finally:
+            self.syncing = False
+        self.apply_params()
+
+    def apply_params(self) -> None:
+        """Validate the current values; if they form a Config, ask for a run of it."""
+        try:
+            with self.lock:
+                config = fc.config_from_dict(self.params)
+        except fc.ConfigError as exc:
+            self.input_error = str(exc)
+            self.show_status()
+            return
+        self.input_error = None
+        modes1, modes2 = link_modes(config.arm)
+        self.controls.frequencies.content = frequencies_markdown(modes1, modes2)
+        self.request_run(config)
+
+    # Simulation ------------------------------------------------------------------------
+
+    def request_run(self, config: fc.Config) -> None:
+        with self.lock:
+            self.pending = config
+            if self.running:
+                return
+            self.running = True
+        self.show_status()
+        self.executor.submit(self._run_pending)
+
+    def _run_pending(self) -> None:
+        while True:
+            with self.lock:
+                config, self.pending = self.pending, None
+                if config is None or self.closed:
+                    self.running = False
+                    break
+                self.runs += 1
+            start = time.perf_counter()
+            try:
+                result = fc.simulate(config)
+            except Exception as exc:  # any failure is shown; the last good result stays
+                self.run_error = describe_failure(exc)
+            else:
+                self.run_error = None
+                self.run_seconds = time.perf_counter() - start
+                self.install(result)
+        self.show_status()
+
+    def install(self, result: fc.SimResult) -> None:
+        """Make a new result the one on screen (metrics, charts, playback range)."""
+        if self.closed:
+            return
+        c = self.controls
+        end = float(result.t[-1])
+        self.t_now = min(self.t_now, end)
+        with self.client.atomic():
+            c.metrics.content = metrics_markdown(result.metrics,
+                                                 result.config.maneuver.eta_ddot_max)
+            c.time.max = end
+            c.plots.show(result, self.t_now)
+            self.arm.fit(result.config.arm)
+        self.result = result
+        self._request_redraw()
+        if self.on_result is not None:
+            self.on_result(result)
+
+    def show_status(self) -> None:
+        if self.input_error is not None:
+            kind, text = "error", (f"{self.input_error}. Showing the last good result; "
+                                   "correct the value to re-simulate.")
+        elif self.running:
+            kind, text = "running", "Running…"
+        elif self.run_error is not None:
+            kind, text = "error", f"{self.run_error} Showing the last good result."
+        else:
+            kind, text = "ok", f"Simulated in {self.run_seconds * 1e3:.0f} ms."
+        self.controls.status.content = status_html(kind, text)
+
+    # Playback --------------------------------------------------------------------------
+
+    def toggle_play(self) -> None:
+        result = self.result
+        if not self.playing and result is not None and self.t_now >= result.t[-1]:
+            self.t_now = 0.0
+        self.set_playing(not self.playing)
+
+    def set_playing(self, playing: bool) -> None:
+        self.playing = playing
+        play = self.controls.play
+        play.label, play.icon = (("Pause", viser.Icon.PLAYER_PAUSE) if playing
+                                 else ("Play", viser.Icon.PLAYER_PLAY))
+        self._request_redraw()
+
+    def _on_time(self, event: viser.GuiEvent) -> None:
+        if event.client is None:  # set by the animation itself
+            return
+        self.t_now = float(self.controls.time.value)
+        if self.playing:
+            self.set_playing(False)  # scrubbing pauses
+        self._request_redraw()
+
+    def _request_redraw(self) -> None:
+        self.redraw = True
+
+    def _advance(self, result: fc.SimResult, dt: float) -> None:
+        end = float(result.t[-1])
+        t = self.t_now + dt * self.controls.speed.value
+        if t > end:
+            if self.controls.loop.value:
+                t = 0.0
+            else:
+                t = end
+                self.set_playing(False)
+        self.t_now = t
+        self.redraw = True
+
+    def _animate(self) -> None:
+        last = time.perf_counter()
+        while not self.closed:
+            time.sleep(FRAME_S)
+            now = time.perf_counter()
+            dt, last = now - last, now
+            result = self.result
+            if result is None:
+                continue
+            if self.playing:
+                self._advance(result, dt)
+            if self.redraw:
+                self.redraw = False
+                self.draw_frame(result, now)
+
+    def draw_frame(self, result: fc.SimResult, now: float) -> None:
+        c = self.controls
+        index = min(int(np.searchsorted(result.t, self.t_now)), len(result.t) - 1)
+        with self.client.atomic():
+            self.arm.draw(result, index, c.magnification.value, c.ghost.value)
+            c.time.value = round(self.t_now, 3)
+            if not self.playing or now - self.last_marker >= MARKER_S:
+                c.plots.mark(self.t_now)
+                self.last_marker = now
+
+    # Buttons ---------------------------------------------------------------------------
+
+    def _on_top_down(self, event: viser.GuiEvent) -> None:
+        if event.client is not None and self.result is not None:
+            view_from_above(event.client.camera, self.result.config.arm)
+
+    def _on_download(self, event: viser.GuiEvent) -> None:
+        if event.client is None or self.result is None:
+            return
+        from .rerun_log import recording_bytes  # lazily: rerun is only needed here
+
+        name = self.result.config.name
+        event.client.send_file_download(f"flexarm-{name}.rrd", recording_bytes(self.result),
+                                        save_immediately=True)
+
+    def close(self) -> None:
+        """The tab is gone: stop animating and drop any run still in flight."""
+        self.closed = True
+
+
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset: str = "paper",
+    rerun: Literal["web", "spawn", "connect", "off"] = "web",
+    rerun_url: str | None = None,
+) -> None:
+    """Start the explorer and serve it until Ctrl-C.
+
+    Args:
+        host: address to bind; 0.0.0.0 shares the explorer with the local network.
+        port: port to listen on.
+        preset: preset every new tab starts from (a name in assets/presets/).
+        rerun: also stream each run to Rerun: web (link in the GUI), spawn, connect, off.
+        rerun_url: Rerun gRPC address for --rerun connect.
+    """
+    from .cli import EXIT_INVALID, fail
+    from .rerun_log import RerunOutput  # lazily: rerun is not needed by the rest of the app
+
+    if preset not in fc.preset_names():
+        fail(EXIT_INVALID, f"--preset: unknown preset {preset!r}; available: "
+                           f"{', '.join(fc.preset_names())}")
+    fc.simulate(fc.load_preset(preset))  # compile the numba code before the first tab opens
+    rerun_output = RerunOutput(rerun, rerun_url)
+    server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
+    server.gui.configure_theme(control_width="large", show_share_button=False)
+    set_initial_view(server.initial_camera, fc.load_preset(preset).arm)
+    executor = ThreadPoolExecutor(max_workers=os.cpu_count() or 2,
+                                  thread_name_prefix="simulate")
+    streamer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun")
+
+    def stream(result: fc.SimResult) -> None:
+        streamer.submit(rerun_output.send, result)  # off the simulation thread, in order
+
+    sessions: dict[int, Session] = {}
+
+    @server.on_client_connect
+    def _(client: viser.ClientHandle) -> None:
+        session = Session(client, preset, executor, None if rerun == "off" else stream)
+        if rerun_output.viewer_url is not None:
+            link = session.controls.rerun_link
+            link.content = f"[Open the Rerun viewer]({rerun_output.viewer_url})"
+            link.visible = True
+        sessions[client.client_id] = session
+
+    @server.on_client_disconnect
+    def _(client: viser.ClientHandle) -> None:
+        session = sessions.pop(client.client_id, None)
+        if session is not None:
+            session.close()
+
+    shown_host = socket.gethostname() if host in ("0.0.0.0", "::") else host
+    print(f"flexarm explorer: http://{shown_host}:{server.get_port()}  (Ctrl-C to stop)",
+          flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("flexarm explorer: stopping", flush=True)
+    finally:
+        for session in list(sessions.values()):
+            session.close()
+        server.stop()
+        executor.shutdown(wait=False, cancel_futures=True)
+        streamer.shutdown(wait=False, cancel_futures=True)
+        rerun_output.close()
