@@ -17,13 +17,14 @@ import uuid
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 from urllib.parse import quote
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun_cli
+import tyro
 
 import flexarm_core as fc
 from flexarm_core.model import beam_points
@@ -247,7 +248,7 @@ def blueprint() -> rrb.Blueprint:
             plots,
             column_shares=[2, 3],
         ),
-        rrb.TimePanel(timeline=TIMELINE),
+        rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
         collapse_panels=True,
     )
 
@@ -264,7 +265,7 @@ def new_recording() -> rr.RecordingStream:
 def log_result(result: fc.SimResult, rec: rr.RecordingStream) -> None:
     """Everything about a run: name, default layout, time series, the 3D arm, configuration."""
     rec.send_recording_name(recording_name(result))
-    rec.send_blueprint(blueprint(), make_active=False, make_default=True)
+    rec.send_blueprint(blueprint(), make_active=True, make_default=True)
     log_configuration(result, rec)
     log_time_series(result, rec)
     log_torque_peaks(result, rec)
@@ -366,3 +367,25 @@ class RerunOutput:
             except subprocess.TimeoutExpired:
                 self._server.kill()
                 self._server.wait()
+
+
+def record(
+    output: Annotated[Path, tyro.conf.arg(aliases=("-o",))],
+    preset: str | None = None,
+    config: Path | None = None,
+) -> None:
+    """Simulate a maneuver and write its rerun recording (.rrd) to share or open in rerun.
+
+    Args:
+        output: the .rrd file to write.
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+    """
+    from app.cli import EXIT_INVALID, fail, resolve_config, run_simulation  # cli imports us
+
+    result = run_simulation(resolve_config(preset, config))
+    try:
+        write_recording(result, output)
+    except OSError as exc:
+        fail(EXIT_INVALID, f"--output: cannot write {output}: {exc.strerror}")
+    print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
