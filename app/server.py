@@ -13,8 +13,9 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import Any, Literal
 
 import numpy as np
@@ -166,7 +167,7 @@ class Session:
         c = self.controls
         end = float(result.t[-1])
         self.t_now = min(self.t_now, end)
-        with self.client.atomic():
+        with self.updating_tab():
             c.metrics.content = metrics_markdown(result.metrics,
                                                  result.config.maneuver.eta_ddot_max)
             c.time.max = end
@@ -187,7 +188,18 @@ class Session:
             kind, text = "error", f"{self.run_error} Showing the last good result."
         else:
             kind, text = "ok", f"Simulated in {self.run_seconds * 1e3:.0f} ms."
-        self.controls.status.content = status_html(kind, text)
+        with self.updating_tab():
+            self.controls.status.content = status_html(kind, text)
+
+    @contextmanager
+    def updating_tab(self) -> Iterator[None]:
+        """Send a group of updates to the tab. viser raises RuntimeError for updates to the
+        handles of a tab that has closed, possibly before `close` is called: end the session."""
+        try:
+            with self.client.atomic():
+                yield
+        except RuntimeError:
+            self.close()
 
     # Playback --------------------------------------------------------------------------
 
@@ -245,7 +257,7 @@ class Session:
     def draw_frame(self, result: fc.SimResult, now: float) -> None:
         c = self.controls
         index = min(int(np.searchsorted(result.t, self.t_now)), len(result.t) - 1)
-        with self.client.atomic():
+        with self.updating_tab():
             self.arm.draw(result, index, c.magnification.value, c.ghost.value)
             c.time.value = round(self.t_now, 3)
             if not self.playing or now - self.last_marker >= MARKER_S:

@@ -1,0 +1,257 @@
+"""In-process tests of the explorer's state: controls, re-simulation and per-tab isolation."""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import viser
+from conftest import free_port
+
+import flexarm_core as fc
+from app.gui import PARAMS, allowed_text, field_metadata, get_value, set_value
+from app.plots import OFF_CHART, with_marker
+from app.server import Session
+
+WAIT_S = 30.0
+
+
+@pytest.fixture(scope="module")
+def executor() -> Iterator[ThreadPoolExecutor]:
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        yield pool
+
+
+@pytest.fixture
+def simulations(monkeypatch: pytest.MonkeyPatch) -> list[fc.Config]:
+    """Every config the app simulates, in order."""
+    seen: list[fc.Config] = []
+    real = fc.simulate
+
+    def counting(config: fc.Config) -> fc.SimResult:
+        seen.append(config)
+        return real(config)
+
+    monkeypatch.setattr(fc, "simulate", counting)
+    return seen
+
+
+@pytest.fixture
+def new_session(executor: ThreadPoolExecutor) -> Iterator[Callable[[], Session]]:
+    """Makes sessions, each on its own in-process viser server (whose GUI and scene stand in
+    for one tab's), on a free loopback port."""
+    servers: list[viser.ViserServer] = []
+    sessions: list[Session] = []
+
+    def make() -> Session:
+        servers.append(viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False))
+        sessions.append(Session(servers[-1], "paper", executor))
+        wait_idle(sessions[-1])
+        return sessions[-1]
+
+    yield make
+    for session in sessions:
+        session.close()
+        session.animator.join(timeout=2.0)
+    for server in servers:
+        server.stop()
+
+
+def wait_idle(session: Session) -> None:
+    """Until no run is queued or in progress (bounded)."""
+    deadline = time.monotonic() + WAIT_S
+    while session.running or (session.result is None and session.run_error is None):
+        assert time.monotonic() < deadline, "the session did not finish its run"
+        time.sleep(0.01)
+
+
+def status_text(session: Session) -> str:
+    return session.controls.status.content
+
+
+def test_every_parameter_has_a_control_with_the_allowed_range(new_session) -> None:
+    session = new_session()
+    preset = fc.config_to_dict(fc.load_preset("paper"))
+    assert set(session.controls.params) == {p.path for p in PARAMS}
+    for param in PARAMS:
+        handle = session.controls.params[param.path]
+        meta = field_metadata(param.path)
+        assert handle.value == get_value(preset, param.path), param.path
+        assert allowed_text(meta) in handle.hint, param.path
+        if "choices" in meta:
+            assert tuple(handle.options) == meta["choices"]
+        elif isinstance(handle, viser.GuiSliderHandle):
+            for end in (handle.min, handle.max):  # both slider ends are valid values
+                params = fc.config_to_dict(fc.load_preset("paper"))
+                set_value(params, param.path, end)
+                fc.config_from_dict(params)
+        else:  # typed boxes are not clamped in the browser: the server checks them
+            assert handle.min is None and handle.max is None, param.path
+    assert session.controls.magnification.min == 1
+    assert session.controls.magnification.max == 100
+    assert (session.controls.speed.min, session.controls.speed.max) == (0.1, 2.0)
+
+
+def test_one_change_runs_one_simulation(new_session, simulations) -> None:
+    session = new_session()
+    assert len(simulations) == 1
+    session.controls.params["maneuver.delta"].value = 0.2
+    wait_idle(session)
+    assert len(simulations) == 2
+    assert simulations[-1].maneuver.delta == 0.2
+    assert session.result is not None and session.result.config.maneuver.delta == 0.2
+    assert "tf = 1.3" in session.controls.metrics.content
+    assert session.controls.time.max == pytest.approx(session.result.t[-1])
+
+
+def test_changes_during_a_run_coalesce_into_a_final_run(new_session, simulations) -> None:
+    session = new_session()
+    delta = session.controls.params["maneuver.delta"]
+    for value in np.linspace(0.11, 0.3, 20):  # a drag: many values while runs take ~60 ms
+        delta.value = float(value)
+    wait_idle(session)
+    assert 2 < len(simulations) < 21
+    assert simulations[-1].maneuver.delta == pytest.approx(0.3)
+    assert session.result.config.maneuver.delta == pytest.approx(0.3)
+
+
+def test_an_invalid_value_names_the_field_and_keeps_the_last_result(new_session,
+                                                                    simulations) -> None:
+    session = new_session()
+    good = session.result
+    session.controls.params["arm.link1.EI"].value = -1.0
+    wait_idle(session)
+    assert "arm.link1.EI: must be in (0, 1e+09] N m^2, got -1.0" in status_text(session)
+    assert session.result is good and len(simulations) == 1
+    session.controls.params["arm.link1.EI"].value = 9.35
+    wait_idle(session)
+    assert "Simulated in" in status_text(session) and len(simulations) == 2
+
+
+def test_an_unreachable_target_is_reported(new_session) -> None:
+    session = new_session()
+    good = session.result
+    session.controls.params["maneuver.target_deg[0]"].value = 170.0
+    session.controls.params["maneuver.target_deg[1]"].value = 170.0
+    wait_idle(session)
+    assert "cannot reach the target" in status_text(session)
+    assert session.result is good
+    session.controls.params["maneuver.reference"].value = "joint"
+    wait_idle(session)
+    assert session.result.config.maneuver.target_deg == (170.0, 170.0)
+    assert "Simulated in" in status_text(session)
+
+
+def test_an_unexpected_failure_is_shown_and_the_session_goes_on(new_session,
+                                                                monkeypatch) -> None:
+    session = new_session()
+    good = session.result
+
+    def broken(config: fc.Config) -> fc.SimResult:
+        raise ZeroDivisionError("float division by zero")
+
+    monkeypatch.setattr(fc, "simulate", broken)
+    session.controls.params["maneuver.delta"].value = 0.2
+    wait_idle(session)
+    assert "ZeroDivisionError" in status_text(session) and session.result is good
+    monkeypatch.undo()
+    session.controls.params["maneuver.delta"].value = 0.25
+    wait_idle(session)
+    assert session.result.config.maneuver.delta == 0.25
+
+
+def test_sessions_are_independent(new_session) -> None:
+    first, second = new_session(), new_session()
+    second_result = second.result
+    first.controls.params["maneuver.delta"].value = 0.3
+    first.controls.params["controller.kind"].value = "open-loop"
+    wait_idle(first)
+    assert first.result.config.maneuver.delta == 0.3
+    assert second.controls.params["maneuver.delta"].value == 0.1
+    assert second.params["controller"]["kind"] == "tracking"
+    assert second.result is second_result
+    assert first.controls.metrics.content != second.controls.metrics.content
+
+
+def test_a_preset_loads_every_value_with_one_run(new_session, simulations) -> None:
+    session = new_session()
+    session.controls.params["maneuver.delta"].value = 0.3
+    wait_idle(session)
+    runs = len(simulations)
+    session.controls.preset.value = "de-luca-siciliano-1991"
+    wait_idle(session)
+    expected = fc.load_preset("de-luca-siciliano-1991")
+    assert len(simulations) == runs + 1
+    assert simulations[-1] == expected
+    assert session.controls.params["arm.link1.hub_inertia"].value == 0.1
+    assert session.controls.params["maneuver.delta"].value == expected.maneuver.delta
+
+
+def test_closing_a_session_mid_run_drops_its_result(new_session, monkeypatch) -> None:
+    session = new_session()
+    good = session.result
+    started, release = threading.Event(), threading.Event()
+    real = fc.simulate
+
+    def slow(config: fc.Config) -> fc.SimResult:
+        started.set()
+        release.wait(WAIT_S)
+        return real(config)
+
+    monkeypatch.setattr(fc, "simulate", slow)
+    session.controls.params["maneuver.delta"].value = 0.2
+    assert started.wait(WAIT_S)
+    session.close()
+    release.set()
+    wait_idle(session)
+    assert session.result is good
+    session.animator.join(timeout=2.0)
+    assert not session.animator.is_alive()
+
+
+def test_playback_advances_loops_and_pauses(new_session) -> None:
+    session = new_session()
+    c = session.controls
+    c.speed.value = 2.0
+    start = session.t_now
+    time.sleep(0.3)
+    assert session.t_now != start  # playing by default
+    session.toggle_play()
+    paused_at = session.t_now
+    time.sleep(0.2)
+    assert session.t_now == paused_at and c.play.label == "Play"
+    session.toggle_play()
+    assert c.play.label == "Pause"
+
+
+def test_frequencies_update_with_the_arm(new_session) -> None:
+    session = new_session()
+    before = session.controls.frequencies.content
+    assert "3.16, 11.8 Hz" in before  # the paper preset's link 1 (metrics agree)
+    session.controls.params["arm.link2.tip_mass"].value = 0.5
+    assert session.controls.frequencies.content != before
+
+
+def test_the_marker_is_a_vertical_stroke_at_the_playback_time() -> None:
+    t = np.linspace(0.0, 1.0, 11)
+    y = 2 * t
+    x, y_marked, marker = with_marker(t, [y], 0.35)
+    at = int(np.searchsorted(x, 0.35))
+    assert np.all(np.diff(x) >= 0) and list(x[at:at + 3]) == [0.35] * 3
+    assert np.allclose(y_marked[at:at + 3], 0.7)
+    assert marker[at + 1] > 1.0 and np.count_nonzero(marker != OFF_CHART) == 1
+
+
+def test_paths_address_pairs_and_nested_fields() -> None:
+    params = fc.config_to_dict(fc.load_preset("paper"))
+    set_value(params, "maneuver.target_deg[1]", 12.0)
+    set_value(params, "arm.link2.EI", 2.0)
+    config = fc.config_from_dict(params)
+    assert config.maneuver.target_deg == (45.0, 12.0)
+    assert config.arm.link2 == dataclasses.replace(fc.load_preset("paper").arm.link2, EI=2.0)
+    assert field_metadata("maneuver.target_deg[0]")["unit"] == "deg"
