@@ -113,10 +113,16 @@ def result_series(result: fc.SimResult) -> list[Series]:
     return series
 
 
+def sim_time(t: np.ndarray) -> list[rr.TimeColumn]:
+    """The "sim_time" index of samples at times t [s], rounded to whole nanoseconds (rerun
+    would truncate 1.025 s to 1.024999999 s)."""
+    return [rr.TimeColumn(TIMELINE, duration=np.round(t * 1e9).astype("timedelta64[ns]"))]
+
+
 def log_series(rec: rr.RecordingStream, t: np.ndarray, series: Series) -> None:
     rec.log(series.path, rr.SeriesLines(colors=series.color, names=series.name,
                                         widths=series.width), static=True)
-    rec.send_columns(series.path, indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+    rec.send_columns(series.path, indexes=sim_time(t),
                      columns=rr.Scalars.columns(scalars=series.values))
 
 
@@ -146,7 +152,7 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
     model, arm = result.model, result.config.arm
     step = max(1, round(result.config.simulation.sample_rate / ARM_RATE_HZ))
     frames = np.unique(np.r_[np.arange(0, len(result.t), step), len(result.t) - 1])
-    times = [rr.TimeColumn(TIMELINE, duration=result.t[frames])]
+    times = sim_time(result.t[frames])
     T = len(frames)
     q = result.q[frames]
     link1, link2 = (in_3d(p) for p in beam_points(model, q, BEAM_POINTS))

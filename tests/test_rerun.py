@@ -1,0 +1,248 @@
+"""Rerun recordings: a round trip through rerun's own reader, `rerun rrd verify`, the
+`flexarm record` command and the web viewer mode in headless Chromium."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+import flexarm_core as fc
+from app.cli import main
+from app.rerun_log import BEAM_POINTS, RerunOutput, recording_bytes, write_recording
+from flexarm_core.model import beam_points
+
+RERUN = Path(sys.executable).with_name("rerun")
+PAGE_TIMEOUT_MS = 30_000
+
+
+@pytest.fixture(scope="module")
+def result() -> fc.SimResult:
+    return fc.simulate(fc.load_preset("paper"))
+
+
+@pytest.fixture(scope="module")
+def rrd(result: fc.SimResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("rrd") / "paper.rrd"
+    write_recording(result, path)
+    return path
+
+
+def read_columns(path: Path) -> dict[str, dict[str, list]]:
+    """entity path -> column name -> values over all rows ("sim_time" in seconds), for the
+    temporal data in time order."""
+    columns: dict[str, dict[str, list]] = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        entity = columns.setdefault(chunk.entity_path, {})
+        for name, column in zip(batch.schema.names, batch.columns, strict=True):
+            if name == "rerun.controls.RowId":
+                continue
+            values = ((np.asarray(column.cast(pa.int64())) / 1e9).tolist()
+                      if name == "sim_time" else column.to_pylist())
+            entity.setdefault(name, []).extend(values)
+    for entity in columns.values():
+        if "sim_time" in entity:
+            order = np.argsort(entity["sim_time"], kind="stable")
+            for name in entity:
+                if len(entity[name]) == len(order):
+                    entity[name] = [entity[name][i] for i in order]
+    return columns
+
+
+def expected_series(r: fc.SimResult) -> dict[str, np.ndarray]:
+    series = {
+        "/angles/shoulder/theta1": r.theta[:, 0], "/angles/shoulder/theta1_ref": r.theta_ref[:, 0],
+        "/angles/elbow/theta2": r.theta[:, 1], "/angles/elbow/theta2_ref": r.theta_ref[:, 1],
+        "/torques/shoulder/u1": r.torque[:, 0], "/torques/shoulder/u1_ref": r.torque_ref[:, 0],
+        "/torques/elbow/u2": r.torque[:, 1], "/torques/elbow/u2_ref": r.torque_ref[:, 1],
+        "/energy/liapunov": r.liapunov, "/energy/dissipation": r.dissipation,
+        "/root_moment/estimate": r.root_moment, "/root_moment/reference": r.root_moment_ref,
+        "/root_moment/true": r.root_moment_true,
+        "/tip_deflection/link1": r.tip_deflection[:, 0],
+        "/tip_deflection/link2": r.tip_deflection[:, 1],
+    }
+    for k in range(r.model.modes1.n):
+        series[f"/modal/link1/a{k + 1}"] = r.q[:, r.model.link1_slice][:, k]
+    for k in range(r.model.modes2.n):
+        series[f"/modal/link2/b{k + 1}"] = r.q[:, r.model.link2_slice][:, k]
+    return series
+
+
+def test_round_trip_series_equal_the_result(rrd: Path, result: fc.SimResult) -> None:
+    columns = read_columns(rrd)
+    expected = expected_series(result)
+    assert len(expected) == 15 + 4  # paper preset: 2 + 2 modes
+    for path, values in expected.items():
+        assert path in columns, f"{path} missing from the recording"
+        entity = columns[path]
+        times = np.array(entity["sim_time"])
+        scalars = np.array([v[0] for v in entity["Scalars:scalars"]])
+        assert len(scalars) == len(result.t), path
+        np.testing.assert_allclose(times, result.t, rtol=0, atol=1e-9, err_msg=path)
+        np.testing.assert_array_equal(scalars, values, err_msg=path)
+        assert len(entity["SeriesLines:names"]) == 1 and entity["SeriesLines:names"][0][0]
+
+
+def test_series_are_named_for_a_reader(rrd: Path) -> None:
+    columns = read_columns(rrd)
+    name = {path: c["SeriesLines:names"][0][0] for path, c in columns.items()
+            if "SeriesLines:names" in c}
+    assert name["/angles/shoulder/theta1"] == "shoulder θ1 [rad]"
+    assert "ref" in name["/angles/shoulder/theta1_ref"]
+    assert name["/energy/liapunov"].endswith("[J]")
+    colors = {path: c["SeriesLines:colors"][0][0] for path, c in columns.items()
+              if "SeriesLines:colors" in c}
+    assert colors["/angles/shoulder/theta1"] != colors["/angles/shoulder/theta1_ref"]
+
+
+def test_torque_peaks_are_the_actuator_limits(rrd: Path, result: fc.SimResult) -> None:
+    columns = read_columns(rrd)
+    for joint, peak in zip(("shoulder", "elbow"), result.config.maneuver.eta_ddot_max,
+                           strict=True):
+        for path, sign in ((f"/torques/{joint}/peak_upper", 1), (f"/torques/{joint}/peak_lower",
+                                                                   -1)):
+            values = [v[0] for v in columns[path]["Scalars:scalars"]]
+            assert values == [sign * peak] * 2
+
+
+def test_3d_arm_replays_the_deflected_beams(rrd: Path, result: fc.SimResult) -> None:
+    columns = read_columns(rrd)
+    beams = columns["/arm/beams"]
+    strips = beams["LineStrips3D:strips"]
+    assert 100 < len(strips) <= len(result.t)
+    assert beams["sim_time"][-1] == pytest.approx(result.t[-1], abs=1e-9)
+    link1, link2 = beam_points(result.model, result.q[-1], BEAM_POINTS)
+    last = np.array(strips[-1])
+    assert last.shape == (2, BEAM_POINTS, 3)
+    np.testing.assert_allclose(last[0, :, :2], link1, atol=1e-6)
+    np.testing.assert_allclose(last[1, :, :2], link2, atol=1e-6)
+    np.testing.assert_allclose(columns["/arm/payload"]["Points3D:positions"][-1][0][:2],
+                               link2[-1], atol=1e-6)
+    ghost = np.array(columns["/arm/reference"]["LineStrips3D:strips"][-1])
+    rigid_q = np.zeros_like(result.q[-1])
+    rigid_q[:2] = result.theta_ref[-1]
+    np.testing.assert_allclose(ghost[1, :, :2], beam_points(result.model, rigid_q,
+                                                            BEAM_POINTS)[1], atol=1e-6)
+    assert len(columns["/arm/hubs"]["Cylinders3D:centers"][-1]) == 2
+
+
+def parameter_paths(obj: object, prefix: str = "") -> list[str]:
+    paths = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            paths += parameter_paths(value, f"{prefix}{f.name}.")
+        elif "doc" in f.metadata:
+            paths.append(prefix + f.name)
+    return paths
+
+
+def test_configuration_document_lists_every_parameter(rrd: Path, result: fc.SimResult) -> None:
+    columns = read_columns(rrd)
+    doc = columns["/configuration"]["TextDocument:text"][0][0]
+    assert columns["/configuration"]["TextDocument:media_type"][0][0] == "text/markdown"
+    assert "paper" in doc and f"flexarm {fc.__version__}" in doc
+    paths = parameter_paths(result.config)
+    assert len(paths) > 30
+    for path in paths:
+        assert f"| `{path}` |" in doc, path
+    assert "| `arm.link1.EI` | 9.35 | N m^2 |" in doc
+
+
+def test_recording_is_named_and_has_a_blueprint(rrd: Path) -> None:
+    reader = RrdReader(rrd)
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    names = read_columns(rrd)["/__properties"]["RecordingInfo:name"]
+    assert names[0][0].startswith("paper 20")
+
+
+def test_each_recording_is_its_own(result: fc.SimResult, tmp_path: Path) -> None:
+    ids = set()
+    for i in range(2):
+        path = tmp_path / f"{i}.rrd"
+        path.write_bytes(recording_bytes(result))
+        ids.add(RrdReader(path).recordings()[0].recording_id)
+    assert len(ids) == 2
+
+
+def test_recording_is_complete_and_verified(rrd: Path, tmp_path: Path) -> None:
+    ok = subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True, text=True,
+                        timeout=60)
+    assert ok.returncode == 0, ok.stderr
+    truncated = tmp_path / "truncated.rrd"
+    truncated.write_bytes(rrd.read_bytes()[: rrd.stat().st_size // 2])
+    bad = subprocess.run([str(RERUN), "rrd", "verify", str(truncated)], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode != 0  # the check can fail
+
+
+def test_paper_recording_is_written_well_under_a_second(result: fc.SimResult,
+                                                        tmp_path: Path) -> None:
+    start = time.perf_counter()
+    write_recording(result, tmp_path / "paper.rrd")
+    assert time.perf_counter() - start < 1.0
+
+
+def test_record_command(tmp_path: Path) -> None:
+    out = tmp_path / "cli.rrd"
+    main(["record", "--preset", "paper", "-o", str(out)])
+    assert "/angles/shoulder/theta1" in read_columns(out)
+
+
+def test_record_command_names_the_bad_field(tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[arm.link1]\nEI = -1.0\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["record", "--config", str(bad), "-o", str(tmp_path / "x.rrd")])
+    assert exc.value.code == 2
+    assert "arm.link1.EI" in capsys.readouterr().err
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_rerun_output_rejects_unknown_modes() -> None:
+    with pytest.raises(ValueError, match="web, spawn, connect, off"):
+        RerunOutput("browser")
+    off = RerunOutput("off")
+    assert off.viewer_url is None
+
+
+@pytest.fixture(scope="module")
+def web_output() -> Iterator[RerunOutput]:
+    output = RerunOutput("web")
+    try:
+        yield output
+    finally:
+        output.close()
+
+
+@pytest.mark.browser
+def test_web_viewer_serves_on_loopback_and_loads(web_output: RerunOutput, result: fc.SimResult,
+                                                 browser: object) -> None:
+    url = web_output.viewer_url
+    assert url is not None and url.startswith("http://127.0.0.1:")
+    assert web_output.grpc_url is not None and web_output.grpc_url.startswith(
+        "rerun+http://127.0.0.1:")
+    page = browser.new_page()
+    try:
+        with page.expect_request(lambda r: "MessageProxyService/ReadMessages" in r.url,
+                                 timeout=PAGE_TIMEOUT_MS) as proxy_request:
+            response = page.goto(url, timeout=PAGE_TIMEOUT_MS)
+        assert response is not None and response.status == 200
+        assert page.title() == "Rerun Viewer"
+        page.wait_for_selector("canvas", state="visible", timeout=PAGE_TIMEOUT_MS)
+        grpc_port = web_output.grpc_url.split(":")[2].split("/")[0]
+        assert proxy_request.value.url.startswith(f"http://127.0.0.1:{grpc_port}/")
+        web_output.send(result)  # to the connected viewer, within FLUSH_TIMEOUT_S
+        web_output.send(result)  # a second run, a second recording
+    finally:
+        page.close()
