@@ -44,6 +44,8 @@ GAUSS_P = _predictor_matrix()
 
 MAX_NEWTON = 12
 NEWTON_TOL = 1e-11  # on the rate increments, relative to 1 + |q'|
+REFACTOR_ANGLE = 0.02  # refactor the Newton matrix after the elbow turns this far [rad]
+REFACTOR_ITERATIONS = 4  # ... or after a step that needed more Newton iterations
 
 
 @njit(cache=True)
@@ -168,6 +170,110 @@ def lu_solve(LU, piv, b):
         b[i] = s / LU[i, i]
 
 
+@njit(cache=True)
+def stiff_jacobian(q, M0, C, gamma, Keff, Deff, M, L, col, Jq, Jv):
+    """The stiff part of d q''/d(q, q'): Jq = -M^-1 Keff, Jv = -M^-1 Deff at q."""
+    n = q.shape[0]
+    mass_matrix_into(q, M0, C, gamma, M)
+    if not cholesky_into(M, L):
+        return False
+    for j in range(n):
+        for i in range(n):
+            col[i] = Keff[i, j]
+        cholesky_solve(L, col)
+        for i in range(n):
+            Jq[i, j] = -col[i]
+        for i in range(n):
+            col[i] = Deff[i, j]
+        cholesky_solve(L, col)
+        for i in range(n):
+            Jv[i, j] = -col[i]
+    return True
+
+
+@njit(cache=True)
+def full_jacobian(q, v, w, M0, C, alpha, beta, gamma, Keff, Deff, B, M, L, Jq, Jv):
+    """d q''/d(q, q') by central differences (for steps where the stiff part is not enough:
+    large deflections make M(q) nearly singular and its q-dependence matters)."""
+    n = q.shape[0]
+    qp, vp = q.copy(), v.copy()
+    ap, am = np.empty(n), np.empty(n)
+    for j in range(n):
+        for which in range(2):
+            x = qp if which == 0 else vp
+            eps = 1e-7 * max(1.0, abs(x[j]))
+            x0 = x[j]
+            x[j] = x0 + eps
+            ok = accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B, M, L,
+                                    ap)
+            x[j] = x0 - eps
+            ok = ok and accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B,
+                                           M, L, am)
+            x[j] = x0
+            if not ok:
+                return False
+            J = Jq if which == 0 else Jv
+            for i in range(n):
+                J[i, j] = (ap[i] - am[i]) / (2 * eps)
+    return True
+
+
+@njit(cache=True)
+def factor_newton_matrix(h, gauss_a, a2, Jq, Jv, W, piv):
+    """LU of W = I - h A (x) Jv - h^2 A^2 (x) Jq, the simplified-Newton matrix on the rate
+    increments."""
+    n = Jq.shape[0]
+    for bi in range(2):
+        for bj in range(2):
+            for i in range(n):
+                for j in range(n):
+                    W[bi * n + i, bj * n + j] = (
+                        -h * gauss_a[bi, bj] * Jv[i, j] - h * h * a2[bi, bj] * Jq[i, j])
+                if bi == bj:
+                    W[bi * n + i, bi * n + i] += 1.0
+    return lu_factor(W, piv)
+
+
+@njit(cache=True)
+def solve_stages(q, v, h, w_step, M0, C, alpha, beta, gamma, Keff, Deff, B, gauss_a, W, piv,
+                 Zv, Zq, acc, Qs, Vs, M, L, rhs):
+    """Simplified Newton for the stage rate increments Zv (2, N) of one step, starting from
+    the given Zv; Zq follows from Zv exactly. Returns the iterations used, or -1."""
+    n = q.shape[0]
+    scale = 1.0
+    for m in range(n):
+        scale = max(scale, abs(v[m]))
+    for iteration in range(1, MAX_NEWTON + 1):
+        for i in range(2):
+            for m in range(n):
+                Zq[i, m] = h * (gauss_a[i, 0] * (v[m] + Zv[0, m])
+                                + gauss_a[i, 1] * (v[m] + Zv[1, m]))
+                Qs[m] = q[m] + Zq[i, m]
+                Vs[m] = v[m] + Zv[i, m]
+            if not accelerations_into(Qs, Vs, w_step[i], M0, C, alpha, beta, gamma, Keff, Deff,
+                                      B, M, L, acc[i]):
+                return -1
+        for i in range(2):
+            for m in range(n):
+                rhs[i * n + m] = -(Zv[i, m] - h * (gauss_a[i, 0] * acc[0, m]
+                                                    + gauss_a[i, 1] * acc[1, m]))
+        lu_solve(W, piv, rhs)
+        change = 0.0
+        for i in range(2):
+            for m in range(n):
+                Zv[i, m] += rhs[i * n + m]
+                change = max(change, abs(rhs[i * n + m]))
+        if not math.isfinite(change):
+            return -1
+        if change <= NEWTON_TOL * scale:
+            for i in range(2):
+                for m in range(n):
+                    Zq[i, m] = h * (gauss_a[i, 0] * (v[m] + Zv[0, m])
+                                    + gauss_a[i, 1] * (v[m] + Zv[1, m]))
+            return iteration
+    return -1
+
+
 @njit(cache=True, nogil=True)
 def integrate_arm(h, n_steps, stride, q0, v0, w_stages, M0, C, alpha, beta, gamma, Keff, Deff,
                   B, gauss_a, gauss_d, gauss_p):
@@ -199,74 +305,38 @@ def integrate_arm(h, n_steps, stride, q0, v0, w_stages, M0, C, alpha, beta, gamm
     Qs = np.empty(n)
     Vs = np.empty(n)
     rhs = np.empty(2 * n)
-    # A^2 for the q-block of the reduced Newton matrix
-    a2 = gauss_a @ gauss_a
+    a2 = gauss_a @ gauss_a  # A^2, for the q-block of the reduced Newton matrix
+    theta2_factored = np.inf
+    iterations = 0
     for k in range(n_steps):
-        # Stiff part of the Jacobian at the step start: Jq = -M^-1 Keff, Jv = -M^-1 Deff.
-        mass_matrix_into(q, M0, C, gamma, M)
-        if not cholesky_into(M, L):
-            return q_out, v_out, k
-        for j in range(n):
-            for i in range(n):
-                col[i] = Keff[i, j]
-            cholesky_solve(L, col)
-            for i in range(n):
-                Jq[i, j] = -col[i]
-            for i in range(n):
-                col[i] = Deff[i, j]
-            cholesky_solve(L, col)
-            for i in range(n):
-                Jv[i, j] = -col[i]
-        # W = I - h A (x) Jv - h^2 A^2 (x) Jq on the rate increments Zv.
-        for bi in range(2):
-            for bj in range(2):
-                for i in range(n):
-                    for j in range(n):
-                        W[bi * n + i, bj * n + j] = (
-                            -h * gauss_a[bi, bj] * Jv[i, j] - h * h * a2[bi, bj] * Jq[i, j])
-                    if bi == bj:
-                        W[bi * n + i, bi * n + i] += 1.0
-        if not lu_factor(W, piv):
-            return q_out, v_out, k
+        # The Newton matrix depends on M(theta2): refactor when the elbow has turned or
+        # Newton slowed down.
+        if abs(q[1] - theta2_factored) > REFACTOR_ANGLE or iterations > REFACTOR_ITERATIONS:
+            theta2_factored = q[1]
+            if not (stiff_jacobian(q, M0, C, gamma, Keff, Deff, M, L, col, Jq, Jv)
+                    and factor_newton_matrix(h, gauss_a, a2, Jq, Jv, W, piv)):
+                return q_out, v_out, k
         # Predictor: extrapolated collocation polynomial of the previous step.
         for i in range(2):
             for m in range(n):
                 Zv[i, m] = gauss_p[i, 0] * Zv_old[0, m] + gauss_p[i, 1] * Zv_old[1, m]
-        scale = 1.0
-        for m in range(n):
-            scale = max(scale, abs(v[m]))
-        converged = False
-        for _ in range(MAX_NEWTON):
-            for i in range(2):
-                for m in range(n):
-                    Zq[i, m] = h * (gauss_a[i, 0] * (v[m] + Zv[0, m])
-                                    + gauss_a[i, 1] * (v[m] + Zv[1, m]))
-                    Qs[m] = q[m] + Zq[i, m]
-                    Vs[m] = v[m] + Zv[i, m]
-                if not accelerations_into(Qs, Vs, w_stages[k, i], M0, C, alpha, beta, gamma,
-                                          Keff, Deff, B, M, L, acc[i]):
-                    return q_out, v_out, k
-            for i in range(2):
-                for m in range(n):
-                    rhs[i * n + m] = -(Zv[i, m] - h * (gauss_a[i, 0] * acc[0, m]
-                                                        + gauss_a[i, 1] * acc[1, m]))
-            lu_solve(W, piv, rhs)
-            change = 0.0
-            for i in range(2):
-                for m in range(n):
-                    Zv[i, m] += rhs[i * n + m]
-                    change = max(change, abs(rhs[i * n + m]))
-            if not math.isfinite(change):
+        iterations = solve_stages(q, v, h, w_stages[k], M0, C, alpha, beta, gamma, Keff, Deff,
+                                  B, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs)
+        if iterations < 0:
+            # Newton failed with the stiff Jacobian: retry with the full one at this state,
+            # then let the next step start afresh.
+            theta2_factored = np.inf
+            if not (full_jacobian(q, v, w_stages[k, 0], M0, C, alpha, beta, gamma, Keff, Deff,
+                                  B, M, L, Jq, Jv)
+                    and factor_newton_matrix(h, gauss_a, a2, Jq, Jv, W, piv)):
                 return q_out, v_out, k
-            if change <= NEWTON_TOL * scale:
-                converged = True
-                break
-        if not converged:
+            Zv[:] = 0.0
+            iterations = solve_stages(q, v, h, w_stages[k], M0, C, alpha, beta, gamma, Keff,
+                                      Deff, B, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs)
+        if iterations < 0:
             return q_out, v_out, k
         for m in range(n):
-            Zq0 = h * (gauss_a[0, 0] * (v[m] + Zv[0, m]) + gauss_a[0, 1] * (v[m] + Zv[1, m]))
-            Zq1 = h * (gauss_a[1, 0] * (v[m] + Zv[0, m]) + gauss_a[1, 1] * (v[m] + Zv[1, m]))
-            q[m] += gauss_d[0] * Zq0 + gauss_d[1] * Zq1
+            q[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
             v[m] += gauss_d[0] * Zv[0, m] + gauss_d[1] * Zv[1, m]
         Zv_old[:] = Zv
         if (k + 1) % stride == 0:

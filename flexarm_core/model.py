@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import eigh
 
 from .config import ArmParams, LinkParams
 from .modes import QUAD_W, QUAD_XI, BeamModes, beam_modes
@@ -157,6 +158,7 @@ def build_model(arm: ArmParams, complete: bool = True) -> ArmModel:
     encoder_row = np.zeros(N)
     encoder_row[1], encoder_row[ia] = 1.0, -dphi_l1
 
+    M0, K = (M0 + M0.T) / 2, (K + K.T) / 2  # exactly symmetric despite quadrature rounding
     return ArmModel(arm, modes1, modes2, M0, np.outer(alpha, beta) + np.outer(beta, alpha),
                     alpha, beta, gamma, K, input_matrix, root_moment_row, encoder_row)
 
@@ -211,6 +213,13 @@ def accelerations(model: ArmModel, q: np.ndarray, qd: np.ndarray, u: np.ndarray)
     """q'' from M q'' = Q - h - K q with Q = input_matrix u; batched over leading axes."""
     rhs = u @ model.input_matrix.T - bias_forces(model, q, qd) - q @ model.K.T
     return np.linalg.solve(mass_matrix(model, q), rhs[..., None])[..., 0]
+
+
+def max_frequency(model: ArmModel) -> float:
+    """The fastest free vibration of the arm at rest [rad/s]: sqrt of the largest eigenvalue
+    of K v = w^2 M(0) v (no gyroscopic or control terms)."""
+    w2 = eigh(model.K, mass_matrix(model, np.zeros(model.n_coords)), eigvals_only=True)
+    return float(np.sqrt(max(w2.max(), 0.0)))
 
 
 def rigid_mass_matrix(model: ArmModel, theta2: np.ndarray | float) -> np.ndarray:

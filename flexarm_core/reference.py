@@ -22,7 +22,7 @@ from scipy.interpolate import PPoly
 from scipy.optimize import brentq
 
 from .config import ConfigError, Maneuver
-from .integrator import GAUSS_A, GAUSS_C, GAUSS_D
+from .integrator import GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
@@ -218,20 +218,30 @@ def _paper_reference_rhs(t, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp
 
 @njit(cache=True)
 def _integrate_paper_reference(h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0,
-                               kp, kv, m11, m12, m22, l1e20, gauss_a, gauss_c, gauss_d):
+                               kp, kv, m11, m12, m22, l1e20, gauss_a, gauss_c, gauss_d,
+                               gauss_p):
     """Gauss-Legendre steps of the (non-stiff) Eq. 6 rigid arm, stages by fixed-point
-    iteration. Returns states at the steps (n_steps+1, 4) and at the stages (n_steps, 2, 4)."""
-    steps = np.empty((n_steps + 1, 4))
-    stages = np.empty((n_steps, 2, 4))
-    steps[0] = y0
+    iteration. Returns [theta, theta', theta''] at the steps (n_steps+1, 6) and at the stages
+    (n_steps, 2, 6)."""
+    steps = np.empty((n_steps + 1, 6))
+    stages = np.empty((n_steps, 2, 6))
     y = y0.copy()
     f = np.zeros((2, 4))
+    f_step = np.zeros(4)
     Y = np.empty(4)
+    Z = np.zeros((2, 4))  # stage increments of the previous step, for the predictor
+    _paper_reference_rhs(0.0, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
+                         m11, m12, m22, l1e20, f_step)
+    steps[0, :4] = y
+    steps[0, 4:] = f_step[2:]
     for k in range(n_steps):
         t = k * h
-        for i in range(2):  # explicit Euler predictor for the stages
-            _paper_reference_rhs(t, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
-                                 m11, m12, m22, l1e20, f[i])
+        # Predictor: the previous step's collocation polynomial, extrapolated.
+        for i in range(2):
+            for m in range(4):
+                Y[m] = y[m] + gauss_p[i, 0] * Z[0, m] + gauss_p[i, 1] * Z[1, m]
+            _paper_reference_rhs(t + gauss_c[i] * h, Y, tf, breaks, c_acc, c_rate, c_pos,
+                                 peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
         for it in range(50):
             change = 0.0
             for i in range(2):
@@ -247,9 +257,16 @@ def _integrate_paper_reference(h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos,
                                      peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
             if it > 0 and change < 1e-14 * (1.0 + abs(y[0]) + abs(y[1])):
                 break
+        for i in range(2):
+            stages[k, i, 4:] = f[i, 2:]
+            for m in range(4):
+                Z[i, m] = stages[k, i, m] - y[m]
         for m in range(4):
             y[m] += gauss_d[0] * (stages[k, 0, m] - y[m]) + gauss_d[1] * (stages[k, 1, m] - y[m])
-        steps[k + 1] = y
+        _paper_reference_rhs(t + h, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
+                             m11, m12, m22, l1e20, f_step)
+        steps[k + 1, :4] = y
+        steps[k + 1, 4:] = f_step[2:]
     return steps, stages
 
 
@@ -266,22 +283,15 @@ class Reference:
     torque: np.ndarray
     root_moment: np.ndarray
 
-
-def _reference_from_states(model: ArmModel, plan: ReferencePlan, t: np.ndarray,
-                           theta: np.ndarray, theta_dot: np.ndarray) -> Reference:
-    """Complete a paper-kind reference from its integrated states (accelerations from Eq. 6)."""
-    x, v, a = plan.profile(t)
-    M = rigid_mass_matrix(model, theta[..., 1])
-    eta_ = plan.eta0 + x[..., None] * plan.peaks
-    eta_dot = v[..., None] * plan.peaks
-    rhs = (a[..., None] * plan.peaks + plan.kp * (eta_ - np.einsum("...ij,...j->...i", M, theta))
-           + plan.kv * (eta_dot - np.einsum("...ij,...j->...i", M, theta_dot)))
-    theta_ddot = np.linalg.solve(M, rhs[..., None])[..., 0]
-    return _complete(model, t, theta, theta_dot, theta_ddot)
+    def __getitem__(self, index: slice | np.ndarray) -> Reference:
+        """The reference at a subset of its times (indexing the leading axis)."""
+        return Reference(self.t[index], self.theta[index], self.theta_dot[index],
+                         self.theta_ddot[index], self.torque[index], self.root_moment[index])
 
 
 def _complete(model: ArmModel, t: np.ndarray, theta: np.ndarray, theta_dot: np.ndarray,
               theta_ddot: np.ndarray) -> Reference:
+    """The reference with its torques (Eq. 1) and root moment, from its motion."""
     torque = rigid_torques(model, theta, theta_dot, theta_ddot)
     root = model.params.link1.hub_inertia * theta_ddot[..., 0] - torque[..., 0]
     return Reference(t, theta, theta_dot, theta_ddot, torque, root)
@@ -302,32 +312,29 @@ def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
     if plan.kind == "joint":
         return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
-    M0 = model.M0
     pr = plan.profile
-    breaks = pr.accel.x
-    y0 = np.concatenate([plan.theta0, [0.0, 0.0]])
     steps, stages = _integrate_paper_reference(
-        h, n_steps, y0, pr.tf, breaks, pr.accel.c, pr.rate.c, pr.position.c, plan.peaks,
-        plan.eta0, plan.kp, plan.kv, M0[0, 0], M0[0, 1], M0[1, 1],
-        model.alpha[0] * model.beta[0], GAUSS_A, GAUSS_C, GAUSS_D)
-    return (_reference_from_states(model, plan, t_steps, steps[:, :2], steps[:, 2:]),
-            _reference_from_states(model, plan, t_stages, stages[..., :2], stages[..., 2:]))
+        h, n_steps, np.concatenate([plan.theta0, [0.0, 0.0]]), pr.tf, pr.accel.x, pr.accel.c,
+        pr.rate.c, pr.position.c, plan.peaks, plan.eta0, plan.kp, plan.kv, model.M0[0, 0],
+        model.M0[0, 1], model.M0[1, 1], model.alpha[0] * model.beta[0], GAUSS_A, GAUSS_C,
+        GAUSS_D, GAUSS_P)
+    return (_complete(model, t_steps, steps[:, :2], steps[:, 2:4], steps[:, 4:]),
+            _complete(model, t_stages, stages[..., :2], stages[..., 2:4], stages[..., 4:]))
 
 
-def check_reaches_target(model: ArmModel, plan: ReferencePlan, h: float) -> np.ndarray:
-    """Where the reference comes to rest [rad]; raise UnreachableTargetError if that is not the
-    target. The rigid arm is followed for at least 1 s after tf (Eq. 6 converges at the rate
-    of Kp, Kv) so its resting angles are known."""
-    if plan.kind == "joint":
-        return plan.theta_target
-    n_steps = math.ceil((plan.tf + max(1.0, 20.0 / plan.kv)) / h)
-    steps, _ = integrate_reference(model, plan, h, n_steps)
-    final = steps.theta[-1]
-    if np.max(np.abs(final - plan.theta_target)) > REACH_TOLERANCE_RAD:
-        got = ", ".join(f"{v:.2f}" for v in np.degrees(final))
+def rest_time(plan: ReferencePlan) -> float:
+    """A time by which the reference has come to rest: Eq. 6's tracking error decays at the
+    rate of Kp, Kv, so 1 s (or 20/Kv if longer) after tf."""
+    return plan.tf + max(1.0, 20.0 / plan.kv)
+
+
+def check_reaches_target(plan: ReferencePlan, final_theta: np.ndarray) -> None:
+    """Raise UnreachableTargetError if the reference, at rest (see rest_time), is not at the
+    target."""
+    if np.max(np.abs(final_theta - plan.theta_target)) > REACH_TOLERANCE_RAD:
+        got = ", ".join(f"{v:.2f}" for v in np.degrees(final_theta))
         want = ", ".join(f"{v:.2f}" for v in np.degrees(plan.theta_target))
         raise UnreachableTargetError(
             f"the paper reference (eta = M(theta) theta) cannot reach the target [{want}] deg: "
-            f"the rigid arm comes to rest at [{got}] deg, which has the same eta. Choose "
-            f"reference = \"joint\" for this target.")
-    return final
+            f"the rigid arm comes to rest at [{got}] deg instead. Choose reference = "
+            f"\"joint\" for this target.")

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 
 import numpy as np
 
 from .config import Config, ControllerGains
-from .integrator import GAUSS_A, GAUSS_D, GAUSS_P, integrate_arm
+from .integrator import GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P, integrate_arm
 from .model import (
     ArmModel,
     accelerations,
     build_model,
     mass_matrix,
+    max_frequency,
     potential_energy,
     tip_deflections,
 )
@@ -22,19 +24,26 @@ from .reference import (
     check_reaches_target,
     integrate_reference,
     plan_reference,
+    rest_time,
 )
 from .result import Metrics, SimResult, compute_metrics
 
 MAX_STEP = 5e-4  # integrator step bound [s]; see integrator.py and bench/ for the accuracy
+# ... and omega_max h <= STEP_PHASE for the arm's fastest free vibration, so every mode keeps
+# its energy: with 4 modes per link on the paper arm, h = 0.5 ms (omega h = 0.86) lets T + V
+# wander by 2e-6 in free motion, omega h = 0.25 keeps it below 1e-7.
+STEP_PHASE = 0.25
 
 
 class SimulationError(RuntimeError):
     """The integrator could not continue (e.g. the arm left the model's range)."""
 
 
-def time_grid(duration: float, sample_rate: float) -> tuple[float, int, int]:
+def time_grid(model: ArmModel, duration: float,
+              sample_rate: float) -> tuple[float, int, int]:
     """(step h, number of steps, steps per output sample): h divides the sample period."""
-    stride = max(1, math.ceil(1.0 / (sample_rate * MAX_STEP)))
+    max_step = min(MAX_STEP, STEP_PHASE / max_frequency(model))
+    stride = max(1, math.ceil(1.0 / (sample_rate * max_step)))
     h = 1.0 / (sample_rate * stride)
     n_samples = max(1, math.ceil(duration * sample_rate - 1e-9))
     return h, n_samples * stride, stride
@@ -87,22 +96,44 @@ def liapunov(model: ArmModel, gains: ControllerGains, q: np.ndarray, q_dot: np.n
     return U, dissipation
 
 
+def open_loop_response(model: ArmModel, q0: np.ndarray, v0: np.ndarray, duration: float,
+                       torque: Callable[[np.ndarray], np.ndarray] | None = None,
+                       sample_rate: float = 1000.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arm's motion from (q0, v0) under joint torques torque(t) -> (..., 2) [N m] (free
+    motion if None): times (T,), q (T, N) and q' (T, N)."""
+    h, n_steps, stride = time_grid(model, duration, sample_rate)
+    t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
+    w = np.zeros((n_steps, 2, 2)) if torque is None else np.asarray(torque(t_stages), float)
+    zero = np.zeros((model.n_coords, model.n_coords))
+    q, v, failed = integrate_arm(h, n_steps, stride, np.asarray(q0, float),
+                                 np.asarray(v0, float), np.ascontiguousarray(w), model.M0,
+                                 model.C, model.alpha, model.beta, model.gamma, model.K, zero,
+                                 model.input_matrix, GAUSS_A, GAUSS_D, GAUSS_P)
+    if failed >= 0:
+        raise SimulationError(f"the integrator failed at t = {failed * h:.4f} s")
+    return h * stride * np.arange(len(q)), q, v
+
+
 def simulate(config: Config) -> SimResult:
     """Run the configured maneuver. Raises UnreachableTargetError (reference ends elsewhere)
     or SimulationError (integrator failure); the config itself is validated on construction."""
     model = build_model(config.arm)
     gains = config.controller
     plan = plan_reference(model, config.maneuver)
-    h, n_steps, stride = time_grid(plan.tf + config.simulation.settle,
+    h, n_steps, stride = time_grid(model, plan.tf + config.simulation.settle,
                                    config.simulation.sample_rate)
     if gains.kind == "nontracking":
         t_steps = h * np.arange(n_steps + 1)
         steps = held_reference(plan.theta_target, t_steps)
-        stages = held_reference(plan.theta_target, t_steps[:-1, None] + h * np.array([0, 0]))
+        stages = held_reference(plan.theta_target, t_steps[:-1, None] + h * GAUSS_C)
         reference_final = plan.theta_target
     else:
-        reference_final = check_reaches_target(model, plan, h)
-        steps, stages = integrate_reference(model, plan, h, n_steps)
+        # Follow the reference until it rests (maybe past the run) to check where it ends.
+        n_ref = max(n_steps, math.ceil(rest_time(plan) / h))
+        steps, stages = integrate_reference(model, plan, h, n_ref)
+        reference_final = steps.theta[-1]
+        check_reaches_target(plan, reference_final)
+        steps, stages = steps[:n_steps + 1], stages[:n_steps]
     Gq, Gv = feedback_matrices(model, gains)
     B = model.input_matrix
     q0 = np.zeros(model.n_coords)
@@ -115,7 +146,7 @@ def simulate(config: Config) -> SimResult:
     if failed >= 0:
         raise SimulationError(f"the integrator failed at t = {failed * h:.4f} s (the mass "
                               f"matrix lost positive definiteness or the state diverged)")
-    ref = Reference(*(getattr(steps, f.name)[::stride] for f in dataclasses.fields(Reference)))
+    ref = steps[::stride]
     return assemble_result(config, model, plan.tf, q, q_dot, ref, Gq, Gv,
                            list(plan.warnings), reference_final)
 
