@@ -12,13 +12,14 @@ import dataclasses
 import os
 import socket
 import subprocess
+import sys
 import time
 import uuid
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any
-from urllib.parse import quote
+from urllib.parse import quote, urlsplit
 
 import numpy as np
 import rerun as rr
@@ -33,6 +34,8 @@ APP_ID = "flexarm"
 TIMELINE = "sim_time"
 RERUN_MODES = ("web", "spawn", "connect", "off")
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
+GRPC_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
+RERUN_BINARY = Path(rerun_cli.__file__).parent / "rerun"  # the viewer/server of rerun-sdk
 BEAM_POINTS = 32  # points along each drawn beam
 # The 3D arm is drawn at most this often: viewers show <= 60 frames/s, and 250 Hz still gives
 # 6 frames per period of the paper preset's fastest mode (42.6 Hz). The plots keep every sample.
@@ -303,21 +306,50 @@ def wait_for_port(port: int, process: subprocess.Popen, timeout_s: float) -> Non
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if process.poll() is not None:
-            raise RuntimeError(f"the rerun server exited with status {process.returncode}")
+            raise RuntimeError(f"rerun exited with status {process.returncode} on start")
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return
         time.sleep(0.05)
-    raise RuntimeError(f"the rerun server did not listen on 127.0.0.1:{port} "
-                       f"within {timeout_s:g} s")
+    raise RuntimeError(f"rerun did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
+
+
+def start_rerun(*args: str, detach: bool = False) -> tuple[subprocess.Popen, str]:
+    """Start the bundled `rerun` binary with its gRPC server on a free loopback port; returns
+    the process once the server listens, and the server's URL."""
+    port = free_port()
+    process = subprocess.Popen(
+        [str(RERUN_BINARY), "--bind", "127.0.0.1", "--port", str(port), *args],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        env={**os.environ, "RERUN_APP_ONLY": "true"}, start_new_session=detach)
+    try:
+        wait_for_port(port, process, SERVER_START_TIMEOUT_S)
+    except RuntimeError:
+        process.kill()
+        process.wait()
+        raise
+    return process, f"rerun+http://127.0.0.1:{port}/proxy"
+
+
+def check_viewer_reachable(url: str) -> None:
+    """Fail early, and clearly, when nothing listens at a viewer's gRPC URL."""
+    if not url.startswith(GRPC_SCHEMES):
+        raise ValueError(f"rerun URL must start with {', '.join(GRPC_SCHEMES)}, got {url!r}")
+    parts = urlsplit(url)
+    try:
+        socket.create_connection((parts.hostname, parts.port or 443), timeout=3).close()
+    except OSError as exc:
+        raise RuntimeError(f"no rerun viewer is listening at {url} ({exc.strerror or exc}); "
+                           "start one with `rerun`, or use --rerun web") from exc
 
 
 class RerunOutput:
-    """Where runs go: "web" (a gRPC server and web viewer on loopback, started here),
-    "spawn" (the native viewer), "connect" (a running viewer at `connect_url`) or "off".
+    """Where runs go: "web" (rerun's gRPC server and web viewer on loopback ports, started and
+    stopped here), "spawn" (the native viewer, left open for the user), "connect" (a running
+    viewer at `connect_url`) or "off".
 
-    `viewer_url` is the link to open the viewer ("web": the web viewer already connected to the
-    server). Each `send` is a recording of its own, so runs can be compared in the viewer.
+    `viewer_url` is the link to show ("web": the web viewer already connected to the server).
+    Each `send` is a recording of its own, so runs can be compared side by side in the viewer.
     """
 
     def __init__(self, mode: str, connect_url: str | None = None) -> None:
@@ -328,32 +360,25 @@ class RerunOutput:
         self.grpc_url: str | None = None
         self._server: subprocess.Popen | None = None
         if mode == "web":
-            self._start_web_server()
+            web_port = free_port()
+            self._server, self.grpc_url = start_rerun("--serve-web", "--web-viewer-port",
+                                                      str(web_port))
+            atexit.register(self.close)
+            try:
+                wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S)
+            except RuntimeError:
+                self.close()
+                raise
+            self.viewer_url = f"http://127.0.0.1:{web_port}/?url={quote(self.grpc_url, safe='')}"
         elif mode == "spawn":
-            port = free_port()
-            rr.spawn(port=port, connect=False)
-            self.grpc_url = f"rerun+http://127.0.0.1:{port}/proxy"
+            if sys.platform == "linux" and not (os.environ.get("DISPLAY")
+                                                or os.environ.get("WAYLAND_DISPLAY")):
+                raise RuntimeError("--rerun spawn needs a display (neither DISPLAY nor "
+                                   "WAYLAND_DISPLAY is set); use --rerun web instead")
+            _, self.grpc_url = start_rerun(detach=True)
         elif mode == "connect":
             self.grpc_url = self.viewer_url = connect_url or DEFAULT_CONNECT_URL
-
-    def _start_web_server(self) -> None:
-        """`rerun --serve-web` bound to loopback: a gRPC proxy plus the web viewer's HTTP page."""
-        grpc_port, web_port = free_port(), free_port()
-        binary = Path(rerun_cli.__file__).parent / "rerun"
-        self._server = subprocess.Popen(
-            [str(binary), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-             "--web-viewer-port", str(web_port)],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            env={**os.environ, "RERUN_APP_ONLY": "true"})
-        atexit.register(self.close)
-        try:
-            wait_for_port(grpc_port, self._server, SERVER_START_TIMEOUT_S)
-            wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S)
-        except RuntimeError:
-            self.close()
-            raise
-        self.grpc_url = f"rerun+http://127.0.0.1:{grpc_port}/proxy"
-        self.viewer_url = f"http://127.0.0.1:{web_port}/?url={quote(self.grpc_url, safe='')}"
+            check_viewer_reachable(self.grpc_url)
 
     def send(self, result: fc.SimResult) -> None:
         """Stream one run to the viewer as a new recording named "<preset> <time>"."""
@@ -362,10 +387,14 @@ class RerunOutput:
         rec = new_recording()
         rec.connect_grpc(self.grpc_url)
         log_result(result, rec)
-        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        try:
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as exc:
+            raise RuntimeError(f"could not send the run to the rerun viewer at {self.grpc_url} "
+                               f"within {FLUSH_TIMEOUT_S:g} s") from exc
 
     def close(self) -> None:
-        """Stop the web server started by this output (if any)."""
+        """Stop the web server started by this output (a spawned viewer stays open)."""
         if self._server is not None and self._server.poll() is None:
             self._server.terminate()
             try:

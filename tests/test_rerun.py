@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import dataclasses
+import socket
 import subprocess
 import sys
 import time
@@ -209,11 +210,25 @@ def test_record_command_names_the_bad_field(tmp_path: Path,
     assert not (tmp_path / "x.rrd").exists()
 
 
-def test_rerun_output_rejects_unknown_modes() -> None:
+def test_rerun_output_rejects_bad_modes_and_urls(monkeypatch: pytest.MonkeyPatch,
+                                                 result: fc.SimResult) -> None:
     with pytest.raises(ValueError, match="web, spawn, connect, off"):
         RerunOutput("browser")
+    with pytest.raises(ValueError, match="rerun\\+http://"):
+        RerunOutput("connect", "http://127.0.0.1:9876/proxy")
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        url = f"rerun+http://127.0.0.1:{s.getsockname()[1]}/proxy"
+    with pytest.raises(RuntimeError, match="no rerun viewer is listening"):
+        RerunOutput("connect", url)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sys.platform == "linux":
+        with pytest.raises(RuntimeError, match="needs a display"):
+            RerunOutput("spawn")
     off = RerunOutput("off")
-    assert off.viewer_url is None
+    off.send(result)
+    assert off.viewer_url is None and off.grpc_url is None
 
 
 @pytest.fixture(scope="module")
@@ -223,6 +238,27 @@ def web_output() -> Iterator[RerunOutput]:
         yield output
     finally:
         output.close()
+
+
+def listening_addresses(port: int) -> set[str]:
+    """Local addresses (hex, as in /proc/net/tcp*) of the sockets listening on a TCP port."""
+    addresses = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            local, state = line.split()[1], line.split()[3]
+            address, hex_port = local.split(":")
+            if state == "0A" and int(hex_port, 16) == port:
+                addresses.add(address)
+    return addresses
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc/net/tcp")
+def test_web_servers_listen_on_loopback_only(web_output: RerunOutput) -> None:
+    assert web_output.grpc_url is not None and web_output.viewer_url is not None
+    grpc_port = int(web_output.grpc_url.split(":")[2].split("/")[0])
+    web_port = int(web_output.viewer_url.split(":")[2].split("/")[0])
+    for port in (grpc_port, web_port):
+        assert listening_addresses(port) == {"0100007F"}  # 127.0.0.1, nothing else
 
 
 @pytest.mark.browser
@@ -246,3 +282,11 @@ def test_web_viewer_serves_on_loopback_and_loads(web_output: RerunOutput, result
         web_output.send(result)  # a second run, a second recording
     finally:
         page.close()
+
+
+def test_connect_sends_to_a_running_server(web_output: RerunOutput,
+                                           result: fc.SimResult) -> None:
+    assert web_output.grpc_url is not None
+    connected = RerunOutput("connect", web_output.grpc_url)
+    assert connected.viewer_url == web_output.grpc_url
+    connected.send(result)
