@@ -28,11 +28,14 @@ from .reference import (
 )
 from .result import Metrics, SimResult, compute_metrics
 
-MAX_STEP = 5e-4  # integrator step bound [s]; see integrator.py and bench/ for the accuracy
-# ... and omega_max h <= STEP_PHASE for the arm's fastest free vibration, so every mode keeps
-# its energy: with 4 modes per link on the paper arm, h = 0.5 ms (omega h = 0.86) lets T + V
-# wander by 2e-6 in free motion, omega h = 0.25 keeps it below 1e-7.
-STEP_PHASE = 0.25
+# Integrator step: at most MAX_STEP (see bench/ for the accuracy it gives), and omega_max h
+# <= STEP_PHASE for the arm's fastest free vibration so every mode keeps its phase and energy
+# (free motion of the paper arm with 2, 4 or 6 modes per link: T + V within 2e-9 at
+# omega h = 1, 1e-11 at 0.25), but never below MIN_STEP: modes faster than
+# STEP_PHASE / MIN_STEP (very stiff links) stay stable and undamped, only their phase drifts.
+MAX_STEP = 5e-4  # [s]
+MIN_STEP = 5e-5  # [s]
+STEP_PHASE = 1.0
 
 
 class SimulationError(RuntimeError):
@@ -42,7 +45,7 @@ class SimulationError(RuntimeError):
 def time_grid(model: ArmModel, duration: float,
               sample_rate: float) -> tuple[float, int, int]:
     """(step h, number of steps, steps per output sample): h divides the sample period."""
-    max_step = min(MAX_STEP, STEP_PHASE / max_frequency(model))
+    max_step = min(MAX_STEP, max(MIN_STEP, STEP_PHASE / max_frequency(model)))
     stride = max(1, math.ceil(1.0 / (sample_rate * max_step)))
     h = 1.0 / (sample_rate * stride)
     n_samples = max(1, math.ceil(duration * sample_rate - 1e-9))
