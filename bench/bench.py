@@ -1,0 +1,491 @@
+# ruff: noqa: E402  (the thread counts must be set before numpy is imported)
+"""`make bench`: timing and accuracy of flexarm_core.simulate() against the targets of issue 5.
+
+Prints one table (each case, its median and min-max spread over repeated runs, the
+straightforward baseline measured in the same run, the ratio, the accuracy figures and
+PASS/FAIL against each target) and writes the same numbers, with the machine they ran on, to
+bench/results.json. Everything runs on one thread (the BLAS/OpenMP/numba thread counts are set
+to 1 before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
+
+    .venv/bin/python bench/bench.py [--quick] [--strict] [--output PATH]
+
+--quick runs fewer repeats (the baseline once); --strict exits 1 when a target is missed.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+             "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse
+import dataclasses
+import datetime
+import importlib
+import json
+import math
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+import scipy
+
+import flexarm_core as fc
+from flexarm_core import integrator
+from flexarm_core.model import (
+    ArmModel,
+    build_model,
+    kinetic_energy,
+    potential_energy,
+    shoulder_momentum,
+)
+from flexarm_core.reference import integrate_reference, plan_reference
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from baseline import baseline_free_motion, baseline_simulate
+
+# The module (flexarm_core.simulate the attribute is the function of the same name).
+simulate = importlib.import_module("flexarm_core.simulate")
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "bench" / "results.json"
+
+# Targets of issue 5 (one core, medians).
+TARGET_SIM2_S = 0.050
+TARGET_RATIO = 300.0
+TARGET_SIM4_S = 0.150
+TARGET_REFERENCE_S = 0.010
+TARGET_FIRST_RUN_S = 3.0
+TARGET_ANGLE_RAD = 1e-5
+TARGET_DRIFT = 1e-7
+
+BASELINE_RTOL = 1e-8  # the "straightforward simulation" of the issue
+REFERENCE_RTOL = 1e-11  # the tight-tolerance solution for the accuracy figures
+FREE_MOTION_S = 5.0
+
+FIRST_RUN_CODE = ("import time; t=time.perf_counter(); import flexarm_core as fc; "
+                  "fc.simulate(fc.load_preset('paper')); print(time.perf_counter()-t)")
+
+
+@dataclasses.dataclass
+class Row:
+    """One line of the table; `samples` are the repeated measurements (seconds, or the figure
+    itself for accuracy rows)."""
+
+    case: str
+    unit: str  # "s" for timings, "rad" or "1" for accuracy figures
+    samples: list[float]
+    target: float | None  # upper bound on the median, or None (information only)
+    baseline_s: float | None = None  # baseline median measured in this run
+    ratio: float | None = None  # baseline / median
+    ratio_target: float | None = None  # lower bound on the ratio
+    note: str = ""
+    error: str | None = None
+    extra: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def median(self) -> float:
+        return float(np.median(self.samples)) if self.samples else math.nan
+
+    @property
+    def passed(self) -> bool | None:
+        if self.error is not None:
+            return False
+        if self.target is None and self.ratio_target is None:
+            return None
+        ok = self.target is None or self.median <= self.target
+        if self.ratio_target is not None:
+            ok = ok and self.ratio is not None and self.ratio >= self.ratio_target
+        return bool(ok)
+
+    def to_json(self) -> dict[str, Any]:
+        s = np.array(self.samples, dtype=float)
+        stats = {} if not len(s) else {
+            "median": float(np.median(s)), "min": float(s.min()), "max": float(s.max()),
+            "q1": float(np.percentile(s, 25)), "q3": float(np.percentile(s, 75))}
+        return {"case": self.case, "unit": self.unit, "runs": len(s), **stats,
+                "samples": s.tolist(), "target": self.target, "baseline_s": self.baseline_s,
+                "ratio": self.ratio, "ratio_target": self.ratio_target, "pass": self.passed,
+                "note": self.note, "error": self.error, **self.extra}
+
+
+def timed(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> tuple[list[float], Any]:
+    """Wall-clock seconds of `repeats` calls of fn after `warmup` untimed ones, and the last
+    result."""
+    result = None
+    for _ in range(warmup):
+        result = fn()
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = fn()
+        samples.append(time.perf_counter() - start)
+    return samples, result
+
+
+def paper(n_modes: tuple[int, int] = (2, 2)) -> fc.Config:
+    cfg = fc.load_preset("paper")
+    return dataclasses.replace(cfg, arm=dataclasses.replace(cfg.arm, n_modes=n_modes))
+
+
+def step_grid(model: ArmModel, duration: float, sample_rate: float) -> tuple[float, int, int]:
+    """simulate()'s (step h, steps, steps per sample) for a run of `duration` seconds (its
+    time_grid takes the model where the step depends on the arm's fastest mode)."""
+    try:
+        return simulate.time_grid(model, duration, sample_rate)
+    except TypeError:
+        return simulate.time_grid(duration, sample_rate)
+
+
+def joint_angles(model: ArmModel, q: np.ndarray) -> np.ndarray:
+    """[theta1, elbow encoder angle theta2 - phi'(l1).a] (T, 2), from the modes directly."""
+    dphi = model.modes1.shape(model.params.link1.length, 1)[0]
+    return np.stack([q[:, 0], q[:, 1] - q[:, model.link1_slice] @ dphi], axis=1)
+
+
+# --- cases -------------------------------------------------------------------------------
+
+def case_simulate(cfg: fc.Config, label: str, target: float,
+                  repeats: int) -> tuple[Row, fc.SimResult]:
+    samples, result = timed(lambda: fc.simulate(cfg), repeats)
+    row = Row(label, "s", samples, target,
+              note=f"{len(result.t)} samples, {result.t[-1]:.3f} s simulated")
+    return row, result
+
+
+def case_baseline(cfg: fc.Config, t_eval: np.ndarray, rtol: float, repeats: int,
+                  label: str) -> tuple[Row, Any]:
+    samples, result = timed(lambda: baseline_simulate(cfg, rtol=rtol, t_eval=t_eval), repeats,
+                            warmup=0)
+    return Row(label, "s", samples, None, note=f"DOP853 rtol {rtol:g}, {result.nfev} RHS "
+                                               f"evaluations"), result
+
+
+def case_reference(cfg: fc.Config, repeats: int) -> Row:
+    """plan_reference + integrate_reference over the run's duration at simulate()'s step
+    (the model is built outside the timing)."""
+    model = build_model(cfg.arm)
+    tf = plan_reference(model, cfg.maneuver).tf
+    h, n_steps, _ = step_grid(model, tf + cfg.simulation.settle, cfg.simulation.sample_rate)
+
+    def run() -> Any:
+        return integrate_reference(model, plan_reference(model, cfg.maneuver), h, n_steps)
+
+    samples, _ = timed(run, repeats)
+    return Row("rigid reference maneuver alone", "s", samples, TARGET_REFERENCE_S,
+               note=f"plan + integrate, {n_steps} steps of {h * 1e3:g} ms")
+
+
+def first_run(env_extra: dict[str, str]) -> tuple[float, float]:
+    """(seconds printed by FIRST_RUN_CODE, wall seconds of the whole subprocess)."""
+    env = {**os.environ, **env_extra}
+    start = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", FIRST_RUN_CODE], cwd=ROOT, env=env,
+                         capture_output=True, text=True, check=True)
+    wall = time.perf_counter() - start
+    return float(out.stdout.strip().splitlines()[-1]), wall
+
+
+def case_first_run(cold: bool, repeats: int) -> Row:
+    """A fresh interpreter: import flexarm_core and simulate the paper preset. Warm uses the
+    numba cache where it normally lives (primed by one untimed run); cold points
+    NUMBA_CACHE_DIR at a new empty directory for every run, so everything is compiled."""
+    samples, walls = [], []
+    if not cold:
+        first_run({})
+    for _ in range(repeats):
+        if cold:
+            with tempfile.TemporaryDirectory(prefix="flexarm-numba-") as cache:
+                s, w = first_run({"NUMBA_CACHE_DIR": cache})
+        else:
+            s, w = first_run({})
+        samples.append(s)
+        walls.append(w)
+    label = "first run, fresh process, numba cache " + ("cold" if cold else "warm")
+    return Row(label, "s", samples, TARGET_FIRST_RUN_S,
+               note=f"imports + compile + simulate; whole process {np.median(walls):.2f} s",
+               extra={"process_wall_s": walls})
+
+
+def case_accuracy(label: str, model: ArmModel, q: np.ndarray, q_ref: np.ndarray,
+                  note: str) -> Row:
+    diff = np.abs(joint_angles(model, q) - joint_angles(model, q_ref)).max(axis=0)
+    return Row(label, "rad", [float(diff.max())], TARGET_ANGLE_RAD, note=note,
+               extra={"max_abs_diff_theta1_rad": float(diff[0]),
+                      "max_abs_diff_elbow_rad": float(diff[1])})
+
+
+def free_motion_state(model: ArmModel) -> tuple[np.ndarray, np.ndarray]:
+    """A free-vibration test state of the size the paper maneuver reaches: elbow bent, both
+    joints turning, every mode deflected and moving (first modes 3 mm at the tips, higher ones
+    as under a static tip load, ~ 1/omega^2). Much larger states leave the first-order model's
+    range: its M(q) is not positive definite for every deflection (MODEL.md keeps only terms
+    of first order)."""
+    N = model.n_coords
+    q0, v0 = np.zeros(N), np.zeros(N)
+    q0[1] = 0.5
+    v0[:2] = [0.5, -0.5]
+    for modes, sl in ((model.modes1, model.link1_slice), (model.modes2, model.link2_slice)):
+        tip = modes.shape(modes.l)[0]
+        amplitude = 3e-3 * (modes.omega[0] / modes.omega) ** 2 / np.abs(tip)
+        q0[sl] = amplitude
+        v0[sl] = 0.3 * modes.omega * amplitude
+    return q0, v0
+
+
+def fast_free_motion(model: ArmModel, duration: float,
+                     sample_rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """u = 0 with the compiled integrator at simulate()'s step: zero input, zero feedback
+    (simulate.open_loop_response where it exists, else the call simulate() makes)."""
+    q0, v0 = free_motion_state(model)
+    if hasattr(simulate, "open_loop_response"):
+        return simulate.open_loop_response(model, q0, v0, duration, sample_rate=sample_rate)
+    N = model.n_coords
+    h, n_steps, stride = step_grid(model, duration, sample_rate)
+    q, v, failed = integrator.integrate_arm(
+        h, n_steps, stride, q0, v0, np.zeros((n_steps, 2, 2)), model.M0, model.C,
+        model.alpha, model.beta, model.gamma, model.K, np.zeros((N, N)), model.input_matrix,
+        integrator.GAUSS_A, integrator.GAUSS_D, integrator.GAUSS_P)
+    if failed >= 0:
+        raise RuntimeError(f"integrate_arm failed at step {failed}")
+    return h * stride * np.arange(len(q)), q, v
+
+
+def drift(model: ArmModel, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+    """max |E(t) - E(0)| / E(0) of T + V, and the same for the shoulder angular momentum
+    (relative to its initial magnitude)."""
+    E = kinetic_energy(model, q, v) + potential_energy(model, q)
+    p = shoulder_momentum(model, q, v)
+    return (float(np.max(np.abs(E - E[0])) / E[0]),
+            float(np.max(np.abs(p - p[0])) / abs(p[0])))
+
+
+def case_drift(cfg: fc.Config, label: str, with_baseline: bool) -> list[Row]:
+    """T+V drift in free motion with the fast integrator; with_baseline adds the baseline's
+    drift at BASELINE_RTOL and the fast path's joint angles against REFERENCE_RTOL."""
+    model = build_model(cfg.arm)
+    t, q, v = fast_free_motion(model, FREE_MOTION_S, cfg.simulation.sample_rate)
+    e, p = drift(model, q, v)
+    h = step_grid(model, FREE_MOTION_S, cfg.simulation.sample_rate)[0]
+    name = f"free motion {FREE_MOTION_S:g} s, {label}"
+    rows = [Row(f"T+V drift, {name}, fast", "1", [e], TARGET_DRIFT,
+                note=f"Gauss-Legendre h = {h * 1e3:g} ms; shoulder momentum drift {p:.1e}",
+                extra={"momentum_drift": p, "step_s": h, "energy_J": float(
+                    kinetic_energy(model, q[0], v[0]) + potential_energy(model, q[0]))})]
+    if not with_baseline:
+        return rows
+    q0, v0 = free_motion_state(model)
+    start = time.perf_counter()
+    b = baseline_free_motion(model, q0, v0, t, rtol=BASELINE_RTOL)
+    seconds = time.perf_counter() - start
+    eb, pb = drift(model, b.q, b.q_dot)
+    rows.append(Row(f"T+V drift, {name}, baseline", "1", [eb], None,
+                    note=f"DOP853 rtol {BASELINE_RTOL:g}, {seconds:.1f} s; shoulder momentum "
+                         f"drift {pb:.1e}", extra={"momentum_drift": pb, "seconds": seconds}))
+    tight = baseline_free_motion(model, q0, v0, t, rtol=REFERENCE_RTOL)
+    diff = np.abs(joint_angles(model, q) - joint_angles(model, tight.q)).max(axis=0)
+    rows.append(Row(f"accuracy: {name}, fast joint angles vs rtol 1e-11", "rad",
+                    [float(diff.max())], None,
+                    note="undamped modes: phase error accumulates (the target is for the "
+                         "closed loop)",
+                    extra={"max_abs_diff_theta1_rad": float(diff[0]),
+                           "max_abs_diff_elbow_rad": float(diff[1])}))
+    return rows
+
+
+# --- output ------------------------------------------------------------------------------
+
+def fmt(value: float | None, unit: str) -> str:
+    if value is None or not math.isfinite(value):
+        return "—"
+    if unit == "s":
+        return f"{value * 1e3:.1f} ms" if value < 1.0 else f"{value:.2f} s"
+    return f"{value:.1e}" + (" rad" if unit == "rad" else "")
+
+
+def fmt_target(row: Row) -> str:
+    parts = []
+    if row.target is not None:
+        parts.append("≤ " + fmt(row.target, row.unit))
+    if row.ratio_target is not None:
+        parts.append(f"≥ {row.ratio_target:g}×")
+    return ", ".join(parts) or "—"
+
+
+def table(rows: list[Row]) -> str:
+    head = ["case", "median", "spread (min–max)", "runs", "target", "baseline", "ratio",
+            "result"]
+    lines = []
+    for r in rows:
+        if r.error is not None:
+            lines.append([r.case, "—", "—", "0", fmt_target(r), "—", "—",
+                          f"FAIL (error: {r.error})"])
+            continue
+        spread = (f"{fmt(min(r.samples), r.unit)} – {fmt(max(r.samples), r.unit)}"
+                  if len(r.samples) > 1 else "—")
+        status = {True: "PASS", False: "FAIL", None: "info"}[r.passed]
+        lines.append([r.case, fmt(r.median, r.unit), spread, str(len(r.samples)),
+                      fmt_target(r), fmt(r.baseline_s, "s"),
+                      "—" if r.ratio is None else f"{r.ratio:.0f}×",
+                      status + (f"  ({r.note})" if r.note else "")])
+    widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head) - 1)]
+
+    def join(cells: list[str]) -> str:
+        return " | ".join([c.ljust(w) for c, w in zip(cells[:-1], widths, strict=True)]
+                          + [cells[-1]])
+
+    rule = "-+-".join("-" * w for w in widths) + "-+-------"
+    return "\n".join([join(head), rule, *map(join, lines)])
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def git_commit() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=ROOT, capture_output=True, text=True).stdout.strip()
+        return rev + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def machine_info() -> dict[str, Any]:
+    affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+    return {
+        "cpu": cpu_model(), "cores": os.cpu_count(), "cores_available": affinity,
+        "threads": 1, "load_average": list(os.getloadavg()),
+        "python": platform.python_version(), "numpy": np.__version__,
+        "scipy": scipy.__version__, "numba": numba.__version__,
+        "platform": platform.platform(),
+        "openblas_env": {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")
+                         and k != "OPENBLAS_NUM_THREADS"},
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "git_commit": git_commit(),
+    }
+
+
+def machine_line(info: dict[str, Any]) -> str:
+    load = ", ".join(f"{x:.2f}" for x in info["load_average"])
+    blas = "".join(f", {k}={v}" for k, v in info["openblas_env"].items())
+    return (f"machine: {info['cpu']}, {info['cores']} cores, 1 thread{blas}; "
+            f"python {info['python']}, numpy {info['numpy']}, scipy {info['scipy']}, "
+            f"numba {info['numba']}; load average {load} at start; {info['date']}; "
+            f"commit {info['git_commit'][:12]}")
+
+
+# --- main --------------------------------------------------------------------------------
+
+def run_case(rows: list[Row], label: str, fn: Callable[[], list[Row]]) -> list[Row]:
+    """Run one case and add its rows; an exception becomes a FAIL row instead of ending the
+    benchmark."""
+    print(f"  {label} ...", file=sys.stderr, flush=True)
+    try:
+        new = fn()
+    except Exception as exc:  # report it and carry on with the other cases
+        traceback.print_exc(file=sys.stderr)
+        new = [Row(label, "s", [], None, error=f"{type(exc).__name__}: {exc}")]
+    rows.extend(new)
+    return new
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats, baseline once")
+    parser.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
+    parser.add_argument("--output", type=Path, default=RESULTS, help="JSON results file")
+    args = parser.parse_args(argv)
+    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "warm": 1, "cold": 1} if args.quick
+            else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "warm": 3, "cold": 2})
+
+    info = machine_info()
+    started = time.perf_counter()
+    rows: list[Row] = []
+    cfg2, cfg4 = paper((2, 2)), paper((4, 4))
+    runs: dict[str, Any] = {}  # results later cases compare against
+    print("flexarm benchmark (issue 5); progress on stderr", file=sys.stderr)
+
+    def sim2_case() -> list[Row]:
+        row, runs["sim2"] = case_simulate(cfg2, "simulate(), paper preset, 2 modes",
+                                          TARGET_SIM2_S, reps["sim2"])
+        return [row]
+
+    def baseline_case() -> list[Row]:
+        row, runs["base8"] = case_baseline(cfg2, runs["sim2"].t, BASELINE_RTOL, reps["base"],
+                                           f"baseline (DOP853 rtol {BASELINE_RTOL:g}), 2 modes")
+        sim2_row.baseline_s = row.median
+        sim2_row.ratio = row.median / sim2_row.median
+        sim2_row.ratio_target = TARGET_RATIO
+        return [row]
+
+    def accuracy_case() -> list[Row]:
+        sim2 = runs["sim2"]
+        tight = baseline_simulate(cfg2, rtol=REFERENCE_RTOL, t_eval=sim2.t)
+        out = [case_accuracy("accuracy: simulate() joint angles vs rtol 1e-11, 2 modes",
+                             sim2.model, sim2.q, tight.q,
+                             f"theta1 and elbow encoder on {len(sim2.t)} samples; baseline "
+                             f"{tight.nfev} RHS evaluations"),
+               Row("accuracy: reference arm theta_ref vs rtol 1e-11", "rad",
+                   [float(np.abs(sim2.theta_ref - tight.theta_ref).max())], TARGET_ANGLE_RAD,
+                   note="flexarm_core.reference vs the baseline's own Eq. 6 states")]
+        if "base8" in runs:
+            out.append(case_accuracy(f"accuracy: baseline rtol {BASELINE_RTOL:g} vs rtol 1e-11",
+                                     sim2.model, runs["base8"].q, tight.q,
+                                     "the baseline is as accurate as the fast path"))
+        return out
+
+    (sim2_row,) = run_case(rows, "simulate(), 2 modes", sim2_case)
+    if "sim2" in runs:
+        run_case(rows, f"baseline rtol {BASELINE_RTOL:g}", baseline_case)
+    run_case(rows, "simulate(), 4 modes", lambda: [case_simulate(
+        cfg4, "simulate(), paper preset, 4 modes", TARGET_SIM4_S, reps["sim4"])[0]])
+    run_case(rows, "rigid reference", lambda: [case_reference(cfg2, reps["ref"])])
+    run_case(rows, "first run, warm cache", lambda: [case_first_run(False, reps["warm"])])
+    run_case(rows, "first run, cold cache", lambda: [case_first_run(True, reps["cold"])])
+    if "sim2" in runs:
+        run_case(rows, f"accuracy, baseline rtol {REFERENCE_RTOL:g}", accuracy_case)
+    run_case(rows, "free motion, 2 modes", lambda: case_drift(cfg2, "2 modes", True))
+    run_case(rows, "free motion, 4 modes", lambda: case_drift(cfg4, "4 modes", False))
+    if (ROOT / "bench" / "bench_explorer.py").is_file():  # the explorer's latency rows
+        run_case(rows, "explorer", lambda: importlib.import_module("bench_explorer").run())
+
+    print()
+    print(machine_line(info))
+    print(table(rows))
+    judged = [r for r in rows if r.passed is not None]
+    met = sum(bool(r.passed) for r in judged)
+    total = time.perf_counter() - started
+    print(f"{met} of {len(judged)} targets met; benchmark took {total:.0f} s")
+
+    document = {"issue": 5, "machine": info, "benchmark_seconds": total,
+                "settings": {"repeats": reps, "baseline_rtol": BASELINE_RTOL,
+                             "reference_rtol": REFERENCE_RTOL, "free_motion_s": FREE_MOTION_S},
+                "cases": [r.to_json() for r in rows]}
+    tmp = args.output.with_name(args.output.name + ".tmp")
+    tmp.write_text(json.dumps(document, indent=2) + "\n")
+    tmp.replace(args.output)
+    print(f"wrote {args.output}")
+    return 1 if args.strict and met < len(judged) else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
