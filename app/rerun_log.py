@@ -194,8 +194,7 @@ def _parameter_rows(obj: Any, prefix: str = "") -> list[str]:
         if dataclasses.is_dataclass(value):
             rows += _parameter_rows(value, f"{prefix}{f.name}.")
         elif "doc" in f.metadata:
-            shown = ", ".join(f"{v:g}" for v in value) if isinstance(value, tuple) else (
-                f"{value:g}" if isinstance(value, float) else str(value))
+            shown = ", ".join(map(str, value)) if isinstance(value, tuple) else str(value)
             doc = f.metadata["doc"].replace("|", "\\|")
             rows.append(f"| `{prefix}{f.name}` | {shown} | {f.metadata.get('unit', '')} "
                         f"| {doc} |")

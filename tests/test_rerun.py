@@ -136,15 +136,16 @@ def test_3d_arm_replays_the_deflected_beams(rrd: Path, result: fc.SimResult) -> 
     assert len(columns["/arm/hubs"]["Cylinders3D:centers"][-1]) == 2
 
 
-def parameter_paths(obj: object, prefix: str = "") -> list[str]:
-    paths = []
+def parameter_units(obj: object, prefix: str = "") -> dict[str, str]:
+    """Dotted path -> unit of every documented parameter of a config."""
+    units = {}
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         if dataclasses.is_dataclass(value):
-            paths += parameter_paths(value, f"{prefix}{f.name}.")
+            units |= parameter_units(value, f"{prefix}{f.name}.")
         elif "doc" in f.metadata:
-            paths.append(prefix + f.name)
-    return paths
+            units[prefix + f.name] = f.metadata.get("unit", "")
+    return units
 
 
 def test_configuration_document_lists_every_parameter(rrd: Path, result: fc.SimResult) -> None:
@@ -152,11 +153,19 @@ def test_configuration_document_lists_every_parameter(rrd: Path, result: fc.SimR
     doc = columns["/configuration"]["TextDocument:text"][0][0]
     assert columns["/configuration"]["TextDocument:media_type"][0][0] == "text/markdown"
     assert "paper" in doc and f"flexarm {fc.__version__}" in doc
-    paths = parameter_paths(result.config)
-    assert len(paths) > 30
-    for path in paths:
-        assert f"| `{path}` |" in doc, path
-    assert "| `arm.link1.EI` | 9.35 | N m^2 |" in doc
+    rows = {line.split(" | ")[0].strip("| `"): line.split(" | ")[1:]
+            for line in doc.splitlines() if line.startswith("| `")}
+    units = parameter_units(result.config)
+    assert len(units) > 30 and set(units) == set(rows)
+    for path, (shown, unit, _) in rows.items():
+        assert unit.strip() == units[path], path
+        value = result.config
+        for name in path.split("."):
+            value = getattr(value, name)
+        if isinstance(value, float):  # exactly, not rounded for display
+            assert float(shown) == value, path
+    assert rows["arm.link1.EI"][:2] == ["9.35", "N m^2"]
+    assert rows["controller.g12"][:2] == ["10.59233", "N m s/rad"]
 
 
 def test_recording_is_named_and_has_a_blueprint(rrd: Path) -> None:
