@@ -150,6 +150,11 @@ def in_3d(points: np.ndarray) -> np.ndarray:
     return np.concatenate([points, np.zeros((*points.shape[:-1], 1))], axis=-1)
 
 
+def interleave(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Two per-frame arrays (T, ...) as one (2T, ...): a[0], b[0], a[1], b[1], ..."""
+    return np.stack([a, b], axis=1).reshape(2 * len(a), *a.shape[1:])
+
+
 def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
     """The arm over time: deflected beams, hubs, payload and the rigid reference ghost."""
     model, arm = result.model, result.config.arm
@@ -167,17 +172,15 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
     rec.log("arm/beams", rr.LineStrips3D.from_fields(colors=[SHOULDER, ELBOW], radii=0.004),
             static=True)
     rec.send_columns("arm/beams", indexes=times, columns=rr.LineStrips3D.columns(
-        strips=np.stack([link1, link2], axis=1).reshape(2 * T, BEAM_POINTS, 3)
-    ).partition([2] * T))
+        strips=interleave(link1, link2)).partition([2] * T))
     rec.log("arm/reference", rr.LineStrips3D.from_fields(colors=GHOST, radii=0.002,
                                                          labels="rigid reference"), static=True)
     rec.send_columns("arm/reference", indexes=times, columns=rr.LineStrips3D.columns(
-        strips=np.stack([ghost1, ghost2], axis=1).reshape(2 * T, BEAM_POINTS, 3)
-    ).partition([2] * T))
+        strips=interleave(ghost1, ghost2)).partition([2] * T))
     rec.log("arm/hubs", rr.Cylinders3D.from_fields(
         lengths=HUB_THICKNESS, radii=[arm.link1.hub_radius, arm.link2.hub_radius],
         colors=[paler(SHOULDER, 0.3), paler(ELBOW, 0.3)]), static=True)
-    hubs = np.stack([np.zeros((T, 3)), link1[:, -1]], axis=1).reshape(2 * T, 3)
+    hubs = interleave(np.zeros((T, 3)), link1[:, -1])  # shoulder axis, elbow axis
     rec.send_columns("arm/hubs", indexes=times,
                      columns=rr.Cylinders3D.columns(centers=hubs).partition([2] * T))
     rec.log("arm/payload", rr.Points3D.from_fields(radii=0.015, colors=PAYLOAD,
@@ -186,13 +189,13 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
                      columns=rr.Points3D.columns(positions=link2[:, -1]))
 
 
-def _parameter_rows(obj: Any, prefix: str = "") -> list[str]:
+def parameter_rows(obj: Any, prefix: str = "") -> list[str]:
     """Markdown table rows `| path | value | unit | meaning |` of every parameter field."""
     rows = []
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         if dataclasses.is_dataclass(value):
-            rows += _parameter_rows(value, f"{prefix}{f.name}.")
+            rows += parameter_rows(value, f"{prefix}{f.name}.")
         elif "doc" in f.metadata:
             shown = ", ".join(map(str, value)) if isinstance(value, tuple) else str(value)
             doc = f.metadata["doc"].replace("|", "\\|")
@@ -210,7 +213,7 @@ def configuration_markdown(result: fc.SimResult) -> str:
         f"- software: flexarm {fc.__version__}, rerun-sdk {rr.__version__}",
         f"- logged: {datetime.now().astimezone():%Y-%m-%d %H:%M:%S %Z}", "",
         "## Parameters", "", "| parameter | value | unit | meaning |", "|---|---|---|---|",
-        *_parameter_rows(cfg), "",
+        *parameter_rows(cfg), "",
         "## Metrics", "", "| metric | value |", "|---|---|",
     ]
     for name, value in m.to_dict().items():
@@ -287,7 +290,9 @@ def recording_bytes(result: fc.SimResult) -> bytes:
     log_result(result, rec)
     data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S)
     rec.disconnect()
-    return data or b""
+    if data is None:
+        raise RuntimeError("rerun produced no recording")
+    return data
 
 
 def write_recording(result: fc.SimResult, path: Path) -> None:
