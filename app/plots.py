@@ -15,7 +15,7 @@ import viser.uplot
 
 import flexarm_core as fc
 
-PLOT_POINTS = 600  # samples per curve sent to the browser
+PLOT_POINTS = 400  # samples per curve sent to the browser
 OFF_CHART = -1.0  # marker value below its [0, 1] scale
 SHOULDER, ELBOW, ENERGY, MARKER = "#1c7ed6", "#e8590c", "#7048e8", "#495057"
 

@@ -37,7 +37,7 @@ from .gui import (
 from .scene import ArmScene, set_initial_view, view_from_above
 
 FRAME_S = 1 / 30  # animation frame period [s]
-MARKER_S = 0.25  # while playing, the chart marker moves this often [s]
+MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
 
 
 def describe_failure(exc: Exception) -> str:

@@ -1,0 +1,128 @@
+"""End to end: `flexarm serve` driven by Playwright in Debian's headless Chromium."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import time
+from collections.abc import Iterator
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+import flexarm_core as fc
+
+pytestmark = pytest.mark.browser
+
+FIRST_LOAD_MS = 120_000  # software WebGL is slow to start
+UPDATE_MS = 30_000
+
+
+def expected_tf(**maneuver: float) -> str:
+    """The metrics panel's tf text for the paper preset with some maneuver values changed."""
+    paper = fc.load_preset("paper")
+    config = dataclasses.replace(paper, maneuver=dataclasses.replace(paper.maneuver, **maneuver))
+    return f"tf = {fc.simulate(config).metrics.tf_s:.4f} s"
+
+
+PAPER_TF = "tf = 1.2245 s"
+
+
+@pytest.fixture
+def open_tab(browser, server_url: str) -> Iterator:
+    """Opens the explorer in a fresh browser context (its own tab and session), paused."""
+    contexts = []
+
+    def open_() -> object:
+        contexts.append(browser.new_context(viewport={"width": 1280, "height": 800}))
+        page = contexts[-1].new_page()
+        page.goto(server_url, timeout=FIRST_LOAD_MS)
+        wait_for_text(page, PAPER_TF, FIRST_LOAD_MS)
+        # Pause: with software WebGL a playing animation leaves Playwright few idle frames.
+        page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
+        page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+        return page
+
+    yield open_
+    for context in contexts:
+        context.close()
+
+
+def wait_for_text(page, text: str, timeout_ms: float = UPDATE_MS) -> None:
+    page.wait_for_function("text => document.body.innerText.includes(text)", arg=text,
+                           timeout=timeout_ms)
+
+
+def value_box(page, label: str):
+    """The typeable box of the control with this label (a number box or a slider's box)."""
+    row = page.locator("label", has_text=label).locator(
+        "xpath=ancestor::div[.//input[not(@type='hidden')]][1]")
+    return row.locator("input:not([type=hidden])").last
+
+
+def type_value(page, label: str, value: str) -> None:
+    box = value_box(page, label)
+    box.fill(value, timeout=UPDATE_MS)
+    box.press("Tab", timeout=UPDATE_MS)
+
+
+def area(locator) -> float:
+    box = locator.bounding_box()
+    return 0.0 if box is None else box["width"] * box["height"]
+
+
+def status(page) -> str:
+    return page.locator(".flexarm-status").inner_text(timeout=UPDATE_MS)
+
+
+def test_page_loads_and_draws_the_arm(open_tab) -> None:
+    page = open_tab()
+    assert page.get_by_text("Flexible two-link arm").is_visible()
+    assert "Simulated in" in status(page)
+    canvases = page.locator("canvas")
+    scene = max((canvases.nth(i) for i in range(canvases.count())), key=area)  # not a chart
+    pixels = matplotlib.image.imread(io.BytesIO(scene.screenshot(timeout=FIRST_LOAD_MS)))
+    rgb = (pixels[..., :3] * 255).astype(int)
+    distinct = len(np.unique(rgb.reshape(-1, 3), axis=0))
+    blue = np.count_nonzero((rgb[..., 2] > rgb[..., 0] + 80) & (rgb[..., 2] > 150))
+    assert distinct > 50, f"the 3D view looks blank ({distinct} colours)"
+    assert blue > 30, "link 1 (blue) is not drawn in the 3D view"
+
+
+def test_typing_delta_changes_tf(open_tab) -> None:
+    page = open_tab()
+    new_tf = expected_tf(delta=0.3)
+    start = time.monotonic()
+    type_value(page, "δ [s]", "0.3")
+    wait_for_text(page, new_tf)
+    print(f"δ typed -> {new_tf} shown after {time.monotonic() - start:.2f} s")
+    assert PAPER_TF not in page.locator("body").inner_text()
+    assert value_box(page, "δ [s]").input_value() == "0.3"
+
+
+def test_two_tabs_keep_their_own_parameters(open_tab) -> None:
+    first, second = open_tab(), open_tab()
+    type_value(first, "δ [s]", "0.3")
+    wait_for_text(first, expected_tf(delta=0.3))
+    type_value(second, "θ1 target [deg]", "60")
+    wait_for_text(second, expected_tf(target_deg=(60.0, 30.0)))
+    assert value_box(second, "δ [s]").input_value() == "0.1"
+    assert value_box(first, "θ1 target [deg]").input_value() == "45"
+    assert expected_tf(delta=0.3) in first.locator("body").inner_text()
+
+
+def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None:
+    page = open_tab()
+    page.get_by_role("tab", name="Arm").click(timeout=UPDATE_MS)
+    page.get_by_text("Advanced").locator("visible=true").first.click(timeout=UPDATE_MS)
+    type_value(page, "EI1 [N·m²]", "-1")
+    message = "arm.link1.EI: must be in (0, 1e+09] N m^2, got -1.0"
+    wait_for_text(page, message)
+    assert PAPER_TF in page.locator("body").inner_text()  # the last good result stays
+    type_value(page, "EI1 [N·m²]", "9.35")
+    wait_for_text(page, "Simulated in")
+    page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
+    type_value(page, "δ [s]", "0.3")
+    wait_for_text(page, expected_tf(delta=0.3))
+    assert message not in status(page)
