@@ -65,15 +65,18 @@ def smoothed_bang_bang(tf: float, delta: float) -> Profile:
     if tf < 4 * delta * (1 - 1e-12):
         raise ValueError(f"tf = {tf:g} s is shorter than 4 delta = {4 * delta:g} s")
     t1, t2, t3 = tf / 2 - delta, tf / 2 + delta, tf - delta  # Eq. 5
-    d = max(delta, 1e-300)
-    # Cubic coefficients, highest power first, in the local time s = t - t_start of a segment.
-    segments = [
-        (0.0, [-2 / d**3, 3 / d**2, 0.0, 0.0]),  # 3 s^2/d^2 - 2 s^3/d^3
-        (delta, [0.0, 0.0, 0.0, 1.0]),  # +1
-        (t1, [1 / (2 * d**3), -3 / (2 * d**2), 0.0, 1.0]),  # 1 - 3s^2/(2d^2) + s^3/(2d^3)
-        (t2, [0.0, 0.0, 0.0, -1.0]),  # -1 (the segment Eq. 4 as printed omits)
-        (t3, [-2 / d**3, 3 / d**2, 0.0, -1.0]),  # 3 s^2/d^2 - 2 s^3/d^3 - 1
-    ]
+    if delta == 0.0:  # plain bang-bang
+        segments = [(0.0, [0.0, 0.0, 0.0, 1.0]), (tf / 2, [0.0, 0.0, 0.0, -1.0])]
+    else:
+        d = delta
+        # Cubic coefficients, highest power first, in the local time s = t - t_start.
+        segments = [
+            (0.0, [-2 / d**3, 3 / d**2, 0.0, 0.0]),  # 3 s^2/d^2 - 2 s^3/d^3
+            (delta, [0.0, 0.0, 0.0, 1.0]),  # +1
+            (t1, [1 / (2 * d**3), -3 / (2 * d**2), 0.0, 1.0]),  # 1 - 3s^2/(2d^2) + s^3/(2d^3)
+            (t2, [0.0, 0.0, 0.0, -1.0]),  # -1 (the segment Eq. 4 as printed omits)
+            (t3, [-2 / d**3, 3 / d**2, 0.0, -1.0]),  # 3 s^2/d^2 - 2 s^3/d^3 - 1
+        ]
     ends = [s for s, _ in segments[1:]] + [tf]
     keep = [(s, c) for (s, c), e in zip(segments, ends, strict=True) if e - s > 1e-15 * tf]
     breaks = np.array([s for s, _ in keep] + [tf])
@@ -217,7 +220,7 @@ def _paper_reference_rhs(t, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp
 
 
 @njit(cache=True)
-def _integrate_paper_reference(h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0,
+def _integrate_paper_reference(t0, h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0,
                                kp, kv, m11, m12, m22, l1e20, gauss_a, gauss_c, gauss_d,
                                gauss_p):
     """Gauss-Legendre steps of the (non-stiff) Eq. 6 rigid arm, stages by fixed-point
@@ -230,12 +233,12 @@ def _integrate_paper_reference(h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos,
     f_step = np.zeros(4)
     Y = np.empty(4)
     Z = np.zeros((2, 4))  # stage increments of the previous step, for the predictor
-    _paper_reference_rhs(0.0, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
+    _paper_reference_rhs(t0, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
                          m11, m12, m22, l1e20, f_step)
     steps[0, :4] = y
     steps[0, 4:] = f_step[2:]
     for k in range(n_steps):
-        t = k * h
+        t = t0 + k * h
         # Predictor: the previous step's collocation polynomial, extrapolated.
         for i in range(2):
             for m in range(4):
@@ -304,6 +307,15 @@ def joint_reference(model: ArmModel, plan: ReferencePlan, t: np.ndarray) -> Refe
     return _complete(model, t, theta, v[..., None] * plan.peaks, a[..., None] * plan.peaks)
 
 
+def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_steps: int,
+                 y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pr = plan.profile
+    return _integrate_paper_reference(
+        t0, h, n_steps, y0, pr.tf, pr.accel.x, pr.accel.c, pr.rate.c, pr.position.c,
+        plan.peaks, plan.eta0, plan.kp, plan.kv, model.M0[0, 0], model.M0[0, 1],
+        model.M0[1, 1], model.alpha[0] * model.beta[0], GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P)
+
+
 def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
                         n_steps: int) -> tuple[Reference, Reference]:
     """The reference at the step times k h (n_steps+1,) and at the Gauss stage times
@@ -312,28 +324,42 @@ def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
     if plan.kind == "joint":
         return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
-    pr = plan.profile
-    steps, stages = _integrate_paper_reference(
-        h, n_steps, np.concatenate([plan.theta0, [0.0, 0.0]]), pr.tf, pr.accel.x, pr.accel.c,
-        pr.rate.c, pr.position.c, plan.peaks, plan.eta0, plan.kp, plan.kv, model.M0[0, 0],
-        model.M0[0, 1], model.M0[1, 1], model.alpha[0] * model.beta[0], GAUSS_A, GAUSS_C,
-        GAUSS_D, GAUSS_P)
+    y0 = np.concatenate([plan.theta0, [0.0, 0.0]])
+    steps, stages = _paper_steps(model, plan, 0.0, h, n_steps, y0)
     return (_complete(model, t_steps, steps[:, :2], steps[:, 2:4], steps[:, 4:]),
             _complete(model, t_stages, stages[..., :2], stages[..., 2:4], stages[..., 4:]))
 
 
-def rest_time(plan: ReferencePlan) -> float:
-    """A time by which the reference has come to rest: Eq. 6's tracking error decays at the
-    rate of Kp, Kv, so 1 s (or 20/Kv if longer) after tf."""
-    return plan.tf + max(1.0, 20.0 / plan.kv)
+REST_RATE = 1e-7  # [rad/s]: the reference is at rest when both joint rates are below this
+REST_HORIZON = 120.0  # [s] after the maneuver: give up waiting for rest
 
 
-def check_reaches_target(plan: ReferencePlan, final_theta: np.ndarray) -> None:
-    """Raise UnreachableTargetError if the reference, at rest (see rest_time), is not at the
-    target."""
-    if np.max(np.abs(final_theta - plan.theta_target)) > REACH_TOLERANCE_RAD:
-        got = ", ".join(f"{v:.2f}" for v in np.degrees(final_theta))
-        want = ", ".join(f"{v:.2f}" for v in np.degrees(plan.theta_target))
+def resting_angles(model: ArmModel, plan: ReferencePlan, t: float, theta: np.ndarray,
+                   theta_dot: np.ndarray) -> np.ndarray | None:
+    """Where the reference, in state (theta, theta') at time t >= tf, comes to rest [rad]:
+    Eq. 6 is followed further (eta is constant now, so a coarse step is enough) until both
+    rates are below REST_RATE; None if it has not come to rest within REST_HORIZON."""
+    if plan.kind == "joint":
+        return plan.theta_target
+    y = np.concatenate([theta, theta_dot])
+    h, chunk = 2e-3, 500
+    while np.max(np.abs(y[2:])) > REST_RATE:
+        if t > plan.tf + REST_HORIZON:
+            return None
+        steps, _ = _paper_steps(model, plan, t, h, chunk, y)
+        y, t = steps[-1, :4], t + h * chunk
+    return y[:2]
+
+
+def check_reaches_target(plan: ReferencePlan, rest: np.ndarray | None) -> None:
+    """Raise UnreachableTargetError unless the reference comes to rest at the target."""
+    want = ", ".join(f"{v:.2f}" for v in np.degrees(plan.theta_target))
+    if rest is None:
+        raise UnreachableTargetError(
+            f"the paper reference (eta = M(theta) theta) does not come to rest near the target "
+            f"[{want}] deg within {REST_HORIZON:g} s. Choose reference = \"joint\".")
+    if np.max(np.abs(rest - plan.theta_target)) > REACH_TOLERANCE_RAD:
+        got = ", ".join(f"{v:.2f}" for v in np.degrees(rest))
         raise UnreachableTargetError(
             f"the paper reference (eta = M(theta) theta) cannot reach the target [{want}] deg: "
             f"the rigid arm comes to rest at [{got}] deg instead. Choose reference = "

@@ -63,7 +63,7 @@ class SimResult:
     metrics: Metrics
 
 
-def compute_metrics(r: SimResult, warnings: list[str], reference_final: np.ndarray) -> Metrics:
+def compute_metrics(r: SimResult, warnings: list[str]) -> Metrics:
     """Metrics of a result whose arrays are filled in (r.metrics is ignored)."""
     cfg = r.config
     target = np.radians(cfg.maneuver.target_deg)
@@ -96,7 +96,7 @@ def compute_metrics(r: SimResult, warnings: list[str], reference_final: np.ndarr
         tf_s=float(r.tf),
         link1_frequencies_hz=(r.model.modes1.omega / (2 * np.pi)).tolist(),
         link2_frequencies_hz=(r.model.modes2.omega / (2 * np.pi)).tolist(),
-        reference_final_deg=np.degrees(reference_final).tolist(),
+        reference_final_deg=np.degrees(r.theta_ref[-1]).tolist(),
         final_deg=np.degrees(r.theta[-1]).tolist(),
         settling_time_s=settling,
         peak_torque_nm=peak.tolist(),

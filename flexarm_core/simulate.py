@@ -24,7 +24,7 @@ from .reference import (
     check_reaches_target,
     integrate_reference,
     plan_reference,
-    rest_time,
+    resting_angles,
 )
 from .result import Metrics, SimResult, compute_metrics
 
@@ -99,6 +99,23 @@ def liapunov(model: ArmModel, gains: ControllerGains, q: np.ndarray, q_dot: np.n
     return U, dissipation
 
 
+def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
+              v0: np.ndarray, w_stages: np.ndarray, Gq: np.ndarray,
+              Gv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
+    q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
+    B = model.input_matrix
+    q, v, failed = integrate_arm(
+        h, n_steps, stride, np.asarray(q0, float), np.asarray(v0, float),
+        np.ascontiguousarray(w_stages, dtype=float), model.M0, model.C, model.alpha,
+        model.beta, model.gamma, model.K + B @ Gq, B @ Gv, B, GAUSS_A, GAUSS_D, GAUSS_P)
+    if failed >= 0:
+        raise SimulationError(
+            f"the integrator failed at t = {failed * h:.4f} s: the deflections left the range "
+            f"of the first-order model (M(q) no longer positive definite) or the state diverged")
+    return q, v
+
+
 def open_loop_response(model: ArmModel, q0: np.ndarray, v0: np.ndarray, duration: float,
                        torque: Callable[[np.ndarray], np.ndarray] | None = None,
                        sample_rate: float = 1000.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -106,14 +123,9 @@ def open_loop_response(model: ArmModel, q0: np.ndarray, v0: np.ndarray, duration
     motion if None): times (T,), q (T, N) and q' (T, N)."""
     h, n_steps, stride = time_grid(model, duration, sample_rate)
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
-    w = np.zeros((n_steps, 2, 2)) if torque is None else np.asarray(torque(t_stages), float)
-    zero = np.zeros((model.n_coords, model.n_coords))
-    q, v, failed = integrate_arm(h, n_steps, stride, np.asarray(q0, float),
-                                 np.asarray(v0, float), np.ascontiguousarray(w), model.M0,
-                                 model.C, model.alpha, model.beta, model.gamma, model.K, zero,
-                                 model.input_matrix, GAUSS_A, GAUSS_D, GAUSS_P)
-    if failed >= 0:
-        raise SimulationError(f"the integrator failed at t = {failed * h:.4f} s")
+    w = np.zeros((n_steps, 2, 2)) if torque is None else torque(t_stages)
+    no_feedback = np.zeros((2, model.n_coords))
+    q, v = integrate(model, h, n_steps, stride, q0, v0, w, no_feedback, no_feedback)
     return h * stride * np.arange(len(q)), q, v
 
 
@@ -129,34 +141,23 @@ def simulate(config: Config) -> SimResult:
         t_steps = h * np.arange(n_steps + 1)
         steps = held_reference(plan.theta_target, t_steps)
         stages = held_reference(plan.theta_target, t_steps[:-1, None] + h * GAUSS_C)
-        reference_final = plan.theta_target
     else:
-        # Follow the reference until it rests (maybe past the run) to check where it ends.
-        n_ref = max(n_steps, math.ceil(rest_time(plan) / h))
-        steps, stages = integrate_reference(model, plan, h, n_ref)
-        reference_final = steps.theta[-1]
-        check_reaches_target(plan, reference_final)
-        steps, stages = steps[:n_steps + 1], stages[:n_steps]
+        steps, stages = integrate_reference(model, plan, h, n_steps)
+        # Follow the reference past the run until it rests, to check where it ends.
+        check_reaches_target(plan, resting_angles(model, plan, steps.t[-1], steps.theta[-1],
+                                                  steps.theta_dot[-1]))
     Gq, Gv = feedback_matrices(model, gains)
-    B = model.input_matrix
     q0 = np.zeros(model.n_coords)
     q0[:2] = plan.theta0
-    q, q_dot, failed = integrate_arm(
-        h, n_steps, stride, q0, np.zeros_like(q0), np.ascontiguousarray(control_input(gains,
-                                                                                      stages)),
-        model.M0, model.C, model.alpha, model.beta, model.gamma, model.K + B @ Gq, B @ Gv, B,
-        GAUSS_A, GAUSS_D, GAUSS_P)
-    if failed >= 0:
-        raise SimulationError(f"the integrator failed at t = {failed * h:.4f} s (the mass "
-                              f"matrix lost positive definiteness or the state diverged)")
-    ref = steps[::stride]
-    return assemble_result(config, model, plan.tf, q, q_dot, ref, Gq, Gv,
-                           list(plan.warnings), reference_final)
+    q, q_dot = integrate(model, h, n_steps, stride, q0, np.zeros_like(q0),
+                         control_input(gains, stages), Gq, Gv)
+    return assemble_result(config, model, plan.tf, q, q_dot, steps[::stride], Gq, Gv,
+                           list(plan.warnings))
 
 
 def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
                     q_dot: np.ndarray, ref: Reference, Gq: np.ndarray, Gv: np.ndarray,
-                    warnings: list[str], reference_final: np.ndarray) -> SimResult:
+                    warnings: list[str]) -> SimResult:
     """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
     gains = config.controller
     torque = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
@@ -176,5 +177,5 @@ def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
         tip_deflection=tip_deflections(model, q),
         tf=tf, metrics=None,  # type: ignore[arg-type]
     )
-    metrics: Metrics = compute_metrics(result, warnings, reference_final)
+    metrics: Metrics = compute_metrics(result, warnings)
     return dataclasses.replace(result, metrics=metrics)

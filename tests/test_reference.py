@@ -1,0 +1,123 @@
+"""The Eq. 4 profile and the two reference kinds (Sec. II)."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import flexarm_core as fc
+from flexarm_core.model import build_model, rigid_mass_matrix
+from flexarm_core.reference import (
+    REACH_TOLERANCE_RAD,
+    UnreachableTargetError,
+    eta,
+    integrate_reference,
+    move_time,
+    plan_reference,
+    resting_angles,
+    smoothed_bang_bang,
+)
+
+PAPER = fc.load_preset("paper")
+
+
+@pytest.mark.parametrize(("delta", "tf"), [(0.0, 2.000000), (0.05, 2.050375), (0.1, 2.101499),
+                                           (0.25, 2.259353), (0.5, 2.537155)])
+def test_closed_form_move_time_matches_model_table(delta, tf):
+    assert move_time(1.0, delta) == pytest.approx(tf, abs=1e-6)
+
+
+@pytest.mark.parametrize("delta", [0.0, 0.05, 0.1, 0.25, 0.5])
+def test_profile_covers_the_distance_with_unit_peak_and_ends_at_rest(delta):
+    tf = move_time(1.0, delta)
+    profile = smoothed_bang_bang(tf, delta)
+    t = np.linspace(0, tf, 20001)
+    x, v, a = profile(t)
+    assert np.max(a) == pytest.approx(1.0, abs=1e-12)
+    assert np.min(a) == pytest.approx(-1.0, abs=1e-12)
+    assert x[-1] == pytest.approx(1.0, abs=1e-9)  # Delta eta / u_max = 1
+    assert v[-1] == pytest.approx(0.0, abs=1e-12)
+    assert np.all(v >= -1e-12)  # monotone move
+    # Eq. 5: full peak between delta and t1 = tf/2 - delta, full negative peak from t2 to t3.
+    flat = (t > delta + 1e-6) & (t < tf / 2 - delta - 1e-6)
+    np.testing.assert_allclose(a[flat], 1.0)
+    flat_neg = (t > tf / 2 + delta + 1e-6) & (t < tf - delta - 1e-6)
+    np.testing.assert_allclose(a[flat_neg], -1.0)
+    if delta > 0:  # smoothed: continuous, with slope at most 3/(2 delta)
+        assert np.max(np.abs(np.diff(a))) <= 1.5 / delta * (t[1] - t[0]) * 1.001
+    after = profile(np.array([tf + 0.5]))
+    assert after[0][0] == pytest.approx(1.0) and after[1][0] == 0 and after[2][0] == 0
+
+
+def test_slower_axis_sets_tf_and_the_other_peak_is_reduced():
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, PAPER.maneuver)
+    u_max = np.array(PAPER.maneuver.eta_ddot_max)
+    d_eta = eta(model, np.radians(PAPER.maneuver.target_deg)) - eta(model, plan.theta0)
+    tfs = [move_time(abs(d) / u, PAPER.maneuver.delta) for d, u in zip(d_eta, u_max,
+                                                                         strict=True)]
+    assert plan.tf == pytest.approx(max(tfs))
+    slow = int(np.argmax(tfs))
+    assert abs(plan.peaks[slow]) == pytest.approx(u_max[slow])
+    assert abs(plan.peaks[1 - slow]) < u_max[1 - slow]
+    # The paper reduces the shoulder's peak (Sec. V).
+    assert slow == 1
+
+
+def test_paper_reference_reaches_target_and_tracks_eta():
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, PAPER.maneuver)
+    h = 5e-4
+    steps, _ = integrate_reference(model, plan, h, int((plan.tf + 2.0) / h))
+    target = np.radians(PAPER.maneuver.target_deg)
+    rest = resting_angles(model, plan, steps.t[-1], steps.theta[-1], steps.theta_dot[-1])
+    assert np.max(np.abs(rest - target)) < 1e-6  # converges to the target itself
+    assert np.max(np.abs(steps.theta[-1] - target)) < REACH_TOLERANCE_RAD
+    # Eq. 6 makes M(theta) theta follow eta(t): the error stays small through the move.
+    x, _, _ = plan.profile(steps.t)
+    eta_t = plan.eta0 + x[:, None] * plan.peaks
+    err = eta_t - np.einsum("tij,tj->ti", rigid_mass_matrix(model, steps.theta[:, 1]),
+                            steps.theta)
+    assert np.max(np.abs(err)) < 0.01 * np.max(np.abs(plan.peaks * x[-1]))
+    # u_ref = M theta'' + N: the torque the rigid arm needs, biased by N (Sec. V).
+    assert np.max(np.abs(steps.torque[:, 1])) > PAPER.maneuver.eta_ddot_max[1]
+
+
+def test_reference_that_ends_at_the_wrong_angles_is_refused():
+    maneuver = dataclasses.replace(PAPER.maneuver, target_deg=(90.0, 90.0))
+    config = dataclasses.replace(PAPER, maneuver=maneuver)
+    with pytest.raises(UnreachableTargetError) as info:
+        fc.simulate(config)
+    message = str(info.value)
+    assert "[90.00, 90.00]" in message and 'reference = "joint"' in message
+    # The angles it names do give the same eta as the target: the map is not one-to-one.
+    reached = np.radians([float(v) for v in message.split("rest at [")[1].split("]")[0]
+                          .split(",")])
+    model = build_model(PAPER.arm)
+    np.testing.assert_allclose(eta(model, reached), eta(model, np.radians([90.0, 90.0])),
+                               atol=1e-4)
+    assert np.max(np.abs(np.degrees(reached) - 90.0)) > 10
+
+
+@pytest.mark.parametrize("target", [(45.0, 30.0), (90.0, 90.0), (-60.0, 120.0)])
+def test_joint_reference_reaches_target_within_torque_peaks(target):
+    maneuver = dataclasses.replace(PAPER.maneuver, target_deg=target, reference="joint")
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, maneuver)
+    steps, _ = integrate_reference(model, plan, 5e-4, int((plan.tf + 0.5) / 5e-4))
+    np.testing.assert_allclose(steps.theta[-1], np.radians(target), atol=1e-12)
+    ratio = np.max(np.abs(steps.torque), axis=0) / maneuver.eta_ddot_max
+    assert np.max(ratio) == pytest.approx(1.0, abs=2e-3)  # one actuator at its peak
+    assert np.all(ratio <= 1.0 + 2e-3)
+
+
+def test_move_too_short_for_its_smoothing_stretches_tf_to_four_delta():
+    maneuver = dataclasses.replace(PAPER.maneuver, target_deg=(2.0, 1.0), delta=0.5)
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, maneuver)
+    assert plan.tf == pytest.approx(4 * 0.5)
+    assert any("4 delta" in w for w in plan.warnings)
+    assert np.all(np.abs(plan.peaks) < maneuver.eta_ddot_max)
+    result = fc.simulate(dataclasses.replace(PAPER, maneuver=maneuver))
+    assert any("4 delta" in w for w in result.metrics.warnings)
+    np.testing.assert_allclose(result.theta_ref[-1], np.radians([2.0, 1.0]), atol=1e-5)
