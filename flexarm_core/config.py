@@ -210,6 +210,31 @@ def config_to_dict(config: Config) -> dict[str, Any]:
     return plain(config)
 
 
+def _toml_value(value: Any) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def dict_to_toml(data: dict[str, Any], table: str = "") -> str:
+    """A nested dict of scalars, lists and tables as TOML text (the preset file format)."""
+    lines = [f"{key} = {_toml_value(v)}" for key, v in data.items() if not isinstance(v, dict)]
+    for key, v in data.items():
+        if isinstance(v, dict):
+            name = f"{table}.{key}" if table else key
+            lines += ["", f"[{name}]", dict_to_toml(v, name)]
+    return "\n".join(lines).replace("\n\n\n", "\n\n")
+
+
+def config_to_toml(config: Config) -> str:
+    """The config as a preset file that load_config reads back unchanged."""
+    return dict_to_toml(config_to_dict(config)) + "\n"
+
+
 def load_config(path: str | Path) -> Config:
     """Read a TOML preset file; raises ConfigError (field named) or OSError."""
     try:
