@@ -223,6 +223,7 @@ def build_controls(gui: viser.GuiApi, preset: str, params: dict[str, Any]) -> Co
         plots = add_plots(gui)
     results.dock_left()
     results.set_width(440)
+    gui.main_panel.dock_right()  # the 3D view fills the space between the panels
     return Controls(status, preset_handle, reset, play, speed, time, loop, magnification,
                     ghost, top_down, handles, frequencies, download, rerun_link, metrics, plots)
 

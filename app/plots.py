@@ -99,6 +99,6 @@ def add_plots(gui: viser.GuiApi) -> Plots:
             scales={"x": viser.uplot.Scale(time=False),
                     "marker": viser.uplot.Scale(auto=False, range=(0.0, 1.0))},
             legend=viser.uplot.Legend(live=False),
-            aspect=1.6,
+            aspect=2.0,
         ))
     return Plots(handles)

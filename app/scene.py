@@ -98,5 +98,5 @@ def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
 def set_initial_view(camera: viser.InitialCameraConfig, arm: fc.ArmParams) -> None:
     """The starting view of every new tab: from the front and above, the whole reach in sight."""
     reach = arm.link1.length + arm.link2.length
-    camera.position = (0.3 * reach, -1.3 * reach, 1.4 * reach)
-    camera.look_at = (0.3 * reach, 0.3 * reach, 0.0)
+    camera.position = (0.45 * reach, -0.9 * reach, 1.3 * reach)
+    camera.look_at = (0.45 * reach, 0.3 * reach, 0.0)
