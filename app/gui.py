@@ -19,6 +19,7 @@ from typing import Any
 import viser
 
 import flexarm_core as fc
+from flexarm_core.modes import BeamModes
 
 from .plots import Plots, add_plots
 
@@ -171,7 +172,7 @@ class Controls:
     params: dict[str, viser.GuiInputHandle]
     frequencies: viser.GuiMarkdownHandle
     download: viser.GuiButtonHandle
-    rerun_link: viser.GuiMarkdownHandle
+    rerun_link: viser.GuiHtmlHandle
     metrics: viser.GuiMarkdownHandle
     plots: Plots
 
@@ -216,7 +217,7 @@ def build_controls(gui: viser.GuiApi, preset: str, params: dict[str, Any]) -> Co
         with gui.add_folder("Advanced", expand_by_default=False):
             add(ARM_ADVANCED)
     download = gui.add_button("Download recording (.rrd)", icon=viser.Icon.DOWNLOAD)
-    rerun_link = gui.add_markdown("", visible=False)
+    rerun_link = gui.add_html("", visible=False)
     results = gui.add_panel()
     with results.add_tab("Results", viser.Icon.CHART_LINE):
         metrics = gui.add_markdown("")
@@ -238,9 +239,9 @@ def status_html(kind: str, text: str) -> str:
             f"{escape(text)}</div>")
 
 
-def frequencies_markdown(modes1: Any, modes2: Any) -> str:
-    """Clamped modal frequencies of both links, e.g. from `link_modes(arm)`."""
-    def hz(modes: Any) -> str:
+def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
+    """Clamped modal frequencies of both links, from `link_modes(arm)`."""
+    def hz(modes: BeamModes) -> str:
         return ", ".join(f"{f:.3g}" for f in modes.omega / (2 * math.pi))
 
     return f"Modal frequencies: link 1 **{hz(modes1)} Hz**; link 2 **{hz(modes2)} Hz**"

@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
 from contextlib import contextmanager
+from html import escape
 from typing import Any, Literal
 
 import numpy as np
@@ -66,7 +67,6 @@ class Session:
         self.pending: fc.Config | None = None  # the newest config not yet simulated
         self.running = False
         self.result: fc.SimResult | None = None  # the last good result
-        self.runs = 0  # simulations started
         self.run_seconds = 0.0  # duration of the last good run
         self.input_error: str | None = None  # the current values do not form a Config
         self.run_error: str | None = None  # the last run failed
@@ -126,8 +126,7 @@ class Session:
             self.show_status()
             return
         self.input_error = None
-        modes1, modes2 = link_modes(config.arm)
-        self.controls.frequencies.content = frequencies_markdown(modes1, modes2)
+        self.controls.frequencies.content = frequencies_markdown(*link_modes(config.arm))
         self.request_run(config)
 
     # Simulation ------------------------------------------------------------------------
@@ -148,7 +147,6 @@ class Session:
                 if config is None or self.closed:
                     self.running = False
                     break
-                self.runs += 1
             start = time.perf_counter()
             try:
                 result = fc.simulate(config)
@@ -325,7 +323,9 @@ def serve(
         session = Session(client, preset, executor, None if rerun == "off" else stream)
         if rerun_output.viewer_url is not None:
             link = session.controls.rerun_link
-            link.content = f"[Open the Rerun viewer]({rerun_output.viewer_url})"
+            link.content = (f'<a href="{escape(rerun_output.viewer_url)}" target="_blank" '
+                            'rel="noopener" style="padding: 0 0.75em">Open the Rerun viewer '
+                            "(every run is a recording)</a>")
             link.visible = True
         sessions[client.client_id] = session
 
