@@ -7,9 +7,11 @@ PASS/FAIL against each target) and writes the same numbers, with the machine the
 bench/results.json. Everything runs on one thread (the BLAS/OpenMP/numba thread counts are set
 to 1 before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
 
-    .venv/bin/python bench/bench.py [--quick] [--strict] [--output PATH]
+    .venv/bin/python bench/bench.py [--quick] [--strict] [--no-explorer] [--output PATH]
 
---quick runs fewer repeats (the baseline once); --strict exits 1 when a target is missed.
+--quick runs fewer repeats (the baseline once, the explorer's sessions for 10 s instead of 60 s);
+--strict exits 1 when a target is missed; --no-explorer skips the rows of bench_explorer.py
+(they need Debian's chromium and Playwright, and take a few minutes with 20 tabs).
 """
 
 from __future__ import annotations
@@ -90,7 +92,8 @@ class Row:
     ratio: float | None = None  # baseline / median
     ratio_target: float | None = None  # lower bound on the ratio
     note: str = ""
-    error: str | None = None
+    error: str | None = None  # the case could not be measured
+    veto: str | None = None  # a reason it fails besides its target (errors seen, memory growth)
     extra: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
@@ -99,7 +102,7 @@ class Row:
 
     @property
     def passed(self) -> bool | None:
-        if self.error is not None:
+        if self.error is not None or self.veto is not None:
             return False
         if self.target is None and self.ratio_target is None:
             return None
@@ -116,7 +119,7 @@ class Row:
         return {"case": self.case, "unit": self.unit, "runs": len(s), **stats,
                 "samples": s.tolist(), "target": self.target, "baseline_s": self.baseline_s,
                 "ratio": self.ratio, "ratio_target": self.ratio_target, "pass": self.passed,
-                "note": self.note, "error": self.error, **self.extra}
+                "note": self.note, "error": self.error, "veto": self.veto, **self.extra}
 
 
 def timed(fn: Callable[[], Any], repeats: int, warmup: int = 1) -> tuple[list[float], Any]:
@@ -227,19 +230,19 @@ def case_accuracy(label: str, model: ArmModel, q: np.ndarray, q_ref: np.ndarray,
 
 def free_motion_state(model: ArmModel) -> tuple[np.ndarray, np.ndarray]:
     """A free-vibration test state of the size the paper maneuver reaches: elbow bent, both
-    joints turning, every mode deflected and moving (first modes 3 mm at the tips, higher ones
-    as under a static tip load, ~ 1/omega^2). Much larger states leave the first-order model's
-    range: its M(q) is not positive definite for every deflection (MODEL.md keeps only terms
-    of first order)."""
+    joints turning, each beam bent as by a static tip force (mass-normalised modes: a_i =
+    F phi_i(l) / omega_i^2, F such that the first mode alone deflects the tip by 3 mm) and
+    every mode moving (a_i' = 0.3 omega_i a_i). Much larger states leave the first-order
+    model's range: its M(q) is not positive definite for every deflection."""
     N = model.n_coords
     q0, v0 = np.zeros(N), np.zeros(N)
     q0[1] = 0.5
     v0[:2] = [0.5, -0.5]
     for modes, sl in ((model.modes1, model.link1_slice), (model.modes2, model.link2_slice)):
         tip = modes.shape(modes.l)[0]
-        amplitude = 3e-3 * (modes.omega[0] / modes.omega) ** 2 / np.abs(tip)
-        q0[sl] = amplitude
-        v0[sl] = 0.3 * modes.omega * amplitude
+        force = 3e-3 * modes.omega[0] ** 2 / tip[0] ** 2
+        q0[sl] = force * tip / modes.omega**2
+        v0[sl] = 0.3 * modes.omega * q0[sl]
     return q0, v0
 
 
@@ -334,6 +337,8 @@ def table(rows: list[Row]) -> str:
         spread = (f"{fmt(min(r.samples), r.unit)} – {fmt(max(r.samples), r.unit)}"
                   if len(r.samples) > 1 else "—")
         status = {True: "PASS", False: "FAIL", None: "info"}[r.passed]
+        if r.veto is not None:
+            status += f" ({r.veto})"
         lines.append([r.case, fmt(r.median, r.unit), spread, str(len(r.samples)),
                       fmt_target(r), fmt(r.baseline_s, "s"),
                       "—" if r.ratio is None else f"{r.ratio:.0f}×",
@@ -408,11 +413,31 @@ def run_case(rows: list[Row], label: str, fn: Callable[[], list[Row]]) -> list[R
     return new
 
 
+def explorer_rows(rows: list[Row], sessions: int, seconds: float) -> None:
+    """The explorer's latency rows from bench_explorer.py, where Chromium and Playwright are
+    installed."""
+    try:
+        import bench_explorer
+    except ImportError as exc:
+        print(f"  explorer rows skipped: {exc}", file=sys.stderr)
+        return
+    reason = bench_explorer.available()
+    if reason is not None:
+        print(f"  explorer rows skipped: {reason}", file=sys.stderr)
+        return
+    run_case(rows, "explorer (headless Chromium)", lambda: [
+        Row(**d) for d in bench_explorer.run(sessions=sessions, seconds=seconds)])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, baseline once")
     parser.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     parser.add_argument("--output", type=Path, default=RESULTS, help="JSON results file")
+    parser.add_argument("--no-explorer", action="store_true",
+                        help="skip the explorer rows (headless Chromium, ~2 minutes or more)")
+    parser.add_argument("--sessions", type=int, default=20,
+                        help="concurrent explorer sessions (default 20)")
     args = parser.parse_args(argv)
     reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "warm": 1, "cold": 1} if args.quick
             else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "warm": 3, "cold": 2})
@@ -465,8 +490,10 @@ def main(argv: list[str] | None = None) -> int:
         run_case(rows, f"accuracy, baseline rtol {REFERENCE_RTOL:g}", accuracy_case)
     run_case(rows, "free motion, 2 modes", lambda: case_drift(cfg2, "2 modes", True))
     run_case(rows, "free motion, 4 modes", lambda: case_drift(cfg4, "4 modes", False))
-    if (ROOT / "bench" / "bench_explorer.py").is_file():  # the explorer's latency rows
-        run_case(rows, "explorer", lambda: importlib.import_module("bench_explorer").run())
+    if not args.no_explorer:
+        explorer_rows(rows, args.sessions, 60.0 if not args.quick else 10.0)
+    else:
+        print("  explorer rows skipped (--no-explorer)", file=sys.stderr)
 
     print()
     print(machine_line(info))

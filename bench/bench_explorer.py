@@ -1,0 +1,251 @@
+"""The explorer rows of issue 5's benchmark: `flexarm serve` driven by headless Chromium.
+
+- slider change to updated metrics: one tab, playback paused (so WebGL drawing is not what is
+  timed), the δ control's value typed (its slider moves with it) and the time measured until
+  the metrics panel shows the new tf (the run's metrics are shown only when it has finished);
+- concurrent sessions: N tabs (20), each changing δ once per second for 60 s; the median
+  update time, the errors (timeouts, page errors, failed runs) and the server's memory.
+
+bench.py calls `run()` when Chromium and Playwright are there; alone:
+
+    .venv/bin/python bench/bench_explorer.py [--sessions 20] [--seconds 60]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import dataclasses
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import flexarm_core as fc
+from flexarm_core.model import build_model
+from flexarm_core.reference import plan_reference
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run",
+                 "--disable-quic"]
+FIRST_LOAD_MS = 180_000  # software WebGL is slow to start, more so with many tabs
+UPDATE_MS = 30_000
+TARGET_LATENCY_S = 0.250
+TARGET_CONCURRENT_S = 0.500
+MEMORY_GROWTH_LIMIT = 0.10  # "flat": the server grows by at most 10% over the run
+DELTAS = [round(0.10 + 0.01 * k, 2) for k in range(20)]  # δ values cycled through [s]
+
+
+def tf_texts() -> dict[float, str]:
+    """The metrics panel's tf text for the paper preset at each δ of DELTAS."""
+    paper = fc.load_preset("paper")
+    model = build_model(paper.arm)
+    out = {}
+    for delta in DELTAS:
+        maneuver = dataclasses.replace(paper.maneuver, delta=delta)
+        out[delta] = f"tf = {plan_reference(model, maneuver).tf:.4f} s"
+    return out
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+class Server:
+    """`flexarm serve --rerun off` on a free loopback port, for the duration of a `with`."""
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.log = tempfile.TemporaryFile(prefix="flexarm-serve-")  # noqa: SIM115 (closed below)
+        flexarm = Path(sys.executable).with_name("flexarm")
+        self.process = subprocess.Popen(
+            [str(flexarm), "serve", "--host", "127.0.0.1", "--port", str(self.port),
+             "--rerun", "off"], stdout=self.log, stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                self.log.seek(0)
+                raise RuntimeError(f"flexarm serve exited: {self.log.read().decode()[-2000:]}")
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", self.port)) == 0:
+                    return
+            time.sleep(0.1)
+        self.close()
+        raise RuntimeError("flexarm serve did not start listening within 60 s")
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def close(self) -> None:
+        self.process.terminate()
+        try:
+            self.process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        self.log.close()
+
+    def __enter__(self) -> Server:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+
+class Tab:
+    """One browser context on the explorer: its own session on the server."""
+
+    def __init__(self, page: Any, texts: dict[float, str]) -> None:
+        self.page = page
+        self.texts = texts
+        self.errors: list[str] = []
+        page.on("pageerror", lambda exc: self.errors.append(f"page error: {exc}"))
+        self.k = 0
+
+    async def wait_for_text(self, text: str, timeout_ms: float) -> None:
+        await self.page.wait_for_function("t => document.body.innerText.includes(t)",
+                                          arg=text, timeout=timeout_ms)
+
+    async def open(self, url: str) -> None:
+        await self.page.goto(url, timeout=FIRST_LOAD_MS)
+        await self.wait_for_text(self.texts[0.1], FIRST_LOAD_MS)
+        await self.page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
+        await self.page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+
+    async def change(self) -> float:
+        """Type the next δ and wait for its tf in the metrics: seconds taken."""
+        self.k += 1
+        delta = DELTAS[self.k % len(DELTAS)]
+        row = self.page.locator("label", has_text="δ [s]").locator(
+            "xpath=ancestor::div[.//input[not(@type='hidden')]][1]")
+        box = row.locator("input:not([type=hidden])").last
+        start = time.perf_counter()
+        await box.fill(str(delta), timeout=UPDATE_MS)
+        await box.press("Tab", timeout=UPDATE_MS)
+        await self.wait_for_text(self.texts[delta], UPDATE_MS)
+        return time.perf_counter() - start
+
+
+async def measure(url: str, server_pid: int, changes: int, sessions: int,
+                  seconds: float) -> dict[str, Any]:
+    from playwright.async_api import async_playwright
+
+    texts = tf_texts()
+    async with async_playwright() as pw:
+        browser = await pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            # One tab, sequential changes.
+            context = await browser.new_context(viewport={"width": 1280, "height": 800})
+            tab = Tab(await context.new_page(), texts)
+            await tab.open(url)
+            single = [await tab.change() for _ in range(changes)]
+            await context.close()
+
+            # Many tabs, each changing a value once per second.
+            contexts = [await browser.new_context(viewport={"width": 1280, "height": 800})
+                        for _ in range(sessions)]
+            tabs = [Tab(await c.new_page(), texts) for c in contexts]
+            opened = time.perf_counter()
+            for t in tabs:  # one after another: clicks time out when all tabs load at once
+                await t.open(url)
+            open_s = time.perf_counter() - opened
+            memory = [rss_mb(server_pid)]
+            latencies: list[float] = []
+            errors: list[str] = []
+
+            async def drive(t: Tab, offset: float) -> None:
+                await asyncio.sleep(offset)
+                start = time.perf_counter()
+                for i in range(int(seconds)):
+                    try:
+                        latencies.append(await t.change())
+                    except Exception as exc:  # a timeout is an error of the run, not ours
+                        errors.append(f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
+                    await asyncio.sleep(max(0.0, start + i + 1 - time.perf_counter()))
+
+            async def sample_memory() -> None:
+                while True:
+                    await asyncio.sleep(5.0)
+                    memory.append(rss_mb(server_pid))
+
+            sampler = asyncio.create_task(sample_memory())
+            await asyncio.gather(*(drive(t, k / sessions) for k, t in enumerate(tabs)))
+            sampler.cancel()
+            memory.append(rss_mb(server_pid))
+            for t in tabs:
+                errors.extend(t.errors)
+                status = await t.page.locator(".flexarm-status").inner_text(timeout=UPDATE_MS)
+                if "failed" in status.lower():
+                    errors.append(f"status: {status}")
+            for c in contexts:
+                await c.close()
+        finally:
+            await browser.close()
+    return {"single": single, "latencies": latencies, "errors": errors, "memory_mb": memory,
+            "open_s": open_s, "sessions": sessions, "seconds": seconds}
+
+
+def available() -> str | None:
+    """Why the explorer rows cannot run here, or None."""
+    if shutil.which(CHROMIUM) is None:
+        return f"{CHROMIUM} not installed"
+    try:
+        import playwright.async_api  # noqa: F401
+    except ImportError:
+        return "playwright not installed"
+    return None
+
+
+def run(sessions: int = 20, seconds: float = 60.0, changes: int = 15) -> list[dict[str, Any]]:
+    """The two explorer rows, as dicts of bench.Row fields."""
+    with Server() as server:
+        m = asyncio.run(measure(server.url, server.process.pid, changes, sessions, seconds))
+    memory = m["memory_mb"]
+    growth = (memory[-1] - memory[0]) / memory[0]
+    expected = sessions * int(seconds)
+    errors = list(m["errors"])
+    missing = expected - len(m["latencies"]) - len(errors)
+    if missing > 0:
+        errors.append(f"{missing} of {expected} changes not made")
+    concurrent_ok = not errors and growth <= MEMORY_GROWTH_LIMIT
+    return [
+        {"case": "explorer: slider change to updated metrics, 1 tab", "unit": "s",
+         "samples": m["single"], "target": TARGET_LATENCY_S,
+         "note": "headless Chromium, paused; δ typed, until the metrics show the new tf"},
+        {"case": f"explorer: {sessions} sessions, 1 change/s each for {seconds:g} s",
+         "unit": "s", "samples": m["latencies"], "target": TARGET_CONCURRENT_S,
+         "veto": None if concurrent_ok else (
+             f"{len(errors)} errors" if errors else f"server memory grew {growth:.0%}"),
+         "note": f"{len(m['errors'])} errors; server RSS {memory[0]:.0f} → {memory[-1]:.0f} MB "
+                 f"({growth:+.1%}); tabs opened in {m['open_s']:.0f} s",
+         "extra": {"errors": errors[:20], "server_rss_mb": memory, "open_s": m["open_s"]}},
+    ]
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sessions", type=int, default=20)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--changes", type=int, default=15)
+    args = parser.parse_args()
+    reason = available()
+    if reason:
+        raise SystemExit(f"explorer benchmark unavailable: {reason}")
+    print(json.dumps(run(args.sessions, args.seconds, args.changes), indent=2))
