@@ -122,7 +122,8 @@ def allowed_text(meta: Mapping[str, Any]) -> str:
         lo, hi = meta["int_range"]
         return f"an integer in [{lo}, {hi}]"
     lo, hi, lo_open, hi_open = meta["range"]
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'} {meta['unit']}"
+    unit = "" if meta["unit"] == "1" else f" {meta['unit']}"  # "1": dimensionless
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}{unit}"
 
 
 def add_param_input(gui: viser.GuiApi, param: Param, value: Any) -> viser.GuiInputHandle:

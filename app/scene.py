@@ -89,10 +89,11 @@ class ArmScene:
 
 
 def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
-    """Look straight down on the arm's workspace."""
+    """Look straight down on the arm's workspace (centred where maneuvers usually go)."""
     reach = arm.link1.length + arm.link2.length
-    camera.position = (0.0, -1e-3 * reach, 2.6 * reach)  # set first: it moves look_at along
-    camera.look_at = (0.0, 0.0, 0.0)
+    centre = (0.4 * reach, 0.3 * reach)
+    camera.position = (*centre, 2.0 * reach)  # set first: it moves look_at along
+    camera.look_at = (centre[0], centre[1] + 1e-3 * reach, 0.0)
 
 
 def set_initial_view(camera: viser.InitialCameraConfig, arm: fc.ArmParams) -> None:

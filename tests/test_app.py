@@ -56,6 +56,7 @@ def new_session(executor: ThreadPoolExecutor) -> Iterator[Callable[[], Session]]
 
     yield make
     for session in sessions:
+        wait_idle(session)
         session.close()
         session.animator.join(timeout=2.0)
     for server in servers:
