@@ -100,6 +100,7 @@ class Session:
     def on_param(self, path: str, value: Any) -> None:
         if self.syncing:
             return
+        show_value(self.controls.params[path], value)  # a slider widens to a typed value
         with self.lock:
             set_value(self.params, path, value)
         self.apply_params()

@@ -121,6 +121,16 @@ def test_changes_during_a_run_coalesce_into_a_final_run(new_session, simulations
     assert session.result.config.maneuver.delta == pytest.approx(0.3)
 
 
+def test_a_typed_value_beyond_a_sliders_span_widens_it(new_session) -> None:
+    session = new_session()
+    delta = session.controls.params["maneuver.delta"]
+    assert delta.max == 0.5
+    delta.value = 1.0  # valid: the allowed range is [0, 10] s
+    wait_idle(session)
+    assert delta.max == 1.0 and delta.value == 1.0
+    assert session.result.config.maneuver.delta == 1.0
+
+
 def test_an_invalid_value_names_the_field_and_keeps_the_last_result(new_session,
                                                                     simulations) -> None:
     session = new_session()
