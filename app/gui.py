@@ -145,7 +145,7 @@ def add_param_input(gui: viser.GuiApi, param: Param, value: Any) -> viser.GuiInp
 
 
 def _number_step(value: float) -> float:
-    """A step one decade below the value's leading digit, so the box shows it exactly."""
+    """A step two decades below the value's leading digit, so the box shows it exactly."""
     return 10.0 ** (math.floor(math.log10(abs(value))) - 2) if value else 1e-3
 
 

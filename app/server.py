@@ -151,12 +151,12 @@ class Session:
             start = time.perf_counter()
             try:
                 result = fc.simulate(config)
+                self.run_seconds = time.perf_counter() - start
+                self.install(result)
             except Exception as exc:  # any failure is shown; the last good result stays
                 self.run_error = describe_failure(exc)
             else:
                 self.run_error = None
-                self.run_seconds = time.perf_counter() - start
-                self.install(result)
         self.show_status()
 
     def install(self, result: fc.SimResult) -> None:
