@@ -4,7 +4,8 @@ A session owns its parameters, last good result, playback state, GUI and scene. 
 value builds (and so validates) a new Config and asks for a run; runs happen on a shared
 thread pool, one at a time per session, always of the latest configuration (changes made
 while a run is in progress coalesce into one more run, which throttles a dragged slider and
-still finishes on its final value). A thread per session animates the last good result.
+still finishes on its final value), and sessions take turns on the pool. A thread per
+session animates the last good result.
 """
 
 from __future__ import annotations
@@ -142,22 +143,24 @@ class Session:
         self.executor.submit(self._run_pending)
 
     def _run_pending(self) -> None:
-        while True:
-            with self.lock:
-                config, self.pending = self.pending, None
-                if config is None or self.closed:
-                    self.running = False
-                    break
-            start = time.perf_counter()
-            try:
-                result = fc.simulate(config)
-                self.run_seconds = time.perf_counter() - start
-                self.install(result)
-            except Exception as exc:  # any failure is shown; the last good result stays
-                self.run_error = describe_failure(exc)
-            else:
-                self.run_error = None
-        self.show_status()
+        """Run the newest pending config, then queue up again for any newer one: sessions
+        take turns on the pool, so one dragging user cannot hold a worker."""
+        with self.lock:
+            config, self.pending = self.pending, None
+            self.running = config is not None and not self.closed
+        if config is None or not self.running:
+            self.show_status()
+            return
+        start = time.perf_counter()
+        try:
+            result = fc.simulate(config)
+            self.run_seconds = time.perf_counter() - start
+            self.install(result)
+        except Exception as exc:  # any failure is shown; the last good result stays
+            self.run_error = describe_failure(exc)
+        else:
+            self.run_error = None
+        self.executor.submit(self._run_pending)
 
     def install(self, result: fc.SimResult) -> None:
         """Make a new result the one on screen (metrics, charts, playback range)."""
