@@ -12,6 +12,8 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
+	@# Compile the numba kernels once into their cache, so every later process starts fast.
+	$(BIN)/flexarm simulate --preset paper > /dev/null
 	touch $(STAMP)
 
 run: $(STAMP)

@@ -20,7 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .jit import njit
 
 SQRT3 = math.sqrt(3.0)
 GAUSS_C = np.array([0.5 - SQRT3 / 6, 0.5 + SQRT3 / 6])

@@ -17,12 +17,12 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 from scipy.interpolate import PPoly
 from scipy.optimize import brentq
 
 from .config import ConfigError, Maneuver
 from .integrator import GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P
+from .jit import njit
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target

@@ -1,6 +1,7 @@
 """The closed loop end to end: the paper maneuver, the Liapunov function, the controllers."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -153,6 +154,33 @@ def test_core_does_not_import_ui_packages():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_without_numba_the_same_kernels_run_as_plain_python():
+    import subprocess
+    import sys
+
+    code = """
+import sys, warnings
+sys.modules["numba"] = None  # as if numba could not be imported
+import dataclasses as dc, json
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    import flexarm_core as fc
+assert any("numba is not available" in str(w.message) for w in caught)
+c = fc.load_preset("paper")
+c = dc.replace(c, maneuver=dc.replace(c.maneuver, target_deg=(5.0, 3.0)),
+               simulation=dc.replace(c.simulation, settle=0.0, sample_rate=100.0))
+print(json.dumps(fc.simulate(c).theta.tolist()))
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    config = dataclasses.replace(
+        PAPER, maneuver=dataclasses.replace(PAPER.maneuver, target_deg=(5.0, 3.0)),
+        simulation=dataclasses.replace(PAPER.simulation, settle=0.0, sample_rate=100.0))
+    np.testing.assert_allclose(json.loads(done.stdout), fc.simulate(config).theta, rtol=0,
+                               atol=1e-12)
 
 
 def test_model_frequencies_reported_in_metrics(paper_run):
