@@ -19,6 +19,7 @@ from flexarm_core.model import (
     shoulder_momentum,
     tip_deflections,
 )
+from flexarm_core.modes import QUAD_W, QUAD_XI
 from flexarm_core.simulate import open_loop_response
 
 RNG = np.random.default_rng(20261214)
@@ -168,3 +169,51 @@ def test_accelerations_solve_the_equations_of_motion():
                 - np.concatenate([u, -model.modes1.shape(model.modes1.l, 1)[0] * u[1],
                                   np.zeros(3)]))
     np.testing.assert_allclose(residual, 0, atol=1e-10)
+
+
+def exact_kinetic_energy(model, q, qd, dt=1e-7):
+    """T of the deflected arm from the exact planar kinematics of every mass element (beams by
+    quadrature, tip bodies, hubs), with velocities by central differences along q + qd t.
+    Independent of the mass matrix: nothing is linearised."""
+    p1, p2 = model.params.link1, model.params.link2
+    m1, m2 = model.modes1, model.modes2
+    x1, w1 = m1.r + (m1.l - m1.r) * QUAD_XI, (m1.l - m1.r) * QUAD_W
+    x2, w2 = m2.r + (m2.l - m2.r) * QUAD_XI, (m2.l - m2.r) * QUAD_W
+
+    def rot(angle):
+        return np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+
+    def pose(q):
+        a, b = q[model.link1_slice], q[model.link2_slice]
+        R1, R12 = rot(q[0]), rot(q[0] + q[1])
+        beam1 = (R1 @ np.stack([x1, m1.shape(x1) @ a])).T
+        elbow = R1 @ np.array([m1.l, m1.shape(m1.l)[0] @ a])
+        beam2 = elbow + (R12 @ np.stack([x2, m2.shape(x2) @ b])).T
+        payload = elbow + R12 @ np.array([m2.l, m2.shape(m2.l)[0] @ b])
+        angles = np.array([q[0], q[0] + m1.shape(m1.l, 1)[0] @ a, q[0] + q[1],
+                           q[0] + q[1] + m2.shape(m2.l, 1)[0] @ b])
+        return beam1, elbow, beam2, payload, angles
+
+    v = [(b - a) / (2 * dt) for a, b in zip(pose(q - qd * dt), pose(q + qd * dt), strict=True)]
+    return (0.5 * p1.rho * w1 @ np.sum(v[0] ** 2, axis=1)
+            + 0.5 * (p1.tip_mass + p2.hub_mass) * v[1] @ v[1]
+            + 0.5 * p2.rho * w2 @ np.sum(v[2] ** 2, axis=1) + 0.5 * p2.tip_mass * v[3] @ v[3]
+            + 0.5 * np.array([p1.hub_inertia, p1.tip_inertia, p2.hub_inertia,
+                              p2.tip_inertia]) @ v[4] ** 2)
+
+
+@pytest.mark.parametrize("complete", [True, False])
+def test_kinetic_energy_is_exact_to_first_order_in_the_deflections(complete):
+    """With the links turning (modal rates zero), T(q) - T_exact(q) must vanish to second order
+    in the deflection: halving the deflection quarters the error. The printed Eq. 16 (without
+    MODEL.md's sin(theta2) line) is wrong at first order: its error only halves."""
+    model = build_model(fc.load_preset("paper").arm, complete=complete)
+    q = np.concatenate([[0.3, 0.9], RNG.normal(0, 1, model.n_coords - 2)])
+    qd = np.zeros(model.n_coords)
+    qd[:2] = [1.3, -0.8]
+    errors = []
+    for scale in (1e-2, 5e-3):
+        qs = np.concatenate([q[:2], scale * q[2:]])
+        errors.append(abs(kinetic_energy(model, qs, qd) - exact_kinetic_energy(model, qs, qd)))
+    ratio = errors[0] / errors[1]
+    assert ratio == pytest.approx(4.0 if complete else 2.0, rel=0.05)
