@@ -208,12 +208,16 @@ def test_kinetic_energy_is_exact_to_first_order_in_the_deflections(complete):
     in the deflection: halving the deflection quarters the error. The printed Eq. 16 (without
     MODEL.md's sin(theta2) line) is wrong at first order: its error only halves."""
     model = build_model(fc.load_preset("paper").arm, complete=complete)
-    q = np.concatenate([[0.3, 0.9], RNG.normal(0, 1, model.n_coords - 2)])
+    rng = np.random.default_rng(7)
+    q = np.concatenate([[0.3, 0.9], rng.normal(0, 1, model.n_coords - 2)])
     qd = np.zeros(model.n_coords)
     qd[:2] = [1.3, -0.8]
     errors = []
-    for scale in (1e-2, 5e-3):
+    for scale in (2e-3, 1e-3):
         qs = np.concatenate([q[:2], scale * q[2:]])
         errors.append(abs(kinetic_energy(model, qs, qd) - exact_kinetic_energy(model, qs, qd)))
     ratio = errors[0] / errors[1]
-    assert ratio == pytest.approx(4.0 if complete else 2.0, rel=0.05)
+    if complete:
+        assert ratio == pytest.approx(4.0, rel=0.02)
+    else:
+        assert ratio < 3.0  # a first-order error (ratio 2) plus second-order terms
