@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -187,6 +188,36 @@ def test_sessions_are_independent(new_session) -> None:
     assert second.params["controller"]["kind"] == "tracking"
     assert second.result is second_result
     assert first.controls.metrics.content != second.controls.metrics.content
+
+
+def test_a_dragging_session_does_not_hold_the_pool(new_session, monkeypatch) -> None:
+    first, second, third = new_session(), new_session(), new_session()  # the pool has two
+    draggers = (first, second)
+    dragging = threading.Event()
+    dragging.set()
+    values = itertools.cycle(np.linspace(0.11, 0.4, 30))
+    real = fc.simulate
+
+    def simulate_while_dragging(config: fc.Config) -> fc.SimResult:
+        if dragging.is_set():  # each run of a dragged slider ends with a newer value waiting
+            for session in draggers:
+                session.controls.params["maneuver.delta"].value = float(next(values))
+        return real(config)
+
+    monkeypatch.setattr(fc, "simulate", simulate_while_dragging)
+    try:
+        for session in draggers:
+            session.controls.params["maneuver.delta"].value = float(next(values))
+        third.controls.params["maneuver.delta"].value = 0.2
+        deadline = time.monotonic() + 10.0
+        while third.result.config.maneuver.delta != 0.2:
+            assert time.monotonic() < deadline, "a waiting session never got a worker"
+            time.sleep(0.01)
+        assert all(session.running for session in draggers)  # still dragging meanwhile
+    finally:
+        dragging.clear()
+    for session in draggers:
+        wait_idle(session)
 
 
 def test_a_preset_loads_every_value_with_one_run(new_session, simulations) -> None:
