@@ -35,7 +35,8 @@ def open_tab(browser, server_url: str) -> Iterator:
     contexts = []
 
     def open_() -> object:
-        contexts.append(browser.new_context(viewport={"width": 1280, "height": 800}))
+        contexts.append(browser.new_context(viewport={"width": 1280, "height": 800},
+                                            accept_downloads=True))
         page = contexts[-1].new_page()
         page.goto(server_url, timeout=FIRST_LOAD_MS)
         wait_for_text(page, PAPER_TF, FIRST_LOAD_MS)
@@ -76,7 +77,7 @@ def status(page) -> str:
     return page.locator(".flexarm-status").inner_text(timeout=UPDATE_MS)
 
 
-def test_page_loads_and_draws_the_arm(open_tab) -> None:
+def test_page_loads_draws_the_arm_and_downloads_the_run(open_tab, tmp_path) -> None:
     page = open_tab()
     assert page.get_by_text("Flexible two-link arm").is_visible()
     assert "Simulated in" in status(page)
@@ -88,6 +89,12 @@ def test_page_loads_and_draws_the_arm(open_tab) -> None:
     blue = np.count_nonzero((rgb[..., 2] > rgb[..., 0] + 80) & (rgb[..., 2] > 150))
     assert distinct > 50, f"the 3D view looks blank ({distinct} colours)"
     assert blue > 30, "link 1 (blue) is not drawn in the 3D view"
+    with page.expect_download(timeout=UPDATE_MS) as download:
+        page.get_by_role("button", name="Download recording (.rrd)").click(timeout=UPDATE_MS)
+    assert download.value.suggested_filename == "flexarm-paper.rrd"
+    path = tmp_path / "run.rrd"
+    download.value.save_as(path)
+    assert path.read_bytes()[:4] == b"RRF2" and path.stat().st_size > 100_000
 
 
 def test_typing_delta_changes_tf(open_tab) -> None:
