@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -154,7 +155,10 @@ class ClosedLoop:
         return np.concatenate([q_dot, q_ddot, theta_r_dot, theta_r_ddot])
 
 
-def integrate_piecewise(rhs, y0: np.ndarray, breaks: np.ndarray, t_eval: np.ndarray,
+Rhs = Callable[[float, np.ndarray], np.ndarray]
+
+
+def integrate_piecewise(rhs: Rhs, y0: np.ndarray, breaks: np.ndarray, t_eval: np.ndarray,
                         rtol: float, atol: float) -> tuple[np.ndarray, int]:
     """solve_ivp segment by segment between the breakpoints; states at t_eval (T, len(y0))."""
     out = np.empty((len(t_eval), len(y0)))

@@ -7,11 +7,13 @@ PASS/FAIL against each target) and writes the same numbers, with the machine the
 bench/results.json. Everything runs on one thread (the BLAS/OpenMP/numba thread counts are set
 to 1 before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
 
-    .venv/bin/python bench/bench.py [--quick] [--strict] [--no-explorer] [--output PATH]
+    .venv/bin/python bench/bench.py [--quick] [--strict] [--no-explorer] [--sessions N]
+                                    [--output PATH]
 
---quick runs fewer repeats (the baseline once, the explorer's sessions for 10 s instead of 60 s);
+--quick runs fewer repeats (the baseline once; concurrent sessions for 10 s instead of 60 s);
 --strict exits 1 when a target is missed; --no-explorer skips the rows of bench_explorer.py
-(they need Debian's chromium and Playwright, and take a few minutes with 20 tabs).
+(they need Debian's chromium and Playwright); --sessions 20 adds the concurrent-sessions row
+(20 headless Chromium tabs: far more than 5 minutes on 2 cores).
 """
 
 from __future__ import annotations
@@ -408,7 +410,8 @@ def run_case(rows: list[Row], label: str, fn: Callable[[], list[Row]]) -> list[R
         new = fn()
     except Exception as exc:  # report it and carry on with the other cases
         traceback.print_exc(file=sys.stderr)
-        new = [Row(label, "s", [], None, error=f"{type(exc).__name__}: {exc}")]
+        message = (str(exc).splitlines() or [""])[0]
+        new = [Row(label, "s", [], None, error=f"{type(exc).__name__}: {message}")]
     rows.extend(new)
     return new
 
@@ -435,9 +438,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--strict", action="store_true", help="exit 1 if a target is missed")
     parser.add_argument("--output", type=Path, default=RESULTS, help="JSON results file")
     parser.add_argument("--no-explorer", action="store_true",
-                        help="skip the explorer rows (headless Chromium, ~2 minutes or more)")
-    parser.add_argument("--sessions", type=int, default=20,
-                        help="concurrent explorer sessions (default 20)")
+                        help="skip the explorer rows (headless Chromium)")
+    parser.add_argument("--sessions", type=int, default=0,
+                        help="also run N concurrent explorer sessions for 60 s (the issue's "
+                             "case is 20; slow with software WebGL)")
     args = parser.parse_args(argv)
     reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "warm": 1, "cold": 1} if args.quick
             else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "warm": 3, "cold": 2})

@@ -5,6 +5,9 @@
   the metrics panel shows the new tf (the run's metrics are shown only when it has finished);
 - concurrent sessions: N tabs (20), each changing δ once per second for 60 s; the median
   update time, the errors (timeouts, page errors, failed runs) and the server's memory.
+  On the 2-core machine 20 Chromium tabs with software WebGL had not finished within 15
+  minutes (the browser, not the server, takes the cores), so bench.py runs this part only
+  when asked (`--sessions 20`).
 
 bench.py calls `run()` when Chromium and Playwright are there; alone:
 
@@ -51,6 +54,10 @@ def tf_texts() -> dict[float, str]:
         maneuver = dataclasses.replace(paper.maneuver, delta=delta)
         out[delta] = f"tf = {plan_reference(model, maneuver).tf:.4f} s"
     return out
+
+
+def first_line(exc: BaseException) -> str:
+    return f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
 
 
 def free_port() -> int:
@@ -118,6 +125,7 @@ class Tab:
         self.errors: list[str] = []
         page.on("pageerror", lambda exc: self.errors.append(f"page error: {exc}"))
         self.k = 0
+        self.opened = False
 
     async def wait_for_text(self, text: str, timeout_ms: float) -> None:
         await self.page.wait_for_function("t => document.body.innerText.includes(t)",
@@ -126,8 +134,12 @@ class Tab:
     async def open(self, url: str) -> None:
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[0.1], FIRST_LOAD_MS)
-        await self.page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
+        # A DOM click: Playwright's input click waits for a rendered frame, which a tab busy
+        # with software WebGL may not give in time while other tabs are open.
+        await self.page.get_by_role("button", name="Pause").dispatch_event("click",
+                                                                           timeout=UPDATE_MS)
         await self.page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+        self.opened = True
 
     async def change(self) -> float:
         """Type the next δ and wait for its tf in the metrics: seconds taken."""
@@ -157,18 +169,26 @@ async def measure(url: str, server_pid: int, changes: int, sessions: int,
             await tab.open(url)
             single = [await tab.change() for _ in range(changes)]
             await context.close()
+            if sessions == 0:
+                return {"single": single}
 
             # Many tabs, each changing a value once per second.
             contexts = [await browser.new_context(viewport={"width": 1280, "height": 800})
                         for _ in range(sessions)]
             tabs = [Tab(await c.new_page(), texts) for c in contexts]
             opened = time.perf_counter()
-            for t in tabs:  # one after another: clicks time out when all tabs load at once
-                await t.open(url)
+            errors: list[str] = []
+            for k, t in enumerate(tabs):  # one after another: all at once starves them all
+                try:
+                    await t.open(url)
+                except Exception as exc:  # the explorer did not come up in this tab
+                    errors.append(f"tab {k} did not open: {first_line(exc)}")
+                print(f"    tab {k + 1}/{sessions} open after {time.perf_counter() - opened:.0f} s",
+                      file=sys.stderr, flush=True)
             open_s = time.perf_counter() - opened
+            tabs = [t for t in tabs if t.opened]
             memory = [rss_mb(server_pid)]
             latencies: list[float] = []
-            errors: list[str] = []
 
             async def drive(t: Tab, offset: float) -> None:
                 await asyncio.sleep(offset)
@@ -177,7 +197,7 @@ async def measure(url: str, server_pid: int, changes: int, sessions: int,
                     try:
                         latencies.append(await t.change())
                     except Exception as exc:  # a timeout is an error of the run, not ours
-                        errors.append(f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
+                        errors.append(first_line(exc))
                     await asyncio.sleep(max(0.0, start + i + 1 - time.perf_counter()))
 
             async def sample_memory() -> None:
@@ -199,7 +219,7 @@ async def measure(url: str, server_pid: int, changes: int, sessions: int,
         finally:
             await browser.close()
     return {"single": single, "latencies": latencies, "errors": errors, "memory_mb": memory,
-            "open_s": open_s, "sessions": sessions, "seconds": seconds}
+            "open_s": open_s, "tabs": len(tabs)}
 
 
 def available() -> str | None:
@@ -214,27 +234,28 @@ def available() -> str | None:
 
 
 def run(sessions: int = 20, seconds: float = 60.0, changes: int = 15) -> list[dict[str, Any]]:
-    """The two explorer rows, as dicts of bench.Row fields."""
+    """The explorer rows, as dicts of bench.Row fields: one tab's update latency, and with
+    sessions > 0 the concurrent sessions."""
     with Server() as server:
         m = asyncio.run(measure(server.url, server.process.pid, changes, sessions, seconds))
+    single = {"case": "explorer: slider change to updated metrics, 1 tab", "unit": "s",
+              "samples": m["single"], "target": TARGET_LATENCY_S,
+              "note": "headless Chromium, paused; δ typed, until the metrics show the new tf"}
+    if sessions == 0:
+        return [single]
     memory = m["memory_mb"]
     growth = (memory[-1] - memory[0]) / memory[0]
-    expected = sessions * int(seconds)
-    errors = list(m["errors"])
-    missing = expected - len(m["latencies"]) - len(errors)
-    if missing > 0:
-        errors.append(f"{missing} of {expected} changes not made")
+    errors = m["errors"]  # tabs that did not open, changes that timed out, page errors
     concurrent_ok = not errors and growth <= MEMORY_GROWTH_LIMIT
     return [
-        {"case": "explorer: slider change to updated metrics, 1 tab", "unit": "s",
-         "samples": m["single"], "target": TARGET_LATENCY_S,
-         "note": "headless Chromium, paused; δ typed, until the metrics show the new tf"},
+        single,
         {"case": f"explorer: {sessions} sessions, 1 change/s each for {seconds:g} s",
          "unit": "s", "samples": m["latencies"], "target": TARGET_CONCURRENT_S,
          "veto": None if concurrent_ok else (
              f"{len(errors)} errors" if errors else f"server memory grew {growth:.0%}"),
-         "note": f"{len(m['errors'])} errors; server RSS {memory[0]:.0f} → {memory[-1]:.0f} MB "
-                 f"({growth:+.1%}); tabs opened in {m['open_s']:.0f} s",
+         "note": f"{m['tabs']} of {sessions} tabs opened in {m['open_s']:.0f} s; "
+                 f"{len(errors)} errors; server RSS {memory[0]:.0f} → {memory[-1]:.0f} MB "
+                 f"({growth:+.1%})",
          "extra": {"errors": errors[:20], "server_rss_mb": memory, "open_s": m["open_s"]}},
     ]
 
