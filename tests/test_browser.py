@@ -108,7 +108,7 @@ def test_typing_delta_changes_tf(open_tab) -> None:
     assert value_box(page, "δ [s]").input_value() == "0.3"
 
 
-def test_two_tabs_keep_their_own_parameters(open_tab) -> None:
+def test_two_tabs_keep_their_own_parameters_and_one_may_close(open_tab) -> None:
     first, second = open_tab(), open_tab()
     type_value(first, "δ [s]", "0.3")
     wait_for_text(first, expected_tf(delta=0.3))
@@ -117,6 +117,10 @@ def test_two_tabs_keep_their_own_parameters(open_tab) -> None:
     assert value_box(second, "δ [s]").input_value() == "0.1"
     assert value_box(first, "θ1 target [deg]").input_value() == "45"
     assert expected_tf(delta=0.3) in first.locator("body").inner_text()
+    type_value(first, "δ [s]", "0.25")  # a run starts on the server...
+    first.context.close()  # ...and its tab closes
+    type_value(second, "δ [s]", "0.2")
+    wait_for_text(second, expected_tf(delta=0.2, target_deg=(60.0, 30.0)))
 
 
 def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None:
