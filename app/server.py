@@ -14,6 +14,7 @@ import os
 import socket
 import threading
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, ThreadPoolExecutor
 from contextlib import contextmanager
@@ -308,6 +309,8 @@ def serve(
     if preset not in fc.preset_names():
         fail(EXIT_INVALID, f"--preset: unknown preset {preset!r}; available: "
                            f"{', '.join(fc.preset_names())}")
+    # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
+    warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
     fc.simulate(fc.load_preset(preset))  # compile the numba code before the first tab opens
     rerun_output = RerunOutput(rerun, rerun_url)
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
