@@ -41,6 +41,7 @@ from .scene import ArmScene, set_initial_view, view_from_above
 
 FRAME_S = 1 / 30  # animation frame period [s]
 MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
+SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 
 
 def describe_failure(exc: Exception) -> str:
@@ -60,6 +61,8 @@ class Session:
     def __init__(self, client: viser.ClientHandle | viser.ViserServer, preset: str,
                  executor: Executor,
                  on_result: Callable[[fc.SimResult], None] | None = None) -> None:
+        """`on_result` gets each result that stayed on screen for SETTLED_S, so a dragged
+        slider streams the value it stopped at rather than every intermediate run."""
         self.client = client
         self.executor = executor
         self.on_result = on_result
@@ -77,6 +80,8 @@ class Session:
         self.t_now = 0.0
         self.redraw = False
         self.last_marker = 0.0
+        self.installed_at = 0.0  # when self.result was installed
+        self.passed_on: fc.SimResult | None = None  # the last result given to on_result
         self.controls = build_controls(client.gui, preset, self.params)
         self.arm = ArmScene(client.scene)
         self._connect_callbacks()
@@ -177,9 +182,8 @@ class Session:
             c.plots.show(result, self.t_now)
             self.arm.fit(result.config.arm)
         self.result = result
+        self.installed_at = time.perf_counter()
         self._request_redraw()
-        if self.on_result is not None:
-            self.on_result(result)
 
     def show_status(self) -> None:
         if self.input_error is not None:
@@ -256,6 +260,10 @@ class Session:
             if self.redraw:
                 self.redraw = False
                 self.draw_frame(result, now)
+            settled = now - self.installed_at >= SETTLED_S
+            if self.on_result is not None and result is not self.passed_on and settled:
+                self.passed_on = result
+                self.on_result(result)
 
     def draw_frame(self, result: fc.SimResult, now: float) -> None:
         c = self.controls
@@ -300,7 +308,8 @@ def serve(
         host: address to bind; 0.0.0.0 shares the explorer with the local network.
         port: port to listen on.
         preset: preset every new tab starts from (a name in assets/presets/).
-        rerun: also stream each run to Rerun: web (link in the GUI), spawn, connect, off.
+        rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
+            spawn, connect, or off.
         rerun_url: Rerun gRPC address for --rerun connect.
     """
     from .cli import EXIT_INVALID, fail

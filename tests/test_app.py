@@ -220,6 +220,28 @@ def test_a_dragging_session_does_not_hold_the_pool(new_session, monkeypatch) -> 
         wait_idle(session)
 
 
+def test_only_a_settled_result_is_passed_on(executor) -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    passed_on: list[fc.SimResult] = []
+    session = Session(server, "paper", executor, on_result=passed_on.append)
+    try:
+        wait_idle(session)
+        for value in np.linspace(0.11, 0.2, 10):  # a drag
+            session.controls.params["maneuver.delta"].value = float(value)
+            time.sleep(0.05)
+        wait_idle(session)
+        deadline = time.monotonic() + WAIT_S
+        while not passed_on or passed_on[-1] is not session.result:
+            assert time.monotonic() < deadline, "the final result was not passed on"
+            time.sleep(0.05)
+        assert passed_on[-1].config.maneuver.delta == 0.2
+        assert len(passed_on) <= 2  # perhaps the first result, then the one the drag ended on
+    finally:
+        session.close()
+        session.animator.join(timeout=2.0)
+        server.stop()
+
+
 def test_a_preset_loads_every_value_with_one_run(new_session, simulations) -> None:
     session = new_session()
     session.controls.params["maneuver.delta"].value = 0.3
