@@ -11,6 +11,7 @@ session animates the last good result.
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import threading
 import time
@@ -295,6 +296,10 @@ class Session:
         self.closed = True
 
 
+def stop_on_signal(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
@@ -354,6 +359,7 @@ def serve(
     shown_host = socket.gethostname() if host in ("0.0.0.0", "::") else host
     print(f"flexarm explorer: http://{shown_host}:{server.get_port()}  (Ctrl-C to stop)",
           flush=True)
+    signal.signal(signal.SIGTERM, stop_on_signal)  # `kill` stops as cleanly as Ctrl-C
     try:
         while True:
             time.sleep(3600)
