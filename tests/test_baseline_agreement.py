@@ -26,16 +26,16 @@ assert _spec is not None and _spec.loader is not None
 baseline = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(baseline)
 
-# Joint-angle agreement [rad]. Measured: ~4e-11 rad at simulate()'s 0.5 ms step, and ~2e-11
+# Joint-angle agreement [rad]. Measured: 4e-11 rad at a 0.5 ms step, 3e-10 at 1 ms, and ~2e-11
 # between the baseline at rtol 1e-10 and 1e-11, so both are converged far below this. The
-# bound leaves simulate() room to take coarser steps (a 4th-order method's error grows as h^4:
-# 1e-6 allows ~ 10x the step) while staying 10x inside issue 5's accuracy target (1e-5 rad over
+# bound leaves simulate() room to take coarser steps (a 4th-order method's error grows as h^4)
+# while staying 10x inside issue 5's accuracy target (1e-5 rad over
 # the full 3.2 s run). Modelling slips are larger on this maneuver (measured by breaking the
 # baseline on purpose): g13 1% off moves the angles by 1.5e-5 rad, the kinetic energy of Eq. 16
 # as printed (without its sin(theta2) line) by 6e-6 rad, dropping the -phi'(l1) u2 of Eq. 20 by
 # 8e-3 rad.
 ANGLE_TOL_RAD = 1e-6
-REFERENCE_TOL_RAD = 1e-8  # the rigid reference is smooth and non-stiff; measured ~3e-11
+REFERENCE_TOL_RAD = 1e-8  # the rigid reference is smooth and non-stiff; measured 2e-10 at 1 ms
 
 
 def short_maneuver(n_modes: tuple[int, int]) -> fc.Config:
