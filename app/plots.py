@@ -7,7 +7,7 @@ the current time inserted into x (the other series get their interpolated values
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import viser
@@ -69,21 +69,23 @@ def with_marker(t: np.ndarray, curves: list[np.ndarray],
 
 @dataclass
 class Plots:
-    """The charts of one session and the downsampled curves of its current result."""
+    """The charts of one session and the downsampled (t, curves) of its current result, kept
+    as one value: `show` and `mark` run on different threads."""
 
     handles: list[viser.GuiUplotHandle]
-    t: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    curves: list[list[np.ndarray]] = field(default_factory=list)
+    curves: tuple[np.ndarray, list[list[np.ndarray]]] | None = None
 
     def show(self, result: fc.SimResult, t_now: float) -> None:
         keep = np.unique(np.linspace(0, len(result.t) - 1, PLOT_POINTS).round().astype(int))
-        self.t = result.t[keep]
-        self.curves = [[y[keep] for y in ys] for ys in chart_curves(result)]
+        self.curves = result.t[keep], [[y[keep] for y in ys] for ys in chart_curves(result)]
         self.mark(t_now)
 
     def mark(self, t_now: float) -> None:
-        for handle, curves in zip(self.handles, self.curves, strict=True):
-            handle.data = with_marker(self.t, curves, t_now)
+        if self.curves is None:
+            return
+        t, charts = self.curves
+        for handle, curves in zip(self.handles, charts, strict=True):
+            handle.data = with_marker(t, curves, t_now)
 
 
 def add_plots(gui: viser.GuiApi) -> Plots:
