@@ -28,13 +28,13 @@ from .reference import (
 )
 from .result import Metrics, SimResult, compute_metrics
 
-# Integrator step: at most MAX_STEP (paper preset: joint angles within 1.5e-10 rad of a
-# DOP853 rtol 1e-11 solution at h = 1 ms, 6e-12 at 0.5 ms; bench/ measures it), and omega_max h
-# <= STEP_PHASE for the arm's fastest free vibration so every mode keeps its phase and energy
-# (free motion of the paper arm with 2, 4 or 6 modes per link: T + V within 2e-9 at
-# omega h = 1, 1e-11 at 0.25), but never below MIN_STEP: modes faster than
-# STEP_PHASE / MIN_STEP (very stiff links) stay stable and undamped, only their phase drifts.
-MAX_STEP = 1e-3  # [s]
+# Integrator step: at most MAX_STEP, and omega_max h <= STEP_PHASE for the arm's fastest free
+# vibration, but never below MIN_STEP (modes faster than STEP_PHASE / MIN_STEP, i.e. very
+# stiff links, stay stable and undamped; only their phase drifts). Measured by bench/ on the
+# paper arm: closed-loop joint angles within 6e-12 rad of a DOP853 rtol 1e-11 solution at
+# h = 0.5 ms (1.5e-10 at 1 ms); T + V in 5 s of free motion within 7.8e-9 with 2 modes per link
+# and 3.5e-8 with 4 at 0.5 ms, but 1.2e-7 at 1 ms: the free-vibration energy sets the step.
+MAX_STEP = 5e-4  # [s]
 MIN_STEP = 5e-5  # [s]
 STEP_PHASE = 1.0
 
