@@ -9,10 +9,12 @@ hub inertia; -2.4e4 1/s with 4 modes), while the flexible modes are lightly damp
 up to 449 rad/s; 1712 rad/s with 4 modes). An explicit method is held to h < 2.8 / 1.2e4 =
 0.23 ms by the real pole alone; an A-stable implicit one is not. The 2-stage Gauss-Legendre
 collocation method (order 4) is A-stable and symplectic: |R(i y)| = 1, so it adds no numerical
-damping to the modes (free-vibration energy is kept, see tests/test_simulate.py), and its
-R(-12) = 0.37 still damps the stiff pole. Its stage equations are solved by simplified Newton
-with the exact stiff part of the Jacobian (-M^-1 (K + B Gq), -M^-1 B Gv at the step start);
-the neglected terms are the slow Coriolis and dM/dq ones, so 2-3 iterations converge.
+damping to the modes (free-vibration energy is kept, see tests/test_model.py), and at the
+0.5 ms step R(-6) = 1/7 still damps the stiff pole. Its stage equations are solved by
+simplified Newton with the exact stiff part of the Jacobian (-M^-1 (K + B Gq), -M^-1 B Gv),
+factored again only when the elbow has turned (M depends on theta2) or Newton slows down; the
+neglected terms are the slow Coriolis and dM/dq ones, so 2-3 iterations converge. Where they
+are not slow (large deflections), a step falls back to the full finite-difference Jacobian.
 """
 
 from __future__ import annotations
