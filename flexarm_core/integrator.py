@@ -46,9 +46,19 @@ def _predictor_matrix() -> np.ndarray:
 GAUSS_P = _predictor_matrix()
 
 MAX_NEWTON = 12
-NEWTON_TOL = 1e-11  # on the rate increments, relative to 1 + |q'|
+NEWTON_TOL = 1e-9  # on the rate increments, relative to max(1, |q'|): 1.7 iterations a
+# step on average; 1e-11 (2.4 iterations) changes q by < 1e-12 and the free-motion drift not at all
 REFACTOR_ANGLE = 0.02  # refactor the Newton matrix after the elbow turns this far [rad]
 REFACTOR_ITERATIONS = 4  # ... or after a step that needed more Newton iterations
+
+
+@njit(cache=True)
+def dot(x, y):
+    """x . y by a plain loop (for vectors this short numba's BLAS call costs more)."""
+    s = 0.0
+    for i in range(x.shape[0]):
+        s += x[i] * y[i]
+    return s
 
 
 @njit(cache=True)
@@ -56,7 +66,7 @@ def mass_matrix_into(q, M0, C, gamma, M):
     """M(q) = M0 + cos(theta2) C + sin(theta2) (gamma . q) S0 (MODEL.md), written into M."""
     n = q.shape[0]
     c = math.cos(q[1])
-    sg = math.sin(q[1]) * (gamma @ q)
+    sg = math.sin(q[1]) * dot(gamma, q)
     for i in range(n):
         for j in range(n):
             M[i, j] = M0[i, j] + c * C[i, j]
@@ -106,10 +116,10 @@ def accelerations_into(q, v, w, M0, C, alpha, beta, gamma, Keff, Deff, B, M, L, 
     n = q.shape[0]
     c = math.cos(q[1])
     s = math.sin(q[1])
-    wa = alpha @ v
-    wb = beta @ v
-    gq = gamma @ q
-    gv = gamma @ v
+    wa = dot(alpha, v)
+    wb = dot(beta, v)
+    gq = dot(gamma, q)
+    gv = dot(gamma, v)
     s0v0 = 2.0 * v[0] + v[1]
     s0v1 = v[0]
     th1_omega = v[0] * (v[0] + v[1])
