@@ -42,9 +42,9 @@ MANEUVER = (
     Param("maneuver.initial_deg[1]", "θ2 start [deg]", (-180, 180), 1),
     Param("maneuver.target_deg[0]", "θ1 target [deg]", (-180, 180), 1),
     Param("maneuver.target_deg[1]", "θ2 target [deg]", (-180, 180), 1),
-    Param("maneuver.delta", "δ [s]", (0.01, 0.5), 0.005),
-    Param("maneuver.eta_ddot_max[0]", "η̈1max [N·m]", (0.05, 5.0), 0.01),
-    Param("maneuver.eta_ddot_max[1]", "η̈2max [N·m]", (0.01, 1.0), 0.001),
+    Param("maneuver.delta", "δ [s]", (0.0, 0.5), 0.005),
+    Param("maneuver.eta_ddot_max[0]", "u1 peak [N·m]", (0.05, 5.0), 0.01),
+    Param("maneuver.eta_ddot_max[1]", "u2 peak [N·m]", (0.01, 1.0), 0.001),
     Param("maneuver.reference", "Reference"),
 )
 MANEUVER_ADVANCED = (
@@ -251,7 +251,7 @@ def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
 def metrics_markdown(m: fc.Metrics, eta_ddot_max: tuple[float, float]) -> str:
     """The metrics panel: a table of the run's summaries and its warnings."""
     settle = "not settled" if m.settling_time_s is None else f"{m.settling_time_s:.3f} s"
-    peak = [f"{p:.3f} ({p / limit:.0%} of η̈max {limit:.3g})"
+    peak = [f"{p:.3f} ({p / limit:.0%} of the {limit:.3g} peak)"
             for p, limit in zip(m.peak_torque_nm, eta_ddot_max, strict=True)]
     track, tip, residual = (m.max_tracking_error_deg, m.max_tip_deflection_m,
                             m.residual_tip_deflection_m)

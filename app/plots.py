@@ -36,8 +36,8 @@ CHARTS: dict[str, tuple[viser.uplot.Series, ...]] = {
     "Torques [N·m]": (
         _line("u1", SHOULDER), _line("u2", ELBOW),
         _line("u1 ref", SHOULDER, REF, 1), _line("u2 ref", ELBOW, REF, 1),
-        _line("+η̈1max", SHOULDER, PEAK, 1), _line("−η̈1max", SHOULDER, PEAK, 1),
-        _line("+η̈2max", ELBOW, PEAK, 1), _line("−η̈2max", ELBOW, PEAK, 1)),
+        _line("+u1 peak", SHOULDER, PEAK, 1), _line("−u1 peak", SHOULDER, PEAK, 1),
+        _line("+u2 peak", ELBOW, PEAK, 1), _line("−u2 peak", ELBOW, PEAK, 1)),
     "Liapunov function U [J]": (_line("U", ENERGY),),
     "Tip deflections [mm]": (_line("link 1", SHOULDER), _line("link 2", ELBOW)),
 }

@@ -13,11 +13,12 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from html import escape
 from typing import Any, Literal
@@ -326,7 +327,10 @@ def serve(
     # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
     fc.simulate(fc.load_preset(preset))  # compile the numba code before the first tab opens
-    rerun_output = RerunOutput(rerun, rerun_url)
+    try:
+        rerun_output = RerunOutput(rerun, rerun_url)
+    except (ValueError, RuntimeError) as exc:
+        fail(EXIT_INVALID, f"--rerun {rerun}: {exc}")
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
     set_initial_view(server.initial_camera, fc.load_preset(preset).arm)
@@ -334,8 +338,13 @@ def serve(
                                   thread_name_prefix="simulate")
     streamer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun")
 
+    def report_stream_failure(future: Future) -> None:
+        if future.exception() is not None:
+            print(f"flexarm: rerun: {future.exception()}", file=sys.stderr)
+
     def stream(result: fc.SimResult) -> None:
-        streamer.submit(rerun_output.send, result)  # off the simulation thread, in order
+        # Off the simulation thread, in order; a viewer that went away is reported, not fatal.
+        streamer.submit(rerun_output.send, result).add_done_callback(report_stream_failure)
 
     sessions: dict[int, Session] = {}
 
