@@ -29,6 +29,10 @@ class ConfigError(ValueError):
     def __init__(self, field: str, message: str) -> None:
         super().__init__(f"{field}: {message}")
         self.field = field
+        self.message = message
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # picklable across processes
+        return ConfigError, (self.field, self.message)
 
 
 def _f(default: Any, lo: float, hi: float, unit: str, doc: str, *, lo_open: bool = False,

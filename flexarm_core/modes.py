@@ -32,24 +32,24 @@ def frequency_equation(lam: float, mu: float, j: float) -> float:
 
 
 def eigenvalues(mu: float, j: float, n: int) -> np.ndarray:
-    """The first n roots lambda of the frequency equation (sign changes, then Brent)."""
-    # Scale by cosh so the scan stays well conditioned for large lambda.
-    def g(lam: float) -> float:
+    """The first n roots lambda of the frequency equation: sign changes on a fine grid
+    (scaled by cosh so it stays well conditioned), each refined by Brent's method."""
+
+    def g(lam: np.ndarray | float) -> np.ndarray | float:
         return frequency_equation(lam, mu, j) / np.cosh(lam)
 
-    roots: list[float] = []
-    step = 0.01
-    lo = 1e-6
-    g_lo = g(lo)
-    while len(roots) < n:
-        hi = lo + step
-        g_hi = g(hi)
-        if g_lo == 0.0:
-            roots.append(lo)
-        elif g_lo * g_hi < 0.0:
-            roots.append(brentq(g, lo, hi, xtol=1e-14, rtol=1e-15))
-        lo, g_lo = hi, g_hi
-    return np.array(roots[:n])
+    # Clamped-free roots lie near (k - 1/2) pi and a tip body lowers them: (n + 1) pi is
+    # enough, and the grid grows if not.
+    top = (n + 1) * np.pi
+    while True:
+        grid = np.arange(1e-6, top, 0.01)
+        values = g(grid)
+        change = np.flatnonzero(values[:-1] * values[1:] < 0)
+        if len(change) >= n:
+            break
+        top *= 2
+    return np.array([brentq(g, grid[i], grid[i + 1], xtol=1e-14, rtol=1e-15)
+                     for i in change[:n]])
 
 
 @dataclass(frozen=True)
