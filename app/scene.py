@@ -30,39 +30,49 @@ def _segments(polyline: np.ndarray) -> np.ndarray:
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
-def _along(start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """Position, length and orientation of a cylinder (axis z) from start to end in the plane."""
-    d = end - start
-    turn = vtf.SO3.from_z_radians(math.atan2(d[1], d[0])) @ vtf.SO3.from_y_radians(math.pi / 2)
-    middle = np.array([*(start + end) / 2, PLANE_Z])
-    return middle, float(np.hypot(*d)), turn.wxyz
+def _turn(angle: float) -> tuple[float, float, float, float]:
+    """wxyz of a rotation by `angle` about z."""
+    return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
+
+
+ALONG_X = tuple(vtf.SO3.from_y_radians(math.pi / 2).wxyz)  # a cylinder's z axis turned onto x
 
 
 class ArmScene:
-    """Scene nodes of one session's arm, moved by `draw`."""
+    """Scene nodes of one session's arm, moved by `draw`. The ghost is two rigid bars on
+    nested frames (shoulder, elbow), so a frame moves it by two rotations: every property set
+    is a message to the tab, 30 times a second for every tab."""
 
     def __init__(self, scene: viser.SceneApi) -> None:
         scene.add_grid("/grid", width=2.4, height=2.4, plane="xy", cell_size=0.1,
                        section_size=0.5)
-        no_segments = np.zeros((BEAM_POINTS, 2, 3))
-        self.beam1 = scene.add_line_segments("/arm/beam1", no_segments, LINK1_COLOR,
-                                             thickness=BEAM_THICKNESS)
-        self.beam2 = scene.add_line_segments("/arm/beam2", no_segments, LINK2_COLOR,
-                                             thickness=BEAM_THICKNESS)
+        # Both beams in one node (one message a frame), each segment coloured by its link.
+        colors = np.array([LINK1_COLOR] * BEAM_POINTS + [LINK2_COLOR] * BEAM_POINTS, np.uint8)
+        self.beams = scene.add_line_segments(
+            "/arm/beams", np.zeros((2 * BEAM_POINTS, 2, 3)),
+            np.repeat(colors[:, None, :], 2, axis=1), thickness=BEAM_THICKNESS)
         self.shoulder = scene.add_cylinder("/arm/shoulder_hub", MIN_HUB_RADIUS, 0.05,
                                            HUB_COLOR, position=(0.0, 0.0, PLANE_Z))
         self.elbow = scene.add_cylinder("/arm/elbow_motor", MIN_HUB_RADIUS, 0.06, HUB_COLOR)
         self.payload = scene.add_icosphere("/arm/payload", 0.025, PAYLOAD_COLOR)
-        self.ghost1 = scene.add_cylinder("/ghost/link1", 0.008, 1.0, GHOST_COLOR, opacity=0.35,
-                                         cast_shadow=False)
-        self.ghost2 = scene.add_cylinder("/ghost/link2", 0.008, 1.0, GHOST_COLOR, opacity=0.35,
-                                         cast_shadow=False)
+        self.ghost = scene.add_frame("/ghost", show_axes=False)
+        self.ghost_shoulder = scene.add_frame("/ghost/shoulder", show_axes=False)
+        self.ghost_elbow = scene.add_frame("/ghost/shoulder/elbow", show_axes=False)
+        self.ghost1, self.ghost2 = (
+            scene.add_cylinder(f"{frame}/bar", 0.008, 1.0, GHOST_COLOR, opacity=0.35,
+                               cast_shadow=False, wxyz=ALONG_X)
+            for frame in ("/ghost/shoulder", "/ghost/shoulder/elbow"))
+        self.ghost_shown = True
         self.label = scene.add_label("/magnification", "", position=(-0.1, -0.2, 0.0))
 
     def fit(self, arm: fc.ArmParams) -> None:
-        """Size the hubs for an arm."""
+        """Size the hubs and the ghost's bars for an arm."""
         self.shoulder.radius = max(arm.link1.hub_radius, MIN_HUB_RADIUS)
         self.elbow.radius = max(arm.link2.hub_radius, MIN_HUB_RADIUS, 0.03)
+        l1, l2 = arm.link1.length, arm.link2.length
+        self.ghost_elbow.position = (l1, 0.0, 0.0)
+        for bar, length in ((self.ghost1, l1), (self.ghost2, l2)):
+            bar.height, bar.position = length, (length / 2, 0.0, PLANE_Z)
 
     def draw(self, result: fc.SimResult, index: int, magnification: float,
              ghost: bool) -> None:
@@ -73,19 +83,18 @@ class ArmScene:
         link1, link2 = beam_points(model, q, BEAM_POINTS)
         elbow = link1[-1]
         # Each polyline starts at its joint axis, so the rigid hub is drawn too.
-        self.beam1.points = _segments(np.vstack([np.zeros(2), link1]))
-        self.beam2.points = _segments(np.vstack([elbow, link2]))
+        self.beams.points = np.concatenate([_segments(np.vstack([np.zeros(2), link1])),
+                                            _segments(np.vstack([elbow, link2]))])
         self.elbow.position = (*elbow, PLANE_Z)
         self.payload.position = (*link2[-1], PLANE_Z)
-        self.ghost1.visible = self.ghost2.visible = ghost
-        if ghost:
-            rigid = np.zeros(model.n_coords)
-            rigid[:2] = result.theta_ref[index]
-            ref1, ref2 = beam_points(model, rigid, 2)
-            for node, start, end in ((self.ghost1, np.zeros(2), ref1[-1]),
-                                     (self.ghost2, ref1[-1], ref2[-1])):
-                node.position, node.height, node.wxyz = _along(start, end)
-        self.label.text = f"t = {result.t[index]:.3f} s   deflections ×{magnification:g}"
+        if ghost != self.ghost_shown:
+            self.ghost.visible = self.ghost_shown = ghost
+        if ghost:  # the rigid arm at the reference angles
+            self.ghost_shoulder.wxyz = _turn(result.theta_ref[index, 0])
+            self.ghost_elbow.wxyz = _turn(result.theta_ref[index, 1])
+        label = f"deflections ×{magnification:g}"  # the time is in the GUI's playback panel
+        if self.label.text != label:
+            self.label.text = label
 
 
 def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:

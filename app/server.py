@@ -10,6 +10,7 @@ session animates the last good result.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import socket
@@ -18,7 +19,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator
-from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import contextmanager
 from html import escape
 from typing import Any, Literal
@@ -62,12 +63,15 @@ class Session:
 
     def __init__(self, client: viser.ClientHandle | viser.ViserServer, preset: str,
                  executor: Executor,
-                 on_result: Callable[[fc.SimResult], None] | None = None) -> None:
+                 on_result: Callable[[fc.SimResult], None] | None = None,
+                 simulate: Callable[[fc.Config], fc.SimResult] | None = None) -> None:
         """`on_result` gets each result that stayed on screen for SETTLED_S, so a dragged
-        slider streams the value it stopped at rather than every intermediate run."""
+        slider streams the value it stopped at rather than every intermediate run. Runs are
+        `simulate(config)` (default fc.simulate) on the executor's threads."""
         self.client = client
         self.executor = executor
         self.on_result = on_result
+        self.simulate = simulate
         self.lock = threading.Lock()
         self.closed = False
         self.params: dict[str, Any] = fc.config_to_dict(fc.load_preset(preset))
@@ -161,7 +165,7 @@ class Session:
             return
         start = time.perf_counter()
         try:
-            result = fc.simulate(config)
+            result = (self.simulate or fc.simulate)(config)
             self.run_seconds = time.perf_counter() - start
             self.install(result)
         except Exception as exc:  # any failure is shown; the last good result stays
@@ -297,6 +301,31 @@ class Session:
         self.closed = True
 
 
+def warm_up(preset: str) -> None:
+    """Load the compiled kernels in a worker process before its first real run."""
+    fc.simulate(fc.load_preset(preset))
+
+
+class SimulationPool:
+    """fc.simulate in worker processes, one per core: much of a run is Python and numpy that
+    holds the GIL, so threads alone would run the sessions' simulations one at a time. Calls
+    block the calling thread (a session's scheduling thread) until the result is back."""
+
+    def __init__(self, preset: str, workers: int | None = None) -> None:
+        self.workers = workers or os.cpu_count() or 2
+        self.processes = ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=warm_up, initargs=(preset,))
+        for future in [self.processes.submit(int) for _ in range(self.workers)]:
+            future.result()  # every worker started and warmed up
+
+    def __call__(self, config: fc.Config) -> fc.SimResult:
+        return self.processes.submit(fc.simulate, config).result()
+
+    def close(self) -> None:
+        self.processes.shutdown(wait=False, cancel_futures=True)
+
+
 def stop_on_signal(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
@@ -327,6 +356,7 @@ def serve(
     # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
     fc.simulate(fc.load_preset(preset))  # compile the numba code before the first tab opens
+    simulations = SimulationPool(preset)
     try:
         rerun_output = RerunOutput(rerun, rerun_url)
     except (ValueError, RuntimeError) as exc:
@@ -334,8 +364,7 @@ def serve(
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
     set_initial_view(server.initial_camera, fc.load_preset(preset).arm)
-    executor = ThreadPoolExecutor(max_workers=os.cpu_count() or 2,
-                                  thread_name_prefix="simulate")
+    executor = ThreadPoolExecutor(max_workers=simulations.workers, thread_name_prefix="simulate")
     streamer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun")
 
     def report_stream_failure(future: Future) -> None:
@@ -350,7 +379,8 @@ def serve(
 
     @server.on_client_connect
     def _(client: viser.ClientHandle) -> None:
-        session = Session(client, preset, executor, None if rerun == "off" else stream)
+        session = Session(client, preset, executor, None if rerun == "off" else stream,
+                          simulations)
         if rerun_output.viewer_url is not None:
             link = session.controls.rerun_link
             link.content = (f'<a href="{escape(rerun_output.viewer_url)}" target="_blank" '
@@ -379,5 +409,6 @@ def serve(
             session.close()
         server.stop()
         executor.shutdown(wait=False, cancel_futures=True)
+        simulations.close()
         streamer.shutdown(wait=False, cancel_futures=True)
         rerun_output.close()

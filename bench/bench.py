@@ -432,6 +432,18 @@ def explorer_rows(rows: list[Row], sessions: int, seconds: float) -> None:
         Row(**d) for d in bench_explorer.run(sessions=sessions, seconds=seconds)])
 
 
+def session_rows(rows: list[Row], seconds: float) -> None:
+    """The explorer server with 20 in-process sessions (bench_sessions.py), their playback
+    paused and then playing: the animation of 20 tabs is itself a load on the server."""
+    import bench_sessions
+
+    for playing in (False, True):
+        label = "playing" if playing else "paused"
+        run_case(rows, f"explorer server, 20 sessions, {label}", lambda playing=playing: [
+            Row(**{**d, "case": f"{d['case']}, playback {'on' if playing else 'paused'}"})
+            for d in [bench_sessions.run(20, seconds, playing=playing)]])
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats, baseline once")
@@ -496,6 +508,7 @@ def main(argv: list[str] | None = None) -> int:
     run_case(rows, "free motion, 4 modes", lambda: case_drift(cfg4, "4 modes", False))
     if not args.no_explorer:
         explorer_rows(rows, args.sessions, 60.0 if not args.quick else 10.0)
+        session_rows(rows, 60.0 if not args.quick else 10.0)
     else:
         print("  explorer rows skipped (--no-explorer)", file=sys.stderr)
 

@@ -1,13 +1,17 @@
 """The explorer rows of issue 5's benchmark: `flexarm serve` driven by headless Chromium.
 
-- slider change to updated metrics: one tab, playback paused (so WebGL drawing is not what is
-  timed), the δ control's value typed (its slider moves with it) and the time measured until
-  the metrics panel shows the new tf (the run's metrics are shown only when it has finished);
+- slider change to updated metrics: one tab, playback paused, the δ control's value typed (its
+  slider moves with it) and the time measured until the metrics panel shows the new tf (the
+  run's metrics are shown only when it has finished);
 - concurrent sessions: N tabs (20), each changing δ once per second for 60 s; the median
   update time, the errors (timeouts, page errors, failed runs) and the server's memory.
-  On the 2-core machine 20 Chromium tabs with software WebGL had not finished within 15
-  minutes (the browser, not the server, takes the cores), so bench.py runs this part only
-  when asked (`--sessions 20`).
+
+Both are timed by the page's own clock, from the input event that carries the new value to the
+moment the new tf is in the page (Playwright's own round trips and polling would add 100s of
+ms). The issue times them excluding WebGL drawing: the single tab keeps its 3D view (paused,
+so it is not redrawn continuously); the concurrent tabs hide their canvas (`HIDE_3D`), since
+with software WebGL one frame takes ~200 ms of a page's main thread and 20 such tabs would
+take both cores from the server being measured.
 
 bench.py calls `run()` when Chromium and Playwright are there; alone:
 
@@ -43,6 +47,13 @@ TARGET_LATENCY_S = 0.250
 TARGET_CONCURRENT_S = 0.500
 MEMORY_GROWTH_LIMIT = 0.10  # "flat": the server grows by at most 10% over the run
 DELTAS = [round(0.10 + 0.01 * k, 2) for k in range(20)]  # δ values cycled through [s]
+HIDE_3D = "canvas { display: none !important; }"  # no WebGL drawing in the timed tabs
+HIDE_3D_JS = f"""document.addEventListener("DOMContentLoaded", () => {{
+  const style = document.createElement("style");
+  style.textContent = "{HIDE_3D}";
+  document.head.appendChild(style);
+}});"""
+POLL_MS = 10
 
 
 def tf_texts() -> dict[float, str]:
@@ -129,9 +140,11 @@ class Tab:
 
     async def wait_for_text(self, text: str, timeout_ms: float) -> None:
         await self.page.wait_for_function("t => document.body.innerText.includes(t)",
-                                          arg=text, timeout=timeout_ms)
+                                          arg=text, timeout=timeout_ms, polling=POLL_MS)
 
-    async def open(self, url: str) -> None:
+    async def open(self, url: str, hide_3d: bool = False) -> None:
+        if hide_3d:  # from the first paint on: the canvas never gets a size to draw into
+            await self.page.add_init_script(HIDE_3D_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[0.1], FIRST_LOAD_MS)
         # A DOM click: Playwright's input click waits for a rendered frame, which a tab busy
@@ -142,17 +155,35 @@ class Tab:
         self.opened = True
 
     async def change(self) -> float:
-        """Type the next δ and wait for its tf in the metrics: seconds taken."""
+        """Type the next δ and wait for its tf in the metrics: seconds from the input event
+        that carries the new value (viser sends it to the server at once) until the new tf is
+        in the page, both by the page's own clock, so Playwright's round trips don't count."""
         self.k += 1
         delta = DELTAS[self.k % len(DELTAS)]
         row = self.page.locator("label", has_text="δ [s]").locator(
             "xpath=ancestor::div[.//input[not(@type='hidden')]][1]")
         box = row.locator("input:not([type=hidden])").last
-        start = time.perf_counter()
+        await box.evaluate(WATCH_JS, self.texts[delta])
         await box.fill(str(delta), timeout=UPDATE_MS)
         await box.press("Tab", timeout=UPDATE_MS)
         await self.wait_for_text(self.texts[delta], UPDATE_MS)
-        return time.perf_counter() - start
+        elapsed_ms = await self.page.evaluate(
+            "() => window.flexarmUpdate.then(([start, end]) => end - start)")
+        return elapsed_ms / 1000
+
+
+# Records [input event time, time the text appeared] in window.flexarmUpdate for one change.
+WATCH_JS = """(input, text) => {
+  window.flexarmUpdate = new Promise(resolve => {
+    let start = null;
+    input.addEventListener("input", () => { start = performance.now(); }, {once: true});
+    const seen = () => document.body.textContent.includes(text);
+    const observer = new MutationObserver(() => {
+      if (start !== null && seen()) { observer.disconnect(); resolve([start, performance.now()]); }
+    });
+    observer.observe(document.body, {subtree: true, childList: true, characterData: true});
+  });
+}"""
 
 
 async def measure(url: str, server_pid: int, changes: int, sessions: int,
@@ -180,7 +211,7 @@ async def measure(url: str, server_pid: int, changes: int, sessions: int,
             errors: list[str] = []
             for k, t in enumerate(tabs):  # one after another: all at once starves them all
                 try:
-                    await t.open(url)
+                    await t.open(url, hide_3d=True)
                 except Exception as exc:  # the explorer did not come up in this tab
                     errors.append(f"tab {k} did not open: {first_line(exc)}")
                 print(f"    tab {k + 1}/{sessions} open after {time.perf_counter() - opened:.0f} s",
@@ -240,7 +271,7 @@ def run(sessions: int = 20, seconds: float = 60.0, changes: int = 15) -> list[di
         m = asyncio.run(measure(server.url, server.process.pid, changes, sessions, seconds))
     single = {"case": "explorer: slider change to updated metrics, 1 tab", "unit": "s",
               "samples": m["single"], "target": TARGET_LATENCY_S,
-              "note": "headless Chromium, paused; δ typed, until the metrics show the new tf"}
+              "note": "headless Chromium, paused; from the δ input event to the new tf in the page"}
     if sessions == 0:
         return [single]
     memory = m["memory_mb"]
