@@ -32,7 +32,7 @@ from app.server import Session, SimulationPool
 
 TARGET_S = 0.500
 MEMORY_GROWTH_LIMIT = 0.10  # "flat": at most 10% growth over the run
-DELTAS = [round(0.10 + 0.01 * k, 2) for k in range(20)]  # δ values cycled through [s]
+DELTAS = [round(0.11 + 0.01 * k, 2) for k in range(20)]  # δ cycled, never the preset's [s]
 UPDATE_TIMEOUT_S = 30.0
 
 
