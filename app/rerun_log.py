@@ -13,7 +13,6 @@ import os
 import socket
 import subprocess
 import sys
-import time
 import uuid
 from dataclasses import dataclass
 from datetime import datetime
@@ -29,6 +28,8 @@ import tyro
 
 import flexarm_core as fc
 from flexarm_core.model import beam_points
+
+from .ports import free_port, wait_for_port
 
 APP_ID = "flexarm"
 TIMELINE = "sim_time"
@@ -299,25 +300,6 @@ def write_recording(result: fc.SimResult, path: Path) -> None:
     Path(path).write_bytes(recording_bytes(result))
 
 
-def free_port() -> int:
-    """A TCP port free on the loopback interface right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for_port(port: int, process: subprocess.Popen, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RuntimeError(f"rerun exited with status {process.returncode} on start")
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"rerun did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
-
-
 def start_rerun(*args: str, detach: bool = False) -> tuple[subprocess.Popen, str]:
     """Start the bundled `rerun` binary with its gRPC server on a free loopback port; returns
     the process once the server listens, and the server's URL."""
@@ -327,7 +309,7 @@ def start_rerun(*args: str, detach: bool = False) -> tuple[subprocess.Popen, str
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         env={**os.environ, "RERUN_APP_ONLY": "true"}, start_new_session=detach)
     try:
-        wait_for_port(port, process, SERVER_START_TIMEOUT_S)
+        wait_for_port(port, process, SERVER_START_TIMEOUT_S, "rerun")
     except RuntimeError:
         process.kill()
         process.wait()
@@ -369,7 +351,7 @@ class RerunOutput:
                                                       str(web_port))
             atexit.register(self.close)
             try:
-                wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S)
+                wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S, "rerun")
             except RuntimeError:
                 self.close()
                 raise

@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import flexarm_core as fc
+from app.ports import free_port
 from flexarm_core.model import build_model
 from flexarm_core.reference import plan_reference
 
@@ -69,12 +70,6 @@ def tf_texts() -> dict[float, str]:
 
 def first_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {(str(exc).splitlines() or [''])[0]}"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rss_mb(pid: int) -> float:

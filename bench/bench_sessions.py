@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import statistics
 import threading
 import time
@@ -28,18 +27,13 @@ from typing import Any
 
 import viser
 
+from app.ports import free_port
 from app.server import Session, SimulationPool
 
 TARGET_S = 0.500
 MEMORY_GROWTH_LIMIT = 0.10  # "flat": at most 10% growth over the run
 DELTAS = [round(0.11 + 0.01 * k, 2) for k in range(20)]  # δ cycled, never the preset's [s]
 UPDATE_TIMEOUT_S = 30.0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def rss_mb() -> float:

@@ -12,11 +12,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 import viser
-from conftest import free_port
 
 import flexarm_core as fc
 from app.gui import PARAMS, allowed_text, field_metadata, get_value, set_value
 from app.plots import OFF_CHART, with_marker
+from app.ports import free_port
 from app.server import Session
 
 WAIT_S = 30.0
