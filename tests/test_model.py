@@ -55,9 +55,11 @@ def test_mass_matrix_symmetric_positive_definite(preset, modes):
         assert np.linalg.eigvalsh(M).min() > 0
 
 
-def test_mass_matrix_positive_definite_along_the_paper_maneuver():
+def test_mass_matrix_keeps_its_margin_along_the_paper_maneuver():
     result = fc.simulate(fc.load_preset("paper"))
-    assert np.linalg.eigvalsh(mass_matrix(result.model, result.q)).min() > 0
+    at_rest = np.linalg.eigvalsh(mass_matrix(result.model, np.zeros(result.model.n_coords)))
+    along = np.linalg.eigvalsh(mass_matrix(result.model, result.q))[:, 0]
+    assert along.min() > 0.99 * at_rest[0]  # the deflections stay in a benign direction
 
 
 @pytest.mark.parametrize("modes", [(2, 2), (3, 4)])
