@@ -45,7 +45,6 @@ import numpy as np
 import scipy
 
 import flexarm_core as fc
-from flexarm_core import integrator
 from flexarm_core.model import (
     ArmModel,
     build_model,
@@ -143,19 +142,9 @@ def paper(n_modes: tuple[int, int] = (2, 2)) -> fc.Config:
     return dataclasses.replace(cfg, arm=dataclasses.replace(cfg.arm, n_modes=n_modes))
 
 
-def step_grid(model: ArmModel, duration: float, sample_rate: float) -> tuple[float, int, int]:
-    """simulate()'s (step h, steps, steps per sample) for a run of `duration` seconds (its
-    time_grid takes the model where the step depends on the arm's fastest mode)."""
-    try:
-        return simulate.time_grid(model, duration, sample_rate)
-    except TypeError:
-        return simulate.time_grid(duration, sample_rate)
-
-
-def joint_angles(model: ArmModel, q: np.ndarray) -> np.ndarray:
-    """[theta1, elbow encoder angle theta2 - phi'(l1).a] (T, 2), from the modes directly."""
-    dphi = model.modes1.shape(model.params.link1.length, 1)[0]
-    return np.stack([q[:, 0], q[:, 1] - q[:, model.link1_slice] @ dphi], axis=1)
+def encoder_angles(model: ArmModel, q: np.ndarray) -> np.ndarray:
+    """[theta1, elbow encoder angle] (T, 2), the angles the accuracy figures compare."""
+    return np.stack([q[:, 0], q @ model.encoder_row], axis=1)
 
 
 # --- cases -------------------------------------------------------------------------------
@@ -181,7 +170,8 @@ def case_reference(cfg: fc.Config, repeats: int) -> Row:
     (the model is built outside the timing)."""
     model = build_model(cfg.arm)
     tf = plan_reference(model, cfg.maneuver).tf
-    h, n_steps, _ = step_grid(model, tf + cfg.simulation.settle, cfg.simulation.sample_rate)
+    h, n_steps, _ = simulate.time_grid(model, tf + cfg.simulation.settle,
+                                       cfg.simulation.sample_rate)
 
     def run() -> Any:
         return integrate_reference(model, plan_reference(model, cfg.maneuver), h, n_steps)
@@ -224,7 +214,7 @@ def case_first_run(cold: bool, repeats: int) -> Row:
 
 def case_accuracy(label: str, model: ArmModel, q: np.ndarray, q_ref: np.ndarray,
                   note: str) -> Row:
-    diff = np.abs(joint_angles(model, q) - joint_angles(model, q_ref)).max(axis=0)
+    diff = np.abs(encoder_angles(model, q) - encoder_angles(model, q_ref)).max(axis=0)
     return Row(label, "rad", [float(diff.max())], TARGET_ANGLE_RAD, note=note,
                extra={"max_abs_diff_theta1_rad": float(diff[0]),
                       "max_abs_diff_elbow_rad": float(diff[1])})
@@ -248,24 +238,6 @@ def free_motion_state(model: ArmModel) -> tuple[np.ndarray, np.ndarray]:
     return q0, v0
 
 
-def fast_free_motion(model: ArmModel, duration: float,
-                     sample_rate: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """u = 0 with the compiled integrator at simulate()'s step: zero input, zero feedback
-    (simulate.open_loop_response where it exists, else the call simulate() makes)."""
-    q0, v0 = free_motion_state(model)
-    if hasattr(simulate, "open_loop_response"):
-        return simulate.open_loop_response(model, q0, v0, duration, sample_rate=sample_rate)
-    N = model.n_coords
-    h, n_steps, stride = step_grid(model, duration, sample_rate)
-    q, v, failed = integrator.integrate_arm(
-        h, n_steps, stride, q0, v0, np.zeros((n_steps, 2, 2)), model.M0, model.C,
-        model.alpha, model.beta, model.gamma, model.K, np.zeros((N, N)), model.input_matrix,
-        integrator.GAUSS_A, integrator.GAUSS_D, integrator.GAUSS_P)
-    if failed >= 0:
-        raise RuntimeError(f"integrate_arm failed at step {failed}")
-    return h * stride * np.arange(len(q)), q, v
-
-
 def drift(model: ArmModel, q: np.ndarray, v: np.ndarray) -> tuple[float, float]:
     """max |E(t) - E(0)| / E(0) of T + V, and the same for the shoulder angular momentum
     (relative to its initial magnitude)."""
@@ -279,9 +251,11 @@ def case_drift(cfg: fc.Config, label: str, with_baseline: bool) -> list[Row]:
     """T+V drift in free motion with the fast integrator; with_baseline adds the baseline's
     drift at BASELINE_RTOL and the fast path's joint angles against REFERENCE_RTOL."""
     model = build_model(cfg.arm)
-    t, q, v = fast_free_motion(model, FREE_MOTION_S, cfg.simulation.sample_rate)
+    q0, v0 = free_motion_state(model)
+    t, q, v = simulate.open_loop_response(model, q0, v0, FREE_MOTION_S,
+                                          sample_rate=cfg.simulation.sample_rate)
     e, p = drift(model, q, v)
-    h = step_grid(model, FREE_MOTION_S, cfg.simulation.sample_rate)[0]
+    h = simulate.time_grid(model, FREE_MOTION_S, cfg.simulation.sample_rate)[0]
     name = f"free motion {FREE_MOTION_S:g} s, {label}"
     rows = [Row(f"T+V drift, {name}, fast", "1", [e], TARGET_DRIFT,
                 note=f"Gauss-Legendre h = {h * 1e3:g} ms; shoulder momentum drift {p:.1e}",
@@ -289,7 +263,6 @@ def case_drift(cfg: fc.Config, label: str, with_baseline: bool) -> list[Row]:
                     kinetic_energy(model, q[0], v[0]) + potential_energy(model, q[0]))})]
     if not with_baseline:
         return rows
-    q0, v0 = free_motion_state(model)
     start = time.perf_counter()
     b = baseline_free_motion(model, q0, v0, t, rtol=BASELINE_RTOL)
     seconds = time.perf_counter() - start
@@ -298,7 +271,7 @@ def case_drift(cfg: fc.Config, label: str, with_baseline: bool) -> list[Row]:
                     note=f"DOP853 rtol {BASELINE_RTOL:g}, {seconds:.1f} s; shoulder momentum "
                          f"drift {pb:.1e}", extra={"momentum_drift": pb, "seconds": seconds}))
     tight = baseline_free_motion(model, q0, v0, t, rtol=REFERENCE_RTOL)
-    diff = np.abs(joint_angles(model, q) - joint_angles(model, tight.q)).max(axis=0)
+    diff = np.abs(encoder_angles(model, q) - encoder_angles(model, tight.q)).max(axis=0)
     rows.append(Row(f"accuracy: {name}, fast joint angles vs rtol 1e-11", "rad",
                     [float(diff.max())], None,
                     note="undamped modes: phase error accumulates (the target is for the "
