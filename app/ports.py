@@ -1,4 +1,5 @@
-"""Loopback ports for the servers the app starts (rerun) and the tests and benchmark start."""
+"""Loopback ports and processes for the servers the app starts (rerun) and the tests and
+benchmark start (`flexarm serve`)."""
 
 from __future__ import annotations
 
@@ -26,3 +27,15 @@ def wait_for_port(port: int, process: subprocess.Popen, timeout_s: float, name: 
                 return
         time.sleep(0.05)
     raise RuntimeError(f"{name} did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
+
+
+def stop_process(process: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """Terminate a server process, killing it if it has not exited within timeout_s."""
+    if process.poll() is not None:
+        return
+    process.terminate()
+    try:
+        process.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()

@@ -29,7 +29,7 @@ import tyro
 import flexarm_core as fc
 from flexarm_core.model import beam_points
 
-from .ports import free_port, wait_for_port
+from .ports import free_port, stop_process, wait_for_port
 
 APP_ID = "flexarm"
 TIMELINE = "sim_time"
@@ -381,13 +381,8 @@ class RerunOutput:
 
     def close(self) -> None:
         """Stop the web server started by this output (a spawned viewer stays open)."""
-        if self._server is not None and self._server.poll() is None:
-            self._server.terminate()
-            try:
-                self._server.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self._server.kill()
-                self._server.wait()
+        if self._server is not None:
+            stop_process(self._server, timeout_s=5.0)
 
 
 def record(

@@ -25,7 +25,6 @@ import asyncio
 import dataclasses
 import json
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -34,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import flexarm_core as fc
-from app.ports import free_port
+from app.ports import free_port, stop_process, wait_for_port
 from flexarm_core.model import build_model
 from flexarm_core.reference import plan_reference
 
@@ -90,29 +89,20 @@ class Server:
             [str(flexarm), "serve", "--host", "127.0.0.1", "--port", str(self.port),
              "--rerun", "off"], stdout=self.log, stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                self.log.seek(0)
-                raise RuntimeError(f"flexarm serve exited: {self.log.read().decode()[-2000:]}")
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", self.port)) == 0:
-                    return
-            time.sleep(0.1)
-        self.close()
-        raise RuntimeError("flexarm serve did not start listening within 60 s")
+        try:
+            wait_for_port(self.port, self.process, 60.0, "flexarm serve")
+        except RuntimeError as exc:
+            self.log.seek(0)
+            log = self.log.read().decode()[-2000:]
+            self.close()
+            raise RuntimeError(f"{exc}\n{log}") from exc
 
     @property
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
     def close(self) -> None:
-        self.process.terminate()
-        try:
-            self.process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
+        stop_process(self.process)
         self.log.close()
 
     def __enter__(self) -> Server:
