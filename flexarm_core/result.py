@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -60,11 +60,15 @@ class SimResult:
     dissipation: np.ndarray  # (T,) g12 de1'^2 + a2 g22 de2'^2 >= 0 [W]
     tip_deflection: np.ndarray  # (T, 2) tip deflections from the undeformed axes [m]
     tf: float  # reference maneuver duration [s]
-    metrics: Metrics
+    reference_warnings: tuple[str, ...] = ()  # from planning the reference (tf raised to 4 delta)
+    metrics: Metrics = field(init=False)  # derived from the arrays when the result is made
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "metrics", compute_metrics(self))  # frozen: set once here
 
 
-def compute_metrics(r: SimResult, warnings: list[str]) -> Metrics:
-    """Metrics of a result whose arrays are filled in (r.metrics is ignored)."""
+def compute_metrics(r: SimResult) -> Metrics:
+    """Metrics of a result's arrays."""
     cfg = r.config
     target = np.radians(cfg.maneuver.target_deg)
     err = np.abs(r.theta - target)
@@ -77,7 +81,7 @@ def compute_metrics(r: SimResult, warnings: list[str]) -> Metrics:
         settling = float(r.t[outside[-1] + 1])
     last_second = r.t >= r.t[-1] - 1.0
     peak = np.max(np.abs(r.torque), axis=0)
-    warnings = list(warnings)
+    warnings = list(r.reference_warnings)
     for i, (p, limit) in enumerate(zip(peak, cfg.maneuver.eta_ddot_max, strict=True)):
         if p > 2.0 * limit:
             warnings.append(f"u{i + 1} peaks at {p:.3g} N m, {p / limit:.1f}x the actuator "

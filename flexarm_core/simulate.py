@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Callable
 
@@ -26,7 +25,7 @@ from .reference import (
     plan_reference,
     resting_angles,
 )
-from .result import Metrics, SimResult, compute_metrics
+from .result import SimResult
 
 # Integrator step: at most MAX_STEP, and omega_max h <= STEP_PHASE for the arm's fastest free
 # vibration, but never below MIN_STEP (modes faster than STEP_PHASE / MIN_STEP, i.e. very
@@ -153,19 +152,19 @@ def simulate(config: Config) -> SimResult:
     q, q_dot = integrate(model, h, n_steps, stride, q0, np.zeros_like(q0),
                          control_input(gains, stages), Gq, Gv)
     return assemble_result(config, model, plan.tf, q, q_dot, steps[::stride], Gq, Gv,
-                           list(plan.warnings))
+                           plan.warnings)
 
 
 def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
                     q_dot: np.ndarray, ref: Reference, Gq: np.ndarray, Gv: np.ndarray,
-                    warnings: list[str]) -> SimResult:
+                    warnings: tuple[str, ...]) -> SimResult:
     """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
     gains = config.controller
     torque = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
     q_ddot = accelerations(model, q, q_dot, torque)
     U, dissipation = liapunov(model, gains, q, q_dot, ref.theta, ref.theta_dot)
     enc = model.encoder_row
-    result = SimResult(
+    return SimResult(
         config=config, model=model, t=ref.t, q=q, q_dot=q_dot,
         theta=np.stack([q[:, 0], q @ enc], axis=1),
         theta_dot=np.stack([q_dot[:, 0], q_dot @ enc], axis=1),
@@ -176,7 +175,5 @@ def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
         root_moment_ref=ref.root_moment,
         liapunov=U, dissipation=dissipation,
         tip_deflection=tip_deflections(model, q),
-        tf=tf, metrics=None,  # type: ignore[arg-type]
+        tf=tf, reference_warnings=warnings,
     )
-    metrics: Metrics = compute_metrics(result, warnings)
-    return dataclasses.replace(result, metrics=metrics)
