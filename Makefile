@@ -5,29 +5,33 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+COMPILED := flexarm_core/integrator$(shell $(PYTHON) -c "import sysconfig; print(sysconfig.get_config_var('EXT_SUFFIX'))")
 
 .PHONY: run test bench lint clean
 
-$(STAMP): pyproject.toml
+# The editable install also compiles flexarm_core/integrator.py into a C extension (setup.py).
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
-	@# Compile the numba kernels once into their cache, so every later process starts fast.
-	$(BIN)/flexarm simulate --preset paper > /dev/null
 	touch $(STAMP)
 
-run: $(STAMP)
+# ... and this compiles it again whenever it changes.
+$(COMPILED): flexarm_core/integrator.py | $(STAMP)
+	$(BIN)/python setup.py --quiet build_ext --inplace
+
+run: $(COMPILED)
 	$(BIN)/flexarm serve $(ARGS)
 
-test: $(STAMP)
+test: $(COMPILED)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q $(ARGS)
 
-bench: $(STAMP)
+bench: $(COMPILED)
 	$(BIN)/python bench/bench.py $(ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache build flexarm_core/*.c flexarm_core/*.so

@@ -355,8 +355,6 @@ def serve(
                            f"{', '.join(fc.preset_names())}")
     # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
-    # Fill the numba cache here, once, before the worker processes load the kernels from it.
-    fc.simulate(fc.load_preset(preset))
     simulations = SimulationPool(preset)
     try:
         rerun_output = RerunOutput(rerun, rerun_url)

@@ -4,8 +4,8 @@
 Prints one table (each case, its median and min-max spread over repeated runs, the
 straightforward baseline measured in the same run, the ratio, the accuracy figures and
 PASS/FAIL against each target) and writes the same numbers, with the machine they ran on, to
-bench/results.json. Everything runs on one thread (the BLAS/OpenMP/numba thread counts are set
-to 1 before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
+bench/results.json. Everything runs on one thread (the BLAS/OpenMP thread counts are set to 1
+before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
 
     .venv/bin/python bench/bench.py [--quick] [--strict] [--no-explorer] [--sessions N]
                                     [--output PATH]
@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-             "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS"):
+             "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
     os.environ[_var] = "1"
 
 import argparse
@@ -33,14 +33,13 @@ import math
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numba
+import Cython
 import numpy as np
 import scipy
 
@@ -78,6 +77,8 @@ FREE_MOTION_S = 5.0
 
 FIRST_RUN_CODE = ("import time; t=time.perf_counter(); import flexarm_core as fc; "
                   "fc.simulate(fc.load_preset('paper')); print(time.perf_counter()-t)")
+SIMULATE_CODE = ("import time, flexarm_core as fc; c=fc.load_preset('paper'); "
+                 "t=time.perf_counter(); fc.simulate(c); print(time.perf_counter()-t)")
 
 
 @dataclasses.dataclass
@@ -181,35 +182,31 @@ def case_reference(cfg: fc.Config, repeats: int) -> Row:
                note=f"plan + integrate, {n_steps} steps of {h * 1e3:g} ms")
 
 
-def first_run(env_extra: dict[str, str]) -> tuple[float, float]:
-    """(seconds printed by FIRST_RUN_CODE, wall seconds of the whole subprocess)."""
-    env = {**os.environ, **env_extra}
+def fresh_process(code: str, env_extra: dict[str, str] | None = None) -> tuple[float, float]:
+    """(seconds printed last by `code` in a new interpreter, wall seconds of that process)."""
+    env = {**os.environ, **(env_extra or {})}
     start = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", FIRST_RUN_CODE], cwd=ROOT, env=env,
+    out = subprocess.run([sys.executable, "-W", "ignore", "-c", code], cwd=ROOT, env=env,
                          capture_output=True, text=True, check=True)
     wall = time.perf_counter() - start
     return float(out.stdout.strip().splitlines()[-1]), wall
 
 
-def case_first_run(cold: bool, repeats: int) -> Row:
-    """A fresh interpreter: import flexarm_core and simulate the paper preset. Warm uses the
-    numba cache where it normally lives (primed by one untimed run); cold points
-    NUMBA_CACHE_DIR at a new empty directory for every run, so everything is compiled."""
-    samples, walls = [], []
-    if not cold:
-        first_run({})
-    for _ in range(repeats):
-        if cold:
-            with tempfile.TemporaryDirectory(prefix="flexarm-numba-") as cache:
-                s, w = first_run({"NUMBA_CACHE_DIR": cache})
-        else:
-            s, w = first_run({})
-        samples.append(s)
-        walls.append(w)
-    label = "first run, fresh process, numba cache " + ("cold" if cold else "warm")
-    return Row(label, "s", samples, TARGET_FIRST_RUN_S,
-               note=f"imports + compile + simulate; whole process {np.median(walls):.2f} s",
-               extra={"process_wall_s": walls})
+def case_first_run(repeats: int) -> Row:
+    """A fresh interpreter: import flexarm_core and simulate the paper preset. Nothing is
+    compiled at run time: pip compiled the integrator when it installed flexarm."""
+    runs = [fresh_process(FIRST_RUN_CODE) for _ in range(repeats)]
+    return Row("first run in a fresh process", "s", [s for s, _ in runs], TARGET_FIRST_RUN_S,
+               note=f"imports + simulate; whole process {np.median([w for _, w in runs]):.2f} s",
+               extra={"process_wall_s": [w for _, w in runs]})
+
+
+def case_uncompiled(compiled_s: float) -> Row:
+    """The same simulate() with the integrator's source run as plain Python
+    (FLEXARM_PURE_PYTHON=1): what the compiled extension earns."""
+    seconds, _ = fresh_process(SIMULATE_CODE, {"FLEXARM_PURE_PYTHON": "1"})
+    return Row("same, integrator uncompiled (plain Python)", "s", [seconds], None,
+               note=f"{seconds / compiled_s:.0f}x the compiled median: the C extension's gain")
 
 
 def case_accuracy(label: str, model: ArmModel, q: np.ndarray, q_ref: np.ndarray,
@@ -355,7 +352,7 @@ def machine_info() -> dict[str, Any]:
         "cpu": cpu_model(), "cores": os.cpu_count(), "cores_available": affinity,
         "threads": 1, "load_average": list(os.getloadavg()),
         "python": platform.python_version(), "numpy": np.__version__,
-        "scipy": scipy.__version__, "numba": numba.__version__,
+        "scipy": scipy.__version__, "cython": Cython.__version__,
         "platform": platform.platform(),
         "openblas_env": {k: v for k, v in os.environ.items() if k.startswith("OPENBLAS_")
                          and k != "OPENBLAS_NUM_THREADS"},
@@ -369,7 +366,7 @@ def machine_line(info: dict[str, Any]) -> str:
     blas = "".join(f", {k}={v}" for k, v in info["openblas_env"].items())
     return (f"machine: {info['cpu']}, {info['cores']} cores, 1 thread{blas}; "
             f"python {info['python']}, numpy {info['numpy']}, scipy {info['scipy']}, "
-            f"numba {info['numba']}; load average {load} at start; {info['date']}; "
+            f"Cython {info['cython']}; load average {load} at start; {info['date']}; "
             f"commit {info['git_commit'][:12]}")
 
 
@@ -428,8 +425,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run N concurrent explorer sessions for 60 s (the issue's "
                              "case is 20; slow with software WebGL)")
     args = parser.parse_args(argv)
-    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "warm": 1, "cold": 1} if args.quick
-            else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "warm": 3, "cold": 2})
+    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "first": 1} if args.quick
+            else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "first": 5})
 
     info = machine_info()
     started = time.perf_counter()
@@ -473,8 +470,9 @@ def main(argv: list[str] | None = None) -> int:
     run_case(rows, "simulate(), 4 modes", lambda: [case_simulate(
         cfg4, "simulate(), paper preset, 4 modes", TARGET_SIM4_S, reps["sim4"])[0]])
     run_case(rows, "rigid reference", lambda: [case_reference(cfg2, reps["ref"])])
-    run_case(rows, "first run, warm cache", lambda: [case_first_run(False, reps["warm"])])
-    run_case(rows, "first run, cold cache", lambda: [case_first_run(True, reps["cold"])])
+    if "sim2" in runs:
+        run_case(rows, "simulate(), uncompiled", lambda: [case_uncompiled(sim2_row.median)])
+    run_case(rows, "first run", lambda: [case_first_run(reps["first"])])
     if "sim2" in runs:
         run_case(rows, f"accuracy, baseline rtol {REFERENCE_RTOL:g}", accuracy_case)
     run_case(rows, "free motion, 2 modes", lambda: case_drift(cfg2, "2 modes", True))

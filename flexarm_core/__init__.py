@@ -3,7 +3,21 @@
     >>> import flexarm_core as fc
     >>> result = fc.simulate(fc.load_preset("paper"))
     >>> result.metrics.tf_s
+
+FLEXARM_PURE_PYTHON=1 in the environment runs the integrator's source as plain Python instead
+of its compiled extension (same results, far slower: for debugging and for comparison).
 """
+
+import importlib.util
+import os
+import sys
+from pathlib import Path
+
+if os.environ.get("FLEXARM_PURE_PYTHON") == "1":
+    _spec = importlib.util.spec_from_file_location(
+        f"{__name__}.integrator", Path(__file__).with_name("integrator.py"))
+    sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
+    _spec.loader.exec_module(sys.modules[_spec.name])
 
 from .config import (
     ArmParams,

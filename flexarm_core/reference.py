@@ -21,8 +21,7 @@ from scipy.interpolate import PPoly
 from scipy.optimize import brentq
 
 from .config import ConfigError, Maneuver
-from .integrator import GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P
-from .jit import njit
+from .integrator import GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P, integrate_rigid_reference
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
@@ -177,102 +176,6 @@ def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
                          theta0, maneuver.kp, maneuver.kv, tuple(warnings))
 
 
-@njit(cache=True)
-def _profile_eval(t, breaks, coefs):
-    """Value of a piecewise polynomial (PPoly layout: coefs[k, seg], highest power first),
-    clamped to the last breakpoint."""
-    if t >= breaks[-1]:
-        t = breaks[-1]
-    seg = 0
-    while seg < breaks.shape[0] - 2 and t >= breaks[seg + 1]:
-        seg += 1
-    s = t - breaks[seg]
-    value = 0.0
-    for k in range(coefs.shape[0]):
-        value = value * s + coefs[k, seg]
-    return value
-
-
-@njit(cache=True)
-def _paper_reference_rhs(t, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
-                         m11, m12, m22, l1e20, out):
-    """Rigid arm under the Eq. 6 computed torque: y = [theta1, theta2, theta1', theta2']."""
-    if t <= tf:
-        p_acc = _profile_eval(t, breaks, c_acc)
-        p_rate = _profile_eval(t, breaks, c_rate)
-    else:
-        p_acc = 0.0
-        p_rate = 0.0
-    p_pos = _profile_eval(t, breaks, c_pos)
-    c = math.cos(y[1])
-    M11 = m11 + 2 * l1e20 * c
-    M12 = m12 + l1e20 * c
-    det = M11 * m22 - M12 * M12
-    # Eq. 6: M theta'' + N = u + Kp (eta - M theta) + Kv (eta' - M theta') + N
-    r1 = peaks[0] * p_acc + kp * (eta0[0] + peaks[0] * p_pos - M11 * y[0] - M12 * y[1]) \
-        + kv * (peaks[0] * p_rate - M11 * y[2] - M12 * y[3])
-    r2 = peaks[1] * p_acc + kp * (eta0[1] + peaks[1] * p_pos - M12 * y[0] - m22 * y[1]) \
-        + kv * (peaks[1] * p_rate - M12 * y[2] - m22 * y[3])
-    out[0] = y[2]
-    out[1] = y[3]
-    out[2] = (m22 * r1 - M12 * r2) / det
-    out[3] = (M11 * r2 - M12 * r1) / det
-
-
-@njit(cache=True)
-def _integrate_paper_reference(t0, h, n_steps, y0, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0,
-                               kp, kv, m11, m12, m22, l1e20, gauss_a, gauss_c, gauss_d,
-                               gauss_p):
-    """Gauss-Legendre steps of the (non-stiff) Eq. 6 rigid arm, stages by fixed-point
-    iteration. Returns [theta, theta', theta''] at the steps (n_steps+1, 6) and at the stages
-    (n_steps, 2, 6)."""
-    steps = np.empty((n_steps + 1, 6))
-    stages = np.empty((n_steps, 2, 6))
-    y = y0.copy()
-    f = np.zeros((2, 4))
-    f_step = np.zeros(4)
-    Y = np.empty(4)
-    Z = np.zeros((2, 4))  # stage increments of the previous step, for the predictor
-    _paper_reference_rhs(t0, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
-                         m11, m12, m22, l1e20, f_step)
-    steps[0, :4] = y
-    steps[0, 4:] = f_step[2:]
-    for k in range(n_steps):
-        t = t0 + k * h
-        # Predictor: the previous step's collocation polynomial, extrapolated.
-        for i in range(2):
-            for m in range(4):
-                Y[m] = y[m] + gauss_p[i, 0] * Z[0, m] + gauss_p[i, 1] * Z[1, m]
-            _paper_reference_rhs(t + gauss_c[i] * h, Y, tf, breaks, c_acc, c_rate, c_pos,
-                                 peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
-        for it in range(50):
-            change = 0.0
-            for i in range(2):
-                for m in range(4):
-                    value = y[m] + h * (gauss_a[i, 0] * f[0, m] + gauss_a[i, 1] * f[1, m])
-                    if it > 0:
-                        change = max(change, abs(value - stages[k, i, m]))
-                    stages[k, i, m] = value
-            for i in range(2):
-                for m in range(4):
-                    Y[m] = stages[k, i, m]
-                _paper_reference_rhs(t + gauss_c[i] * h, Y, tf, breaks, c_acc, c_rate, c_pos,
-                                     peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
-            if it > 0 and change < 1e-14 * (1.0 + abs(y[0]) + abs(y[1])):
-                break
-        for i in range(2):
-            stages[k, i, 4:] = f[i, 2:]
-            for m in range(4):
-                Z[i, m] = stages[k, i, m] - y[m]
-        for m in range(4):
-            y[m] += gauss_d[0] * (stages[k, 0, m] - y[m]) + gauss_d[1] * (stages[k, 1, m] - y[m])
-        _paper_reference_rhs(t + h, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
-                             m11, m12, m22, l1e20, f_step)
-        steps[k + 1, :4] = y
-        steps[k + 1, 4:] = f_step[2:]
-    return steps, stages
-
-
 @dataclass(frozen=True)
 class Reference:
     """The rigid reference maneuver sampled at times t (any shape (...)): angles, rates and
@@ -310,7 +213,7 @@ def joint_reference(model: ArmModel, plan: ReferencePlan, t: np.ndarray) -> Refe
 def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_steps: int,
                  y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pr = plan.profile
-    return _integrate_paper_reference(
+    return integrate_rigid_reference(
         t0, h, n_steps, y0, pr.tf, pr.accel.x, pr.accel.c, pr.rate.c, pr.position.c,
         plan.peaks, plan.eta0, plan.kp, plan.kv, model.M0[0, 0], model.M0[0, 1],
         model.M0[1, 1], model.alpha[0] * model.beta[0], GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P)

@@ -105,10 +105,11 @@ def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarr
     """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
     q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
     B = model.input_matrix
-    q, v, failed = integrate_arm(
-        h, n_steps, stride, np.asarray(q0, float), np.asarray(v0, float),
-        np.ascontiguousarray(w_stages, dtype=float), model.M0, model.C, model.alpha,
-        model.beta, model.gamma, model.K + B @ Gq, B @ Gv, B, GAUSS_A, GAUSS_D, GAUSS_P)
+    arrays = (q0, v0, w_stages, model.M0, model.C, model.alpha, model.beta, model.gamma,
+              model.K + B @ Gq, B @ Gv, B)
+    q, v, failed = integrate_arm(h, n_steps, stride,
+                                 *(np.ascontiguousarray(a, dtype=float) for a in arrays),
+                                 GAUSS_A, GAUSS_D, GAUSS_P)
     if failed >= 0:
         raise SimulationError(
             f"the integrator failed at t = {failed * h:.4f} s: the deflections left the range "

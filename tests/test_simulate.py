@@ -1,7 +1,9 @@
 """The closed loop end to end: the paper maneuver, the Liapunov function, the controllers."""
 
 import dataclasses
+import importlib.machinery
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -156,25 +158,37 @@ def test_core_does_not_import_ui_packages():
     assert done.returncode == 0, done.stdout + done.stderr
 
 
-def test_without_numba_the_same_kernels_run_as_plain_python():
+def test_the_integrator_is_the_compiled_extension():
+    """pip install builds it (setup.py); the build is optional, so check it happened, and
+    that it was built from the current source (`make` rebuilds it when the source changes)."""
+    from flexarm_core import integrator
+
+    compiled = Path(integrator.__file__)
+    assert compiled.name.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)), (
+        f"{compiled} is the uncompiled source: the C extension was not built")
+    source = compiled.with_name("integrator.py")
+    assert compiled.stat().st_mtime >= source.stat().st_mtime, f"{compiled} is older than {source}"
+
+
+def test_the_uncompiled_integrator_runs_the_same_code_as_plain_python():
+    import os
     import subprocess
     import sys
 
     code = """
-import sys, warnings
-sys.modules["numba"] = None  # as if numba could not be imported
-import dataclasses as dc, json
+import dataclasses as dc, json, sys, warnings
 with warnings.catch_warnings(record=True) as caught:
     warnings.simplefilter("always")
     import flexarm_core as fc
-assert any("numba is not available" in str(w.message) for w in caught)
+assert any("runs as plain Python" in str(w.message) for w in caught)
+assert sys.modules["flexarm_core.integrator"].__file__.endswith("integrator.py")
 c = fc.load_preset("paper")
 c = dc.replace(c, maneuver=dc.replace(c.maneuver, target_deg=(5.0, 3.0)),
                simulation=dc.replace(c.simulation, settle=0.0, sample_rate=100.0))
 print(json.dumps(fc.simulate(c).theta.tolist()))
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=600, env={**os.environ, "FLEXARM_PURE_PYTHON": "1"})
     assert done.returncode == 0, done.stderr
     config = dataclasses.replace(
         PAPER, maneuver=dataclasses.replace(PAPER.maneuver, target_deg=(5.0, 3.0)),
