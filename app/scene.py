@@ -2,7 +2,9 @@
 
 The arm moves in the horizontal x-y plane (z up). Beams are polylines through many points of
 their deflected centre lines (`beam_points`), with the modal coordinates scaled by the
-deflection magnification; the ghost is the rigid arm at the reference angles.
+deflection magnification; the ghost is the rigid arm at the reference angles, two thin lines.
+A frame is four property updates (beams, ghost, elbow motor, payload): each is a message to
+the tab, 30 times a second for every tab.
 """
 
 from __future__ import annotations
@@ -11,7 +13,6 @@ import math
 
 import numpy as np
 import viser
-import viser.transforms as vtf
 
 import flexarm_core as fc
 from flexarm_core.model import beam_points
@@ -19,6 +20,7 @@ from flexarm_core.model import beam_points
 BEAM_POINTS = 48  # points along each beam's centre line
 PLANE_Z = 0.03  # height of the arm above the grid [m]
 BEAM_THICKNESS = 0.012  # drawn beam width [m]
+GHOST_THICKNESS = 0.005  # drawn width of the rigid ghost's links [m]
 MIN_HUB_RADIUS = 0.02  # hubs are drawn at least this big [m]
 LINK1_COLOR, LINK2_COLOR = (28, 126, 214), (232, 89, 12)
 HUB_COLOR, PAYLOAD_COLOR, GHOST_COLOR = (73, 80, 87), (47, 158, 68), (134, 142, 150)
@@ -30,18 +32,15 @@ def _segments(polyline: np.ndarray) -> np.ndarray:
     return np.stack([points[:-1], points[1:]], axis=1)
 
 
-def _turn(angle: float) -> tuple[float, float, float, float]:
-    """wxyz of a rotation by `angle` about z."""
-    return (math.cos(angle / 2), 0.0, 0.0, math.sin(angle / 2))
-
-
-ALONG_X = tuple(vtf.SO3.from_y_radians(math.pi / 2).wxyz)  # a cylinder's z axis turned onto x
+def _rigid_arm(theta: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """(2, 2, 3) segments shoulder-elbow and elbow-tip of the rigid arm at angles theta."""
+    elbow = l1 * np.array([math.cos(theta[0]), math.sin(theta[0])])
+    tip = elbow + l2 * np.array([math.cos(theta[0] + theta[1]), math.sin(theta[0] + theta[1])])
+    return _segments(np.array([(0.0, 0.0), elbow, tip]))
 
 
 class ArmScene:
-    """Scene nodes of one session's arm, moved by `draw`. The ghost is two rigid bars on
-    nested frames (shoulder, elbow), so a frame moves it by two rotations: every property set
-    is a message to the tab, 30 times a second for every tab."""
+    """Scene nodes of one session's arm, moved by `draw`."""
 
     def __init__(self, scene: viser.SceneApi) -> None:
         scene.add_grid("/grid", width=2.4, height=2.4, plane="xy", cell_size=0.1,
@@ -55,24 +54,16 @@ class ArmScene:
                                            HUB_COLOR, position=(0.0, 0.0, PLANE_Z))
         self.elbow = scene.add_cylinder("/arm/elbow_motor", MIN_HUB_RADIUS, 0.06, HUB_COLOR)
         self.payload = scene.add_icosphere("/arm/payload", 0.025, PAYLOAD_COLOR)
-        self.ghost = scene.add_frame("/ghost", show_axes=False)
-        self.ghost_shoulder = scene.add_frame("/ghost/shoulder", show_axes=False)
-        self.ghost_elbow = scene.add_frame("/ghost/shoulder/elbow", show_axes=False)
-        self.ghost1, self.ghost2 = (
-            scene.add_cylinder(f"{frame}/bar", 0.008, 1.0, GHOST_COLOR, opacity=0.35,
-                               cast_shadow=False, wxyz=ALONG_X)
-            for frame in ("/ghost/shoulder", "/ghost/shoulder/elbow"))
+        self.ghost = scene.add_line_segments(  # just above the beams, so it is always seen
+            "/ghost", np.zeros((2, 2, 3)), GHOST_COLOR, thickness=GHOST_THICKNESS,
+            position=(0.0, 0.0, 0.003))
         self.ghost_shown = True
         self.label = scene.add_label("/magnification", "", position=(-0.1, -0.2, 0.0))
 
     def fit(self, arm: fc.ArmParams) -> None:
-        """Size the hubs and the ghost's bars for an arm."""
+        """Size the hubs for an arm."""
         self.shoulder.radius = max(arm.link1.hub_radius, MIN_HUB_RADIUS)
         self.elbow.radius = max(arm.link2.hub_radius, MIN_HUB_RADIUS, 0.03)
-        l1, l2 = arm.link1.length, arm.link2.length
-        self.ghost_elbow.position = (l1, 0.0, 0.0)
-        for bar, length in ((self.ghost1, l1), (self.ghost2, l2)):
-            bar.height, bar.position = length, (length / 2, 0.0, PLANE_Z)
 
     def draw(self, result: fc.SimResult, index: int, magnification: float,
              ghost: bool) -> None:
@@ -90,8 +81,9 @@ class ArmScene:
         if ghost != self.ghost_shown:
             self.ghost.visible = self.ghost_shown = ghost
         if ghost:  # the rigid arm at the reference angles
-            self.ghost_shoulder.wxyz = _turn(result.theta_ref[index, 0])
-            self.ghost_elbow.wxyz = _turn(result.theta_ref[index, 1])
+            arm = result.config.arm
+            self.ghost.points = _rigid_arm(result.theta_ref[index], arm.link1.length,
+                                           arm.link2.length)
         label = f"deflections ×{magnification:g}"  # the time is in the GUI's playback panel
         if self.label.text != label:
             self.label.text = label

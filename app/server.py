@@ -4,8 +4,8 @@ A session owns its parameters, last good result, playback state, GUI and scene. 
 value builds (and so validates) a new Config and asks for a run; runs happen on a shared
 thread pool, one at a time per session, always of the latest configuration (changes made
 while a run is in progress coalesce into one more run, which throttles a dragged slider and
-still finishes on its final value), and sessions take turns on the pool. A thread per
-session animates the last good result.
+still finishes on its final value), and sessions take turns on the pool. One playback clock
+animates the last good result of every session.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import socket
 import sys
 import threading
 import time
+import traceback
 import warnings
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -43,6 +44,8 @@ from .gui import (
 from .scene import ArmScene, set_initial_view, view_from_above
 
 FRAME_S = 1 / 30  # animation frame period [s]
+PLAYBACK_SHARE = 0.5  # under load, frames slow down so drawing takes at most this share of
+# the server's time (the rest is for simulations and GUI updates)
 MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 
@@ -92,8 +95,7 @@ class Session:
         self.arm = ArmScene(client.scene)
         self._connect_callbacks()
         self.apply_params()
-        self.animator = threading.Thread(target=self._animate, daemon=True)
-        self.animator.start()
+        PLAYBACK.add(self)
 
     # Parameters -------------------------------------------------------------------------
 
@@ -252,24 +254,21 @@ class Session:
         self.t_now = t
         self.redraw = True
 
-    def _animate(self) -> None:
-        last = time.perf_counter()
-        while not self.closed:
-            time.sleep(FRAME_S)
-            now = time.perf_counter()
-            dt, last = now - last, now
-            result = self.result
-            if result is None:
-                continue
-            if self.playing:
-                self._advance(result, dt)
-            if self.redraw:
-                self.redraw = False
-                self.draw_frame(result, now)
-            settled = now - self.installed_at >= SETTLED_S
-            if self.on_result is not None and result is not self.passed_on and settled:
-                self.passed_on = result
-                self.on_result(result)
+    def tick(self, now: float, dt: float) -> None:
+        """One step of the playback clock, dt seconds after the last: advance, draw if
+        anything changed, and pass on a result that has settled."""
+        result = self.result
+        if result is None or self.closed:
+            return
+        if self.playing:
+            self._advance(result, dt)
+        if self.redraw:
+            self.redraw = False
+            self.draw_frame(result, now)
+        settled = now - self.installed_at >= SETTLED_S
+        if self.on_result is not None and result is not self.passed_on and settled:
+            self.passed_on = result
+            self.on_result(result)
 
     def draw_frame(self, result: fc.SimResult, now: float) -> None:
         c = self.controls
@@ -299,6 +298,50 @@ class Session:
     def close(self) -> None:
         """The tab is gone: stop animating and drop any run still in flight."""
         self.closed = True
+        PLAYBACK.remove(self)
+
+
+class PlaybackClock:
+    """One thread that ticks every session of the process, FRAME_S apart. When drawing all
+    of them takes longer than PLAYBACK_SHARE of the time, frames come further apart (playback
+    stays in real time, with fewer frames) instead of simulations and GUI updates waiting."""
+
+    def __init__(self) -> None:
+        self.sessions: list[Session] = []
+        self.lock = threading.Lock()
+        self.thread: threading.Thread | None = None
+
+    def add(self, session: Session) -> None:
+        with self.lock:
+            self.sessions.append(session)
+            if self.thread is None:
+                self.thread = threading.Thread(target=self._run, name="playback", daemon=True)
+                self.thread.start()
+
+    def remove(self, session: Session) -> None:
+        with self.lock:
+            if session in self.sessions:
+                self.sessions.remove(session)
+
+    def _run(self) -> None:
+        last = time.perf_counter()
+        busy = 0.0  # how long the last round of drawing took [s]
+        while True:
+            time.sleep(max(FRAME_S - busy, busy * (1 / PLAYBACK_SHARE - 1)))
+            now = time.perf_counter()
+            dt, last = now - last, now
+            with self.lock:
+                sessions = list(self.sessions)
+            for session in sessions:
+                try:
+                    session.tick(now, dt)
+                except Exception:  # one broken session must not stop the others' playback
+                    traceback.print_exc()
+                    session.close()
+            busy = time.perf_counter() - now
+
+
+PLAYBACK = PlaybackClock()  # animates every session of this process
 
 
 def warm_up(preset: str) -> None:

@@ -12,8 +12,9 @@ before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
 
 --quick runs fewer repeats (the baseline once; concurrent sessions for 10 s instead of 60 s);
 --strict exits 1 when a target is missed; --no-explorer skips the rows of bench_explorer.py
-(they need Debian's chromium and Playwright); --sessions 20 adds the concurrent-sessions row
-(20 headless Chromium tabs: far more than 5 minutes on 2 cores).
+(they need Debian's chromium and Playwright); --sessions 20 adds its concurrent-sessions row
+with 20 headless Chromium tabs (far more than 5 minutes on 2 cores). The concurrent-sessions
+rows of bench_sessions.py (websocket clients, no browser) always run.
 """
 
 from __future__ import annotations
@@ -403,15 +404,15 @@ def explorer_rows(rows: list[Row], sessions: int, seconds: float) -> None:
 
 
 def session_rows(rows: list[Row], seconds: float) -> None:
-    """The explorer server with 20 in-process sessions (bench_sessions.py), their playback
-    paused and then playing: the animation of 20 tabs is itself a load on the server."""
+    """20 websocket clients on a real `flexarm serve` (bench_sessions.py), their playback on
+    (as a new tab starts) and then paused: the animation of 20 tabs is itself a load on the
+    server."""
     import bench_sessions
 
-    for playing in (False, True):
-        label = "playing" if playing else "paused"
-        run_case(rows, f"explorer server, 20 sessions, {label}", lambda playing=playing: [
-            Row(**{**d, "case": f"{d['case']}, playback {'on' if playing else 'paused'}"})
-            for d in [bench_sessions.run(20, seconds, playing=playing)]])
+    for paused in (False, True):
+        label = "paused" if paused else "playing"
+        run_case(rows, f"explorer server, 20 sessions, {label}", lambda paused=paused: [
+            Row(**bench_sessions.run(20, seconds, paused=paused))])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -477,11 +478,12 @@ def main(argv: list[str] | None = None) -> int:
         run_case(rows, f"accuracy, baseline rtol {REFERENCE_RTOL:g}", accuracy_case)
     run_case(rows, "free motion, 2 modes", lambda: case_drift(cfg2, "2 modes", True))
     run_case(rows, "free motion, 4 modes", lambda: case_drift(cfg4, "4 modes", False))
+    seconds = 60.0 if not args.quick else 10.0
     if not args.no_explorer:
-        explorer_rows(rows, args.sessions, 60.0 if not args.quick else 10.0)
-        session_rows(rows, 60.0 if not args.quick else 10.0)
+        explorer_rows(rows, args.sessions, seconds)
     else:
-        print("  explorer rows skipped (--no-explorer)", file=sys.stderr)
+        print("  Chromium rows skipped (--no-explorer)", file=sys.stderr)
+    session_rows(rows, seconds)
 
     print()
     print(machine_line(info))

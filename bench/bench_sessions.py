@@ -1,130 +1,217 @@
-"""Explorer server load: N sessions, each changing δ once per second, without browsers.
+"""Explorer server load: N clients on a real `flexarm serve`, each changing δ once per second.
 
-Each session is the explorer's own `app.server.Session` on its own in-process viser server
-(whose GUI and scene stand in for one tab's, as in tests/test_app.py), all sharing the
-`flexarm serve` simulation pool (`SimulationPool`: one worker process per core). An update is
-timed from the value change (the δ handle's value set, which runs the handle's callbacks as a
-tab's input does) until the
-session has installed the result of that value, i.e. its metrics panel shows it. This
-measures the server's capacity: the simulations queueing on 2 cores and the GUI updates they
-produce. The browser side of many tabs cannot be measured here (20 headless tabs with
-software WebGL take both cores on their own; see bench_explorer.py), and one tab's
-end-to-end latency is measured there.
+Each client speaks viser's websocket protocol as the page does: it reports a camera (which
+makes it a connected client, so the server opens a session for it), receives and decodes
+every message the server sends it (GUI updates, and the scene updates of its session's
+playback at 30 frames a second), and sets δ with the message the slider sends. An update is
+timed from sending the new δ until the metrics panel's content with that δ's tf arrives.
 
-    .venv/bin/python bench/bench_sessions.py [--sessions 20] [--seconds 60]
+The server is the explorer itself, one process with its simulation worker processes, and its
+memory is theirs together. What is not here is a browser drawing the scene, which happens on
+the students' machines (bench_explorer.py times one real tab end to end; 20 headless tabs with
+software WebGL would take both cores from the server being measured).
+
+    .venv/bin/python bench/bench_sessions.py [--sessions 20] [--seconds 60] [--paused]
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import statistics
-import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import viser
-
-from app.ports import free_port
-from app.server import Session, SimulationPool
+import websockets
+import zstandard
+from bench_explorer import DELTAS, Server, first_line, tf_texts
 
 TARGET_S = 0.500
-MEMORY_GROWTH_LIMIT = 0.10  # "flat": at most 10% growth over the run
-DELTAS = [round(0.11 + 0.01 * k, 2) for k in range(20)]  # δ cycled, never the preset's [s]
+MEMORY_GROWTH_LIMIT = 0.10  # "flat": the second half grows by at most 10%
 UPDATE_TIMEOUT_S = 30.0
+CONNECT_TIMEOUT_S = 120.0
+CAMERA = {"type": "ViewerCameraMessage", "wxyz": (1.0, 0.0, 0.0, 0.0),
+          "position": (0.0, -1.0, 1.0), "fov": 1.0, "near": 0.01, "far": 100.0,
+          "image_height": 720, "image_width": 1280, "look_at": (0.0, 0.0, 0.0),
+          "up_direction": (0.0, 0.0, 1.0)}
+PRESET_DELTA = 0.1  # the paper preset's δ, which a new session shows first [s]
+FAILURE_TEXTS = ("The simulation failed", "Invalid configuration", "cannot reach")
 
 
-def rss_mb() -> float:
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
+def server_rss_mb(pid: int) -> float:
+    """Resident memory of a process and its children (the simulation workers) [MB]."""
+    total = 0.0
+    pids = [pid]
+    while pids:
+        p = pids.pop()
+        try:
+            for line in Path(f"/proc/{p}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1]) / 1024
+            for task in Path(f"/proc/{p}/task").iterdir():
+                pids.extend(int(c) for c in (task / "children").read_text().split())
+        except (FileNotFoundError, ProcessLookupError):
+            continue  # a process that just ended
+    return total
 
 
-def wait_for(predicate: Any, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.002)
-    return True
+def decode(frame: bytes) -> list[dict[str, Any]]:
+    """The messages of one server frame: [8 B length][8 B compressed length][zstd msgpack]
+    [binary buffers] (viser.infra._infra._message_producer)."""
+    length = int.from_bytes(frame[:8], "little")
+    compressed = int.from_bytes(frame[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + compressed],
+                                                   max_output_size=length)
+    return msgspec.msgpack.decode(inner)["messages"]
 
 
-def drive(session: Session, index: int, sessions: int, seconds: float,
-          latencies: list[float], errors: list[str]) -> None:
-    """Change δ once a second, staggered across sessions; time each update."""
-    time.sleep(index / sessions)
-    start = time.monotonic()
-    for k in range(int(seconds)):
-        delta = DELTAS[(index + k + 1) % len(DELTAS)]
-        t0 = time.perf_counter()
-        session.controls.params["maneuver.delta"].value = delta  # as a tab's input does
+class Client:
+    """One tab's worth of protocol: knows the δ input, the Pause button and the shown tf."""
 
-        def shown(delta: float = delta) -> bool:
-            r = session.result
-            return r is not None and r.config.maneuver.delta == delta and not session.running
+    def __init__(self, url: str, texts: dict[float, str]) -> None:
+        self.url = url
+        self.texts = texts
+        self.ws: Any = None
+        self.delta_id: str | None = None
+        self.pause_id: str | None = None
+        self.shown_tf: str | None = None  # the tf text of the metrics panel
+        self.changed = asyncio.Event()
+        self.errors: list[str] = []
+        self.frames = 0
 
-        if wait_for(shown, UPDATE_TIMEOUT_S):
-            latencies.append(time.perf_counter() - t0)
-        else:
-            errors.append(f"session {index}: δ = {delta} not shown within {UPDATE_TIMEOUT_S} s")
-        if session.run_error or session.input_error:
-            errors.append(f"session {index}: {session.run_error or session.input_error}")
-        time.sleep(max(0.0, start + k + 1 - time.monotonic()))
+    async def connect(self) -> None:
+        self.ws = await websockets.connect(self.url, max_size=None,
+                                           subprotocols=[f"viser-v{viser.__version__}"])
+        await self.send(CAMERA)
+        self.reader = asyncio.create_task(self.read())
+
+    async def send(self, message: dict[str, Any]) -> None:
+        await self.ws.send(msgspec.msgpack.encode(message))
+
+    async def read(self) -> None:
+        try:
+            async for frame in self.ws:
+                self.frames += 1
+                for message in decode(frame):
+                    self.handle(message)
+        except websockets.ConnectionClosed as exc:
+            if exc.rcvd is None or exc.rcvd.code != 1000:
+                self.errors.append(f"connection closed: {first_line(exc)}")
+
+    def handle(self, message: dict[str, Any]) -> None:
+        kind = message["type"]
+        label = message.get("props", {}).get("label")
+        if kind in ("GuiSliderMessage", "GuiNumberMessage") and label == "δ [s]":
+            self.delta_id = message["uuid"]
+        elif kind == "GuiButtonMessage" and label == "Pause":
+            self.pause_id = message["uuid"]
+        fields = message.get("updates" if kind == "GuiUpdateMessage" else "props", {})
+        for content in (v for v in fields.values() if isinstance(v, str)):  # markdown, html
+            if content.startswith("**tf = "):
+                self.shown_tf = content.split("**", 2)[1]
+                self.changed.set()
+            elif any(text in content for text in FAILURE_TEXTS):
+                self.errors.append(f"server reported: {content[:200]}")
+
+    async def wait_for(self, predicate: Any, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            self.changed.clear()
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            try:
+                await asyncio.wait_for(self.changed.wait(), remaining)
+            except TimeoutError:
+                return predicate()
+        return True
+
+    async def set_delta(self, delta: float) -> float | None:
+        """Send a new δ; seconds until its metrics arrived, or None after UPDATE_TIMEOUT_S."""
+        start = time.perf_counter()
+        await self.send({"type": "GuiUpdateMessage", "uuid": self.delta_id,
+                         "updates": {"value": delta}})
+        if await self.wait_for(lambda: self.shown_tf == self.texts[delta], UPDATE_TIMEOUT_S):
+            return time.perf_counter() - start
+        self.errors.append(f"δ = {delta}: metrics not shown within {UPDATE_TIMEOUT_S:g} s")
+        return None
+
+    async def close(self) -> None:
+        await self.ws.close()
+        await self.reader
 
 
-def run(sessions: int = 20, seconds: float = 60.0, playing: bool = True) -> dict[str, Any]:
-    """A bench.Row dict for the concurrent-sessions case."""
-    simulations = SimulationPool("paper")
-    executor = ThreadPoolExecutor(max_workers=simulations.workers)
-    servers = [viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
-               for _ in range(sessions)]
-    tabs = [Session(server, "paper", executor, simulate=simulations) for server in servers]
-    if not playing:
-        for tab in tabs:
-            tab.set_playing(False)
-    wait_for(lambda: all(t.result is not None for t in tabs), 120.0)
-    memory = [rss_mb()]
+async def measure(url: str, server_pid: int, sessions: int, seconds: float,
+                  paused: bool) -> dict[str, Any]:
+    texts = tf_texts()
+    first_text = texts[PRESET_DELTA]
+    clients = [Client(url, texts) for _ in range(sessions)]
+    for client in clients:
+        await client.connect()
+    ready = await asyncio.gather(*(
+        c.wait_for(lambda c=c: c.shown_tf == first_text and c.delta_id is not None,
+                   CONNECT_TIMEOUT_S) for c in clients))
+    if not all(ready):
+        raise RuntimeError(f"{ready.count(False)} of {sessions} sessions never showed a result")
+    if paused:
+        for client in clients:
+            await client.send({"type": "GuiUpdateMessage", "uuid": client.pause_id,
+                               "updates": {"value": True}})
+    memory = [server_rss_mb(server_pid)]
     latencies: list[float] = []
-    errors: list[str] = []
-    threads = [threading.Thread(target=drive, args=(t, i, sessions, seconds, latencies, errors))
-               for i, t in enumerate(tabs)]
-    sampling = threading.Event()
 
-    def sample_memory() -> None:
-        while not sampling.wait(5.0):
-            memory.append(rss_mb())
+    async def drive(index: int, client: Client) -> None:
+        await asyncio.sleep(index / sessions)  # staggered across the second
+        start = time.monotonic()
+        for k in range(int(seconds)):
+            seconds_taken = await client.set_delta(DELTAS[(index + k + 1) % len(DELTAS)])
+            if seconds_taken is not None:
+                latencies.append(seconds_taken)
+            await asyncio.sleep(max(0.0, start + k + 1 - time.monotonic()))
 
-    sampler = threading.Thread(target=sample_memory)
-    sampler.start()
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join()
-    sampling.set()
-    sampler.join()
-    memory.append(rss_mb())
-    for tab in tabs:
-        tab.close()
-    for server in servers:
-        server.stop()
-    executor.shutdown()
-    simulations.close()
-    # "Flat": compare the second half's memory with the first's (the start includes warm-up).
-    half = len(memory) // 2
+    async def sample_memory() -> None:
+        while True:
+            await asyncio.sleep(5.0)
+            memory.append(server_rss_mb(server_pid))
+
+    sampler = asyncio.create_task(sample_memory())
+    frames_before = sum(c.frames for c in clients)
+    started = time.monotonic()
+    await asyncio.gather(*(drive(i, c) for i, c in enumerate(clients)))
+    frame_rate = (sum(c.frames for c in clients) - frames_before) / (
+        (time.monotonic() - started) * sessions)
+    sampler.cancel()
+    memory.append(server_rss_mb(server_pid))
+    for client in clients:
+        await client.close()
+    return {"latencies": latencies, "errors": [e for c in clients for e in c.errors],
+            "memory_mb": memory, "frames_per_s": frame_rate}
+
+
+def run(sessions: int = 20, seconds: float = 60.0, paused: bool = False) -> dict[str, Any]:
+    """A bench.Row dict for the concurrent-sessions case."""
+    with Server() as server:
+        url = f"ws://127.0.0.1:{server.port}"
+        m = asyncio.run(measure(url, server.process.pid, sessions, seconds, paused))
+    errors, memory = m["errors"], m["memory_mb"]
+    half = len(memory) // 2  # the start includes every session's first run
     growth = (max(memory[half:]) - memory[half]) / memory[half]
     ok = not errors and growth <= MEMORY_GROWTH_LIMIT
+    playback = "paused" if paused else f"playing ({m['frames_per_s']:.0f} frames/s per tab)"
     return {
-        "case": f"explorer server: {sessions} sessions, 1 change/s each for {seconds:g} s",
-        "unit": "s", "samples": latencies, "target": TARGET_S,
+        "case": f"explorer: {sessions} sessions, 1 change/s each for {seconds:g} s, playback "
+                f"{'paused' if paused else 'on'}",
+        "unit": "s", "samples": m["latencies"], "target": TARGET_S,
         "veto": None if ok else (f"{len(errors)} errors" if errors
                                  else f"memory grew {growth:.0%}"),
-        "note": f"in-process sessions, no browser; {len(latencies)} updates, {len(errors)} "
-                f"errors; RSS {memory[0]:.0f} → {memory[-1]:.0f} MB ({growth:+.1%} in the "
-                f"second half)",
-        "extra": {"errors": errors[:20], "rss_mb": memory},
+        "note": f"websocket clients on flexarm serve, {playback}; {len(m['latencies'])} "
+                f"updates, {len(errors)} errors; server RSS {memory[0]:.0f} → {memory[-1]:.0f} "
+                f"MB ({growth:+.1%} in the second half)",
+        "extra": {"errors": errors[:20], "rss_mb": memory, "frames_per_s": m["frames_per_s"]},
     }
 
 
@@ -134,7 +221,7 @@ if __name__ == "__main__":
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--paused", action="store_true", help="sessions not playing back")
     args = parser.parse_args()
-    row = run(args.sessions, args.seconds, playing=not args.paused)
+    row = run(args.sessions, args.seconds, paused=args.paused)
     samples = row.pop("samples")
     if samples:
         row["median_s"] = statistics.median(samples)

@@ -17,7 +17,7 @@ import flexarm_core as fc
 from app.gui import PARAMS, allowed_text, field_metadata, get_value, set_value
 from app.plots import OFF_CHART, with_marker
 from app.ports import free_port
-from app.server import Session
+from app.server import PLAYBACK, Session
 
 WAIT_S = 30.0
 
@@ -59,7 +59,6 @@ def new_session(executor: ThreadPoolExecutor) -> Iterator[Callable[[], Session]]
     for session in sessions:
         wait_idle(session)
         session.close()
-        session.animator.join(timeout=2.0)
     for server in servers:
         server.stop()
 
@@ -238,7 +237,6 @@ def test_only_a_settled_result_is_passed_on(executor) -> None:
         assert len(passed_on) <= 2  # perhaps the first result, then the one the drag ended on
     finally:
         session.close()
-        session.animator.join(timeout=2.0)
         server.stop()
 
 
@@ -274,8 +272,7 @@ def test_closing_a_session_mid_run_drops_its_result(new_session, monkeypatch) ->
     release.set()
     wait_idle(session)
     assert session.result is good
-    session.animator.join(timeout=2.0)
-    assert not session.animator.is_alive()
+    assert session not in PLAYBACK.sessions  # no longer animated
 
 
 def test_playback_advances_loops_and_pauses(new_session) -> None:
