@@ -16,9 +16,10 @@ $(STAMP): pyproject.toml setup.py
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# ... and this compiles it again whenever it changes.
+# ... and this compiles it again whenever it changes (make cannot see the extension an
+# install in this same run has just built, hence the test).
 $(COMPILED): flexarm_core/integrator.py | $(STAMP)
-	$(BIN)/python setup.py --quiet build_ext --inplace
+	@test $@ -nt $< || $(BIN)/pip install --quiet --no-deps -e .
 
 run: $(COMPILED)
 	$(BIN)/flexarm serve $(ARGS)
