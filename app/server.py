@@ -337,6 +337,7 @@ class PlaybackClock:
                     session.tick(now, dt)
                 except Exception:  # one broken session must not stop the others' playback
                     traceback.print_exc()
+                    self.remove(session)
                     session.close()
             busy = time.perf_counter() - now
 

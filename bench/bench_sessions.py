@@ -168,7 +168,8 @@ async def measure(url: str, server_pid: int, sessions: int, seconds: float,
         await asyncio.sleep(index / sessions)  # staggered across the second
         start = time.monotonic()
         for k in range(int(seconds)):
-            seconds_taken = await client.set_delta(DELTAS[(index + k + 1) % len(DELTAS)])
+            # Never PRESET_DELTA (DELTAS[0]), which is on screen at the start.
+            seconds_taken = await client.set_delta(DELTAS[1 + (index + k) % (len(DELTAS) - 1)])
             if seconds_taken is not None:
                 latencies.append(seconds_taken)
             await asyncio.sleep(max(0.0, start + k + 1 - time.monotonic()))

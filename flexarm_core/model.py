@@ -16,6 +16,7 @@ arm of Sec. II is the same model without modes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import eigh
@@ -244,16 +245,27 @@ def tip_deflections(model: ArmModel, q: np.ndarray) -> np.ndarray:
     return np.stack([y1, y2], axis=-1)
 
 
+@lru_cache(maxsize=64)
+def beam_stations(modes: BeamModes, n_points: int) -> tuple[np.ndarray, np.ndarray]:
+    """n_points positions x [m] from a beam's root to its tip and its mode shapes there
+    (n_points, n), read-only (cached: the explorer asks for them every frame)."""
+    x = np.linspace(modes.r, modes.l, n_points)
+    shapes = modes.shape(x)
+    x.setflags(write=False)
+    shapes.setflags(write=False)
+    return x, shapes
+
+
 def beam_points(model: ArmModel, q: np.ndarray,
                 n_points: int = 32) -> tuple[np.ndarray, np.ndarray]:
     """Positions [m] in the arm's plane of n_points along each beam's deflected centreline, from
     its root (x = r) to its tip: two arrays of shape (..., n_points, 2) for q of shape (..., N).
     A rigid pose is q with zero modal coordinates."""
     q = np.asarray(q, dtype=float)
-    m1, m2 = model.modes1, model.modes2
-    x1, x2 = np.linspace(m1.r, m1.l, n_points), np.linspace(m2.r, m2.l, n_points)
-    y1 = q[..., model.link1_slice] @ m1.shape(x1).T  # (..., n_points)
-    y2 = q[..., model.link2_slice] @ m2.shape(x2).T
+    m1 = model.modes1
+    (x1, shapes1), (x2, shapes2) = (beam_stations(m, n_points) for m in (m1, model.modes2))
+    y1 = q[..., model.link1_slice] @ shapes1.T  # (..., n_points)
+    y2 = q[..., model.link2_slice] @ shapes2.T
     th1, th12 = q[..., 0, None], q[..., 0, None] + q[..., 1, None]
     c1, s1, c12, s12 = np.cos(th1), np.sin(th1), np.cos(th12), np.sin(th12)
     link1 = np.stack([x1 * c1 - y1 * s1, x1 * s1 + y1 * c1], axis=-1)

@@ -52,7 +52,7 @@ def eigenvalues(mu: float, j: float, n: int) -> np.ndarray:
                      for i in change[:n]])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed by identity: it can key a cache
 class BeamModes:
     """Mass-normalised clamped-free modes of one beam on [r, l].
 

@@ -17,7 +17,7 @@ import flexarm_core as fc
 from app.gui import PARAMS, allowed_text, field_metadata, get_value, set_value
 from app.plots import OFF_CHART, with_marker
 from app.ports import free_port
-from app.server import PLAYBACK, Session
+from app.server import PLAYBACK, PLAYBACK_SHARE, PlaybackClock, Session
 
 WAIT_S = 30.0
 
@@ -288,6 +288,74 @@ def test_playback_advances_loops_and_pauses(new_session) -> None:
     assert session.t_now == paused_at and c.play.label == "Play"
     session.toggle_play()
     assert c.play.label == "Pause"
+
+
+def test_other_sessions_keep_playing_while_one_runs(new_session, monkeypatch) -> None:
+    runner, watcher = new_session(), new_session()
+    started, release = threading.Event(), threading.Event()
+    real = fc.simulate
+
+    def slow(config: fc.Config) -> fc.SimResult:
+        started.set()
+        release.wait(WAIT_S)
+        return real(config)
+
+    monkeypatch.setattr(fc, "simulate", slow)
+    runner.controls.params["maneuver.delta"].value = 0.2
+    try:
+        assert started.wait(WAIT_S)
+        before = watcher.t_now
+        time.sleep(0.3)
+        assert runner.running and watcher.t_now != before
+    finally:
+        release.set()
+    wait_idle(runner)
+
+
+class FakeSession:
+    """Stands in for a Session on a PlaybackClock: each tick takes `cost` seconds."""
+
+    def __init__(self, cost: float, fails: bool = False) -> None:
+        self.cost, self.fails = cost, fails
+        self.ticks: list[tuple[float, float]] = []  # (now, dt)
+        self.closed = False
+
+    def tick(self, now: float, dt: float) -> None:
+        self.ticks.append((now, dt))
+        time.sleep(self.cost)
+        if self.fails:
+            raise ValueError("a broken session")
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -> None:
+    clock = PlaybackClock()
+    light = FakeSession(0.0)
+    clock.add(light)
+    time.sleep(0.5)
+    assert 10 <= len(light.ticks) <= 16  # 30 a second
+    heavy = [FakeSession(0.01) for _ in range(4)]  # a round of ticks now takes 40 ms
+    for session in heavy:
+        clock.add(session)
+    time.sleep(1.0)
+    ticks = heavy[0].ticks
+    busy = len(ticks) * 4 * 0.01
+    assert busy <= PLAYBACK_SHARE * 1.15  # the rest of the time is left to everything else
+    assert len(ticks) >= 8  # still animating
+    dts = [dt for _, dt in ticks[1:]]
+    assert sum(dts) == pytest.approx(ticks[-1][0] - ticks[0][0], rel=1e-9)  # real time
+    broken = FakeSession(0.0, fails=True)
+    clock.add(broken)
+    time.sleep(0.2)
+    assert broken.closed and broken not in clock.sessions
+    assert "a broken session" in capsys.readouterr().err
+    count = len(light.ticks)
+    time.sleep(0.2)
+    assert len(light.ticks) > count  # the others go on
+    for session in (light, *heavy):
+        clock.remove(session)
 
 
 def test_frequencies_update_with_the_arm(new_session) -> None:
