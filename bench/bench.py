@@ -75,6 +75,7 @@ TARGET_DRIFT = 1e-7
 BASELINE_RTOL = 1e-8  # the "straightforward simulation" of the issue
 REFERENCE_RTOL = 1e-11  # the tight-tolerance solution for the accuracy figures
 FREE_MOTION_S = 5.0
+PLAYBACK_RATE = 300.0  # [Hz] what 30 fps playback needs at the slowest speed, 0.1x
 
 FIRST_RUN_CODE = ("import time; t=time.perf_counter(); import flexarm_core as fc; "
                   "fc.simulate(fc.load_preset('paper')); print(time.perf_counter()-t)")
@@ -151,7 +152,7 @@ def encoder_angles(model: ArmModel, q: np.ndarray) -> np.ndarray:
 
 # --- cases -------------------------------------------------------------------------------
 
-def case_simulate(cfg: fc.Config, label: str, target: float,
+def case_simulate(cfg: fc.Config, label: str, target: float | None,
                   repeats: int) -> tuple[Row, fc.SimResult]:
     samples, result = timed(lambda: fc.simulate(cfg), repeats)
     row = Row(label, "s", samples, target,
@@ -206,8 +207,8 @@ def case_uncompiled(compiled_s: float) -> Row:
     """The same simulate() with the integrator's source run as plain Python
     (FLEXARM_PURE_PYTHON=1): what the compiled extension earns."""
     seconds, _ = fresh_process(SIMULATE_CODE, {"FLEXARM_PURE_PYTHON": "1"})
-    return Row("same, integrator uncompiled (plain Python)", "s", [seconds], None,
-               note=f"{seconds / compiled_s:.0f}x the compiled median: the C extension's gain")
+    return Row("simulate(), 2 modes, integrator uncompiled", "s", [seconds], None,
+               note=f"plain Python: {seconds / compiled_s:.0f}x the compiled median")
 
 
 def case_accuracy(label: str, model: ArmModel, q: np.ndarray, q_ref: np.ndarray,
@@ -470,6 +471,11 @@ def main(argv: list[str] | None = None) -> int:
         run_case(rows, f"baseline rtol {BASELINE_RTOL:g}", baseline_case)
     run_case(rows, "simulate(), 4 modes", lambda: [case_simulate(
         cfg4, "simulate(), paper preset, 4 modes", TARGET_SIM4_S, reps["sim4"])[0]])
+    cfg300 = dataclasses.replace(
+        cfg2, simulation=dataclasses.replace(cfg2.simulation, sample_rate=PLAYBACK_RATE))
+    run_case(rows, "simulate(), sampled for playback only", lambda: [case_simulate(
+        cfg300, f"simulate(), 2 modes, output at {PLAYBACK_RATE:g} Hz, not 1 kHz", None,
+        reps["sim2"])[0]])
     run_case(rows, "rigid reference", lambda: [case_reference(cfg2, reps["ref"])])
     if "sim2" in runs:
         run_case(rows, "simulate(), uncompiled", lambda: [case_uncompiled(sim2_row.median)])

@@ -1,3 +1,4 @@
+# ruff: noqa: E402  (FLEXARM_PURE_PYTHON must take effect before the submodules are imported)
 """flexarm_core: near-minimum-time control of a flexible two-link arm (the physics only).
 
     >>> import flexarm_core as fc
@@ -13,11 +14,19 @@ import os
 import sys
 from pathlib import Path
 
-if os.environ.get("FLEXARM_PURE_PYTHON") == "1":
-    _spec = importlib.util.spec_from_file_location(
+
+def _load_integrator_source() -> None:
+    """Import integrator.py itself as flexarm_core.integrator, before anything imports the
+    compiled extension of that name."""
+    spec = importlib.util.spec_from_file_location(
         f"{__name__}.integrator", Path(__file__).with_name("integrator.py"))
-    sys.modules[_spec.name] = importlib.util.module_from_spec(_spec)
-    _spec.loader.exec_module(sys.modules[_spec.name])
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+
+
+if os.environ.get("FLEXARM_PURE_PYTHON") == "1":
+    _load_integrator_source()
 
 from .config import (
     ArmParams,
