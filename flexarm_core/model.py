@@ -262,8 +262,8 @@ def beam_points(model: ArmModel, q: np.ndarray,
     its root (x = r) to its tip: two arrays of shape (..., n_points, 2) for q of shape (..., N).
     A rigid pose is q with zero modal coordinates."""
     q = np.asarray(q, dtype=float)
-    m1 = model.modes1
-    (x1, shapes1), (x2, shapes2) = (beam_stations(m, n_points) for m in (m1, model.modes2))
+    m1, m2 = model.modes1, model.modes2
+    (x1, shapes1), (x2, shapes2) = beam_stations(m1, n_points), beam_stations(m2, n_points)
     y1 = q[..., model.link1_slice] @ shapes1.T  # (..., n_points)
     y2 = q[..., model.link2_slice] @ shapes2.T
     th1, th12 = q[..., 0, None], q[..., 0, None] + q[..., 1, None]
