@@ -7,7 +7,11 @@ source runs as plain Python (much slower; flexarm_core.integrator warns when imp
 from Cython.Build import cythonize
 from setuptools import Extension, setup
 
-setup(ext_modules=cythonize(
+extensions = cythonize(
     [Extension("flexarm_core.integrator", ["flexarm_core/integrator.py"],
-               extra_compile_args=["-O3"], optional=True)],
-    language_level=3))
+               extra_compile_args=["-O3"])],
+    language_level=3)
+for extension in extensions:
+    extension.optional = True  # (cythonize does not carry this over from its input)
+
+setup(ext_modules=extensions)
