@@ -3,7 +3,7 @@
 Each client speaks viser's websocket protocol as the page does: it reports a camera (which
 makes it a connected client, so the server opens a session for it), receives and decodes
 every message the server sends it (GUI updates, and the scene updates of its session's
-playback at 30 frames a second), and sets δ with the message the slider sends. An update is
+playback, up to 30 frames a second), and sets δ with the message the slider sends. An update is
 timed from sending the new δ until the metrics panel's content with that δ's tf arrives.
 
 The server is the explorer itself, one process with its simulation worker processes, and its
@@ -28,7 +28,7 @@ import msgspec
 import viser
 import websockets
 import zstandard
-from bench_explorer import DELTAS, Server, first_line, tf_texts
+from bench_explorer import DELTAS, Server, first_line, rss_mb, tf_texts
 
 TARGET_S = 0.500
 MEMORY_GROWTH_LIMIT = 0.10  # "flat": the second half grows by at most 10%
@@ -49,9 +49,7 @@ def server_rss_mb(pid: int) -> float:
     while pids:
         p = pids.pop()
         try:
-            for line in Path(f"/proc/{p}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    total += int(line.split()[1]) / 1024
+            total += rss_mb(p)
             for task in Path(f"/proc/{p}/task").iterdir():
                 pids.extend(int(c) for c in (task / "children").read_text().split())
         except (FileNotFoundError, ProcessLookupError):
