@@ -9,19 +9,20 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, TypeVar
 
 import numpy as np
 import tyro
 
 import flexarm_core as fc
 
-from .figures import figures
-from .rerun_log import record
 from .server import serve
 
 EXIT_INVALID, EXIT_UNREACHABLE, EXIT_FAILED = 2, 3, 4
+T = TypeVar("T")
+Output = Annotated[Path, tyro.conf.arg(aliases=("-o",))]
 
 CSV_COLUMNS = ("t,theta1,theta2,theta1_ref,theta2_ref,theta1_dot,theta2_dot,u1,u2,u1_ref,u2_ref,"
                "root_moment,root_moment_ref,liapunov,tip_deflection1,tip_deflection2")
@@ -116,6 +117,49 @@ def simulate(
     else:
         print(f"{cfg.name}: {cfg.description}")
         print(format_metrics(result.metrics))
+
+
+def simulate_and_write(preset: str | None, config: Path | None,
+                       write: Callable[[fc.SimResult], T], cannot: str) -> T:
+    """Simulate the configured maneuver and write it with `write`; exits 2, saying `cannot`,
+    if the output cannot be written."""
+    result = run_simulation(resolve_config(preset, config))
+    try:
+        return write(result)
+    except OSError as exc:
+        fail(EXIT_INVALID, f"--output: {cannot}: {exc.strerror}")
+    raise AssertionError  # unreachable
+
+
+def record(output: Output, preset: str | None = None, config: Path | None = None) -> None:
+    """Simulate a maneuver and write its rerun recording (.rrd) to share or open in rerun.
+
+    Args:
+        output: the .rrd file to write.
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+    """
+    from .rerun_log import write_recording  # rerun is imported by the commands that use it
+
+    simulate_and_write(preset, config, lambda result: write_recording(result, output),
+                       f"cannot write {output}")
+    print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
+
+
+def figures(output: Output, preset: str | None = None, config: Path | None = None) -> None:
+    """Write PNG figures of a maneuver (joint angles, phase portraits, torques, U).
+
+    Args:
+        output: directory for the PNG files (created if missing).
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+    """
+    from .figures import write_figures  # matplotlib is imported by the command that uses it
+
+    paths = simulate_and_write(preset, config, lambda result: write_figures(result, output),
+                               f"cannot write figures to {output}")
+    for path in paths:
+        print(path)
 
 
 COMMANDS = {"simulate": simulate, "serve": serve, "record": record, "figures": figures}

@@ -9,10 +9,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
 
 import numpy as np
-import tyro
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -101,25 +99,3 @@ def write_figures(result: fc.SimResult, out_dir: Path) -> list[Path]:
         paths.append(path)
     return paths
 
-
-def figures(
-    output: Annotated[Path, tyro.conf.arg(aliases=("-o",))],
-    preset: str | None = None,
-    config: Path | None = None,
-) -> None:
-    """Write PNG figures of a maneuver (joint angles, phase portraits, torques, U).
-
-    Args:
-        output: directory for the PNG files (created if missing).
-        preset: name of a preset in assets/presets/.
-        config: path of a TOML configuration.
-    """
-    from app.cli import EXIT_INVALID, fail, resolve_config, run_simulation  # cli imports us
-
-    result = run_simulation(resolve_config(preset, config))
-    try:
-        paths = write_figures(result, output)
-    except OSError as exc:
-        fail(EXIT_INVALID, f"--output: cannot write figures to {output}: {exc.strerror}")
-    for path in paths:
-        print(path)

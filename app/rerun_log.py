@@ -17,14 +17,13 @@ import uuid
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 from urllib.parse import quote, urlsplit
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun_cli
-import tyro
 
 import flexarm_core as fc
 from flexarm_core.model import beam_points
@@ -384,24 +383,3 @@ class RerunOutput:
         if self._server is not None:
             stop_process(self._server, timeout_s=5.0)
 
-
-def record(
-    output: Annotated[Path, tyro.conf.arg(aliases=("-o",))],
-    preset: str | None = None,
-    config: Path | None = None,
-) -> None:
-    """Simulate a maneuver and write its rerun recording (.rrd) to share or open in rerun.
-
-    Args:
-        output: the .rrd file to write.
-        preset: name of a preset in assets/presets/.
-        config: path of a TOML configuration.
-    """
-    from app.cli import EXIT_INVALID, fail, resolve_config, run_simulation  # cli imports us
-
-    result = run_simulation(resolve_config(preset, config))
-    try:
-        write_recording(result, output)
-    except OSError as exc:
-        fail(EXIT_INVALID, f"--output: cannot write {output}: {exc.strerror}")
-    print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
