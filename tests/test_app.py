@@ -42,6 +42,33 @@ def simulations(monkeypatch: pytest.MonkeyPatch) -> list[fc.Config]:
     return seen
 
 
+class HeldRuns:
+    """After `hold()`, every run signals `started` and waits for `release` before simulating."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.monkeypatch = monkeypatch
+        self.started, self.release = threading.Event(), threading.Event()
+
+    def hold(self) -> None:
+        real = fc.simulate
+
+        def held(config: fc.Config) -> fc.SimResult:
+            self.started.set()
+            self.release.wait(WAIT_S)
+            return real(config)
+
+        self.monkeypatch.setattr(fc, "simulate", held)
+
+
+@pytest.fixture
+def held_runs(monkeypatch: pytest.MonkeyPatch) -> Iterator[HeldRuns]:
+    """Runs that wait for the test (released at the latest when it ends). Ask for it after
+    new_session, so it is released before the sessions are waited for."""
+    held = HeldRuns(monkeypatch)
+    yield held
+    held.release.set()
+
+
 @pytest.fixture
 def new_session(executor: ThreadPoolExecutor) -> Iterator[Callable[[], Session]]:
     """Makes sessions, each on its own in-process viser server (whose GUI and scene stand in
@@ -254,22 +281,14 @@ def test_a_preset_loads_every_value_with_one_run(new_session, simulations) -> No
     assert session.controls.params["maneuver.delta"].value == expected.maneuver.delta
 
 
-def test_closing_a_session_mid_run_drops_its_result(new_session, monkeypatch) -> None:
+def test_closing_a_session_mid_run_drops_its_result(new_session, held_runs) -> None:
     session = new_session()
     good = session.result
-    started, release = threading.Event(), threading.Event()
-    real = fc.simulate
-
-    def slow(config: fc.Config) -> fc.SimResult:
-        started.set()
-        release.wait(WAIT_S)
-        return real(config)
-
-    monkeypatch.setattr(fc, "simulate", slow)
+    held_runs.hold()
     session.controls.params["maneuver.delta"].value = 0.2
-    assert started.wait(WAIT_S)
+    assert held_runs.started.wait(WAIT_S)
     session.close()
-    release.set()
+    held_runs.release.set()
     wait_idle(session)
     assert session.result is good
     assert session not in PLAYBACK.sessions  # no longer animated
@@ -290,26 +309,14 @@ def test_playback_advances_loops_and_pauses(new_session) -> None:
     assert c.play.label == "Pause"
 
 
-def test_other_sessions_keep_playing_while_one_runs(new_session, monkeypatch) -> None:
+def test_other_sessions_keep_playing_while_one_runs(new_session, held_runs) -> None:
     runner, watcher = new_session(), new_session()
-    started, release = threading.Event(), threading.Event()
-    real = fc.simulate
-
-    def slow(config: fc.Config) -> fc.SimResult:
-        started.set()
-        release.wait(WAIT_S)
-        return real(config)
-
-    monkeypatch.setattr(fc, "simulate", slow)
+    held_runs.hold()
     runner.controls.params["maneuver.delta"].value = 0.2
-    try:
-        assert started.wait(WAIT_S)
-        before = watcher.t_now
-        time.sleep(0.3)
-        assert runner.running and watcher.t_now != before
-    finally:
-        release.set()
-    wait_idle(runner)
+    assert held_runs.started.wait(WAIT_S)
+    before = watcher.t_now
+    time.sleep(0.3)
+    assert runner.running and watcher.t_now != before
 
 
 class FakeSession:
