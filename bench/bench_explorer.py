@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import dataclasses
 import json
 import shutil
@@ -29,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import AsyncIterator, Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +78,36 @@ def rss_mb(pid: int) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     return float("nan")
+
+
+async def once_a_second(seconds: float, offset: float,
+                        change: Callable[[int], Awaitable[None]]) -> None:
+    """change(k) for k = 0, 1, ... below `seconds`: the first `offset` s late, then one a
+    second (a change that takes longer delays the next)."""
+    await asyncio.sleep(offset)
+    start = time.perf_counter()
+    for k in range(int(seconds)):
+        await change(k)
+        await asyncio.sleep(max(0.0, start + k + 1 - time.perf_counter()))
+
+
+@contextlib.asynccontextmanager
+async def memory_samples(measure: Callable[[], float],
+                         period_s: float = 5.0) -> AsyncIterator[list[float]]:
+    """measure() [MB] on entry, every period_s inside the block, and on exit."""
+    memory = [measure()]
+
+    async def sample() -> None:
+        while True:
+            await asyncio.sleep(period_s)
+            memory.append(measure())
+
+    sampler = asyncio.create_task(sample())
+    try:
+        yield memory
+    finally:
+        sampler.cancel()
+        memory.append(measure())
 
 
 class Server:
@@ -203,28 +235,18 @@ async def measure(url: str, server_pid: int, changes: int, sessions: int,
                       file=sys.stderr, flush=True)
             open_s = time.perf_counter() - opened
             tabs = [t for t in tabs if t.opened]
-            memory = [rss_mb(server_pid)]
             latencies: list[float] = []
 
-            async def drive(t: Tab, offset: float) -> None:
-                await asyncio.sleep(offset)
-                start = time.perf_counter()
-                for i in range(int(seconds)):
-                    try:
-                        latencies.append(await t.change())
-                    except Exception as exc:  # a timeout is an error of the run, not ours
-                        errors.append(first_line(exc))
-                    await asyncio.sleep(max(0.0, start + i + 1 - time.perf_counter()))
+            async def change(t: Tab) -> None:
+                try:
+                    latencies.append(await t.change())
+                except Exception as exc:  # a timeout is an error of the run, not ours
+                    errors.append(first_line(exc))
 
-            async def sample_memory() -> None:
-                while True:
-                    await asyncio.sleep(5.0)
-                    memory.append(rss_mb(server_pid))
-
-            sampler = asyncio.create_task(sample_memory())
-            await asyncio.gather(*(drive(t, k / sessions) for k, t in enumerate(tabs)))
-            sampler.cancel()
-            memory.append(rss_mb(server_pid))
+            async with memory_samples(lambda: rss_mb(server_pid)) as memory:
+                await asyncio.gather(*(once_a_second(seconds, k / sessions,
+                                                     lambda _, t=t: change(t))
+                                       for k, t in enumerate(tabs)))
             for t in tabs:
                 errors.extend(t.errors)
                 status = await t.page.locator(".flexarm-status").inner_text(timeout=UPDATE_MS)

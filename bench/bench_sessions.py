@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import functools
 import json
 import statistics
 import time
@@ -28,7 +29,15 @@ import msgspec
 import viser
 import websockets
 import zstandard
-from bench_explorer import DELTAS, Server, first_line, rss_mb, tf_texts
+from bench_explorer import (
+    DELTAS,
+    Server,
+    first_line,
+    memory_samples,
+    once_a_second,
+    rss_mb,
+    tf_texts,
+)
 
 TARGET_S = 0.500
 MEMORY_GROWTH_LIMIT = 0.10  # "flat": the second half grows by at most 10%
@@ -159,32 +168,22 @@ async def measure(url: str, server_pid: int, sessions: int, seconds: float,
         for client in clients:
             await client.send({"type": "GuiUpdateMessage", "uuid": client.pause_id,
                                "updates": {"value": True}})
-    memory = [server_rss_mb(server_pid)]
     latencies: list[float] = []
 
-    async def drive(index: int, client: Client) -> None:
-        await asyncio.sleep(index / sessions)  # staggered across the second
-        start = time.monotonic()
-        for k in range(int(seconds)):
-            # Never PRESET_DELTA (DELTAS[0]), which is on screen at the start.
-            seconds_taken = await client.set_delta(DELTAS[1 + (index + k) % (len(DELTAS) - 1)])
-            if seconds_taken is not None:
-                latencies.append(seconds_taken)
-            await asyncio.sleep(max(0.0, start + k + 1 - time.monotonic()))
+    async def change(index: int, client: Client, k: int) -> None:
+        # Never PRESET_DELTA (DELTAS[0]), which is on screen at the start.
+        seconds_taken = await client.set_delta(DELTAS[1 + (index + k) % (len(DELTAS) - 1)])
+        if seconds_taken is not None:
+            latencies.append(seconds_taken)
 
-    async def sample_memory() -> None:
-        while True:
-            await asyncio.sleep(5.0)
-            memory.append(server_rss_mb(server_pid))
-
-    sampler = asyncio.create_task(sample_memory())
     frames_before = sum(c.frames for c in clients)
     started = time.monotonic()
-    await asyncio.gather(*(drive(i, c) for i, c in enumerate(clients)))
-    frame_rate = (sum(c.frames for c in clients) - frames_before) / (
-        (time.monotonic() - started) * sessions)
-    sampler.cancel()
-    memory.append(server_rss_mb(server_pid))
+    async with memory_samples(lambda: server_rss_mb(server_pid)) as memory:
+        await asyncio.gather(*(  # staggered across the second
+            once_a_second(seconds, i / sessions, functools.partial(change, i, c))
+            for i, c in enumerate(clients)))
+        frame_rate = (sum(c.frames for c in clients) - frames_before) / (
+            (time.monotonic() - started) * sessions)
     for client in clients:
         await client.close()
     return {"latencies": latencies, "errors": [e for c in clients for e in c.errors],
