@@ -9,8 +9,6 @@ the tab, 30 times a second for every tab.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import viser
 
@@ -30,13 +28,6 @@ def _segments(polyline: np.ndarray) -> np.ndarray:
     """(P, 2) points in the plane -> (P - 1, 2, 3) line segments at PLANE_Z."""
     points = np.column_stack([polyline, np.full(len(polyline), PLANE_Z)])
     return np.stack([points[:-1], points[1:]], axis=1)
-
-
-def _rigid_arm(theta: np.ndarray, l1: float, l2: float) -> np.ndarray:
-    """(2, 2, 3) segments shoulder-elbow and elbow-tip of the rigid arm at angles theta."""
-    elbow = l1 * np.array([math.cos(theta[0]), math.sin(theta[0])])
-    tip = elbow + l2 * np.array([math.cos(theta[0] + theta[1]), math.sin(theta[0] + theta[1])])
-    return _segments(np.array([(0.0, 0.0), elbow, tip]))
 
 
 class ArmScene:
@@ -68,10 +59,11 @@ class ArmScene:
     def draw(self, result: fc.SimResult, index: int, magnification: float,
              ghost: bool) -> None:
         """The arm at sample `index` of a result, deflections scaled by `magnification`."""
-        model = result.model
-        q = result.q[index].copy()
-        q[2:] *= magnification
-        link1, link2 = beam_points(model, q, BEAM_POINTS)
+        q = np.zeros((2, result.model.n_coords))  # the arm, and the rigid ghost
+        q[0] = result.q[index]
+        q[0, 2:] *= magnification
+        q[1, :2] = result.theta_ref[index]
+        (link1, ghost1), (link2, ghost2) = beam_points(result.model, q, BEAM_POINTS)
         elbow = link1[-1]
         # Each polyline starts at its joint axis, so the rigid hub is drawn too.
         self.beams.points = np.concatenate([_segments(np.vstack([np.zeros(2), link1])),
@@ -80,10 +72,8 @@ class ArmScene:
         self.payload.position = (*link2[-1], PLANE_Z)
         if ghost != self.ghost_shown:
             self.ghost.visible = self.ghost_shown = ghost
-        if ghost:  # the rigid arm at the reference angles
-            arm = result.config.arm
-            self.ghost.points = _rigid_arm(result.theta_ref[index], arm.link1.length,
-                                           arm.link2.length)
+        if ghost:  # the rigid arm at the reference angles, from the shoulder axis
+            self.ghost.points = _segments(np.vstack([np.zeros(2), ghost1[-1], ghost2[-1]]))
         label = f"deflections ×{magnification:g}"  # the time is in the GUI's playback panel
         if self.label.text != label:
             self.label.text = label
