@@ -49,6 +49,7 @@ from flexarm_core.model import (
     ArmModel,
     build_model,
     kinetic_energy,
+    mass_matrix,
     potential_energy,
     shoulder_momentum,
 )
@@ -89,7 +90,7 @@ class Row:
     itself for accuracy rows)."""
 
     case: str
-    unit: str  # "s" for timings, "rad" or "1" for accuracy figures
+    unit: str  # "s" for timings, else the unit of the figure ("rad", "1/s"; "1": none)
     samples: list[float]
     target: float | None  # upper bound on the median, or None (information only)
     baseline_s: float | None = None  # baseline median measured in this run
@@ -211,6 +212,26 @@ def case_uncompiled(compiled_s: float) -> Row:
                note=f"plain Python: {seconds / compiled_s:.0f}x the compiled median")
 
 
+def case_closed_loop_poles(cfg: fc.Config, label: str) -> Row:
+    """The figures integrator.py chooses its method by: the linearised closed loop at rest,
+    its fastest real pole (which holds an explicit method to h < 2.8 / |pole|), its fastest
+    mode and the smallest damping ratio of its modes."""
+    model = build_model(cfg.arm)
+    Gq, Gv = simulate.feedback_matrices(model, cfg.controller)
+    N = model.n_coords
+    M_inv = np.linalg.inv(mass_matrix(model, np.zeros(N)))
+    B = model.input_matrix
+    A = np.block([[np.zeros((N, N)), np.eye(N)],
+                  [-M_inv @ (model.K + B @ Gq), -M_inv @ (B @ Gv)]])
+    poles = np.linalg.eigvals(A)
+    fastest_real = float(poles[np.abs(poles.imag) < 1e-9].real.min())
+    modes = poles[poles.imag > 1e-9]
+    return Row(f"closed loop at rest, {label}: fastest real pole", "1/s", [fastest_real], None,
+               note=f"explicit methods need h < {2.8 / abs(fastest_real) * 1e3:.2f} ms; modes "
+                    f"up to {np.abs(modes).max():.0f} rad/s, damping ratios from "
+                    f"{np.min(-modes.real / np.abs(modes)):.3f}")
+
+
 def case_accuracy(label: str, model: ArmModel, q: np.ndarray, q_ref: np.ndarray,
                   note: str) -> Row:
     diff = np.abs(encoder_angles(model, q) - encoder_angles(model, q_ref)).max(axis=0)
@@ -287,7 +308,7 @@ def fmt(value: float | None, unit: str) -> str:
         return "—"
     if unit == "s":
         return f"{value * 1e3:.1f} ms" if value < 1.0 else f"{value:.2f} s"
-    return f"{value:.1e}" + (" rad" if unit == "rad" else "")
+    return f"{value:.1e}" + ("" if unit == "1" else f" {unit}")
 
 
 def fmt_target(row: Row) -> str:
@@ -484,6 +505,9 @@ def main(argv: list[str] | None = None) -> int:
         run_case(rows, f"accuracy, baseline rtol {REFERENCE_RTOL:g}", accuracy_case)
     run_case(rows, "free motion, 2 modes", lambda: case_drift(cfg2, "2 modes", True))
     run_case(rows, "free motion, 4 modes", lambda: case_drift(cfg4, "4 modes", False))
+    for cfg, label in ((cfg2, "2 modes"), (cfg4, "4 modes")):
+        run_case(rows, f"closed-loop poles, {label}",
+                 lambda cfg=cfg, label=label: [case_closed_loop_poles(cfg, label)])
     seconds = 60.0 if not args.quick else 10.0
     if not args.no_explorer:
         explorer_rows(rows, args.sessions, seconds)
