@@ -91,6 +91,7 @@ class Session:
         self.last_marker = 0.0
         self.installed_at = 0.0  # when self.result was installed
         self.passed_on: fc.SimResult | None = None  # the last result given to on_result
+        self.arm_shown: fc.ArmParams | None = None  # the arm whose frequencies are shown
         self.controls = build_controls(client.gui, preset, self.params)
         self.arm = ArmScene(client.scene)
         self._connect_callbacks()
@@ -142,7 +143,9 @@ class Session:
             self.show_status()
             return
         self.input_error = None
-        self.controls.frequencies.content = frequencies_markdown(*link_modes(config.arm))
+        if config.arm != self.arm_shown:  # the modes change only with the arm
+            self.arm_shown = config.arm
+            self.controls.frequencies.content = frequencies_markdown(*link_modes(config.arm))
         self.request_run(config)
 
     # Simulation ------------------------------------------------------------------------
