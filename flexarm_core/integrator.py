@@ -19,7 +19,7 @@ are not slow (large deflections), a step falls back to the full finite-differenc
 
 This file is Cython in pure Python mode: `pip install` compiles it to a C extension (setup.py),
 which Python imports in place of this source. Where no C compiler was available, the same code
-runs as plain Python: identical results, about a hundred times slower, and a warning says so.
+runs as plain Python: the same results, about a hundred times slower, and a warning says so.
 """
 
 import math
