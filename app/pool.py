@@ -1,75 +1,221 @@
 """Simulations in worker processes, for every part of flexarm that runs many of them.
 
 Much of a run is Python and numpy that holds the GIL, so threads alone would run simulations
-one at a time; a pool of processes, one per core, runs them side by side. A worker that dies
-(killed by the operating system when memory runs out, say) costs only the run it was doing:
-the pool replaces its processes and the next run goes ahead.
+one at a time; a pool of processes, one per core, runs them side by side. Each worker is a
+process of its own with a pipe to it, so one can be lost or stopped alone:
+
+- a worker that dies (ended by the operating system when memory runs out, say) costs only the
+  run it was doing (WorkerLostError); it is replaced and the next run goes ahead;
+- a run that takes longer than the pool's time limit is stopped (RunTimeLimitError): its
+  worker is ended and replaced;
+- runs get workers in the order they were asked for, except that a heavy run (one whose budget
+  is over HEAVY_STEP_COORDINATES) never takes the last free worker, so however many heavy runs
+  are waiting, a light one (most take tens of milliseconds) gets a worker at once or after a
+  light run ahead of it.
 """
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import sys
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+import typing
+from collections import deque
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from multiprocessing.context import SpawnProcess
 
 import flexarm_core as fc
+
+HEAVY_STEP_COORDINATES = 300_000  # a run over this budget is heavy (the paper preset: 38,700)
+START_TIMEOUT_S = 120.0  # a new worker must be ready within this
+RESTART_DELAY_S = 1.0  # between attempts to start a worker that failed to start
 
 
 class WorkerLostError(RuntimeError):
     """The worker process running a simulation died before it finished."""
 
 
-def warm_up(preset: str) -> None:
-    """Load the compiled kernels in a worker process before its first real run."""
-    fc.simulate(fc.load_preset(preset))
+class RunTimeLimitError(RuntimeError):
+    """A simulation ran longer than the pool's time limit and was stopped."""
+
+
+def serve_simulations(connection: Connection, preset: str) -> None:
+    """A worker process: simulate each Config received and send back (True, result) or
+    (False, the exception), until the pool closes the connection."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the parent to handle
+    fc.simulate(fc.load_preset(preset))  # load the compiled kernels before the first real run
+    connection.send(None)  # ready
+    while True:
+        try:
+            config = connection.recv()
+        except EOFError:
+            return
+        try:
+            reply: tuple[bool, object] = (True, fc.simulate(config))
+        except Exception as exc:
+            reply = (False, exc)
+        try:
+            connection.send(reply)
+        except Exception as exc:  # an exception that cannot be pickled
+            connection.send((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+@dataclass(eq=False)
+class Worker:
+    process: SpawnProcess
+    connection: Connection
 
 
 class SimulationPool:
-    """fc.simulate in `workers` processes (default: one per core), each warmed up on a preset.
-    Calls block the calling thread until the result is back."""
+    """fc.simulate(config) in `workers` processes (default: one per core), each warmed up on
+    a preset; a call blocks the calling thread until the result is back. `time_limit` [s]
+    stops a run that takes longer (None: no limit)."""
 
-    def __init__(self, preset: str, workers: int | None = None) -> None:
+    def __init__(self, preset: str, workers: int | None = None,
+                 time_limit: float | None = None) -> None:
         self.preset = preset
         self.workers = workers or os.cpu_count() or 2
-        self.lock = threading.Lock()
-        self.processes = self._start()
-        for future in [self.processes.submit(int) for _ in range(self.workers)]:
-            future.result()  # every worker started and warmed up
+        self.time_limit = time_limit
+        self.max_heavy = max(1, self.workers - 1)  # heavy runs in progress at most
+        self.context = multiprocessing.get_context("spawn")
+        self.changed = threading.Condition()  # guards everything below
+        self.members: list[Worker] = []  # every live worker, idle or busy
+        self.idle: list[Worker] = []
+        self.heavy_running = 0
+        self.waiting: deque[tuple[object, bool]] = deque()  # (ticket, heavy), arrival order
+        self.closed = False
+        starting = [self._start() for _ in range(self.workers)]
+        for worker in starting:
+            self._wait_ready(worker)
+        self.members, self.idle = list(starting), list(starting)
 
-    def _start(self) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-            initializer=warm_up, initargs=(self.preset,))
+    # Workers --------------------------------------------------------------------------
 
-    def _replace(self, broken: ProcessPoolExecutor) -> ProcessPoolExecutor:
-        """New processes in place of a pool that a dead worker broke (once, however many
-        runs noticed it)."""
-        with self.lock:
-            if self.processes is broken:
-                broken.shutdown(wait=False, cancel_futures=True)
-                self.processes = self._start()
-            return self.processes
+    def _start(self) -> Worker:
+        ours, theirs = self.context.Pipe()
+        process = self.context.Process(target=serve_simulations, args=(theirs, self.preset),
+                                       name="flexarm-simulation", daemon=True)
+        process.start()
+        theirs.close()
+        return Worker(process, ours)
 
-    def _submit(self, config: fc.Config) -> tuple[ProcessPoolExecutor, Future]:
-        processes = self.processes
+    @staticmethod
+    def _wait_ready(worker: Worker) -> None:
         try:
-            return processes, processes.submit(fc.simulate, config)
-        except BrokenProcessPool:  # broken before this run began: run it on new processes
-            processes = self._replace(processes)
-            return processes, processes.submit(fc.simulate, config)
+            if worker.connection.poll(START_TIMEOUT_S) and worker.connection.recv() is None:
+                return
+        except (EOFError, OSError):
+            pass
+        worker.process.kill()
+        raise RuntimeError("a simulation worker process failed to start")
+
+    def _replace(self, worker: Worker) -> None:
+        """End a worker and start another in its place, in the background."""
+        worker.process.kill()
+        worker.connection.close()
+        with self.changed:
+            if worker in self.members:
+                self.members.remove(worker)
+        threading.Thread(target=self._add_worker, name="simulation-restart", daemon=True).start()
+
+    def _add_worker(self) -> None:
+        while not self.closed:
+            try:
+                worker = self._start()
+                self._wait_ready(worker)
+            except (OSError, RuntimeError) as exc:
+                print(f"flexarm: {exc}; trying again", file=sys.stderr)
+                threading.Event().wait(RESTART_DELAY_S)
+                continue
+            with self.changed:
+                if self.closed:
+                    worker.process.kill()
+                    return
+                self.members.append(worker)
+                self.idle.append(worker)
+                self.changed.notify_all()
+            return
+
+    # Scheduling -----------------------------------------------------------------------
+
+    def _granted(self, ticket: object) -> bool:
+        """Whether this waiting run gets a worker now: the idle workers go to the waiting runs
+        in arrival order, skipping heavy runs while max_heavy of them are in progress."""
+        free, heavy_free = len(self.idle), self.max_heavy - self.heavy_running
+        for waiter, heavy in self.waiting:
+            if free == 0:
+                return False
+            if heavy and heavy_free == 0:
+                continue
+            if waiter is ticket:
+                return True
+            free, heavy_free = free - 1, heavy_free - heavy
+        return False
+
+    def _acquire(self, heavy: bool) -> Worker:
+        ticket = object()
+        with self.changed:
+            self.waiting.append((ticket, heavy))
+            try:
+                while not (self.closed or self._granted(ticket)):
+                    self.changed.wait()
+            finally:
+                self.waiting.remove((ticket, heavy))
+            if self.closed:
+                raise RuntimeError("the simulation pool has been closed")
+            self.heavy_running += heavy
+            return self.idle.pop()
+
+    def _release(self, worker: Worker, heavy: bool, healthy: bool) -> None:
+        with self.changed:
+            self.heavy_running -= heavy
+            if healthy:
+                self.idle.append(worker)
+            self.changed.notify_all()
+        if not healthy:
+            self._replace(worker)
+
+    # Runs -----------------------------------------------------------------------------
 
     def __call__(self, config: fc.Config) -> fc.SimResult:
-        processes, future = self._submit(config)
+        """Simulate config in a worker; raises what fc.simulate raises (its ConfigError for a
+        run over budget before any worker is taken), WorkerLostError or RunTimeLimitError."""
+        heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
+        worker = self._acquire(heavy)
+        while not worker.process.is_alive():  # died while idle: that costs no run
+            self._release(worker, heavy, healthy=False)
+            worker = self._acquire(heavy)
+        healthy = False
         try:
-            return future.result()
-        except BrokenProcessPool as exc:
-            self._replace(processes)
+            worker.connection.send(config)
+            if not worker.connection.poll(self.time_limit):
+                raise RunTimeLimitError(
+                    f"the run took longer than the limit of {self.time_limit:g} s a run may take "
+                    "here, and was stopped; shorten it (simulation.settle, fewer modes)")
+            ok, value = worker.connection.recv()
+            healthy = True
+        except (EOFError, OSError) as exc:
             raise WorkerLostError(
                 "the worker process running this simulation stopped (the operating system "
                 "may have ended it for lack of memory); it has been replaced, and the next "
                 "run will go ahead") from exc
+        finally:
+            self._release(worker, heavy, healthy)
+        if not ok:
+            raise typing.cast(Exception, value)
+        return typing.cast(fc.SimResult, value)
 
     def close(self) -> None:
-        self.processes.shutdown(wait=False, cancel_futures=True)
+        """End every worker; runs waiting for one fail with RuntimeError."""
+        with self.changed:
+            self.closed = True
+            members, self.members, self.idle = self.members, [], []
+            self.changed.notify_all()
+        for worker in members:
+            worker.process.kill()
+            worker.connection.close()
+        for worker in members:
+            worker.process.join(timeout=5.0)

@@ -50,7 +50,7 @@ from .config import (
 from .model import ArmModel, build_model
 from .reference import UnreachableTargetError
 from .result import Metrics, Series, SimResult
-from .simulation import SimulationError, simulate
+from .simulation import RunBudget, SimulationError, run_budget, simulate
 
 __version__ = "0.1.0"
 
@@ -63,6 +63,7 @@ __all__ = [
     "LinkParams",
     "Maneuver",
     "Metrics",
+    "RunBudget",
     "Series",
     "SimResult",
     "SimulationError",
@@ -79,5 +80,6 @@ __all__ = [
     "preset_names",
     "replace_path",
     "replace_paths",
+    "run_budget",
     "simulate",
 ]

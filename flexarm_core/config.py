@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
 import typing
 from collections.abc import Iterator, Mapping
@@ -24,6 +26,16 @@ PRESETS = files("flexarm_core.presets")  # package data: assets/presets/ in the 
 REFERENCE_KINDS = ("paper", "joint")
 CONTROLLER_KINDS = ("tracking", "nontracking", "open-loop")  # see controller.CONTROL_LAWS
 MIN_BEAM_LENGTH = 0.01  # [m] the shortest flexible span l - r of a link
+
+# The budget of one run. Every value inside the ranges below makes a configuration, but not
+# every combination makes a run of reasonable cost: a tiny eta_ddot_max makes tf hours long,
+# stiff links with six modes need a tiny step. What a run will cost is known before it starts
+# (simulation.run_budget: simulated time, integrator steps x coordinates, output samples), and
+# a run over any of these limits is refused with a ConfigError naming the fields that drive it.
+# At the limits a run takes a few seconds and a few hundred MB on a laptop core.
+MAX_DURATION_S = 120.0  # [s] simulated time tf + simulation.settle
+MAX_STEP_COORDINATES = 3_000_000  # integrator steps x coordinates (2 joints + the modes)
+MAX_SAMPLES = 200_000  # output samples, (tf + settle) x simulation.sample_rate
 
 
 class ConfigError(ValueError):
@@ -158,27 +170,36 @@ def allowed_text(meta: Mapping[str, Any]) -> str:
 def _check_number(path: str, value: Any, meta: Mapping[str, Any]) -> None:
     lo, hi, lo_open, hi_open = meta["range"]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(path, f"must be a number in {allowed_text(meta)}, got {value!r}")
-    ok = math.isfinite(value) and (lo < value if lo_open else lo <= value) and (
-        value < hi if hi_open else value <= hi)
+        raise ConfigError(path, f"must be a number in {allowed_text(meta)}, got {_shown(value)}")
+    number = float(value) if abs(value) < 1e300 else math.inf  # an int may have 400 digits
+    ok = math.isfinite(number) and (lo < number if lo_open else lo <= number) and (
+        number < hi if hi_open else number <= hi)
     if not ok:
-        raise ConfigError(path, f"must be in {allowed_text(meta)}, got {value!r}")
+        raise ConfigError(path, f"must be in {allowed_text(meta)}, got {_shown(value)}")
+
+
+def _shown(value: Any) -> str:
+    """A refused value as a message quotes it: a long one cut short, a huge integer by size."""
+    if isinstance(value, int) and abs(value) >= 1e300:
+        return "an integer beyond 1e300"
+    text = repr(value)
+    return text if len(text) <= 40 else text[:40] + "…"
 
 
 def _check_field(path: str, value: Any, meta: Mapping[str, Any]) -> None:
     """One field's value against its metadata; ConfigError naming the field and its range."""
     if "choices" in meta:
         if value not in meta["choices"]:
-            raise ConfigError(path, f"must be {allowed_text(meta)}; got {value!r}")
+            raise ConfigError(path, f"must be {allowed_text(meta)}; got {_shown(value)}")
     elif "int_range" in meta:
         lo, hi = meta["int_range"]
         if (not isinstance(value, tuple) or len(value) != 2 or not all(
                 isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
                 for v in value)):
-            raise ConfigError(path, f"must be two integers in [{lo}, {hi}], got {value!r}")
+            raise ConfigError(path, f"must be two integers in [{lo}, {hi}], got {_shown(value)}")
     elif meta.get("pair"):
         if not isinstance(value, tuple) or len(value) != 2:
-            raise ConfigError(path, f"must be a pair of numbers, got {value!r}")
+            raise ConfigError(path, f"must be a pair of numbers, got {_shown(value)}")
         for i, v in enumerate(value):
             _check_number(f"{path}[{i}]", v, meta)
     elif "range" in meta:
@@ -339,9 +360,29 @@ def config_to_toml(config: Config) -> str:
     return dict_to_toml(config_to_dict(config)) + "\n"
 
 
+MAX_CONFIG_BYTES = 1_000_000  # the largest configuration file read; a preset is about 1 KB
+
+
 def load_config(path: str | Path) -> Config:
-    """Read a TOML configuration file; raises ConfigError (field named) or OSError."""
-    return _config_from_toml(Path(path).read_text(), str(path))
+    """Read a TOML configuration file; raises ConfigError (field named) or OSError (cannot
+    open it). Only a regular file of at most MAX_CONFIG_BYTES of UTF-8 text is read: a FIFO,
+    a device or a directory is refused before reading, so loading never waits or reads on."""
+    source = str(path)
+    return _config_from_toml(_read_config_text(path, source), source)
+
+
+def _read_config_text(path: str | Path, source: str) -> str:
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # opening a FIFO does not wait for a writer
+    with os.fdopen(fd, "rb") as file:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise ConfigError(source, "not a regular file (a directory, FIFO or device)")
+        data = file.read(MAX_CONFIG_BYTES + 1)
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(source, f"larger than {MAX_CONFIG_BYTES:,} bytes (a preset is 1 KB)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(source, f"not UTF-8 text (at byte {exc.start})") from exc
 
 
 def _config_from_toml(text: str, source: str) -> Config:
@@ -349,7 +390,14 @@ def _config_from_toml(text: str, source: str) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(source, f"not valid TOML: {exc}") from exc
-    return config_from_dict(data)
+    except ValueError as exc:  # int() refuses a literal of thousands of digits
+        raise ConfigError(source, "not valid TOML: an integer with too many digits") from exc
+    except RecursionError as exc:
+        raise ConfigError(source, "not valid TOML: arrays or tables nested too deeply") from exc
+    try:
+        return config_from_dict(data)
+    except RecursionError as exc:  # tables nested thousands deep: [a.a.a...]
+        raise ConfigError(source, "tables nested too deeply") from exc
 
 
 def preset_names() -> list[str]:

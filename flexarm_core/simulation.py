@@ -4,14 +4,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config
+from .config import (
+    MAX_DURATION_S,
+    MAX_SAMPLES,
+    MAX_STEP_COORDINATES,
+    Config,
+    ConfigError,
+)
 from .controller import control_input, feedback_matrices, followed_reference, liapunov
 from .integrator import GAUSS_C, arm_trajectory
 from .model import ArmModel, accelerations, build_model, max_frequency, tip_deflections
-from .reference import Reference, plan_reference
+from .reference import Reference, ReferencePlan, plan_reference
 from .result import SimResult
 
 # Integrator step: at most MAX_STEP, and omega_max h <= STEP_PHASE for the arm's fastest free
@@ -26,6 +33,66 @@ STEP_PHASE = 1.0
 
 class SimulationError(RuntimeError):
     """The integrator could not continue (e.g. the arm left the model's range)."""
+
+
+@dataclass(frozen=True)
+class RunBudget:
+    """What a run will cost, known before it starts (see the limits in config.py)."""
+
+    tf: float  # the reference maneuver's duration [s]
+    duration: float  # simulated time tf + settle [s]
+    step: float  # integrator step h [s]
+    n_steps: int  # integrator steps
+    stride: int  # integrator steps per output sample
+    n_coords: int  # generalized coordinates: 2 joint angles + the modes of both links
+
+    @property
+    def step_coordinates(self) -> int:
+        """Integrator steps x coordinates: what the run's time and memory grow with."""
+        return self.n_steps * self.n_coords
+
+    @property
+    def n_samples(self) -> int:
+        """Output samples (after the one at t = 0)."""
+        return self.n_steps // self.stride
+
+
+def run_budget(config: Config, model: ArmModel | None = None,
+               plan: ReferencePlan | None = None) -> RunBudget:
+    """The cost of simulating `config` (milliseconds to compute: the modes and the reference's
+    tf, nothing integrated). Raises ConfigError, naming the fields that drive it, if the run
+    would exceed MAX_DURATION_S, MAX_SAMPLES or MAX_STEP_COORDINATES."""
+    model = model or build_model(config.arm)
+    plan = plan or plan_reference(model, config.maneuver)
+    settle, rate = config.simulation.settle, config.simulation.sample_rate
+    duration = plan.tf + settle
+    if plan.tf > MAX_DURATION_S:
+        raise ConfigError("maneuver.eta_ddot_max", (
+            f"tf would be {plan.tf:,.0f} s, and a run simulates at most {MAX_DURATION_S:g} s "
+            "(tf + simulation.settle): raise maneuver.eta_ddot_max, lower maneuver.delta or "
+            "make a smaller move (maneuver.target_deg)"))
+    if duration > MAX_DURATION_S:
+        raise ConfigError("simulation.settle", (
+            f"tf + settle would be {duration:,.1f} s (tf = {plan.tf:.3f} s), and a run "
+            f"simulates at most {MAX_DURATION_S:g} s: lower simulation.settle to "
+            f"{MAX_DURATION_S - plan.tf:.3g} s or less"))
+    if duration * rate > MAX_SAMPLES:
+        raise ConfigError("simulation.sample_rate", (
+            f"the run would have {duration * rate:,.0f} output samples ({duration:.3g} s at "
+            f"{rate:g} Hz), and a run has at most {MAX_SAMPLES:,}: lower "
+            f"simulation.sample_rate to {MAX_SAMPLES / duration:.4g} Hz or less, or shorten "
+            "the run (simulation.settle)"))
+    h, n_steps, stride = time_grid(model, duration, rate)
+    budget = RunBudget(plan.tf, duration, h, n_steps, stride, model.n_coords)
+    if budget.step_coordinates > MAX_STEP_COORDINATES:
+        raise ConfigError("arm.n_modes", (
+            f"the run would take {n_steps:,} integrator steps of {h * 1e6:.3g} µs for "
+            f"{model.n_coords} coordinates ({budget.step_coordinates:,} step-coordinates), and "
+            f"a run takes at most {MAX_STEP_COORDINATES:,}: use fewer modes (arm.n_modes), "
+            "less stiff or heavier links (arm.link1/link2 EI and rho: the fastest mode, "
+            f"{max_frequency(model) / (2 * math.pi):,.0f} Hz, sets the step), or a shorter "
+            "run (simulation.settle)"))
+    return budget
 
 
 def time_grid(model: ArmModel, duration: float,
@@ -69,13 +136,14 @@ def open_loop_response(model: ArmModel, q0: np.ndarray, q_dot0: np.ndarray, dura
 
 
 def simulate(config: Config) -> SimResult:
-    """Run the configured maneuver. Raises UnreachableTargetError (reference ends elsewhere)
-    or SimulationError (integrator failure); the config itself is validated on construction."""
+    """Run the configured maneuver. Raises ConfigError (a run over budget: run_budget),
+    UnreachableTargetError (the reference ends elsewhere) or SimulationError (integrator
+    failure); the config itself is validated on construction."""
     model = build_model(config.arm)
     gains = config.controller
     plan = plan_reference(model, config.maneuver)
-    h, n_steps, stride = time_grid(model, plan.tf + config.simulation.settle,
-                                   config.simulation.sample_rate)
+    budget = run_budget(config, model, plan)
+    h, n_steps, stride = budget.step, budget.n_steps, budget.stride
     steps, stages = followed_reference(model, gains, plan, h, n_steps)
     Gq, Gv = feedback_matrices(model, gains)
     q0 = np.zeros(model.n_coords)

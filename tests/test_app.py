@@ -418,3 +418,11 @@ def test_paths_address_pairs_and_nested_fields() -> None:
     assert config.maneuver.target_deg == (45.0, 12.0)
     assert config.arm.link2 == dataclasses.replace(fc.load_preset("paper").arm.link2, EI=2.0)
     assert field_metadata("maneuver.target_deg[0]")["unit"] == "deg"
+
+
+def test_a_run_over_budget_is_refused_before_it_starts(new_session, simulations) -> None:
+    session = new_session()
+    good, runs = session.result, len(simulations)
+    session.controls.params["maneuver.eta_ddot_max[1]"].value = 1e-8  # allowed, but tf ~ hours
+    assert "maneuver.eta_ddot_max: tf would be" in status_text(session)
+    assert session.result is good and len(simulations) == runs

@@ -1,4 +1,5 @@
-"""The simulation pool: runs in worker processes, and a worker that dies costs one run only."""
+"""The simulation pool: runs in worker processes; a worker that dies or a run that takes too
+long costs that run only, and heavy runs never take the last free worker."""
 
 from __future__ import annotations
 
@@ -12,10 +13,12 @@ from pathlib import Path
 import pytest
 
 import flexarm_core as fc
-from app.pool import SimulationPool, WorkerLostError
+from app.pool import HEAVY_STEP_COORDINATES, RunTimeLimitError, SimulationPool, WorkerLostError
 
 WAIT_S = 60.0
 PAPER = fc.load_preset("paper")
+PAPER_TF_S = 1.2245  # the paper's tf for its maneuver (docs/model.md)
+LONG = fc.replace_path(PAPER, "simulation.settle", 60.0)  # ~20 times the paper run's work
 
 
 @pytest.fixture
@@ -26,8 +29,7 @@ def pool() -> Iterator[SimulationPool]:
 
 
 def worker_pids(pool: SimulationPool) -> list[int]:
-    """The process ids of the pool's current workers (the executor's own table)."""
-    return [p.pid for p in pool.processes._processes.values()]
+    return [worker.process.pid for worker in pool.members]
 
 
 def cpu_ticks(pid: int) -> int:
@@ -36,31 +38,75 @@ def cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])
 
 
+def wait_until(condition, what: str) -> None:
+    deadline = time.monotonic() + WAIT_S
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.01)
+
+
+def test_the_long_run_is_heavy_and_the_paper_run_light() -> None:
+    assert fc.run_budget(PAPER).step_coordinates < HEAVY_STEP_COORDINATES
+    assert fc.run_budget(LONG).step_coordinates > HEAVY_STEP_COORDINATES
+
+
 def test_a_worker_killed_mid_run_fails_that_run_and_is_replaced(pool) -> None:
-    assert pool(PAPER).metrics.tf_s == pytest.approx(1.2245, abs=1e-4)
+    assert pool(PAPER).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)
     (pid,) = worker_pids(pool)
-    long_run = fc.replace_path(PAPER, "simulation.settle", 60.0)
     with ThreadPoolExecutor(max_workers=1) as caller:
         before = cpu_ticks(pid)
-        run = caller.submit(pool, long_run)
-        deadline = time.monotonic() + WAIT_S
-        while cpu_ticks(pid) < before + 5:  # the worker is busy with the run
-            assert time.monotonic() < deadline and not run.done(), "the run never started"
-            time.sleep(0.01)
+        run = caller.submit(pool, LONG)
+        wait_until(lambda: cpu_ticks(pid) >= before + 5 or run.done(), "the run never started")
+        assert not run.done()
         os.kill(pid, signal.SIGKILL)  # as the out-of-memory killer would
         with pytest.raises(WorkerLostError, match="has been replaced"):
             run.result(timeout=WAIT_S)
-    assert pool(PAPER).metrics.tf_s == pytest.approx(1.2245, abs=1e-4)  # the next run works
+    assert pool(PAPER).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)  # the next run works
     assert pid not in worker_pids(pool)
 
 
 def test_a_worker_that_died_while_idle_costs_no_run(pool) -> None:
+    (worker,) = pool.members
+    os.kill(worker.process.pid, signal.SIGKILL)
+    wait_until(lambda: not worker.process.is_alive(), "the worker did not die")
+    assert pool(PAPER).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)
+    assert worker not in pool.members and len(pool.members) == 1
+
+
+def test_a_run_over_the_time_limit_is_stopped_and_the_next_goes_ahead(pool) -> None:
     (pid,) = worker_pids(pool)
-    broken = pool.processes
-    os.kill(pid, signal.SIGKILL)
-    deadline = time.monotonic() + WAIT_S
-    while not broken._broken:  # until the executor has seen its worker die
-        assert time.monotonic() < deadline, "the dead worker was never noticed"
-        time.sleep(0.01)
-    assert pool(PAPER).metrics.tf_s == pytest.approx(1.2245, abs=1e-4)
-    assert pool.processes is not broken and pid not in worker_pids(pool)
+    pool.time_limit = 0.05  # the long run takes far longer on any machine
+    with pytest.raises(RunTimeLimitError, match=r"0\.05 s"):
+        pool(LONG)
+    pool.time_limit = None
+    assert pool(PAPER).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)
+    assert pid not in worker_pids(pool)
+
+
+def test_errors_of_a_run_come_back_as_themselves(pool) -> None:
+    unreachable = fc.replace_path(PAPER, "maneuver.target_deg", (90.0, 90.0))
+    with pytest.raises(fc.UnreachableTargetError) as caught:
+        pool(unreachable)
+    assert caught.value.target_deg == (90.0, 90.0)
+    over_budget = fc.replace_path(PAPER, "maneuver.eta_ddot_max", (1e-6, 1e-6))
+    with pytest.raises(fc.ConfigError, match=r"maneuver\.eta_ddot_max"):
+        pool(over_budget)
+
+
+def test_heavy_runs_leave_a_worker_to_light_ones() -> None:
+    pool = SimulationPool("paper", workers=2)
+    try:
+        with ThreadPoolExecutor(max_workers=3) as callers:
+            heavy = [callers.submit(pool, LONG)]
+            wait_until(lambda: pool.heavy_running == 1, "the first heavy run did not start")
+            heavy.append(callers.submit(pool, LONG))
+            wait_until(lambda: len(pool.waiting) == 1, "the second heavy run did not queue")
+            light = callers.submit(pool, PAPER)  # the second worker is free for it
+            assert light.result(timeout=WAIT_S).metrics.tf_s == pytest.approx(PAPER_TF_S,
+                                                                               abs=1e-4)
+            assert not heavy[1].done()  # it waits for the first heavy run's worker
+            for run in heavy:
+                assert run.result(timeout=WAIT_S).metrics.tf_s == pytest.approx(PAPER_TF_S,
+                                                                                 abs=1e-4)
+    finally:
+        pool.close()

@@ -22,6 +22,9 @@ from .playback import PlaybackClock
 from .scene import set_initial_view
 from .session import Session
 
+RUN_TIME_LIMIT_S = 20.0  # a run that takes longer is stopped (budgeted runs take seconds)
+RUN_THREADS = 64  # sessions waiting for a run at once (more wait their turn for a thread)
+
 
 def stop_on_signal(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
@@ -51,7 +54,7 @@ def serve(
                            f"{', '.join(fc.preset_names())}")
     # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
-    simulations = SimulationPool(preset)
+    simulations = SimulationPool(preset, time_limit=RUN_TIME_LIMIT_S)
     try:
         rerun_output = RerunOutput(rerun, rerun_url)
     except (ValueError, RuntimeError) as exc:
@@ -59,7 +62,8 @@ def serve(
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
     set_initial_view(server.initial_camera, fc.load_preset(preset).arm)
-    executor = ThreadPoolExecutor(max_workers=simulations.workers, thread_name_prefix="simulate")
+    # A thread per session waiting for its run: the pool decides who runs next.
+    executor = ThreadPoolExecutor(max_workers=RUN_THREADS, thread_name_prefix="simulate")
     streamer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun")
 
     def report_stream_failure(future: Future) -> None:

@@ -20,9 +20,8 @@ import numpy as np
 import viser
 
 import flexarm_core as fc
-from flexarm_core.model import link_modes
 
-from ..pool import WorkerLostError
+from ..pool import RunTimeLimitError, WorkerLostError
 from .controls import (
     PARAMS,
     build_controls,
@@ -45,7 +44,7 @@ def describe_failure(exc: Exception) -> str:
         return f"Invalid configuration: {exc}"
     if isinstance(exc, fc.UnreachableTargetError):
         return f"The reference cannot reach the target: {exc}"
-    if isinstance(exc, fc.SimulationError | WorkerLostError):
+    if isinstance(exc, fc.SimulationError | WorkerLostError | RunTimeLimitError):
         return f"The simulation failed: {exc}"
     return f"The simulation failed unexpectedly ({type(exc).__name__}: {exc})"
 
@@ -142,15 +141,16 @@ class Session:
             self.input_error = error
             self.show_status()
             return
-        if config.arm != self.arm_shown:  # the modes change only with the arm
-            try:
-                modes = link_modes(config.arm)  # (a bounded search: milliseconds)
-            except fc.ConfigError as exc:
-                self.input_error = str(exc)
-                self.show_status()
-                return
+        try:  # the modes, tf and the run's cost: milliseconds (bounded searches)
+            model = fc.build_model(config.arm)
+            fc.run_budget(config, model)
+        except fc.ConfigError as exc:  # e.g. no modes found, or a run over budget
+            self.input_error = str(exc)
+            self.show_status()
+            return
+        if config.arm != self.arm_shown:
             self.arm_shown = config.arm
-            self.controls.frequencies.content = frequencies_markdown(*modes)
+            self.controls.frequencies.content = frequencies_markdown(model.modes1, model.modes2)
         self.input_error = None
         self.request_run(config)
 
