@@ -1,0 +1,274 @@
+"""The classroom soak: a class on one `flexarm serve` for ten minutes.
+
+30 websocket clients (bench_sessions.Client: viser's protocol, as a page speaks it) and 2
+headless Chromium tabs each change δ once a second, scrub the time slider every 10 s (which
+pauses playback; they press Play again) and download the recording every 60 s, while playing
+back. It passes when:
+
+- nothing fails: every change shows its tf, every download arrives whole, no run fails, no
+  page error, no connection closes;
+- the median update (a new δ to its tf on screen) is at most 500 ms;
+- playback reaches every client at 20 frames a second or more;
+- the server's memory (with its simulation workers) is flat after the first minute: it grows
+  by at most 10% over the rest.
+
+The Chromium tabs hide their 3D canvas (bench_explorer.HIDE_3D): with software WebGL one frame
+takes ~200 ms of a page's main thread, and what is measured here is the server.
+
+    make soak       (or .venv/bin/python bench/soak.py [--clients 30] [--tabs 2] [--minutes 10])
+
+Prints the figures and writes them to bench/soak.json; exits 1 if a criterion failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from bench_explorer import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    DELTAS,
+    FIRST_LOAD_MS,
+    HIDE_3D_JS,
+    UPDATE_MS,
+    WATCH_JS,
+    Server,
+    first_line,
+    memory_samples,
+    once_a_second,
+    tf_texts,
+)
+from bench_sessions import CONNECT_TIMEOUT_S, PRESET_DELTA, UPDATE_TIMEOUT_S, Client, server_rss_mb
+
+TARGET_MEDIAN_S = 0.500
+TARGET_FRAMES_PER_S = 20.0
+MEMORY_GROWTH_LIMIT = 0.10
+WARM_UP_S = 60.0  # memory is judged after this
+SCRUB_EVERY, DOWNLOAD_EVERY = 10, 60  # [s]
+RESULTS = Path(__file__).with_name("soak.json")
+
+
+class SoakClient(Client):
+    """A websocket client that also scrubs, presses Play and downloads recordings."""
+
+    def __init__(self, url: str, texts: dict[float, str]) -> None:
+        super().__init__(url, texts)
+        self.time_id: str | None = None
+        self.download_id: str | None = None
+        self.transfers: dict[str, list[int]] = {}  # uuid -> [bytes expected, bytes received]
+        self.downloads = 0
+        self.play_label = "Pause"  # the play button's label: "Pause" while playing
+
+    def handle(self, message: dict[str, Any]) -> None:
+        super().handle(message)
+        kind, label = message["type"], message.get("props", {}).get("label")
+        if kind == "GuiSliderMessage" and label == "Time [s]":
+            self.time_id = message["uuid"]
+        elif kind == "GuiButtonMessage" and label == "Download recording (.rrd)":
+            self.download_id = message["uuid"]
+        elif kind == "GuiUpdateMessage" and message["uuid"] == self.pause_id:
+            self.play_label = message["updates"].get("label", self.play_label)
+            self.changed.set()
+        elif kind == "FileTransferStartDownload":
+            self.transfers[message["transfer_uuid"]] = [message["size_bytes"], 0]
+        elif kind == "FileTransferPart" and message["transfer_uuid"] in self.transfers:
+            transfer = self.transfers[message["transfer_uuid"]]
+            transfer[1] += len(message["content"])
+            if transfer[1] >= transfer[0]:
+                del self.transfers[message["transfer_uuid"]]
+                self.downloads += 1
+                self.changed.set()
+
+    async def click(self, uuid: str | None) -> None:
+        await self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
+
+    async def scrub(self) -> None:
+        """Move the time slider to the start (which pauses playback), then press Play."""
+        await self.send({"type": "GuiUpdateMessage", "uuid": self.time_id,
+                         "updates": {"value": 0.0}})
+        for label in ("Play", "Pause"):
+            if not await self.wait_for(lambda label=label: self.play_label == label,
+                                       UPDATE_TIMEOUT_S):
+                self.errors.append(f"the play button did not turn to {label!r}")
+                return
+            if label == "Play":
+                await self.click(self.pause_id)
+
+    async def download(self) -> None:
+        before = self.downloads
+        await self.click(self.download_id)
+        if not await self.wait_for(lambda: self.downloads > before, UPDATE_TIMEOUT_S):
+            self.errors.append(f"download not complete within {UPDATE_TIMEOUT_S:g} s")
+
+
+class SoakTab:
+    """A headless Chromium tab doing what a SoakClient does, through the page."""
+
+    def __init__(self, page: Any, texts: dict[float, str]) -> None:
+        self.page = page
+        self.texts = texts
+        self.errors: list[str] = []
+        self.frames = 0
+        self.downloads = 0
+        page.on("pageerror", lambda exc: self.errors.append(f"page error: {exc}"))
+        page.on("websocket", lambda ws: ws.on("framereceived", self._frame))
+
+    def _frame(self, _: object) -> None:
+        self.frames += 1
+
+    def row(self, label: str) -> Any:
+        """The control labelled `label`: its label, slider and number box."""
+        return self.page.locator("label", has_text=label).locator(
+            "xpath=ancestor::div[.//input[not(@type='hidden')]][1]")
+
+    async def open(self, url: str) -> None:
+        await self.page.add_init_script(HIDE_3D_JS)
+        await self.page.goto(url, timeout=FIRST_LOAD_MS)
+        await self.page.wait_for_function("t => document.body.innerText.includes(t)",
+                                          arg=self.texts[PRESET_DELTA], timeout=FIRST_LOAD_MS)
+
+    async def set_delta(self, delta: float) -> float:
+        box = self.row("δ [s]").locator("input:not([type=hidden])").last
+        await box.evaluate(WATCH_JS, self.texts[delta])
+        await box.fill(str(delta), timeout=UPDATE_MS)
+        await box.press("Tab", timeout=UPDATE_MS)
+        await self.page.wait_for_function("t => document.body.innerText.includes(t)",
+                                          arg=self.texts[delta], timeout=UPDATE_MS)
+        elapsed_ms = await self.page.evaluate(
+            "() => window.flexarmUpdate.then(([start, end]) => end - start)")
+        return elapsed_ms / 1000
+
+    async def scrub(self) -> None:
+        """Move the time slider to the start (which pauses playback), then press Play."""
+        # The slider's key, as a student's arrow keys would (playback keeps rewriting its box).
+        await self.row("Time [s]").get_by_role("slider").press("Home", timeout=UPDATE_MS)
+        play = self.page.get_by_role("button", name="Play")
+        await play.dispatch_event("click", timeout=UPDATE_MS)
+
+    async def download(self) -> None:
+        button = self.page.get_by_role("button", name="Download recording (.rrd)")
+        async with self.page.expect_download(timeout=UPDATE_MS) as download:
+            await button.dispatch_event("click", timeout=UPDATE_MS)
+        if await (await download.value).failure() is not None:
+            self.errors.append("a download failed in the browser")
+        else:
+            self.downloads += 1
+
+
+async def act(member: SoakClient | SoakTab, index: int, k: int,
+              latencies: list[float], errors: list[str]) -> None:
+    """Second k of one member of the class: a new δ, and now and then a scrub or a download."""
+    action = "a new δ"
+    try:
+        taken = await member.set_delta(DELTAS[1 + (index + k) % (len(DELTAS) - 1)])
+        if taken is not None:
+            latencies.append(taken)
+        if k % SCRUB_EVERY == SCRUB_EVERY // 2:
+            action = "scrubbing"
+            await member.scrub()
+        if k % DOWNLOAD_EVERY == DOWNLOAD_EVERY // 2:
+            action = "a download"
+            await member.download()
+    except Exception as exc:  # a timeout in a tab is a failure of the run, not of the soak
+        errors.append(f"{type(member).__name__} {index}, {action}: {first_line(exc)}")
+
+
+async def soak(server: Server, clients: int, tabs: int, seconds: float) -> dict[str, Any]:
+    from playwright.async_api import async_playwright
+
+    texts = tf_texts()
+    url = f"ws://127.0.0.1:{server.port}"
+    members: list[SoakClient | SoakTab] = [SoakClient(url, texts) for _ in range(clients)]
+    for client in members:
+        await client.connect()
+    ready = await asyncio.gather(*(
+        c.wait_for(lambda c=c: c.shown_tf == texts[PRESET_DELTA] and c.download_id is not None,
+                   CONNECT_TIMEOUT_S) for c in members))
+    if not all(ready):
+        raise RuntimeError(f"{ready.count(False)} of {clients} clients never showed a result")
+    async with async_playwright() as pw:
+        browser = await pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        for _ in range(tabs):
+            context = await browser.new_context(viewport={"width": 1280, "height": 800})
+            tab = SoakTab(await context.new_page(), texts)
+            await tab.open(server.url)
+            members.append(tab)
+        latencies: list[float] = []
+        errors: list[str] = []
+        frames_before = [m.frames for m in members]
+        started = time.monotonic()
+        async with memory_samples(lambda: server_rss_mb(server.process.pid)) as memory:
+            await asyncio.gather(*(
+                once_a_second(seconds, i / len(members),
+                              lambda k, i=i, m=m: act(m, i, k, latencies, errors))
+                for i, m in enumerate(members)))
+        elapsed = time.monotonic() - started
+        frame_rates = [(m.frames - f0) / elapsed for m, f0 in zip(members, frames_before,
+                                                                    strict=True)]
+        await browser.close()
+    for client in members[:clients]:
+        await client.close()
+    for m in members:
+        errors.extend(m.errors)
+    downloads = sum(m.downloads for m in members)
+    return {"latencies": latencies, "errors": errors, "memory_mb": memory,
+            "frame_rates": frame_rates, "downloads": downloads, "seconds": elapsed}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clients", type=int, default=30)
+    parser.add_argument("--tabs", type=int, default=2)
+    parser.add_argument("--minutes", type=float, default=10.0)
+    args = parser.parse_args()
+    with Server() as server:
+        m = asyncio.run(soak(server, args.clients, args.tabs, args.minutes * 60))
+    memory = m["memory_mb"]
+    after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s
+    growth = (max(memory[int(WARM_UP_S / 5):] or memory) - after_warm_up) / after_warm_up
+    median = statistics.median(m["latencies"]) if m["latencies"] else float("inf")
+    slowest_frames = min(m["frame_rates"])
+    checks = {
+        "no errors": not m["errors"],
+        f"median update <= {TARGET_MEDIAN_S * 1e3:.0f} ms": median <= TARGET_MEDIAN_S,
+        f"playback >= {TARGET_FRAMES_PER_S:g} frames/s per tab":
+            slowest_frames >= TARGET_FRAMES_PER_S,
+        f"memory after {WARM_UP_S:g} s grows <= {MEMORY_GROWTH_LIMIT:.0%}":
+            growth <= MEMORY_GROWTH_LIMIT,
+    }
+    figures = {
+        "clients": args.clients, "tabs": args.tabs, "seconds": round(m["seconds"]),
+        "updates": len(m["latencies"]), "median_update_s": median,
+        "p95_update_s": (statistics.quantiles(m["latencies"], n=20)[-1]
+                         if len(m["latencies"]) > 1 else median),
+        "downloads": m["downloads"], "errors": len(m["errors"]),
+        "slowest_frames_per_s": slowest_frames,
+        "median_frames_per_s": statistics.median(m["frame_rates"]),
+        "rss_mb_after_warm_up": after_warm_up, "rss_mb_end": memory[-1],
+        "rss_growth_after_warm_up": growth, "checks": checks,
+        "first_errors": m["errors"][:20], "rss_mb": memory,
+    }
+    RESULTS.write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
+    print(f"{args.clients} websocket clients + {args.tabs} Chromium tabs for "
+          f"{m['seconds'] / 60:.1f} min: {len(m['latencies'])} updates, median "
+          f"{median * 1e3:.0f} ms (95th percentile {figures['p95_update_s'] * 1e3:.0f} ms); "
+          f"{m['downloads']} downloads; {len(m['errors'])} errors; playback "
+          f"{slowest_frames:.1f} frames/s in the slowest tab (median "
+          f"{figures['median_frames_per_s']:.1f}); server RSS {after_warm_up:.0f} MB after "
+          f"{WARM_UP_S:g} s, {memory[-1]:.0f} MB at the end ({growth:+.1%})")
+    for name, ok in checks.items():
+        print(f"  {'pass' if ok else 'FAIL'}  {name}")
+    for error in m["errors"][:10]:
+        print(f"  error: {error}", file=sys.stderr)
+    return 0 if all(checks.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
