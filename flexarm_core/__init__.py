@@ -51,6 +51,7 @@ from .model import ArmModel, build_model
 from .reference import UnreachableTargetError
 from .result import Metrics, Series, SimResult
 from .simulation import RunBudget, SimulationError, run_budget, simulate
+from .sweeps import Sweep, SweepResult, sweep
 
 __version__ = "0.1.0"
 
@@ -68,6 +69,8 @@ __all__ = [
     "SimResult",
     "SimulationError",
     "SimulationSettings",
+    "Sweep",
+    "SweepResult",
     "UnreachableTargetError",
     "build_model",
     "config_from_dict",
@@ -82,4 +85,5 @@ __all__ = [
     "replace_paths",
     "run_budget",
     "simulate",
+    "sweep",
 ]

@@ -1,0 +1,217 @@
+"""Parameter sweeps: every combination of values at some configuration paths, each a full
+simulation, and their metrics as a table.
+
+    >>> result = fc.sweep(fc.load_preset("paper"), {"maneuver.delta": [0.0, 0.1, 0.2],
+    ...                                              "controller.g13": [-0.5, 0.0]})
+    >>> result.column("tf_s")        # (6,), in grid order: the last path varies fastest
+
+Runs go to any `concurrent.futures.Executor` (a process pool on every core by default; a Dask
+cluster's `Client(...).get_executor()` for a larger study). A run that fails (an unreachable
+target, a run over budget, an integrator failure) is a row with its error, not a failed sweep.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .config import Config, ConfigError, replace_paths
+from .reference import UnreachableTargetError
+from .result import Metrics
+from .simulation import SimulationError, simulate
+
+OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that stopped it
+RUN_ERRORS = (ConfigError, UnreachableTargetError, SimulationError)  # a row, not a crash
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one run of a sweep gave: its metrics, or the error that stopped it."""
+
+    status: str  # OK, NOT_RUN or the error's class name
+    message: str = ""
+    metrics: Metrics | None = None
+
+
+def run_point(config: Config) -> Outcome:
+    """Simulate one configuration of a sweep (in a worker) and keep only its metrics."""
+    try:
+        return Outcome(OK, metrics=simulate(config).metrics)
+    except RUN_ERRORS as exc:
+        return Outcome(type(exc).__name__, str(exc))
+
+
+def metric_columns(metrics: Metrics) -> dict[str, Any]:
+    """The metrics of one run as flat columns, as `flexarm simulate --json` names them, with
+    pairs and lists split into _1, _2, ...; a missing settling time is NaN and the warnings
+    are one text."""
+    columns: dict[str, Any] = {}
+    for f in fields(Metrics):
+        value = getattr(metrics, f.name)
+        if f.name == "warnings":
+            columns[f.name] = "; ".join(value)
+        elif isinstance(value, list):
+            columns.update({f"{f.name}_{i + 1}": float(v) for i, v in enumerate(value)})
+        else:
+            columns[f.name] = np.nan if value is None else float(value)
+    return columns
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """The runs of a sweep in grid order (the last path varies fastest), as columns.
+
+    `paths` are the varied configuration paths and `axes` their values; `values[path]`,
+    `status`, `message` and every metric column are arrays of shape (n_runs,). A failed run
+    has its error's class in `status` and NaN metrics."""
+
+    config: Config  # the configuration the sweep varies
+    paths: tuple[str, ...]
+    axes: tuple[tuple[Any, ...], ...]
+    outcomes: tuple[Outcome, ...]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(len(axis) for axis in self.axes)
+
+    @property
+    def points(self) -> list[tuple[Any, ...]]:
+        """The varied values of each run, in grid order."""
+        return list(itertools.product(*self.axes))
+
+    @property
+    def values(self) -> dict[str, np.ndarray]:
+        """The value at each varied path per run: (n_runs,), or (n_runs, 2) for a pair."""
+        points = self.points
+        return {path: np.array([point[i] for point in points])
+                for i, path in enumerate(self.paths)}
+
+    @property
+    def status(self) -> np.ndarray:
+        return np.array([o.status for o in self.outcomes])
+
+    @property
+    def message(self) -> np.ndarray:
+        return np.array([o.message for o in self.outcomes])
+
+    @property
+    def failed(self) -> list[tuple[dict[str, Any], str]]:
+        """(the varied values, the message) of every run that did not succeed."""
+        return [(dict(zip(self.paths, point, strict=True)), o.message)
+                for point, o in zip(self.points, self.outcomes, strict=True) if o.status != OK]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every column: the varied paths (a pair as path[0], path[1]), status, message,
+        then the metrics."""
+        rows = [metric_columns(o.metrics) if o.metrics is not None else {}
+                for o in self.outcomes]
+        names = list(dict.fromkeys(name for row in rows for name in row))
+        table: dict[str, np.ndarray] = {}
+        for path, values in self.values.items():
+            if values.ndim == 1:
+                table[path] = values
+            else:
+                table.update({f"{path}[{j}]": values[:, j] for j in range(values.shape[1])})
+        table |= {"status": self.status, "message": self.message}
+        for name in names:
+            text = name == "warnings"
+            table[name] = np.array([row.get(name, "" if text else np.nan) for row in rows])
+        return table
+
+    def column(self, name: str) -> np.ndarray:
+        """One column by name, e.g. "tf_s", "peak_torque_nm_1" or "maneuver.delta"."""
+        table = self.columns()
+        if name not in table:
+            raise KeyError(f"no column {name!r}; the columns are {', '.join(table)}")
+        return table[name]
+
+    def grid(self, name: str) -> np.ndarray:
+        """A numeric column shaped as the grid: (len(axes[0]), len(axes[1]), ...)."""
+        return self.column(name).astype(float).reshape(self.shape)
+
+    def to_csv(self, path: str | Path) -> None:
+        """One row per run, with a header of the column names."""
+        table = self.columns()
+        with Path(path).open("w", newline="") as out:
+            writer = csv.writer(out)
+            writer.writerow(table)
+            for row in zip(*table.values(), strict=True):
+                writer.writerow(v.item() if isinstance(v, np.generic) else v for v in row)
+
+    def to_pandas(self) -> Any:
+        """The columns as a pandas DataFrame (pandas is not a dependency of flexarm)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.columns())
+
+
+class Sweep:
+    """A sweep being run: every combination is checked when it is made (ConfigError naming
+    the path and its range, before any run starts); `run` yields as runs finish."""
+
+    def __init__(self, config: Config, vary: Mapping[str, Sequence[Any]]) -> None:
+        if not vary:
+            raise ConfigError("sweep", "give at least one path to vary")
+        self.config = config
+        self.paths = tuple(vary)
+        self.axes = tuple(tuple(values) for values in vary.values())
+        for path, axis in zip(self.paths, self.axes, strict=True):
+            if not axis:
+                raise ConfigError(path, "give at least one value to sweep")
+        self.configs = [replace_paths(config, dict(zip(self.paths, point, strict=True)))
+                        for point in itertools.product(*self.axes)]
+        self.outcomes: list[Outcome] = [Outcome(NOT_RUN)] * len(self.configs)
+
+    def __len__(self) -> int:
+        return len(self.configs)
+
+    def run(self, executor: Executor) -> Iterator[int]:
+        """Submit every run to the executor and yield the index of each as it finishes (its
+        outcome is then in `outcomes`). Closing the iterator early cancels the rest."""
+        futures: dict[Future, int] = {executor.submit(run_point, config): i
+                                      for i, config in enumerate(self.configs)}
+        try:
+            for future in as_completed(futures):
+                index = futures[future]
+                self.outcomes[index] = future.result()
+                yield index
+        finally:
+            for future in futures:
+                future.cancel()
+
+    def result(self) -> SweepResult:
+        """The runs so far (those that did not run have status "not run")."""
+        return SweepResult(self.config, self.paths, self.axes, tuple(self.outcomes))
+
+
+def local_executor(workers: int | None = None) -> ProcessPoolExecutor:
+    """A process pool with one worker per core (spawned: safe from a threaded program)."""
+    return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
+                               mp_context=multiprocessing.get_context("spawn"))
+
+
+def sweep(config: Config, vary: Mapping[str, Sequence[Any]], executor: Executor | None = None,
+          on_run: Callable[[int, int], None] | None = None) -> SweepResult:
+    """Simulate every combination of the values at these configuration paths, e.g.
+    sweep(config, {"maneuver.delta": [0, 0.1, 0.2], "controller.g13": [-0.25, 0]}), on
+    `executor` (default: local_executor()); on_run(done, total) after each run."""
+    study = Sweep(config, vary)
+    own = executor is None
+    executor = executor or local_executor()
+    try:
+        for done, _ in enumerate(study.run(executor), start=1):
+            if on_run is not None:
+                on_run(done, len(study))
+    finally:
+        if own:
+            executor.shutdown(cancel_futures=True)
+    return study.result()
