@@ -1,7 +1,8 @@
 """The `flexarm` command: one subcommand per job.
 
 Exit status (app/exits.py): 0 success, 2 invalid input (the message names the field and its
-allowed range), 3 the reference maneuver cannot reach the target, 4 the simulation failed.
+allowed range), 3 the reference maneuver cannot reach the target, 4 the simulation failed,
+130 interrupted (Ctrl-C). An error is one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
@@ -11,14 +12,18 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, TypeVar
 
-import numpy as np
-import tyro
+from .exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_UNREACHABLE, fail
 
-import flexarm_core as fc
-from flexarm_core.result import metric_rows
+try:  # Ctrl-C while these load (most of a short command's time) ends quietly, as in main()
+    import numpy as np
+    import tyro
 
-from .exits import EXIT_FAILED, EXIT_INVALID, EXIT_UNREACHABLE, fail
-from .explorer.server import serve
+    import flexarm_core as fc
+    from flexarm_core.result import metric_rows
+
+    from .explorer.server import serve
+except KeyboardInterrupt:
+    raise SystemExit(EXIT_INTERRUPTED) from None
 
 T = TypeVar("T")
 Output = Annotated[Path, tyro.conf.arg(aliases=("-o",))]
@@ -40,7 +45,12 @@ def resolve_config(preset: str | None, config: Path | None) -> fc.Config:
     except fc.ConfigError as exc:
         fail(EXIT_INVALID, str(exc))
     except OSError as exc:
-        fail(EXIT_INVALID, f"--config: cannot read {config}: {exc.strerror}")
+        fail(EXIT_INVALID, f"--config: cannot read {config}: {reason(exc)}")
+
+
+def reason(exc: OSError) -> str:
+    """Why a file could not be read or written, e.g. "No space left on device"."""
+    return exc.strerror or str(exc)
 
 
 def run_simulation(config: fc.Config) -> fc.SimResult:
@@ -86,8 +96,11 @@ def simulate(
         cfg = fc.replace_path(cfg, "simulation.sample_rate", 1000.0)
     result = run_simulation(cfg)
     if csv is not None:
-        np.savetxt(csv, result_table(result), delimiter=",", header=CSV_COLUMNS, comments="",
-                   fmt="%.10g")
+        try:
+            np.savetxt(csv, result_table(result), delimiter=",", header=CSV_COLUMNS,
+                       comments="", fmt="%.10g")
+        except OSError as exc:
+            fail(EXIT_INVALID, f"--csv: cannot write {csv}: {reason(exc)}")
     if json_:
         print(json.dumps(result.metrics.to_dict()))
     else:
@@ -103,7 +116,7 @@ def simulate_and_write(preset: str | None, config: Path | None,
     try:
         return write(result)
     except OSError as exc:
-        fail(EXIT_INVALID, f"--output: {cannot}: {exc.strerror}")
+        fail(EXIT_INVALID, f"--output: {cannot}: {reason(exc)}")
 
 
 def record(output: Output, preset: str | None = None, config: Path | None = None) -> None:
@@ -131,6 +144,8 @@ def figures(output: Output, preset: str | None = None, config: Path | None = Non
     """
     from .figures import write_figures  # matplotlib is imported by the command that uses it
 
+    if output.exists() and not output.is_dir():
+        fail(EXIT_INVALID, f"--output: {output} is not a directory")
     paths = simulate_and_write(preset, config, lambda result: write_figures(result, output),
                                f"cannot write figures to {output}")
     for path in paths:
@@ -141,7 +156,11 @@ COMMANDS = {"simulate": simulate, "serve": serve, "record": record, "figures": f
 
 
 def main(argv: list[str] | None = None) -> None:
-    tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="flexarm")
+    """Run one command; Ctrl-C ends it quietly with status 130 (`serve` stops by itself)."""
+    try:
+        tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="flexarm")
+    except KeyboardInterrupt:
+        raise SystemExit(EXIT_INTERRUPTED) from None
 
 
 if __name__ == "__main__":

@@ -113,7 +113,9 @@ class Maneuver:
         lo_open=True)
     delta: float = _f(0.1, 0.0, 10.0, "s", "smoothing time of the Eq. 4 profile")
     kp: float = _f(400.0, 0.0, 1e6, "1/s^2", "Eq. 6 position gain Kp", lo_open=True)
-    kv: float = _f(40.0, 0.0, 1e4, "1/s", "Eq. 6 rate gain Kv", lo_open=True)
+    # Eq. 6's fastest error pole, about kv, is integrated at the arm's step (up to 0.5 ms)
+    # by fixed-point iteration, which converges only while h kv stays near 1 or below.
+    kv: float = _f(40.0, 0.0, 2e3, "1/s", "Eq. 6 rate gain Kv", lo_open=True)
     reference: str = _choice("paper", REFERENCE_KINDS,
                              "'paper': eta = M(theta) theta (Eqs. 2-6); "
                              "'joint': the Eq. 4 profile in joint space, torque-limited")
@@ -210,6 +212,11 @@ def validate(config: Config) -> None:
     """Check every field of a configuration; raise ConfigError naming the field."""
     for path, value, meta in iter_fields(config):
         _check_field(path, value, meta)
+    for path, limit in (("name", 100), ("description", 2000)):
+        text = getattr(config, path)
+        if not isinstance(text, str) or len(text) > limit:
+            raise ConfigError(path, f"must be text of at most {limit} characters, got "
+                                    f"{_shown(text)}")
     for name in ("link1", "link2"):
         link = getattr(config.arm, name)
         if link.beam_length < MIN_BEAM_LENGTH:
@@ -371,11 +378,15 @@ def load_config(path: str | Path) -> Config:
     return _config_from_toml(_read_config_text(path, source), source)
 
 
+def _open_nonblocking(path: str, flags: int) -> int:
+    """os.open for open(..., opener=): opening a FIFO then does not wait for a writer."""
+    return os.open(path, flags | os.O_NONBLOCK)
+
+
 def _read_config_text(path: str | Path, source: str) -> str:
-    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # opening a FIFO does not wait for a writer
-    with os.fdopen(fd, "rb") as file:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise ConfigError(source, "not a regular file (a directory, FIFO or device)")
+    with open(path, "rb", opener=_open_nonblocking) as file:
+        if not stat.S_ISREG(os.fstat(file.fileno()).st_mode):
+            raise ConfigError(source, "not a regular file (a FIFO or a device)")
         data = file.read(MAX_CONFIG_BYTES + 1)
     if len(data) > MAX_CONFIG_BYTES:
         raise ConfigError(source, f"larger than {MAX_CONFIG_BYTES:,} bytes (a preset is 1 KB)")

@@ -1,12 +1,19 @@
 """The `flexarm simulate` command: output formats, exit statuses, and validation of every
-configuration field at the boundary."""
+configuration field at the boundary; hostile inputs and outputs and Ctrl-C in a real process."""
 
+import contextlib
 import dataclasses
+import io
 import json
 import math
+import os
+import select
+import signal
 import subprocess
 import sys
+import time
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -175,3 +182,197 @@ def test_console_script_runs_in_a_fresh_process():
     done = subprocess.run(exe, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert set(json.loads(done.stdout)) >= JSON_KEYS
+
+
+# Hostile inputs and outputs: each must end with status 2 and one line on stderr, never a
+# traceback, a hang or an endless read. They run `main()`, what the console script calls, in
+# this process (a fresh process costs a second of imports each); Ctrl-C runs a real one.
+
+FLEXARM = str(Path(sys.executable).with_name("flexarm"))
+TIMEOUT_S = 60.0  # a safety net only: every command below ends within seconds
+IS_ROOT = os.geteuid() == 0  # root reads and writes files whatever their permissions
+HUGE = "9" * 400
+
+
+def run_flexarm(args: list[str]) -> subprocess.CompletedProcess:
+    """`flexarm ARGS` through cli.main, with its exit status and output."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            cli.main(args)
+            status = 0
+        except SystemExit as exc:
+            status = exc.code if isinstance(exc.code, int) else 1
+    return subprocess.CompletedProcess(args, status, out.getvalue(), err.getvalue())
+
+
+def refusal(done: subprocess.CompletedProcess) -> str:
+    """The one line of stderr of a command that exited with status 2."""
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr, done.stderr
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("flexarm: "), done.stderr
+    return lines[0]
+
+
+def config_file(tmp_path: Path, content: bytes | str) -> str:
+    path = tmp_path / "config.toml"
+    if isinstance(content, str):
+        path.write_text(content)
+    else:
+        path.write_bytes(content)
+    return str(path)
+
+
+def fifo(tmp_path: Path) -> str:
+    path = tmp_path / "fifo.toml"
+    os.mkfifo(path)
+    return str(path)
+
+
+HOSTILE_CONFIGS = {  # name: (the --config argument made in tmp_path, a part of the message)
+    "binary": (lambda p: config_file(p, b"\xff\xfe\x00\x01\x80"), "not UTF-8 text"),
+    "latin-1": (lambda p: config_file(p, 'name = "café"\n'.encode("latin-1")), "not UTF-8"),
+    "arrays 10000 deep": (lambda p: config_file(p, "x = " + "[" * 10_000 + "]" * 10_000),
+                          "nested too deeply"),
+    "tables 10000 deep": (lambda p: config_file(p, "[" + ".".join(["a"] * 10_000) + "]"),
+                          "nested too deeply"),
+    "1e400": (lambda p: config_file(p, "[maneuver]\ndelta = 1e400\n"), "maneuver.delta"),
+    "400-digit float": (lambda p: config_file(p, f"[maneuver]\ndelta = {HUGE}.0\n"),
+                        "maneuver.delta"),
+    "400-digit integer for a float": (lambda p: config_file(p, f"[maneuver]\ndelta = {HUGE}\n"),
+                                      "maneuver.delta"),
+    "400-digit integer in a pair": (
+        lambda p: config_file(p, f"[maneuver]\ntarget_deg = [-{HUGE}, 0]\n"),
+        "maneuver.target_deg[0]"),
+    "400-digit mode count": (lambda p: config_file(p, f"[arm]\nn_modes = [{HUGE}, 2]\n"),
+                             "arm.n_modes"),
+    "5000-digit integer": (lambda p: config_file(p, "x = " + "9" * 5000), "too many digits"),
+    "a string for a number": (lambda p: config_file(p, '[maneuver]\ndelta = "fast"\n'),
+                              "maneuver.delta"),
+    "a boolean for a number": (lambda p: config_file(p, "[simulation]\nsettle = true\n"),
+                               "simulation.settle"),
+    "a date for a number": (lambda p: config_file(p, "[simulation]\nsettle = 1979-05-27\n"),
+                            "simulation.settle"),
+    "a number for a table": (lambda p: config_file(p, "maneuver = 3\n"), "must be a table"),
+    "a number for a choice": (lambda p: config_file(p, "[controller]\nkind = 1\n"),
+                              "controller.kind"),
+    "a huge string for a choice": (
+        lambda p: config_file(p, f'[controller]\nkind = "{"x" * 900_000}"\n'), "controller.kind"),
+    "a key with a newline": (lambda p: config_file(p, '"a\\nb" = 1\n'), "unknown key"),
+    "not TOML": (lambda p: config_file(p, "[maneuver\n"), "not valid TOML"),
+    "over 1 MB": (lambda p: config_file(p, "#" * 2_000_000), "larger than"),
+    "/dev/zero": (lambda p: "/dev/zero", "not a regular file"),
+    "a FIFO": (fifo, "not a regular file"),
+    "a directory": (lambda p: str(p), "Is a directory"),
+    "a missing file": (lambda p: str(p / "missing.toml"), "No such file or directory"),
+    "a name with a newline": (lambda p: str(p / "new\nline.toml"), "No such file"),
+}
+
+
+@pytest.mark.parametrize("case", HOSTILE_CONFIGS)
+def test_a_hostile_config_file_exits_2_with_one_line(case: str, tmp_path: Path) -> None:
+    make, needle = HOSTILE_CONFIGS[case]
+    line = refusal(run_flexarm(["simulate", "--config", make(tmp_path)]))
+    assert needle in line
+
+
+@pytest.mark.parametrize("args", [["--preset", "../paper"], ["--preset", ""],
+                                  ["--preset", "paper\n"]], ids=["../paper", "empty", "newline"])
+def test_a_bad_preset_name_exits_2_with_one_line(args: list[str]) -> None:
+    assert "unknown preset" in refusal(run_flexarm(["simulate", *args]))
+
+
+@pytest.mark.skipif(IS_ROOT, reason="root reads a file without read permission")
+def test_a_config_without_read_permission_exits_2(tmp_path: Path) -> None:
+    path = tmp_path / "secret.toml"
+    path.write_text("")
+    path.chmod(0)
+    assert "Permission denied" in refusal(run_flexarm(["simulate", "--config", str(path)]))
+
+
+def outputs(tmp_path: Path) -> dict[str, tuple[str, str]]:
+    """name: (an output path that cannot be written, the reason the message gives)."""
+    (tmp_path / "a file").write_text("")
+    return {"missing directory": (str(tmp_path / "missing" / "out"), "No such file or directory"),
+            "directory": (str(tmp_path), "Is a directory"),
+            "full disk": ("/dev/full", "No space left on device"),
+            "under a file": (str(tmp_path / "a file" / "out"), "Not a directory")}
+
+
+@pytest.mark.parametrize("target", ["missing directory", "directory", "full disk",
+                                    "under a file"])
+@pytest.mark.parametrize(("command", "option"), [("simulate", "--csv"), ("record", "--output")])
+def test_an_output_that_cannot_be_written_exits_2_naming_it(command: str, option: str,
+                                                            target: str, tmp_path: Path) -> None:
+    path, reason = outputs(tmp_path)[target]
+    flag = "--csv" if command == "simulate" else "-o"
+    line = refusal(run_flexarm([command, "--preset", "paper", flag, path]))
+    assert f"{option}: cannot write {path}: {reason}" in line
+
+
+@pytest.mark.parametrize(("target", "reason"), [("full disk", "is not a directory"),
+                                                ("under a file", "Not a directory")])
+def test_figures_into_a_non_directory_exit_2(target: str, reason: str, tmp_path: Path) -> None:
+    path, _ = outputs(tmp_path)[target]
+    line = refusal(run_flexarm(["figures", "--preset", "paper", "-o", path]))
+    assert "--output" in line and path in line and reason in line
+
+
+@pytest.mark.skipif(IS_ROOT, reason="root writes a read-only file")
+@pytest.mark.parametrize(("command", "flag", "option"), [("simulate", "--csv", "--csv"),
+                                                         ("record", "-o", "--output")])
+def test_a_read_only_output_exits_2(command: str, flag: str, option: str,
+                                    tmp_path: Path) -> None:
+    path = tmp_path / "read-only"
+    path.write_text("")
+    path.chmod(0o444)
+    line = refusal(run_flexarm([command, "--preset", "paper", flag, str(path)]))
+    assert f"{option}: cannot write {path}: Permission denied" in line
+
+
+def read_output(fd: int, process: subprocess.Popen) -> bytes:
+    """The next bytes that `process` writes into the FIFO `fd` (opened non-blocking), or b""
+    once it has exited and they are all read. A writer that opens and closes the FIFO first
+    (np.savetxt does) is waited out."""
+    deadline = time.monotonic() + TIMEOUT_S
+    while time.monotonic() < deadline:
+        exited = process.poll() is not None
+        select.select([fd], [], [], 0.1)
+        try:
+            data = os.read(fd, 1 << 16)
+        except BlockingIOError:  # a writer, nothing written yet
+            data = b""
+        if data or exited:
+            return data
+    return b""
+
+
+@pytest.mark.parametrize(("command", "flag"), [("simulate", "--csv"), ("record", "-o")])
+def test_ctrl_c_ends_a_command_quietly_with_status_130(command: str, flag: str,
+                                                       tmp_path: Path) -> None:
+    # The command writes its output (megabytes) into a FIFO that this test reads: the first
+    # bytes show that it is running, and it then waits on the full pipe until drained.
+    long_run = paper_dict()
+    long_run["simulation"]["settle"] = 60.0
+    output = tmp_path / "output"
+    os.mkfifo(output)
+    reader = os.open(output, os.O_RDONLY | os.O_NONBLOCK)  # the command's open does not wait
+    args = [FLEXARM, command, "--config", str(write_config(tmp_path, long_run)), flag,
+            str(output)]
+    process = subprocess.Popen(args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        assert read_output(reader, process), "the command wrote nothing"
+        process.send_signal(signal.SIGINT)
+        while read_output(reader, process):
+            pass  # drained until the command has exited
+        _, err = process.communicate(timeout=TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        os.close(reader)
+    assert process.returncode == 130, err
+    assert err == ""

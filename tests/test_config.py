@@ -1,12 +1,12 @@
 """Configuration paths: reading and replacing a value by its path, with every error naming the
-field, and the TOML form of a configuration."""
+field, the TOML form of a configuration, and what a configuration file may be."""
 
 from __future__ import annotations
 
 import pytest
 
 import flexarm_core as fc
-from flexarm_core.config import allowed_text, field_metadata
+from flexarm_core.config import MAX_CONFIG_BYTES, allowed_text, field_metadata
 
 PAPER = fc.load_preset("paper")
 
@@ -64,3 +64,47 @@ def test_a_configuration_survives_its_toml_form(tmp_path) -> None:
     path = tmp_path / "changed.toml"
     path.write_text(fc.config_to_toml(changed))
     assert fc.load_config(path) == changed
+
+
+def test_a_config_file_is_read_up_to_max_config_bytes(tmp_path) -> None:
+    text = fc.config_to_toml(PAPER) + "#"
+    path = tmp_path / "padded.toml"
+    path.write_text(text + "x" * (MAX_CONFIG_BYTES - len(text)))
+    assert path.stat().st_size == MAX_CONFIG_BYTES
+    assert fc.load_config(path) == PAPER
+    path.write_text(text + "x" * (MAX_CONFIG_BYTES - len(text) + 1))
+    with pytest.raises(fc.ConfigError) as info:
+        fc.load_config(path)
+    assert info.value.field == str(path)
+    assert "larger than 1,000,000 bytes" in str(info.value)
+
+
+@pytest.mark.parametrize(("content", "needle"), [
+    (b"\xff\xfe\x00\x01", "not UTF-8 text (at byte 0)"),
+    ('name = "café"\n'.encode("latin-1"), "not UTF-8 text (at byte 11)"),
+    (b"x = " + b"[" * 10_000 + b"]" * 10_000, "nested too deeply"),
+    (b"[" + b".".join([b"a"] * 10_000) + b"]", "nested too deeply"),
+    (b"x = " + b"9" * 5000, "an integer with too many digits"),
+    (b"[maneuver\n", "not valid TOML"),
+], ids=["binary", "latin-1", "arrays", "tables", "5000 digits", "syntax"])
+def test_a_file_that_is_not_a_configuration_is_refused_naming_it(content: bytes, needle: str,
+                                                                 tmp_path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_bytes(content)
+    with pytest.raises(fc.ConfigError) as info:
+        fc.load_config(path)
+    assert info.value.field == str(path)
+    assert needle in str(info.value)
+
+
+def test_a_directory_is_an_os_error(tmp_path) -> None:
+    with pytest.raises(IsADirectoryError):
+        fc.load_config(tmp_path)
+
+
+@pytest.mark.parametrize(("path", "value"), [("name", 3), ("description", ["a", {"b": 2}]),
+                                             ("name", "x" * 101)])
+def test_name_and_description_are_short_text(path: str, value: object) -> None:
+    with pytest.raises(fc.ConfigError) as caught:
+        fc.config_from_dict({path: value})
+    assert caught.value.field == path and "text of at most" in str(caught.value)
