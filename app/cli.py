@@ -152,7 +152,75 @@ def figures(output: Output, preset: str | None = None, config: Path | None = Non
         print(path)
 
 
-COMMANDS = {"simulate": simulate, "serve": serve, "record": record, "figures": figures}
+def sweep(
+    output: Output,
+    vary: Annotated[list[str], tyro.conf.UseAppendAction],
+    preset: str | None = None,
+    config: Path | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    quiet: bool = False,
+) -> None:
+    """Simulate every combination of some values (a grid) and write sweep.csv, sweep.json and
+    a trade-off figure (tradeoffs.png, for one or two varied values).
+
+    Args:
+        output: directory for the files (created if missing).
+        vary: PATH=START:STOP:COUNT (COUNT values from START to STOP) or PATH=V1,V2,...;
+            repeat --vary for a grid, e.g. --vary maneuver.delta=0:0.3:7
+            --vary controller.g13=-0.5,-0.25,0.
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+        workers: local worker processes (default: one per core).
+        scheduler: run on this Dask distributed cluster instead, e.g. tcp://HOST:8786
+            (needs pip install 'flexarm[cluster]').
+        quiet: no progress bar (there is none either when stderr is not a terminal).
+    """
+    from .sweeping import (  # matplotlib and tqdm are imported by the command that uses them
+        SweepArgumentError,
+        parse_all,
+        progress_bar,
+        sweep_executor,
+        write_sweep,
+    )
+
+    base = resolve_config(preset, config)
+    if output.exists() and not output.is_dir():
+        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+    try:
+        study = fc.Sweep(base, parse_all(vary))
+    except (SweepArgumentError, fc.ConfigError) as exc:
+        fail(EXIT_INVALID, str(exc))
+    interrupted = False
+    try:
+        with sweep_executor(workers, scheduler) as executor, \
+                progress_bar(len(study), quiet) as bar:
+            runs = study.run(executor)
+            try:
+                for _ in runs:
+                    bar.update()
+            except KeyboardInterrupt:  # stop cleanly and keep what finished
+                interrupted = True
+                runs.close()
+    except SweepArgumentError as exc:
+        fail(EXIT_INVALID, str(exc))
+    result = study.result()
+    try:
+        paths = write_sweep(result, output)
+    except OSError as exc:
+        fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
+    status = list(result.status)
+    failed = len(status) - status.count("ok") - status.count("not run")
+    print(f"{base.name}: {status.count('ok')} of {len(status)} runs done, {failed} failed"
+          + (f", {status.count('not run')} not run (stopped)" if interrupted else ""))
+    for path in paths:
+        print(path)
+    if interrupted:
+        raise SystemExit(EXIT_INTERRUPTED)
+
+
+COMMANDS = {"simulate": simulate, "sweep": sweep, "serve": serve, "record": record,
+            "figures": figures}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -16,6 +16,7 @@ import csv
 import itertools
 import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields
@@ -193,10 +194,16 @@ class Sweep:
         return SweepResult(self.config, self.paths, self.axes, tuple(self.outcomes))
 
 
+def ignore_interrupts() -> None:
+    """In a worker: Ctrl-C is for the program that runs the sweep to handle."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def local_executor(workers: int | None = None) -> ProcessPoolExecutor:
     """A process pool with one worker per core (spawned: safe from a threaded program)."""
     return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context("spawn"))
+                               mp_context=multiprocessing.get_context("spawn"),
+                               initializer=ignore_interrupts)
 
 
 def sweep(config: Config, vary: Mapping[str, Sequence[Any]], executor: Executor | None = None,

@@ -2,6 +2,7 @@
 configuration field at the boundary; hostile inputs and outputs and Ctrl-C in a real process."""
 
 import contextlib
+import csv
 import dataclasses
 import io
 import json
@@ -15,6 +16,7 @@ import time
 import tomllib
 from pathlib import Path
 
+import matplotlib.image as plt_image
 import numpy as np
 import pytest
 
@@ -376,3 +378,96 @@ def test_ctrl_c_ends_a_command_quietly_with_status_130(command: str, flag: str,
         os.close(reader)
     assert process.returncode == 130, err
     assert err == ""
+
+
+# flexarm sweep
+
+
+def test_sweep_writes_a_row_per_run_with_the_paths_status_and_metrics(tmp_path: Path) -> None:
+    out = tmp_path / "study"
+    done = run_flexarm(["sweep", "--preset", "paper", "--vary", "maneuver.delta=0:0.2:3",
+                        "--vary", "maneuver.target_deg[0]=45,60", "--workers", "2",
+                        "-o", str(out)])
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    header = list(rows[0])
+    assert header[:4] == ["maneuver.delta", "maneuver.target_deg[0]", "status", "message"]
+    assert set(header) >= {"tf_s", "peak_torque_nm_1", "peak_torque_nm_2",
+                           "max_tip_deflection_m_1", "max_tip_deflection_m_2",
+                           "residual_tip_deflection_m_2", "settling_time_s", "max_liapunov"}
+    assert [(r["maneuver.delta"], r["maneuver.target_deg[0]"]) for r in rows] == [
+        (d, t) for d in ("0.0", "0.1", "0.2") for t in ("45.0", "60.0")]
+    paper_row = rows[2]  # the paper's maneuver: delta = 0.1 s to (45, 30) deg
+    assert paper_row["status"] == "ok" and float(paper_row["tf_s"]) == pytest.approx(1.2245,
+                                                                                    abs=1e-4)
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["shape"] == [3, 2] and data["vary"]["maneuver.delta"] == [0.0, 0.1, 0.2]
+    image = plt_image.imread(out / "tradeoffs.png")
+    assert image.shape[1] > 1000 and image[..., :3].std() > 0.05  # drawn, not blank
+    assert "6 of 6 runs done, 0 failed" in done.stdout
+
+
+def test_an_unreachable_target_in_a_sweep_is_a_row_with_its_reason(tmp_path: Path) -> None:
+    done = run_flexarm(["sweep", "--preset", "paper", "--vary", "maneuver.target_deg[1]=90",
+                        "--vary", "maneuver.target_deg[0]=45,90", "--workers", "1",
+                        "-o", str(tmp_path)])
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
+    assert [r["status"] for r in rows] == ["ok", "UnreachableTargetError"]
+    assert "cannot reach the target [90.00, 90.00] deg" in rows[1]["message"]
+    assert rows[1]["tf_s"] == "nan" and float(rows[0]["tf_s"]) > 0
+
+
+@pytest.mark.parametrize(("vary", "needle"), [
+    ("maneuver.delta=0:11:3", "maneuver.delta: must be in [0, 10] s"),
+    ("maneuver.nope=1,2", "maneuver.nope: not a configuration field"),
+    ("maneuver.delta=a:b:3", "maneuver.delta: 'a' is not a number"),
+    ("maneuver.delta=0:1:0", "COUNT must be in [1, 10000]"),
+    ("maneuver.delta=__import__('os')", "is not a number"),  # parsed, never evaluated
+    ("arm.n_modes=1:3:3", "vary one element of it, e.g. arm.n_modes[0]"),
+    ("controller.kind=tracking,fast", "controller.kind: must be one of"),
+])
+def test_a_bad_sweep_path_or_range_exits_2_naming_it(vary: str, needle: str,
+                                                      tmp_path: Path) -> None:
+    line = refusal(run_flexarm(["sweep", "--preset", "paper", "--vary", vary,
+                                "-o", str(tmp_path)]))
+    assert needle in line
+    assert not (tmp_path / "sweep.csv").exists()  # refused before any run
+
+
+def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
+    process = subprocess.Popen(
+        [FLEXARM, "sweep", "--preset", "paper", "--vary", "maneuver.delta=0:0.3:2000",
+         "--workers", "2", "-o", str(tmp_path)], stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True)  # a process group of its own, as a terminal's foreground job
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        # 6 s of the workers' CPU time: past their start (about 1 s each), runs are under way.
+        while sum(cpu_ticks(pid) for pid in children(process.pid)) < 600:
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.05)
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the workers too
+        out, err = process.communicate(timeout=TIMEOUT_S)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 130 and "Traceback" not in err, err
+    status = [row["status"] for row in csv.DictReader((tmp_path / "sweep.csv").open())]
+    assert len(status) == 2000 and status.count("ok") > 0 and status.count("not run") > 0
+    assert "not run (stopped)" in out
+
+
+def children(pid: int) -> list[int]:
+    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
+            for c in (task / "children").read_text().split()]
+
+
+def cpu_ticks(pid: int) -> int:
+    """User + system CPU time of a process so far [clock ticks], 0 once it has gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except FileNotFoundError:
+        return 0
+    return int(fields[11]) + int(fields[12])

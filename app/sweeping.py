@@ -1,0 +1,222 @@
+"""`flexarm sweep`: the values to vary as the command line gives them, the executor the runs
+go to (local processes or a Dask cluster), and what a sweep writes (CSV, JSON, trade-off PNGs).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Iterator
+from concurrent.futures import Executor
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+import flexarm_core as fc
+from flexarm_core.config import field_metadata
+from flexarm_core.sweeps import OK, local_executor
+
+from . import style
+
+MAX_COUNT = 10_000  # values in one START:STOP:COUNT range
+MAX_RUNS = 100_000  # runs in one sweep
+CONNECT_TIMEOUT_S = 10.0  # to reach a Dask scheduler
+
+
+class SweepArgumentError(ValueError):
+    """A --vary, --workers or --scheduler argument that cannot be used (exit 2)."""
+
+
+def parse_number(text: str, path: str, integer: bool) -> float | int:
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise SweepArgumentError(f"--vary {path}: {text!r} is not {kind}") from None
+    if not integer and not math.isfinite(value):
+        raise SweepArgumentError(f"--vary {path}: {text!r} is not a finite number")
+    return value
+
+
+def parse_vary(argument: str) -> tuple[str, list[Any]]:
+    """"maneuver.delta=0:0.3:7" (COUNT values from START to STOP) or "controller.kind=
+    tracking,open-loop" (a list) -> (path, values). Values are parsed, never evaluated, and
+    checked against the field's range when the sweep is made."""
+    path, equals, spec = argument.partition("=")
+    path, spec = path.strip(), spec.strip()
+    if not equals or not path or not spec:
+        raise SweepArgumentError(f"--vary {argument!r}: write PATH=START:STOP:COUNT or "
+                                 "PATH=V1,V2,...")
+    try:
+        meta = field_metadata(path)
+    except fc.ConfigError as exc:
+        raise SweepArgumentError(f"--vary {path}: not a configuration field") from exc
+    if not meta:
+        raise SweepArgumentError(f"--vary {path}: not a value that can be varied")
+    if (meta.get("pair") or "int_range" in meta) and not path.endswith("]"):
+        raise SweepArgumentError(f"--vary {path}: a pair; vary one element of it, e.g. "
+                                 f"{path}[0]")
+    if "choices" in meta:
+        values: list[Any] = [v.strip() for v in spec.split(",")]
+        return path, values
+    integer = "int_range" in meta
+    if ":" in spec:
+        parts = spec.split(":")
+        if len(parts) != 3:
+            raise SweepArgumentError(f"--vary {path}: a range is START:STOP:COUNT, got {spec!r}")
+        start, stop = (parse_number(p, path, integer) for p in parts[:2])
+        count = parse_number(parts[2], f"{path} COUNT", integer=True)
+        if not 1 <= count <= MAX_COUNT:
+            raise SweepArgumentError(f"--vary {path}: COUNT must be in [1, {MAX_COUNT}], "
+                                     f"got {count}")
+        grid = np.linspace(start, stop, int(count))
+        values = sorted({int(v) for v in np.rint(grid)}) if integer else [float(v) for v in grid]
+        return path, values
+    values = [parse_number(v.strip(), path, integer) for v in spec.split(",")]
+    if len(values) > MAX_COUNT:
+        raise SweepArgumentError(f"--vary {path}: at most {MAX_COUNT} values")
+    return path, values
+
+
+def parse_all(arguments: list[str]) -> dict[str, list[Any]]:
+    vary: dict[str, list[Any]] = {}
+    for argument in arguments:
+        path, values = parse_vary(argument)
+        if path in vary:
+            raise SweepArgumentError(f"--vary {path}: given twice")
+        vary[path] = values
+    runs = math.prod(len(v) for v in vary.values())
+    if runs > MAX_RUNS:
+        raise SweepArgumentError(f"--vary: {runs:,} runs; a sweep has at most {MAX_RUNS:,}")
+    return vary
+
+
+@contextmanager
+def sweep_executor(workers: int | None, scheduler: str | None) -> Iterator[Executor]:
+    """A local process pool of `workers` (default one per core), or the executor of the Dask
+    cluster whose scheduler is at `scheduler` (needs `pip install flexarm[cluster]`)."""
+    if scheduler is None:
+        if workers is not None and not 1 <= workers <= 1024:
+            raise SweepArgumentError(f"--workers must be in [1, 1024], got {workers}")
+        executor = local_executor(workers)
+        try:
+            yield executor
+        finally:
+            executor.shutdown(wait=True, cancel_futures=True)
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SweepArgumentError("--scheduler needs Dask: pip install 'flexarm[cluster]'") from None
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SweepArgumentError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
+
+
+def write_json(result: fc.SweepResult, path: Path) -> None:
+    """The configuration swept, the grid and every column."""
+    table = {name: [v.item() if isinstance(v, np.generic) else v for v in column]
+             for name, column in result.columns().items()}
+    for column in table.values():  # NaN is not JSON
+        column[:] = [None if isinstance(v, float) and math.isnan(v) else v for v in column]
+    data = {"config": fc.config_to_dict(result.config),
+            "vary": {p: list(axis) for p, axis in zip(result.paths, result.axes, strict=True)},
+            "shape": list(result.shape), "columns": table}
+    path.write_text(json.dumps(data, indent=1) + "\n")
+
+
+TRADEOFFS = (("tf_s", "tf [s]"), ("residual_tip_deflection_m", "residual tip deflection [m]"),
+             ("peak_torque_nm", "peak torque [N m]"))
+JOINT_COLORS = tuple(style.hex_color(c) for c in style.JOINTS)
+
+
+def _axis_positions(axis: tuple[Any, ...]) -> tuple[np.ndarray, list[str] | None]:
+    """Numeric values as they are; choices at 0, 1, ... with their names as tick labels."""
+    if all(isinstance(v, int | float) for v in axis):
+        return np.array(axis, dtype=float), None
+    return np.arange(len(axis), dtype=float), [str(v) for v in axis]
+
+
+def plot_line(fig: Figure, result: fc.SweepResult) -> None:
+    """One varied value: tf, the residual tip deflections and the peak torques against it."""
+    (path,), (axis,) = result.paths, result.axes
+    x, labels = _axis_positions(axis)
+    for ax, (name, ylabel) in zip(fig.subplots(1, 3), TRADEOFFS, strict=True):
+        if name == "tf_s":
+            ax.plot(x, result.column(name), "o-", color="0.2")
+        else:
+            for joint, color in enumerate(JOINT_COLORS, start=1):
+                ax.plot(x, result.column(f"{name}_{joint}"), "o-", color=color,
+                        label=("link" if "deflection" in name else "joint") + f" {joint}")
+            ax.legend(fontsize="small")
+        if name == "peak_torque_nm":
+            for limit, color in zip(result.config.maneuver.eta_ddot_max, JOINT_COLORS,
+                                    strict=True):
+                ax.axhline(limit, color=color, linestyle="--", linewidth=0.8, alpha=0.6)
+        if name == "residual_tip_deflection_m":
+            ax.set_yscale("log")
+        ax.set(xlabel=path, ylabel=ylabel)
+        if labels is not None:
+            ax.set_xticks(x, labels)
+        ax.grid(alpha=0.3)
+
+
+def plot_maps(fig: Figure, result: fc.SweepResult) -> None:
+    """Two varied values: heat maps of tf, the payload's residual deflection and the peaks."""
+    (path_y, path_x), (axis_y, axis_x) = result.paths, result.axes
+    x, x_labels = _axis_positions(axis_x)
+    y, y_labels = _axis_positions(axis_y)
+    maps = (("tf_s", "tf [s]"), ("residual_tip_deflection_m_2", "residual tip 2 [m]"),
+            ("peak_torque_nm_1", "peak u1 [N m]"), ("peak_torque_nm_2", "peak u2 [N m]"))
+    for ax, (name, title) in zip(fig.subplots(1, 4).flat, maps, strict=True):
+        image = ax.pcolormesh(x, y, result.grid(name), shading="nearest", cmap="viridis")
+        fig.colorbar(image, ax=ax)
+        ax.set(title=title, xlabel=path_x, ylabel=path_y)
+        if x_labels is not None:
+            ax.set_xticks(x, x_labels)
+        if y_labels is not None:
+            ax.set_yticks(y, y_labels)
+
+
+def write_plots(result: fc.SweepResult, path: Path) -> Path | None:
+    """The trade-off figure for a sweep of one or two values (None for more)."""
+    if len(result.paths) > 2 or (result.status != OK).all():
+        return None
+    one = len(result.paths) == 1
+    fig = Figure(figsize=(12.0, 3.4) if one else (16.0, 3.6), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    (plot_line if one else plot_maps)(fig, result)
+    fig.suptitle(f"{result.config.name}: sweep of {', '.join(result.paths)} "
+                 f"({int((result.status == OK).sum())} of {len(result.status)} runs)",
+                 fontsize="medium")
+    fig.savefig(path)
+    return path
+
+
+def write_sweep(result: fc.SweepResult, out_dir: Path) -> list[Path]:
+    """sweep.csv, sweep.json and tradeoffs.png (for one or two varied values) in out_dir."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    csv_path, json_path = out_dir / "sweep.csv", out_dir / "sweep.json"
+    result.to_csv(csv_path)
+    write_json(result, json_path)
+    plot = write_plots(result, out_dir / "tradeoffs.png")
+    return [csv_path, json_path] + ([plot] if plot is not None else [])
+
+
+def progress_bar(total: int, quiet: bool) -> Any:
+    """A tqdm bar on stderr: off when stderr is not a terminal or when quiet."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True,
+                disable=quiet or not sys.stderr.isatty())
+
