@@ -75,7 +75,8 @@ def parse_vary(argument: str) -> tuple[str, list[Any]]:
             raise SweepArgumentError(f"--vary {path}: COUNT must be in [1, {MAX_COUNT}], "
                                      f"got {count}")
         grid = np.linspace(start, stop, int(count))
-        values = sorted({int(v) for v in np.rint(grid)}) if integer else [float(v) for v in grid]
+        values = (sorted({int(v) for v in np.rint(grid)}) if integer
+                  else [float(f"{v:.12g}") for v in grid])  # 0.025, not 0.024999999999999998
         return path, values
     values = [parse_number(v.strip(), path, integer) for v in spec.split(",")]
     if len(values) > MAX_COUNT:
@@ -160,9 +161,11 @@ def plot_line(fig: Figure, result: fc.SweepResult) -> None:
                         label=("link" if "deflection" in name else "joint") + f" {joint}")
             ax.legend(fontsize="small")
         if name == "peak_torque_nm":
-            for limit, color in zip(result.config.maneuver.eta_ddot_max, JOINT_COLORS,
-                                    strict=True):
-                ax.axhline(limit, color=color, linestyle="--", linewidth=0.8, alpha=0.6)
+            for joint, (limit, color) in enumerate(zip(result.config.maneuver.eta_ddot_max,
+                                                       JOINT_COLORS, strict=True), start=1):
+                ax.axhline(limit, color=color, linestyle="--", linewidth=0.8, alpha=0.6,
+                           label=f"η̈max {joint}")
+            ax.legend(fontsize="small")
         if name == "residual_tip_deflection_m":
             ax.set_yscale("log")
         ax.set(xlabel=path, ylabel=ylabel)
