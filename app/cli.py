@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, TypeVar
+from typing import Annotated, Literal, TypeVar
 
 from .exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_UNREACHABLE, fail
 
@@ -134,19 +134,23 @@ def record(output: Output, preset: str | None = None, config: Path | None = None
     print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
 
 
-def figures(output: Output, preset: str | None = None, config: Path | None = None) -> None:
-    """Write PNG figures of a maneuver (joint angles, phase portraits, torques, U).
+def figures(output: Output, preset: str | None = None, config: Path | None = None,
+            units: Literal["si", "paper"] = "si") -> None:
+    """Write the paper's Figs. 4-9 of a maneuver (joint angles, phase portraits, torques;
+    solid the flexible arm, dashed the reference) and U(t), one PNG each.
 
     Args:
         output: directory for the PNG files (created if missing).
         preset: name of a preset in assets/presets/.
         config: path of a TOML configuration.
+        units: si (rad, rad/s, N m) or paper (deg, deg/s, oz-in, gains in oz-in/rad).
     """
     from .figures import write_figures  # matplotlib is imported by the command that uses it
 
     if output.exists() and not output.is_dir():
         fail(EXIT_INVALID, f"--output: {output} is not a directory")
-    paths = simulate_and_write(preset, config, lambda result: write_figures(result, output),
+    paths = simulate_and_write(preset, config,
+                               lambda result: write_figures(result, output, units),
                                f"cannot write figures to {output}")
     for path in paths:
         print(path)

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import flexarm_core as fc
 from app.cli import main
-from app.figures import FIGURES
+from app.figures import FIGURES, UNITS, gains_text
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -46,6 +47,22 @@ def test_every_figure_is_a_png_of_plausible_size(figure_dir: Path) -> None:
 def test_figures_differ_between_presets(figure_dir: Path, tmp_path: Path) -> None:
     main(["figures", "--preset", "de-luca-siciliano-1991", "-o", str(tmp_path)])
     for name in FIGURES:
+        assert (tmp_path / f"{name}.png").read_bytes() != (figure_dir / f"{name}.png").read_bytes()
+
+
+def test_paper_units_give_the_papers_numbers() -> None:
+    # The paper quotes g11 = g21 = 800 oz-in/rad, g12 = 1500, g22 = 200 oz-in/(rad/s) and
+    # eta_ddot_max = (180, 21) oz-in; the paper preset holds them in SI units.
+    text = gains_text(fc.load_preset("paper"), UNITS["paper"])
+    assert "g11 = 800, g21 = 800 oz-in/rad" in text
+    assert "g12 = 1500, g22 = 200 oz-in/(rad/s)" in text
+    assert "η̈max = (180, 21) oz-in" in text
+    assert UNITS["paper"].angle[1] * np.pi == pytest.approx(180.0)
+
+
+def test_paper_units_draw_other_figures(figure_dir: Path, tmp_path: Path) -> None:
+    main(["figures", "--preset", "paper", "--units", "paper", "-o", str(tmp_path)])
+    for name in FIGURES:  # other axes, and the gains in oz-in in every subtitle
         assert (tmp_path / f"{name}.png").read_bytes() != (figure_dir / f"{name}.png").read_bytes()
 
 
