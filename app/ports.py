@@ -1,11 +1,51 @@
 """Loopback ports and processes for the servers the app starts (rerun) and the tests and
-benchmark start (`flexarm serve`)."""
+benchmark start (`flexarm serve`), and the checks of where `flexarm serve` may listen."""
 
 from __future__ import annotations
 
+import ipaddress
 import socket
 import subprocess
 import time
+
+MAX_PORT = 65535
+PROBE_ADDRESS = "192.0.2.1"  # TEST-NET-1 (RFC 5737): never reached, only routed to
+
+
+def resolve_host(host: str) -> str:
+    """The IP address a server listening on `host` binds to; ValueError, saying why, if this
+    machine cannot listen there (not an IP address or a known name, or not one of this
+    machine's addresses). Quick: something written as an IP address is never looked up."""
+    numeric = host.replace(".", "").isdigit() or ":" in host
+    flags = socket.AI_PASSIVE | (socket.AI_NUMERICHOST if numeric else 0)
+    try:
+        family, _, _, _, address = socket.getaddrinfo(host, 0, type=socket.SOCK_STREAM,
+                                                      flags=flags)[0]
+    except (socket.gaierror, UnicodeError) as exc:
+        kind = "a valid IP address" if numeric else "an IP address or a known host name"
+        raise ValueError(f"{host!r} is not {kind}") from exc
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.bind(address)  # port 0: checks the address only
+    except OSError as exc:
+        raise ValueError(f"{host!r} is not an address of this machine ({exc.strerror})") from exc
+    return address[0]
+
+
+def network_names(address: str) -> list[str]:
+    """Where other machines reach a server bound to `address`: that address, or for 0.0.0.0
+    and :: (every interface) this machine's address on its default route, if it has one, and
+    its host name."""
+    if not ipaddress.ip_address(address).is_unspecified:
+        return [address]
+    names = []
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.connect((PROBE_ADDRESS, 9))  # a UDP "connection" sends nothing: picks the route
+            names.append(s.getsockname()[0])
+    except OSError:
+        pass  # no route off this machine
+    return [*names, socket.gethostname()]
 
 
 def free_port() -> int:

@@ -4,6 +4,10 @@ a default layout.
 One `log_*` function per concern, each sending whole arrays with `send_columns` on the
 "sim_time" timeline (simulated seconds); `recording_bytes` / `write_recording` make a complete
 .rrd file of a run. Where recordings are sent live is app/rerun_viewer.py.
+
+rerun-sdk keeps every recording stream it creates, with its two threads and its buffers, until
+`release_recordings()` drops those that nothing refers to any more: a long-running server calls
+it after each recording (the explorer makes one per run it streams and per download).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 
 import flexarm_core as fc
 from flexarm_core.model import beam_points
@@ -212,10 +217,32 @@ def new_recording() -> rr.RecordingStream:
     return rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
 
 
+def release_recordings() -> None:
+    """Free the threads and buffers of every recording stream that nothing refers to any more
+    (rerun-sdk keeps them until asked; its own `rr.init` asks the same way)."""
+    rerun_bindings.flush_and_cleanup_orphaned_recordings()
+
+
+def send_blueprint(rec: rr.RecordingStream) -> None:
+    """The default layout (`blueprint()`) into a recording, active and default.
+
+    What `rec.send_blueprint` does, except that the blueprint's own stream is disconnected when
+    sent: rerun-sdk 0.41 leaves it tied to its memory sink, which keeps it, its two threads and
+    its buffer from ever being released."""
+    stream = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
+        application_id=APP_ID, make_default=False, make_thread_default=False,
+        default_enabled=True))
+    stream.set_time("blueprint", sequence=0)
+    blueprint()._log_to_stream(stream)
+    rerun_bindings.send_blueprint(stream.memory_recording().storage, make_active=True,
+                                  make_default=True, recording=rec.to_native())
+    stream.disconnect()
+
+
 def log_result(result: fc.SimResult, rec: rr.RecordingStream) -> None:
     """Everything about a run: name, default layout, time series, the 3D arm, configuration."""
     rec.send_recording_name(recording_name(result))
-    rec.send_blueprint(blueprint(), make_active=True, make_default=True)
+    send_blueprint(rec)
     log_configuration(result, rec)
     log_time_series(result, rec)
     log_torque_peaks(result, rec)
@@ -223,14 +250,22 @@ def log_result(result: fc.SimResult, rec: rr.RecordingStream) -> None:
 
 
 def recording_bytes(result: fc.SimResult) -> bytes:
-    """A complete .rrd of a run (footer included), in memory."""
+    """A complete .rrd of a run (footer included), in memory; its recording stream is released."""
+    try:
+        data = _encoded(result)
+    finally:
+        release_recordings()  # after _encoded returned: nothing refers to its stream any more
+    if data is None:
+        raise RuntimeError("rerun produced no recording")
+    return data
+
+
+def _encoded(result: fc.SimResult) -> bytes | None:
     rec = new_recording()
     stream = rec.binary_stream()
     log_result(result, rec)
     data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S)
     rec.disconnect()
-    if data is None:
-        raise RuntimeError("rerun produced no recording")
     return data
 
 

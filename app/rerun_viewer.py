@@ -16,13 +16,16 @@ import rerun_cli
 import flexarm_core as fc
 
 from .ports import free_port, stop_process, wait_for_port
-from .recording import FLUSH_TIMEOUT_S, log_result, new_recording
+from .recording import FLUSH_TIMEOUT_S, log_result, new_recording, release_recordings
 
 RERUN_MODES = ("web", "spawn", "connect", "off")
 DEFAULT_CONNECT_URL = "rerun+http://127.0.0.1:9876/proxy"
 GRPC_SCHEMES = ("rerun://", "rerun+http://", "rerun+https://")
 RERUN_BINARY = Path(rerun_cli.__file__).parent / "rerun"  # the viewer/server of rerun-sdk
 SERVER_START_TIMEOUT_S = 15.0
+# What the web server keeps of the recordings sent to it, for viewers that connect later; past
+# this, the oldest are dropped (rerun's default is 1 GiB).
+SERVER_MEMORY_LIMIT = "256MiB"
 
 
 def start_rerun(*args: str, detach: bool = False) -> tuple[subprocess.Popen, str]:
@@ -72,8 +75,9 @@ class RerunOutput:
         self._server: subprocess.Popen | None = None
         if mode == "web":
             web_port = free_port()
-            self._server, self.grpc_url = start_rerun("--serve-web", "--web-viewer-port",
-                                                      str(web_port))
+            self._server, self.grpc_url = start_rerun(
+                "--serve-web", "--web-viewer-port", str(web_port),
+                "--server-memory-limit", SERVER_MEMORY_LIMIT)
             atexit.register(self.close)
             try:
                 wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S, "rerun")
@@ -92,17 +96,27 @@ class RerunOutput:
             check_viewer_reachable(self.grpc_url)
 
     def send(self, result: fc.SimResult) -> None:
-        """Stream one run to the viewer as a new recording named "<preset> <time>"."""
+        """Stream one run to the viewer as a new recording named "<preset> <time>"; its
+        recording stream is released once sent."""
         if self.grpc_url is None:
             return
+        try:
+            self._stream(result, self.grpc_url)
+        finally:
+            release_recordings()  # after _stream returned: nothing refers to its stream
+
+    @staticmethod
+    def _stream(result: fc.SimResult, url: str) -> None:
         rec = new_recording()
-        rec.connect_grpc(self.grpc_url)
+        rec.connect_grpc(url)
         log_result(result, rec)
         try:
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as exc:
-            raise RuntimeError(f"could not send the run to the rerun viewer at {self.grpc_url} "
+            raise RuntimeError(f"could not send the run to the rerun viewer at {url} "
                                f"within {FLUSH_TIMEOUT_S:g} s") from exc
+        finally:
+            rec.disconnect()
 
     def close(self) -> None:
         """Stop the web server started by this output (a spawned viewer stays open)."""

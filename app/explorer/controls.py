@@ -10,6 +10,7 @@ names the field and its range.
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass
 from html import escape
 from typing import Any
@@ -22,6 +23,7 @@ from flexarm_core.modes import BeamModes
 from flexarm_core.result import describe_metric
 
 from .charts import Plots, add_plots
+from .inbound import is_finite_number
 
 PAPER_GAINS = fc.load_preset("paper").controller
 
@@ -115,6 +117,41 @@ def show_value(handle: viser.GuiInputHandle, value: Any) -> None:
     """Put a value from the configuration into a control, widening a slider to reach it."""
     widen_to(handle, value)
     handle.value = value
+
+
+def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> bool:
+    """Whether a control can take a value a tab sent: a button a click (true), a checkbox true
+    or false, a dropdown one of its options, a number box or a slider a finite number (an
+    integer for an integer slider; within the slider's span if `within_span`)."""
+    if isinstance(handle, viser.GuiButtonHandle):
+        return value is True
+    if isinstance(handle, viser.GuiCheckboxHandle):
+        return isinstance(value, bool)
+    if isinstance(handle, viser.GuiDropdownHandle):
+        return isinstance(value, str) and value in handle.options
+    if not isinstance(handle, viser.GuiNumberHandle | viser.GuiSliderHandle):
+        return False  # the explorer has no other kind of input
+    if not is_finite_number(value) or (isinstance(handle.value, int) and value != int(value)):
+        return False
+    if within_span and isinstance(handle, viser.GuiSliderHandle):
+        return handle.min <= value <= handle.max
+    return True
+
+
+def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> str:
+    """Why `accepts` refused a value: the control's label, what it takes and what came, e.g.
+    "Speed [×]: must be a number in [0.1, 2], got nan"."""
+    if isinstance(handle, viser.GuiButtonHandle):
+        takes = "true (a click)"
+    elif isinstance(handle, viser.GuiCheckboxHandle):
+        takes = "true or false"
+    elif isinstance(handle, viser.GuiDropdownHandle):
+        takes = "one of " + ", ".join(handle.options)
+    else:
+        kind = "an integer" if isinstance(handle.value, int) else "a number"
+        spanned = within_span and isinstance(handle, viser.GuiSliderHandle)
+        takes = f"{kind} in [{handle.min:g}, {handle.max:g}]" if spanned else f"{kind}, finite"
+    return f"{handle.label}: must be {takes}, got {reprlib.repr(value)}"
 
 
 @dataclass

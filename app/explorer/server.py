@@ -1,16 +1,19 @@
 """The explorer's server: a viser server with one independent `Session` per browser tab, a
-pool of simulation workers and one playback clock shared by all of them."""
+pool of simulation workers and one playback clock shared by all of them. What a tab may send
+it is checked in inbound.py; SECURITY.md says what the server exposes."""
 
 from __future__ import annotations
 
+import ipaddress
 import signal
-import socket
 import sys
+import threading
 import time
 import warnings
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from html import escape
-from typing import Literal
+from typing import Literal, Protocol
 
 import viser
 
@@ -18,6 +21,8 @@ import flexarm_core as fc
 
 from ..exits import EXIT_INVALID, fail
 from ..pool import SimulationPool
+from ..ports import MAX_PORT, network_names, resolve_host
+from .inbound import guard_server, log_connection_failures_in_one_line
 from .playback import PlaybackClock
 from .scene import set_initial_view
 from .session import Session
@@ -30,6 +35,92 @@ def stop_on_signal(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def url(host: str, port: int) -> str:
+    """The explorer's address for a browser: http://host:port ([host] for an IPv6 address)."""
+    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+
+
+def startup_message(host: str, address: str, port: int) -> str:
+    """What `serve` prints once it listens on `address` (what `host` resolved to): the address
+    to open; for one other machines can reach, also where else they reach it and a warning
+    that the explorer has no authentication."""
+    if ipaddress.ip_address(address).is_loopback:
+        return f"flexarm explorer: {url(host, port)}  (Ctrl-C to stop)"
+    first, *others = network_names(address)
+    lines = [f"flexarm explorer: {url(first, port)}  (Ctrl-C to stop)"]
+    if others:
+        lines.append("flexarm explorer: also at " + " or ".join(url(o, port) for o in others))
+    lines.append("flexarm explorer: warning: the explorer has no authentication: anyone who can "
+                 "reach this port can use it. Run it only on a trusted classroom network, or "
+                 "behind a reverse proxy that asks for a password (see SECURITY.md).")
+    return "\n".join(lines)
+
+
+class Closable(Protocol):
+    """A tab's session as `Tabs` sees it."""
+
+    def close(self) -> None: ...
+
+
+class Tabs:
+    """The session of each connected tab, race-free.
+
+    viser reports a tab's connection and then its disconnection on its event loop, but the
+    session, which takes a while to build, is built on its thread pool, so a tab may close while
+    its session is being built. A tab is entered as it connects (`opened`, on the event loop,
+    so always before `closed`); a session whose tab has left by the time it is built is closed
+    at once instead of kept, and a tab that left before its session was begun gets none.
+    Each change prints one line with the number of sessions open."""
+
+    def __init__(self, new_session: Callable[[viser.ClientHandle], Closable]) -> None:
+        self.new_session = new_session
+        self.sessions: dict[int, Closable | None] = {}  # client id -> session, None: being built
+        self.lock = threading.Lock()
+
+    def open_count(self) -> int:
+        """How many sessions are built and open."""
+        return sum(session is not None for session in self.sessions.values())
+
+    async def opened(self, client: viser.ClientHandle) -> None:
+        """On viser's event loop, as the tab connects."""
+        with self.lock:
+            self.sessions[client.client_id] = None
+
+    def build(self, client: viser.ClientHandle) -> None:
+        """On viser's thread pool, after `opened`."""
+        with self.lock:
+            if client.client_id not in self.sessions:
+                return  # the tab has left already
+        session = self.new_session(client)
+        with self.lock:
+            kept = client.client_id in self.sessions
+            if kept:
+                self.sessions[client.client_id] = session
+                self._report(client, "opened")
+        if not kept:
+            session.close()
+
+    async def closed(self, client: viser.ClientHandle) -> None:
+        """On viser's event loop, as the tab disconnects."""
+        with self.lock:
+            session = self.sessions.pop(client.client_id, None)
+            if session is not None:
+                self._report(client, "closed")
+        if session is not None:
+            session.close()
+
+    def close_all(self) -> None:
+        with self.lock:
+            sessions, self.sessions = list(self.sessions.values()), {}
+        for session in sessions:
+            if session is not None:
+                session.close()
+
+    def _report(self, client: viser.ClientHandle, what: str) -> None:
+        print(f"flexarm explorer: tab {client.client_id} {what} ({self.open_count()} open)",
+              flush=True)
+
+
 def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
@@ -40,7 +131,8 @@ def serve(
     """Start the explorer and serve it until Ctrl-C.
 
     Args:
-        host: address to bind; 0.0.0.0 shares the explorer with the local network.
+        host: address to bind; 0.0.0.0 shares the explorer with the local network (it has no
+            authentication: see SECURITY.md).
         port: port to listen on.
         preset: preset every new tab starts from (a name in assets/presets/).
         rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
@@ -49,6 +141,12 @@ def serve(
     """
     from ..rerun_viewer import RerunOutput  # lazily: rerun is not needed by the rest of the app
 
+    if not 1 <= port <= MAX_PORT:
+        fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {port}")
+    try:
+        address = resolve_host(host)
+    except ValueError as exc:
+        fail(EXIT_INVALID, f"--host: {exc}")
     if preset not in fc.preset_names():
         fail(EXIT_INVALID, f"--preset: unknown preset {preset!r}; available: "
                            f"{', '.join(fc.preset_names())}")
@@ -59,6 +157,7 @@ def serve(
         rerun_output = RerunOutput(rerun, rerun_url)
     except (ValueError, RuntimeError) as exc:
         fail(EXIT_INVALID, f"--rerun {rerun}: {exc}")
+    log_connection_failures_in_one_line()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
     set_initial_view(server.initial_camera, fc.load_preset(preset).arm)
@@ -74,11 +173,9 @@ def serve(
         # Off the simulation thread, in order; a viewer that went away is reported, not fatal.
         streamer.submit(rerun_output.send, result).add_done_callback(report_stream_failure)
 
-    sessions: dict[int, Session] = {}
     playback = PlaybackClock()
 
-    @server.on_client_connect
-    def _(client: viser.ClientHandle) -> None:
+    def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, preset, executor, playback,
                           None if rerun == "off" else stream, simulations)
         if rerun_output.viewer_url is not None:
@@ -87,17 +184,16 @@ def serve(
                             'rel="noopener" style="padding: 0 0.75em">Open the Rerun viewer '
                             "(every run is a recording)</a>")
             link.visible = True
-        sessions[client.client_id] = session
+        return session
 
-    @server.on_client_disconnect
-    def _(client: viser.ClientHandle) -> None:
-        session = sessions.pop(client.client_id, None)
-        if session is not None:
-            session.close()
+    tabs = Tabs(new_session)
+    server.on_client_connect(tabs.opened)  # first: the other runs after it
+    server.on_client_connect(tabs.build)
+    server.on_client_disconnect(tabs.closed)
+    guard_server(server)  # (disconnects any tab that came before it)
 
-    shown_host = socket.gethostname() if host in ("0.0.0.0", "::") else host
-    print(f"flexarm explorer: http://{shown_host}:{server.get_port()}  (Ctrl-C to stop)",
-          flush=True)
+    # (viser takes the next free port if this one is taken)
+    print(startup_message(host, address, server.get_port()), flush=True)
     signal.signal(signal.SIGTERM, stop_on_signal)  # `kill` stops as cleanly as Ctrl-C
     try:
         while True:
@@ -105,8 +201,7 @@ def serve(
     except KeyboardInterrupt:
         print("flexarm explorer: stopping", flush=True)
     finally:
-        for session in list(sessions.values()):
-            session.close()
+        tabs.close_all()
         server.stop()
         executor.shutdown(wait=False, cancel_futures=True)
         simulations.close()

@@ -5,6 +5,9 @@ so validates it) and asks for a run; runs happen on a shared thread pool, one at
 session, always of the latest configuration (changes made while a run is in progress coalesce
 into one more run, which throttles a dragged slider and still finishes on its final value),
 and sessions take turns on the pool. The playback clock animates its last good result.
+
+A value the tab sends that its control cannot take (NaN, a string for a number, an unknown
+option) is refused before viser takes it (`screen`); the status line names it.
 """
 
 from __future__ import annotations
@@ -24,13 +27,16 @@ import flexarm_core as fc
 from ..pool import RunTimeLimitError, WorkerLostError
 from .controls import (
     PARAMS,
+    accepts,
     build_controls,
     frequencies_markdown,
     metrics_markdown,
+    refusal,
     show_value,
     status_html,
     widen_to,
 )
+from .inbound import screen_values
 from .playback import PlaybackClock
 from .scene import ArmScene, view_from_above
 
@@ -82,7 +88,15 @@ class Session:
         self.installed_at = 0.0  # when self.result was installed
         self.passed_on: fc.SimResult | None = None  # the last result given to on_result
         self.arm_shown: fc.ArmParams | None = None  # the arm whose frequencies are shown
+        self.downloading = False  # a recording is being prepared for the tab
+        # The last value the tab sent that its control could not take (see `screen`), and
+        # whether the status line has yet to show that.
+        self.refused_input: tuple[viser.GuiInputHandle, Any] | None = None
+        self.status_stale = False
+        self.param_paths: dict[int, str] = {}  # id(handle) -> path, for the parameters' handles
+        screen_values(client.gui, self.screen, self.refuse)  # before any control exists
         self.controls = build_controls(client.gui, preset, self.config)
+        self.param_paths = {id(h): path for path, h in self.controls.params.items()}
         self.arm = ArmScene(client.scene)
         self._connect_callbacks()
         self.apply_changes({})
@@ -109,9 +123,41 @@ class Session:
         widen_to(self.controls.params[path], value)  # a slider widens to a typed value
         self.apply_changes({path: value})
 
+    def screen(self, handle: viser.GuiInputHandle, value: Any) -> bool:
+        """Whether a control may take a value the tab sent (inbound.screen_values asks, on
+        viser's event loop, before viser takes it): a value of the control's kind
+        (`controls.accepts`: a finite number, one of its options, ...), for a parameter's
+        slider also beyond its span (the range is the configuration's to check, and the slider
+        widens to a typed value). A value taken clears the notice of an earlier refused one."""
+        taken = accepts(handle, value, within_span=id(handle) not in self.param_paths)
+        if taken and self.refused_input is not None:
+            self.refused_input, self.status_stale = None, True
+        return taken
+
+    def refuse(self, handle: viser.GuiInputHandle, value: Any) -> None:
+        """A value the control could not take (it keeps its own): the status line says so
+        at the next tick of the playback clock, however many come."""
+        self.refused_input, self.status_stale = (handle, value), True
+
+    def refusal_text(self, handle: viser.GuiInputHandle, value: Any) -> str:
+        """What was wrong with a refused value: for a parameter the configuration's own message
+        (naming the field and its allowed range), otherwise the control's label and range."""
+        path = self.param_paths.get(id(handle))
+        if path is not None:
+            try:
+                fc.replace_path(self.config, path, value)
+            except fc.ConfigError as exc:
+                return str(exc)
+        return refusal(handle, value, within_span=path is None)
+
     def load_preset(self, name: str) -> None:
-        """Every value from a preset file, then one run."""
-        config = fc.load_preset(name)
+        """Every value from a shipped preset (a name in fc.preset_names()), then one run."""
+        try:
+            config = fc.load_preset(name)
+        except fc.ConfigError as exc:  # not the name of a shipped preset
+            self.input_error = str(exc)
+            self.show_status()
+            return
         with self.lock:
             self.config, self.refused = config, {}
         self.syncing = True
@@ -203,7 +249,11 @@ class Session:
         self._request_redraw()
 
     def show_status(self) -> None:
-        if self.input_error is not None:
+        refused = self.refused_input
+        if refused is not None:
+            kind, text = "error", (f"{self.refusal_text(*refused)}. The control keeps its "
+                                   "last accepted value.")
+        elif self.input_error is not None:
             kind, text = "error", (f"{self.input_error}. Showing the last good result; "
                                    "correct the value to re-simulate.")
         elif self.running:
@@ -266,6 +316,9 @@ class Session:
     def tick(self, now: float, dt: float) -> None:
         """One step of the playback clock, dt seconds after the last: advance, draw if
         anything changed, and pass on a result that has settled."""
+        if self.status_stale and not self.closed:
+            self.status_stale = False
+            self.show_status()
         result = self.result
         if result is None or self.closed:
             return
@@ -296,13 +349,22 @@ class Session:
             view_from_above(event.client.camera, self.result.config.arm)
 
     def _on_download(self, event: viser.GuiEvent) -> None:
-        if event.client is None or self.result is None:
+        """Send the tab a recording of the result on screen; clicks while one is being
+        prepared are ignored (each costs the server a recording)."""
+        result = self.result
+        if event.client is None or result is None:
             return
+        with self.lock:
+            if self.downloading:
+                return
+            self.downloading = True
         from ..recording import recording_bytes  # lazily: rerun is only needed here
 
-        name = self.result.config.name
-        event.client.send_file_download(f"flexarm-{name}.rrd", recording_bytes(self.result),
-                                        save_immediately=True)
+        try:
+            event.client.send_file_download(f"flexarm-{result.config.name}.rrd",
+                                            recording_bytes(result), save_immediately=True)
+        finally:
+            self.downloading = False
 
     def close(self) -> None:
         """The tab is gone: stop animating and drop any run still in flight."""

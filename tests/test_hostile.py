@@ -1,0 +1,402 @@
+"""Hostile and careless tabs against a real `flexarm serve`: values no control takes, properties
+a browser never sends, uploads, preset names that are paths, tabs that leave during setup and
+many downloads; and `flexarm serve` refusing an address it cannot listen on. Each is refused
+clearly in that tab (never a traceback, never a loop), the server keeps serving the others,
+and what it held for a tab is released.
+
+The tabs are tests/viser_client.py's websocket clients; memory and threads are the server
+process's VmRSS and Threads in /proc/<pid>/status."""
+
+from __future__ import annotations
+
+import asyncio
+import html
+import math
+import re
+import socket
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Coroutine, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+import viser
+from viser_client import ViserTab
+from websockets.exceptions import ConnectionClosed
+
+import flexarm_core as fc
+from app.explorer.controls import PARAMS
+from app.explorer.inbound import MAX_BURST
+from app.explorer.playback import PlaybackClock
+from app.explorer.server import Tabs, startup_message
+from app.explorer.session import Session
+from app.ports import free_port, stop_process, wait_for_port
+
+START_S = 60.0
+WAIT_S = 30.0
+LABEL_PATHS = {p.label: p.path for p in PARAMS}
+BAD_VALUES = (math.nan, math.inf, -math.inf, "abc", [1, 2], {"a": 1}, None)
+MEMORY_TOLERANCE = 0.10  # "back to baseline": within 10%
+# One control of each kind: parameter slider, integer slider, number box and dropdown; the
+# other sliders, checkboxes, buttons and dropdowns.
+EACH_MESSAGE_SHOWN = ("δ [s]", "Modes link 1", "EI1 [N·m²]", "Controller", "Speed [×]",
+                      "Deflection ×", "Loop", "Play", "Preset")
+
+
+@dataclass
+class Served:
+    url: str
+    pid: int
+    log: Path
+
+    def status(self) -> dict[str, int]:
+        """Threads and VmRSS [kB] of the server process."""
+        fields = dict(line.split(":", 1) for line in
+                      Path(f"/proc/{self.pid}/status").read_text().splitlines())
+        return {"threads": int(fields["Threads"]), "rss_kb": int(fields["VmRSS"].split()[0])}
+
+    def output(self) -> str:
+        return self.log.read_text()
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
+    """`flexarm serve --rerun off` on a free loopback port, its output in a file."""
+    port = free_port()
+    log = tmp_path_factory.mktemp("hostile") / "serve.log"
+    flexarm = Path(sys.executable).with_name("flexarm")
+    with log.open("w") as out:
+        process = subprocess.Popen(
+            [str(flexarm), "serve", "--port", str(port), "--rerun", "off"],
+            stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+    try:
+        wait_for_port(port, process, START_S, "flexarm serve")
+        deadline = time.monotonic() + START_S
+        while "flexarm explorer: http://" not in log.read_text():  # its tabs are guarded
+            assert time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+        yield Served(f"http://127.0.0.1:{port}", process.pid, log)
+    finally:
+        stop_process(process)
+
+
+def wait_until(condition: Any, what: str, timeout_s: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def status(tab: ViserTab) -> str:
+    """The text of the tab's status line."""
+    return html.unescape(re.sub(r"<[^>]+>", "", tab.text_containing("flexarm-status")))
+
+
+def open_tab(served: Served) -> ViserTab:
+    """A tab whose session has finished its first run."""
+    tab = ViserTab(served.url)
+    tab.wait_for(lambda: "Simulated in" in status(tab), "the first run")
+    return tab
+
+
+def config_message(path: str, value: Any) -> str:
+    """What the configuration says of this value at this path (the paper preset's)."""
+    with pytest.raises(fc.ConfigError) as refused:
+        fc.replace_path(fc.load_preset("paper"), path, value)
+    return str(refused.value)
+
+
+def tf_text(delta: float) -> str:
+    """The metrics panel's tf for the paper preset with this δ."""
+    config = fc.replace_path(fc.load_preset("paper"), "maneuver.delta", delta)
+    return f"tf = {fc.simulate(config).metrics.tf_s:.4f} s"
+
+
+def pause(tab: ViserTab) -> None:
+    tab.send_update(tab.find("Pause"), {"value": True})
+    tab.find("Play")  # the button's label turns to Play
+
+
+def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) -> None:
+    with open_tab(served) as hostile, open_tab(served) as other:
+        pause(hostile)  # so that everything it receives answers what it sends
+        log_before, received_before, sent = len(served.output()), hostile.received, 0
+        for uuid_, control in hostile.inputs().items():
+            label = control["props"]["label"]
+            # Every bad value for every control; each message is waited for on one control of
+            # each kind, and on the others only the last (they are handled in order).
+            for i, value in enumerate(BAD_VALUES):
+                answers = hostile.value_updates.get(uuid_, 0)
+                hostile.send_update(uuid_, {"value": value})
+                sent += 1
+                if label not in EACH_MESSAGE_SHOWN and i < len(BAD_VALUES) - 1:
+                    continue
+                if label in LABEL_PATHS:  # the configuration's message: field and range
+                    expected = config_message(LABEL_PATHS[label], value)
+                else:
+                    expected = f"{label}: must be "
+                hostile.wait_for(lambda expected=expected: expected in status(hostile),
+                                 f"{label} refusing {value!r}")
+                hostile.wait_for(lambda u=uuid_, n=answers: hostile.value_updates.get(u, 0) > n,
+                                 f"{label} set back to the server's value")
+        # Each refused value is answered by at most a message or two: nothing loops.
+        assert hostile.received - received_before <= 3 * sent + 50
+        output = served.output()[log_before:]
+        assert "Traceback" not in output and "Error" not in output, output[:2000]
+        # Nothing refused was taken: both tabs go on, a new value runs and shows its result.
+        expected_tf = tf_text(0.3)
+        for tab in (hostile, other):
+            tab.send_update(tab.find("δ [s]"), {"value": 0.3})
+            tab.wait_for(lambda tab=tab: expected_tf in tab.text_containing("tf ="),
+                         "the run of δ = 0.3")
+            assert "Simulated in" in status(tab)
+        time_slider = other.find("Time [s]")
+        shown = other.value(time_slider)
+        other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
+
+
+def test_properties_a_browser_never_sends_are_ignored(served: Served) -> None:
+    with open_tab(served) as tab:
+        for uuid_ in tab.inputs():
+            tab.send_update(uuid_, {"update_cb": "x", "sync_cb": 1, "label": "hacked",
+                                    "removed": True, "min": math.nan})
+            tab.send_update(uuid_, {"props": {"label": "hacked"}})
+        tab.send_update(tab.find("δ [s]"), {"value": 0.25, "update_cb": []})
+        expected_tf = tf_text(0.25)
+        tab.wait_for(lambda: expected_tf in tab.text_containing("tf ="), "the run of δ = 0.25")
+        pause(tab)  # the controls' callbacks are all still there
+        assert "Traceback" not in served.output()
+
+
+def test_an_upload_to_a_control_is_refused_and_not_buffered(served: Served) -> None:
+    part, parts = 60 * 1024, 350  # 21 MB in parts under the size limit, sent within the rate
+    with open_tab(served) as tab:
+        delta = tab.find("δ [s]")
+        before = served.status()["rss_kb"]
+        transfer = str(uuid.uuid4())
+        tab.send({"type": "FileTransferStartUpload", "source_component_uuid": delta,
+                  "transfer_uuid": transfer, "filename": "x.bin", "mime_type": "text/plain",
+                  "part_count": parts, "size_bytes": part * parts})
+        content = b"x" * part
+        for index in range(parts):
+            tab.send({"type": "FileTransferPart", "source_component_uuid": delta,
+                      "transfer_uuid": transfer, "part_index": index, "content": content})
+        pause(tab)  # everything sent before has been handled
+        grown_mb = (served.status()["rss_kb"] - before) / 1024
+        assert tab.acks == 0 and grown_mb < 8, f"{tab.acks} parts acknowledged, +{grown_mb} MB"
+    with ViserTab(served.url) as big:  # one message over the size limit closes its connection
+        big.send({"type": "FileTransferPart", "source_component_uuid": None,
+                  "transfer_uuid": "x", "part_index": 0, "content": b"x" * 2**20})
+        assert big.closed.wait(WAIT_S)
+
+
+def test_a_tab_that_floods_the_server_is_closed_and_the_others_go_on(served: Served) -> None:
+    with open_tab(served) as other, open_tab(served) as flooding:
+        delta, log_from = flooding.find("δ [s]"), len(served.output())
+        for i in range(MAX_BURST + 1000):
+            try:
+                flooding.send_update(delta, {"value": math.nan if i % 2 else 0.2})
+            except ConnectionClosed:
+                break
+        assert flooding.closed.wait(WAIT_S)
+        wait_until(lambda: "more than 200 messages a second" in served.output()[log_from:],
+                   "the line saying why the tab was closed")
+        expected_tf = tf_text(0.3)
+        other.send_update(other.find("δ [s]"), {"value": 0.3})
+        other.wait_for(lambda: expected_tf in other.text_containing("tf ="), "the run of δ = 0.3")
+        time_slider = other.find("Time [s]")
+        shown = other.value(time_slider)
+        other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
+        assert "Traceback" not in served.output()[log_from:]
+
+
+def test_preset_names_that_are_paths_are_refused(served: Served) -> None:
+    with open_tab(served) as tab:
+        preset = tab.find("Preset")
+        for name in ("../../x", "/etc/passwd", "../assets/presets/paper", "paper.toml"):
+            tab.send_update(preset, {"value": name})
+            tab.wait_for(lambda name=name: f"Preset: must be one of "
+                         f"{', '.join(fc.preset_names())}, got {name!r}" in status(tab),
+                         f"{name!r} refused")
+            assert tab.value(preset) == "paper"
+        tab.send_update(preset, {"value": "de-luca-siciliano-1991"})  # a shipped one loads
+        tab.wait_for(lambda: "Simulated in" in status(tab), "the preset's run")
+
+
+def test_a_session_refuses_a_preset_that_is_not_shipped() -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    with ThreadPoolExecutor(max_workers=1) as executor:
+        session = Session(server, "paper", executor, PlaybackClock())
+        try:
+            session.load_preset("../../etc/x")
+            shown = html.unescape(session.controls.status.content)
+            assert "preset: unknown preset '../../etc/x'; available: " in shown
+            assert session.config == fc.load_preset("paper")
+        finally:
+            session.close()
+            server.stop()
+
+
+class Built:
+    """Stands in for a Session in Tabs: records whether it was closed."""
+
+    def __init__(self) -> None:
+        self.closed = False
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def on_event_loop(coroutine: Coroutine[Any, Any, None]) -> None:
+    """Run a coroutine to its end on an event loop of its own, as viser's loop would run it
+    (in a thread: this one may have a loop running already, Playwright's)."""
+    thread = threading.Thread(target=asyncio.run, args=(coroutine,))
+    thread.start()
+    thread.join(WAIT_S)
+
+
+def test_a_tab_that_leaves_while_its_session_is_built_keeps_no_session() -> None:
+    building, release = threading.Event(), threading.Event()
+    built: list[Built] = []
+
+    def new_session(client: object) -> Built:
+        building.set()
+        assert release.wait(WAIT_S)
+        built.append(Built())
+        return built[-1]
+
+    tabs = Tabs(new_session)
+    left, stays = SimpleNamespace(client_id=1), SimpleNamespace(client_id=2)
+    on_event_loop(tabs.opened(left))
+    builder = threading.Thread(target=tabs.build, args=(left,))
+    builder.start()
+    assert building.wait(WAIT_S)
+    on_event_loop(tabs.closed(left))  # while its session is being built
+    release.set()
+    builder.join(WAIT_S)
+    assert built[0].closed and tabs.sessions == {}
+    on_event_loop(tabs.opened(stays))
+    tabs.build(stays)
+    assert not built[1].closed and tabs.open_count() == 1
+    on_event_loop(tabs.closed(stays))
+    assert built[1].closed and tabs.open_count() == 0
+    gone = SimpleNamespace(client_id=3)  # left before its session was begun: none is built
+    on_event_loop(tabs.opened(gone))
+    on_event_loop(tabs.closed(gone))
+    tabs.build(gone)
+    assert len(built) == 2 and tabs.sessions == {}
+
+
+def drop_during_setup(served: Served, wait: bool) -> None:
+    """A tab that closes as soon as it has asked for a session (its camera pose sent), or if
+    `wait`, once its session has begun sending its controls."""
+    with ViserTab(served.url) as tab:
+        if wait:
+            tab.wait_for(lambda: bool(tab.elements), "the first control")
+
+
+def open_count(served: Served, client_log_from: int) -> list[int]:
+    return [int(n) for n in re.findall(r"tab \d+ (?:opened|closed) \((\d+) open\)",
+                                       served.output()[client_log_from:])]
+
+
+def test_tabs_that_leave_during_setup_leave_no_session_and_no_memory(served: Served) -> None:
+    for i in range(20):  # the thread pools and caches grow to their working size
+        drop_during_setup(served, wait=i % 2 == 1)
+    with open_tab(served):
+        pass
+    wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
+    baseline, log_start = served.status(), len(served.output())
+    for i in range(200):
+        drop_during_setup(served, wait=i % 2 == 1)
+    log_from = len(served.output())
+    with open_tab(served):  # the only session now open is this one's
+        wait_until(lambda: open_count(served, log_from)[:1] == [1], "this tab's session")
+    wait_until(lambda: open_count(served, log_from)[-1:] == [0], "every session closed")
+    after = served.status()
+    grown = after["rss_kb"] / baseline["rss_kb"] - 1
+    print(f"200 tabs that left during setup: {baseline} -> {after}")
+    assert abs(grown) <= MEMORY_TOLERANCE, f"memory {baseline} -> {after}"
+    assert "Traceback" not in served.output()[log_start:]
+
+
+def test_downloads_release_their_recordings(served: Served) -> None:
+    with open_tab(served) as tab:
+        download = tab.find("Download recording (.rrd)")
+
+        def one() -> None:
+            done = tab.downloads
+            tab.send_update(download, {"value": True})
+            tab.wait_for(lambda: tab.downloads > done, "a download")
+
+        for _ in range(3):
+            one()
+        baseline, log_start = served.status(), len(served.output())
+        for _ in range(50):
+            one()
+        after = served.status()
+    print(f"50 downloads: {baseline} -> {after}")
+    assert "Traceback" not in served.output()[log_start:]
+    assert after["threads"] <= baseline["threads"] + 2, f"threads {baseline} -> {after}"
+    assert after["rss_kb"] <= baseline["rss_kb"] * (1 + MEMORY_TOLERANCE), (baseline, after)
+
+
+def thread_count() -> int:
+    return int(next(line.split()[1] for line in Path("/proc/self/status").read_text()
+                    .splitlines() if line.startswith("Threads:")))
+
+
+def test_runs_sent_to_the_rerun_viewer_release_their_recordings() -> None:
+    from app.rerun_viewer import RerunOutput
+
+    result = fc.simulate(fc.load_preset("paper"))
+    output = RerunOutput("web")
+    try:
+        output.send(result)
+        baseline = thread_count()
+        for _ in range(20):
+            output.send(result)
+        assert thread_count() <= baseline + 2
+    finally:
+        output.close()
+
+
+def test_serve_refuses_where_it_cannot_listen_at_once() -> None:
+    refused = {
+        ("--port", "70000"): "flexarm: error: --port: must be in [1, 65535], got 70000",
+        ("--port", "-5"): "flexarm: error: --port: must be in [1, 65535], got -5",
+        ("--host", "256.1.1.1"): "flexarm: error: --host: '256.1.1.1' is not a valid IP "
+                                 "address",
+    }
+    flexarm = Path(sys.executable).with_name("flexarm")
+    started = {args: subprocess.Popen([str(flexarm), "serve", "--rerun", "off", *args],
+                                      stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      stdin=subprocess.DEVNULL, text=True)
+               for args in refused}  # side by side: each takes seconds to import
+    for args, process in started.items():
+        try:
+            stdout, stderr = process.communicate(timeout=START_S)  # (it used to hang)
+        finally:
+            stop_process(process)
+        assert (process.returncode, stdout, stderr) == (2, "", refused[args] + "\n"), args
+
+
+def test_a_server_other_machines_reach_says_where_and_warns() -> None:
+    assert startup_message("127.0.0.1", "127.0.0.1", 8080) == (
+        "flexarm explorer: http://127.0.0.1:8080  (Ctrl-C to stop)")
+    assert startup_message("localhost", "127.0.0.1", 8080).count("\n") == 0
+    everywhere = startup_message("0.0.0.0", "0.0.0.0", 8080)
+    assert f"http://{socket.gethostname()}:8080" in everywhere
+    assert "http://0.0.0.0" not in everywhere
+    assert "warning: the explorer has no authentication" in everywhere
+    one = startup_message("192.168.1.5", "192.168.1.5", 8080).splitlines()
+    assert one[0] == "flexarm explorer: http://192.168.1.5:8080  (Ctrl-C to stop)"
+    assert "no authentication" in one[-1] and len(one) == 2
+    assert "http://[fd00::5]:8080" in startup_message("fd00::5", "fd00::5", 8080)

@@ -1,0 +1,168 @@
+"""A browser tab without a browser: a small client of viser's websocket protocol, for tests and
+benchmarks that play a well-behaved or a hostile tab against `flexarm serve`.
+
+The protocol (viser/infra/_infra.py, _messages.py): a client sends each message as a msgpack
+map with its class name under "type" and its fields by name; the server sends frames of
+[8-byte length of the msgpack][8-byte length of the zstd-compressed msgpack][compressed
+msgpack][binary buffers], where the msgpack is {"messages": [...], ...}. A tab counts as
+connected (the server builds its session) once it has sent its first camera pose.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import msgspec
+import viser
+import websockets.sync.client
+import zstandard
+from websockets.exceptions import ConnectionClosed
+
+WAIT_S = 30.0
+
+CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
+          "position": [0.0, -1.0, 1.0], "fov": 1.0, "near": 0.01, "far": 100.0,
+          "image_height": 600, "image_width": 800, "look_at": [0.0, 0.0, 0.0],
+          "up_direction": [0.0, 0.0, 1.0]}
+
+
+def decode_frame(frame: bytes) -> list[dict[str, Any]]:
+    """The messages of one frame the server sent (binary buffers left as placeholders)."""
+    size = int.from_bytes(frame[0:8], "little")
+    compressed = int.from_bytes(frame[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + compressed],
+                                                    max_output_size=size)
+    return msgspec.msgpack.decode(inner)["messages"]
+
+
+class ViserTab:
+    """One connected tab: the GUI elements the server created for it, kept up to date.
+
+    `elements` maps each GUI element's uuid to {"type": message type, "value": ..., "props":
+    {...}}; `received` counts the messages the server sent, `value_updates` the new values it
+    sent for each control (by uuid), `downloads` the files it sent whole, `acks` its
+    acknowledgements of uploaded parts. Use as a context manager, or call
+    `close()`."""
+
+    def __init__(self, url: str, camera: bool = True) -> None:
+        """Connect to a server at http(s)://host:port; send a camera pose (so the server builds
+        the tab's session) unless `camera` is False."""
+        ws_url = url.replace("http://", "ws://", 1).replace("https://", "wss://", 1)
+        self.ws = websockets.sync.client.connect(
+            ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
+            open_timeout=WAIT_S)
+        self.elements: dict[str, dict[str, Any]] = {}
+        self.received = 0
+        self.value_updates: dict[str, int] = {}
+        self.downloads = 0
+        self.acks = 0
+        self.transfers: dict[str, list[int]] = {}  # download uuid -> [bytes expected, received]
+        self.closed = threading.Event()
+        self.lock = threading.Lock()
+        self.thread = threading.Thread(target=self._receive, name="viser-tab", daemon=True)
+        self.thread.start()
+        if camera:
+            self.send(CAMERA)
+
+    def __enter__(self) -> ViserTab:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self.ws.close()
+        self.thread.join(WAIT_S)
+
+    def send(self, message: dict[str, Any]) -> None:
+        """Send one message: a dict with "type" (a viser message class name) and its fields."""
+        self.ws.send(msgspec.msgpack.encode(message))
+
+    def send_update(self, uuid: str, updates: dict[str, Any]) -> None:
+        """A GuiUpdateMessage, what a browser sends when a control changes."""
+        self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": updates})
+
+    def _receive(self) -> None:
+        try:
+            for frame in self.ws:
+                if isinstance(frame, bytes):
+                    for message in decode_frame(frame):
+                        self._apply(message)
+        except ConnectionClosed:
+            pass
+        finally:
+            self.closed.set()
+
+    def _apply(self, message: dict[str, Any]) -> None:
+        kind = message.get("type", "")
+        with self.lock:
+            self.received += 1
+            if kind.startswith("Gui") and "props" in message and "uuid" in message:
+                self.elements[message["uuid"]] = {"type": kind, "value": message.get("value"),
+                                                  "input": "value" in message,
+                                                  "props": dict(message["props"])}
+            elif kind == "GuiUpdateMessage" and message["uuid"] in self.elements:
+                element = self.elements[message["uuid"]]
+                for name, value in message["updates"].items():
+                    if name == "value":
+                        element["value"] = value
+                        self.value_updates[message["uuid"]] = (
+                            self.value_updates.get(message["uuid"], 0) + 1)
+                    else:
+                        element["props"][name] = value
+            elif kind == "GuiRemoveMessage":
+                self.elements.pop(message["uuid"], None)
+            elif kind == "FileTransferStartDownload":
+                self.transfers[message["transfer_uuid"]] = [message["size_bytes"], 0]
+            elif kind == "FileTransferPart" and message["transfer_uuid"] in self.transfers:
+                transfer = self.transfers[message["transfer_uuid"]]
+                transfer[1] += len(message["content"])
+                if transfer[1] >= transfer[0]:
+                    del self.transfers[message["transfer_uuid"]]
+                    self.downloads += 1
+            elif kind == "FileTransferPartAck":
+                self.acks += 1
+
+    def wait_for(self, condition: Callable[[], bool], what: str,
+                 timeout_s: float = WAIT_S) -> None:
+        """Until `condition()` holds; AssertionError naming `what` if the time runs out."""
+        deadline = time.monotonic() + timeout_s
+        while not condition():
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            time.sleep(0.02)
+
+    def find(self, label: str) -> str:
+        """The uuid of the control with this label (waits until the server has sent it)."""
+        found: list[str] = []
+
+        def present() -> bool:
+            found[:] = [uuid for uuid, e in self.inputs().items()
+                        if e["props"]["label"] == label]
+            return bool(found)
+
+        self.wait_for(present, f"a control labelled {label!r}")
+        return found[0]
+
+    def inputs(self) -> dict[str, dict[str, Any]]:
+        """Every control (an element with a value: inputs and buttons), by uuid (a snapshot)."""
+        with self.lock:
+            return {uuid: {**e, "props": dict(e["props"])} for uuid, e in self.elements.items()
+                    if e["input"]}
+
+    def text_containing(self, marker: str) -> str:
+        """The content of the first HTML or Markdown element whose content contains `marker`
+        ("" if none)."""
+        with self.lock:
+            for e in self.elements.values():
+                for name in ("content", "_markdown"):  # HTML, Markdown
+                    content = e["props"].get(name)
+                    if isinstance(content, str) and marker in content:
+                        return content
+        return ""
+
+    def value(self, uuid: str) -> Any:
+        with self.lock:
+            return self.elements[uuid]["value"]
