@@ -19,6 +19,7 @@ from pathlib import Path
 import matplotlib.image as plt_image
 import numpy as np
 import pytest
+from processes import children, cpu_ticks
 
 import flexarm_core as fc
 from app import cli
@@ -457,17 +458,3 @@ def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
     status = [row["status"] for row in csv.DictReader((tmp_path / "sweep.csv").open())]
     assert len(status) == 2000 and status.count("ok") > 0 and status.count("not run") > 0
     assert "not run (stopped)" in out
-
-
-def children(pid: int) -> list[int]:
-    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
-            for c in (task / "children").read_text().split()]
-
-
-def cpu_ticks(pid: int) -> int:
-    """User + system CPU time of a process so far [clock ticks], 0 once it has gone."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except FileNotFoundError:
-        return 0
-    return int(fields[11]) + int(fields[12])

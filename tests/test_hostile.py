@@ -12,7 +12,9 @@ from __future__ import annotations
 import asyncio
 import html
 import math
+import os
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -28,6 +30,7 @@ from typing import Any
 
 import pytest
 import viser
+from processes import cpu_ticks
 from viser_client import ViserTab
 from websockets.exceptions import ConnectionClosed
 
@@ -400,3 +403,32 @@ def test_a_server_other_machines_reach_says_where_and_warns() -> None:
     assert one[0] == "flexarm explorer: http://192.168.1.5:8080  (Ctrl-C to stop)"
     assert "no authentication" in one[-1] and len(one) == 2
     assert "http://[fd00::5]:8080" in startup_message("fd00::5", "fd00::5", 8080)
+
+
+def simulation_workers(served: Served) -> list[int]:
+    """The server's simulation worker processes (not multiprocessing's resource tracker)."""
+    pids = [int(c) for task in Path(f"/proc/{served.pid}/task").iterdir()
+            for c in (task / "children").read_text().split()]
+    return [pid for pid in pids
+            if b"spawn_main" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+
+
+def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
+    with open_tab(served) as tab:
+        tab.send_update(tab.find("Modes link 1"), {"value": 6})
+        tab.wait_for(lambda: "Simulated in" in status(tab), "the six-mode run")
+        workers = simulation_workers(served)
+        assert workers, "the simulations run in worker processes"
+        tab.send_update(tab.find("Settle time [s]"), {"value": 40.0})  # a run of seconds
+        busy = sum(cpu_ticks(pid) for pid in workers)
+        tab.wait_for(lambda: sum(cpu_ticks(pid) for pid in workers) > busy + 20,
+                     "a worker to be 0.2 s into the long run")
+        for pid in workers:  # as the out-of-memory killer would
+            os.kill(pid, signal.SIGKILL)
+        tab.wait_for(lambda: "worker process running this simulation stopped" in status(tab),
+                     "the tab to be told")
+        tab.send_update(tab.find("Settle time [s]"), {"value": 2.0})
+        tab.wait_for(lambda: "Simulated in" in status(tab), "the next run")
+        assert not set(workers) & set(simulation_workers(served))  # replaced
+    with open_tab(served):  # a new tab works too
+        pass

@@ -8,9 +8,9 @@ import signal
 import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import pytest
+from processes import cpu_ticks
 
 import flexarm_core as fc
 from app.pool import HEAVY_STEP_COORDINATES, RunTimeLimitError, SimulationPool, WorkerLostError
@@ -30,12 +30,6 @@ def pool() -> Iterator[SimulationPool]:
 
 def worker_pids(pool: SimulationPool) -> list[int]:
     return [worker.process.pid for worker in pool.members]
-
-
-def cpu_ticks(pid: int) -> int:
-    """User + system CPU time of a process so far [clock ticks] (Linux)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return int(fields[11]) + int(fields[12])
 
 
 def wait_until(condition, what: str) -> None:

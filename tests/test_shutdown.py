@@ -11,25 +11,12 @@ import time
 from pathlib import Path
 
 import pytest
+from processes import children, running
 
 from app.ports import free_port
 
 START_S = 60.0
 STOP_S = 30.0
-
-
-def children(pid: int) -> list[int]:
-    return [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
-            for c in (task / "children").read_text().split()]
-
-
-def running(pid: int) -> bool:
-    """The process exists and is not a zombie."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except FileNotFoundError:
-        return False
-    return state != "Z"
 
 
 @pytest.mark.parametrize(("signum", "to_group"), [
