@@ -506,6 +506,9 @@ def main(argv: list[str] | None = None) -> int:
     for cfg, label in ((cfg2, "2 modes"), (cfg4, "4 modes")):
         run_case(rows, f"closed-loop poles, {label}",
                  lambda cfg=cfg, label=label: [case_closed_loop_poles(cfg, label)])
+    import bench_sweeps
+
+    run_case(rows, "sweeps", lambda: [Row(**d) for d in bench_sweeps.run(args.quick)])
     seconds = 60.0 if not args.quick else 10.0
     if not args.no_explorer:
         explorer_rows(rows, args.sessions, seconds)

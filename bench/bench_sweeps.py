@@ -1,0 +1,128 @@
+"""The sweep rows of the benchmark: a 200-run δ × g13 sweep of the paper preset, run one by one
+in this process, on a local process pool over every core, and on a Dask cluster of two local
+worker processes started here; and one run inside a sweep (metrics only) against a full
+`simulate()` of the same configuration.
+
+Rates are compared within this run: the pool against cores × the one-by-one rate, Dask against
+the pool. Pools are started and warmed up (every worker has run once) before they are timed, as
+a study that runs for minutes would see them.
+
+bench.py calls `run()`; alone:
+
+    .venv/bin/python bench/bench_sweeps.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from concurrent.futures import Executor
+from typing import Any
+
+import numpy as np
+
+import flexarm_core as fc
+from flexarm_core.sweeps import local_executor, run_point
+
+TARGET_POOL_EFFICIENCY = 0.8  # the pool's rate >= this x cores x the one-by-one rate
+TARGET_DASK_SHARE = 0.7  # Dask's rate >= this x the pool's
+TARGET_POINT_SHARE = 0.6  # a run inside a sweep takes <= this share of a full simulate()
+DASK_WORKERS = 2
+
+
+def grid(quick: bool) -> dict[str, list[float]]:
+    """δ x g13: 20 x 10 = 200 runs (5 x 4 with --quick)."""
+    n_delta, n_g13 = (5, 4) if quick else (20, 10)
+    return {"maneuver.delta": np.linspace(0.0, 0.3, n_delta).round(6).tolist(),
+            "controller.g13": np.linspace(-0.5, 0.25, n_g13).round(6).tolist()}
+
+
+def warmed(executor: Executor, workers: int) -> Executor:
+    """The executor once each of its workers has run a simulation (imports and kernels)."""
+    paper = fc.load_preset("paper")
+    for future in [executor.submit(run_point, paper) for _ in range(4 * workers)]:
+        future.result()
+    return executor
+
+
+def timed_sweep(vary: dict[str, list[float]], executor: Executor | None) -> float:
+    """Seconds for the sweep on the executor (None: one by one in this process)."""
+    paper = fc.load_preset("paper")
+    start = time.perf_counter()
+    if executor is None:
+        study = fc.Sweep(paper, vary)
+        outcomes = [run_point(config) for config in study.configs]
+        assert all(o.status == "ok" for o in outcomes)
+    else:
+        result = fc.sweep(paper, vary, executor)
+        assert (result.status == "ok").all()
+    return time.perf_counter() - start
+
+
+def point_times(repeats: int) -> tuple[list[float], list[float]]:
+    """Seconds of run_point (a sweep's run) and of simulate(), interleaved, on the paper
+    preset."""
+    paper = fc.load_preset("paper")
+    point, full = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run_point(paper)
+        point.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        fc.simulate(paper)
+        full.append(time.perf_counter() - start)
+    return point, full
+
+
+def run(quick: bool = False) -> list[dict[str, Any]]:
+    """The sweep rows, as dicts of bench.Row fields."""
+    vary = grid(quick)
+    n_runs = len(vary["maneuver.delta"]) * len(vary["controller.g13"])
+    cores = os.cpu_count() or 1
+    one_by_one = timed_sweep(vary, None) / n_runs
+    with warmed(local_executor(cores), cores) as pool:
+        pooled = timed_sweep(vary, pool) / n_runs
+    rows = [
+        {"case": f"sweep: {n_runs} runs one by one in one process", "unit": "s",
+         "samples": [one_by_one], "target": None, "note": "per run; the rate pools are judged by"},
+        {"case": f"sweep: {n_runs}-run δ×g13, local pool on {cores} cores", "unit": "s",
+         "samples": [pooled], "target": None, "baseline_s": one_by_one,
+         "ratio": one_by_one / pooled, "ratio_target": TARGET_POOL_EFFICIENCY * cores,
+         "note": f"per run; ratio: the pool's rate over one process's (target "
+                 f"{TARGET_POOL_EFFICIENCY:g} x {cores} cores)"},
+    ]
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        rows.append({"case": "sweep: Dask cluster", "unit": "s", "samples": [], "target": None,
+                     "error": "dask[distributed] is not installed (pip install flexarm[cluster])"})
+    else:
+        with LocalCluster(n_workers=DASK_WORKERS, threads_per_worker=1, processes=True,
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            dask = timed_sweep(vary, warmed(client.get_executor(), DASK_WORKERS)) / n_runs
+        rows.append({"case": f"sweep: the same on a Dask cluster of {DASK_WORKERS} local "
+                             "workers", "unit": "s", "samples": [dask], "target": None,
+                     "baseline_s": pooled, "ratio": pooled / dask,
+                     "ratio_target": TARGET_DASK_SHARE,
+                     "note": f"per run; ratio: Dask's rate over the local pool's (target "
+                             f"{TARGET_DASK_SHARE:g})"})
+    point, full = point_times(11 if quick else 41)
+    rows.append({"case": "sweep: a run inside a sweep (metrics only)", "unit": "s",
+                 "samples": point, "target": None, "baseline_s": statistics.median(full),
+                 "ratio": statistics.median(full) / statistics.median(point),
+                 "ratio_target": 1 / TARGET_POINT_SHARE,
+                 "note": f"ratio: a full simulate() over it (target {1 / TARGET_POINT_SHARE:.2f}, "
+                         f"i.e. <= {TARGET_POINT_SHARE:.0%} of its time)"})
+    return rows
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    for row in run(parser.parse_args().quick):
+        samples = row.pop("samples")
+        row["median"] = statistics.median(samples) if samples else None
+        print(json.dumps(row, ensure_ascii=False))
