@@ -223,8 +223,38 @@ def sweep(
         raise SystemExit(EXIT_INTERRUPTED)
 
 
+def lesson(
+    action: Annotated[Literal["list", "show"], tyro.conf.Positional],
+    number: Annotated[str | None, tyro.conf.Positional, tyro.conf.arg(metavar="[N]")] = None,
+) -> None:
+    """List the lessons, or print one (Markdown) to hand out or project.
+
+    Args:
+        action: list (each lesson's number and title) or show (lesson N's text).
+        number: the lesson to show, e.g. 1.
+    """
+    from .lessons import LessonError, find_lesson, lessons
+
+    try:
+        shipped = lessons()
+    except LessonError as exc:
+        fail(EXIT_INVALID, str(exc))
+    numbers = ", ".join(str(item.number) for item in shipped)
+    if action == "list":
+        if number is not None:
+            fail(EXIT_INVALID, f"lesson list takes no lesson number, got {number!r}")
+        for item in shipped:
+            print(f"{item.number}. {item.title}")
+        return
+    found = find_lesson(int(number)) if number is not None and number.isdecimal() else None
+    if found is None:
+        fail(EXIT_INVALID, f"lesson show N: N must be one of {numbers}"
+                           + ("" if number is None else f", got {number!r}"))
+    print(found.markdown, end="" if found.markdown.endswith("\n") else "\n")
+
+
 COMMANDS = {"simulate": simulate, "sweep": sweep, "serve": serve, "record": record,
-            "figures": figures}
+            "figures": figures, "lesson": lesson}
 
 
 def main(argv: list[str] | None = None) -> None:
