@@ -184,7 +184,10 @@ def _shown(value: Any) -> str:
     """A refused value as a message quotes it: a long one cut short, a huge integer by size."""
     if isinstance(value, int) and abs(value) >= 1e300:
         return "an integer beyond 1e300"
-    text = repr(value)
+    try:
+        text = repr(value)
+    except (ValueError, RecursionError):  # an integer of over 4300 digits or deep nesting in it
+        return f"a {type(value).__name__} too large to show"
     return text if len(text) <= 40 else text[:40] + "…"
 
 

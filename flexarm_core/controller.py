@@ -17,7 +17,7 @@ import numpy as np
 
 from .config import ControllerGains
 from .integrator import GAUSS_C
-from .model import ArmModel, mass_matrix, potential_energy
+from .model import ArmModel, kinetic_energy, potential_energy
 from .reference import (
     Reference,
     ReferencePlan,
@@ -102,7 +102,7 @@ def liapunov(model: ArmModel, gains: ControllerGains, q: np.ndarray, q_dot: np.n
     dq[:, :2] -= theta_ref_dot
     e1 = q[:, 0] - theta_ref[:, 0]
     e2 = q @ model.encoder_row - theta_ref[:, 1]
-    structure = 0.5 * np.einsum("ti,tij,tj->t", dq, mass_matrix(model, q), dq)
+    structure = kinetic_energy(model, q, dq)
     hub_kinetic = 0.5 * hub * dq[:, 0] ** 2
     U = (hub_kinetic + a2 * (structure - hub_kinetic + potential_energy(model, q))
          + 0.5 * gains.g11 * e1**2 + 0.5 * a2 * gains.g21 * e2**2)

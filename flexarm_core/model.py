@@ -40,7 +40,7 @@ def link2_inertia(link2: LinkParams) -> float:
 def link_modes(arm: ArmParams) -> tuple[BeamModes, BeamModes]:
     """Shape functions of both links (Sec. IV): link 1 carries the undeformed link 2 as its tip
     body (Mt = m1tip + m2, Jt = I1tip + I2e), link 2 carries the payload. ConfigError, naming
-    the link, if its modes cannot be found."""
+    the link's rho, if its modes cannot be found."""
     l1, l2 = arm.link1, arm.link2
     tips = ((l1.tip_mass + link2_mass(l2), l1.tip_inertia + link2_inertia(l2)),
             (l2.tip_mass, l2.tip_inertia))
@@ -50,8 +50,8 @@ def link_modes(arm: ArmParams) -> tuple[BeamModes, BeamModes]:
             modes.append(beam_modes(link.hub_radius, link.length, link.EI, link.rho, tip_mass,
                                     tip_inertia, arm.n_modes[i]))
         except ModeSearchError as exc:
-            raise ConfigError(f"arm.link{i + 1}", f"no clamped-free modes: {exc}; check its "
-                              "rho, length and the masses and inertias it carries") from exc
+            raise ConfigError(f"arm.link{i + 1}.rho", f"no clamped-free modes: {exc}; check "
+                              "its rho, length and the masses and inertias it carries") from exc
     return modes[0], modes[1]
 
 
@@ -167,8 +167,37 @@ def build_model(arm: ArmParams, complete: bool = True) -> ArmModel:
     encoder_row[1], encoder_row[ia] = 1.0, -dphi_l1
 
     M0, K = (M0 + M0.T) / 2, (K + K.T) / 2  # exactly symmetric despite quadrature rounding
-    return ArmModel(arm, modes1, modes2, M0, np.outer(alpha, beta) + np.outer(beta, alpha),
-                    alpha, beta, gamma, K, input_matrix, root_moment_row, encoder_row)
+    C = np.outer(alpha, beta) + np.outer(beta, alpha)
+    _check_positive_definite(arm, M0, C)
+    return ArmModel(arm, modes1, modes2, M0, C, alpha, beta, gamma, K, input_matrix,
+                    root_moment_row, encoder_row)
+
+
+def _check_positive_definite(arm: ArmParams, M0: np.ndarray, C: np.ndarray) -> None:
+    """ConfigError unless M = M0 + cos(theta2) C of the undeformed arm is positive definite
+    in double precision at every elbow angle (it is at cos = +-1, then so between). It is not
+    when a beam carries a tip body millions of times heavier than itself; the error names the
+    link with the larger tip-to-beam ratio, mass (Mt / (rho L)) or inertia (Jt / (rho L^3))."""
+    try:
+        np.linalg.cholesky(M0 + C)
+        np.linalg.cholesky(M0 - C)
+    except np.linalg.LinAlgError:
+        pass
+    else:
+        return
+    l1, l2 = arm.link1, arm.link2
+    tips = ((l1.tip_mass + link2_mass(l2), l1.tip_inertia + link2_inertia(l2)),
+            (l2.tip_mass, l2.tip_inertia))
+    ratios = [max(mass / (link.rho * link.beam_length),
+                  inertia / (link.rho * link.beam_length**3))
+              for link, (mass, inertia) in zip((l1, l2), tips, strict=True)]
+    i = int(np.argmax(ratios))
+    (mass, inertia), link = tips[i], (l1, l2)[i]
+    raise ConfigError(f"arm.link{i + 1}.rho", (
+        f"the arm's mass matrix is not positive definite in double precision: link {i + 1}'s "
+        f"beam ({link.rho * link.beam_length:.3g} kg) carries {mass:.3g} kg and "
+        f"{inertia:.3g} kg m^2 at its tip, {ratios[i]:.3g} times its own mass or inertia; "
+        f"raise arm.link{i + 1}.rho or lighten what it carries"))
 
 
 _S0 = np.array([[2.0, 1.0], [1.0, 0.0]])
@@ -203,8 +232,15 @@ def bias_forces(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray
 
 
 def kinetic_energy(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
-    """T = 1/2 q'^T M(q) q' [J]; batched over leading axes."""
-    return 0.5 * np.einsum("...i,...ij,...j->...", q_dot, mass_matrix(model, q), q_dot)
+    """T = 1/2 q'^T M(q) q' [J]; batched over leading axes, term by term of M(q), so no
+    (..., N, N) array is made."""
+    q, q_dot = np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
+    rates = q_dot[..., :2]
+    quadratic = (np.einsum("...i,ij,...j->...", q_dot, model.M0, q_dot)
+                 + np.cos(q[..., 1]) * np.einsum("...i,ij,...j->...", q_dot, model.C, q_dot)
+                 + np.sin(q[..., 1]) * (q @ model.gamma)
+                 * np.einsum("...i,ij,...j->...", rates, _S0, rates))
+    return 0.5 * quadratic
 
 
 def potential_energy(model: ArmModel, q: np.ndarray) -> np.ndarray:
@@ -217,10 +253,21 @@ def shoulder_momentum(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.n
     return np.einsum("...j,...j->...", mass_matrix(model, q)[..., 0, :], q_dot)
 
 
+SOLVE_CHUNK = 4096  # samples whose mass matrices are made at once (14 x 14 each: 6 MB)
+
+
 def accelerations(model: ArmModel, q: np.ndarray, q_dot: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """q'' from M q'' = Q - h - K q with Q = input_matrix u; batched over leading axes."""
+    """q'' from M q'' = Q - h - K q with Q = input_matrix u; batched over leading axes, solved
+    SOLVE_CHUNK samples at a time (M(q) of every sample of a long run takes 300 MB or more)."""
     rhs = u @ model.input_matrix.T - bias_forces(model, q, q_dot) - q @ model.K.T
-    return np.linalg.solve(mass_matrix(model, q), rhs[..., None])[..., 0]
+    flat_q = np.broadcast_to(q, rhs.shape).reshape(-1, model.n_coords)
+    flat_rhs = rhs.reshape(-1, model.n_coords)
+    q_ddot = np.empty_like(flat_rhs)
+    for start in range(0, len(flat_rhs), SOLVE_CHUNK):
+        part = slice(start, start + SOLVE_CHUNK)
+        q_ddot[part] = np.linalg.solve(mass_matrix(model, flat_q[part]),
+                                       flat_rhs[part, :, None])[..., 0]
+    return q_ddot.reshape(rhs.shape)
 
 
 def max_frequency(model: ArmModel) -> float:

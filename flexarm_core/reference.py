@@ -20,11 +20,15 @@ import numpy as np
 from scipy.interpolate import PPoly
 from scipy.optimize import brentq
 
-from .config import ConfigError, Maneuver
+from .config import MAX_DURATION_S, ConfigError, Maneuver
 from .integrator import GAUSS_C, rigid_reference_trajectory
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
+# A smoothing time below this is planned as plain bang-bang (delta = 0): it is four decades
+# below the shortest integrator step (25 µs), so no run can resolve it, and the Eq. 4
+# coefficients (1/delta^3) would overflow for the tiniest ones.
+MIN_SMOOTHING_S = 1e-9
 
 
 class UnreachableTargetError(ValueError):
@@ -148,13 +152,32 @@ def _stretch_for_smoothing(tf: float, delta: float, warnings: list[str]) -> floa
     return 4 * delta
 
 
+def _too_long(tf: float | None) -> ConfigError:
+    """The refusal of a maneuver longer than a run may simulate (MAX_DURATION_S); tf None:
+    only known to be longer."""
+    if tf is None:
+        shown = f"more than {MAX_DURATION_S:g} s"
+    elif math.isfinite(tf):
+        shown = f"{tf:,.0f} s" if tf < 1e9 else f"{tf:.3g} s"
+    else:
+        shown = "unbounded"
+    return ConfigError("maneuver.eta_ddot_max", (
+        f"tf would be {shown}, and a run simulates at most {MAX_DURATION_S:g} s "
+        "(tf + simulation.settle): raise maneuver.eta_ddot_max, lower maneuver.delta or "
+        "make a smaller move (maneuver.target_deg)"))
+
+
 def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
-    """tf and the per-axis peaks of the reference maneuver."""
+    """tf and the per-axis peaks of the reference maneuver. A maneuver longer than
+    MAX_DURATION_S is refused (ConfigError naming maneuver.eta_ddot_max)."""
     theta0 = np.radians(np.array(maneuver.initial_deg, dtype=float))
     target = np.radians(np.array(maneuver.target_deg, dtype=float))
     u_max = np.array(maneuver.eta_ddot_max, dtype=float)
-    delta = maneuver.delta
+    delta = maneuver.delta if maneuver.delta >= MIN_SMOOTHING_S else 0.0
     warnings: list[str] = []
+    if delta != maneuver.delta:
+        warnings.append(f"delta = {maneuver.delta:.3g} s is below {MIN_SMOOTHING_S:g} s, "
+                        "shorter than any integrator step: planned as plain bang-bang")
     if np.allclose(theta0, target, rtol=0, atol=1e-12):
         raise ConfigError("maneuver.target_deg", "must differ from maneuver.initial_deg: "
                                                  "there is no move to make")
@@ -162,7 +185,10 @@ def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
         eta0, etaf = eta(model, theta0), eta(model, target)
         d_eta = etaf - eta0
         # The slower axis sets tf; the other axis's peak is reduced to meet it (Sec. II).
-        tf = max(move_time(abs(d) / u, delta) for d, u in zip(d_eta, u_max, strict=True))
+        with np.errstate(over="ignore"):  # a tiny u_max makes tf infinite: refused below
+            tf = max(move_time(abs(d) / u, delta) for d, u in zip(d_eta, u_max, strict=True))
+        if not tf <= MAX_DURATION_S:
+            raise _too_long(tf)
         tf = _stretch_for_smoothing(tf, delta, warnings)
         peaks = d_eta / profile_distance(tf, delta)
         return ReferencePlan("paper", smoothed_bang_bang(tf, delta), theta0, target, peaks,
@@ -178,20 +204,24 @@ def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
         scale = d_theta / profile_distance(tf, delta)
         u = rigid_torques(model, theta0 + np.outer(x, scale), np.outer(v, scale),
                           np.outer(a, scale))
-        return float(np.max(np.abs(u) / u_max))
+        with np.errstate(over="ignore"):  # a tiny u_max: the ratio is infinite
+            return float(np.max(np.abs(u) / u_max))
 
     if delta > 0 and peak_ratio(4 * delta) <= 1.0:
         tf = 4 * delta
         warnings.append(f"at full torque the move would be shorter than 4 delta; tf is set to "
                         f"4 delta = {tf:.3f} s and the torques stay below their peaks")
+    elif delta == 0:
+        # Without smoothing the profile keeps its shape as tf scales and the torques scale
+        # exactly as 1/tf^2: the time at which they peak at their limits is closed form.
+        tf = math.sqrt(peak_ratio(1.0))
+        if not tf <= MAX_DURATION_S:
+            raise _too_long(tf)
     else:
-        lo = 4 * delta if delta > 0 else 1.0
-        while delta == 0 and peak_ratio(lo) <= 1.0:
-            lo /= 2
-        hi = 2 * lo
-        while peak_ratio(hi) > 1.0:
-            hi *= 2
-        tf = brentq(lambda t: peak_ratio(t) - 1.0, lo, hi, xtol=1e-9)
+        if peak_ratio(MAX_DURATION_S) > 1.0:
+            raise _too_long(None)
+        tf = brentq(lambda t: peak_ratio(t) - 1.0, 4 * delta, MAX_DURATION_S, xtol=1e-12,
+                    rtol=1e-10)
     peaks = d_theta / profile_distance(tf, delta)
     return ReferencePlan("joint", smoothed_bang_bang(tf, delta), theta0, target, peaks,
                          theta0, maneuver.kp, maneuver.kv, tuple(warnings))
@@ -268,9 +298,11 @@ def resting_angles(model: ArmModel, plan: ReferencePlan, t: float, theta: np.nda
     if plan.kind == "joint":
         return plan.theta_target
     y = np.concatenate([theta, theta_dot])
-    h, chunk = 2e-3, 500
-    while np.max(np.abs(y[2:])) > REST_RATE:
-        if t > plan.tf + REST_HORIZON:
+    # The stages converge (fixed-point iteration) only if h times the fastest rate of the
+    # Eq. 6 error dynamics, at most max(kv, sqrt(kp)), stays small: at most 1 here.
+    h, chunk = min(2e-3, 1.0 / max(plan.kv, math.sqrt(plan.kp))), 500
+    while not np.max(np.abs(y[2:])) <= REST_RATE:  # NaN: the reference diverged
+        if t > plan.tf + REST_HORIZON or not np.all(np.isfinite(y)):
             return None
         steps, _ = _paper_steps(model, plan, t, h, chunk, y)
         y, t = steps[-1, :4], t + h * chunk

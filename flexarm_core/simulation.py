@@ -65,12 +65,7 @@ def run_budget(config: Config, model: ArmModel | None = None,
     model = model or build_model(config.arm)
     plan = plan or plan_reference(model, config.maneuver)
     settle, rate = config.simulation.settle, config.simulation.sample_rate
-    duration = plan.tf + settle
-    if plan.tf > MAX_DURATION_S:
-        raise ConfigError("maneuver.eta_ddot_max", (
-            f"tf would be {plan.tf:,.0f} s, and a run simulates at most {MAX_DURATION_S:g} s "
-            "(tf + simulation.settle): raise maneuver.eta_ddot_max, lower maneuver.delta or "
-            "make a smaller move (maneuver.target_deg)"))
+    duration = plan.tf + settle  # plan_reference refuses a tf over MAX_DURATION_S itself
     if duration > MAX_DURATION_S:
         raise ConfigError("simulation.settle", (
             f"tf + settle would be {duration:,.1f} s (tf = {plan.tf:.3f} s), and a run "
@@ -98,11 +93,23 @@ def run_budget(config: Config, model: ArmModel | None = None,
 def time_grid(model: ArmModel, duration: float,
               sample_rate: float) -> tuple[float, int, int]:
     """(step h, number of steps, steps per output sample): h divides the sample period."""
-    max_step = min(MAX_STEP, max(MIN_STEP, STEP_PHASE / max_frequency(model)))
+    omega = max_frequency(model)  # 0 for links too soft to have a stiffness in a double
+    max_step = MAX_STEP if omega * MAX_STEP <= STEP_PHASE else max(MIN_STEP, STEP_PHASE / omega)
     stride = max(1, math.ceil(1.0 / (sample_rate * max_step)))
     h = 1.0 / (sample_rate * stride)
     n_samples = max(1, math.ceil(duration * sample_rate - 1e-9))
     return h, n_samples * stride, stride
+
+
+# Entries this small (SI units) are zero for the physics, a hundred decades below anything a
+# run resolves. But products of them are subnormal numbers, which a CPU computes up to a
+# hundred times slower (a gain of 5e-324 made a 2 s run take 14 s): the integrator gets them
+# as zeros.
+NEGLIGIBLE = 1e-150
+
+
+def _flushed(values: np.ndarray) -> np.ndarray:
+    return np.where(np.abs(values) < NEGLIGIBLE, 0.0, values)
 
 
 def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
@@ -110,15 +117,18 @@ def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarr
               Gv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
     q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
-    B = model.input_matrix
+    B = _flushed(model.input_matrix)
     q, q_dot, failed = arm_trajectory(
-        h=h, n_steps=n_steps, stride=stride, q0=q0, q_dot0=q_dot0, w_stages=w_stages,
-        M0=model.M0, C=model.C, alpha=model.alpha, beta=model.beta, gamma=model.gamma,
-        stiffness=model.K + B @ Gq, damping=B @ Gv, input_matrix=B)
+        h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
+        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
+        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
+        stiffness=_flushed(model.K + B @ Gq), damping=_flushed(B @ Gv), input_matrix=B)
     if failed >= 0:
         raise SimulationError(
             f"the integrator failed at t = {failed * h:.4f} s: the deflections left the range "
-            f"of the first-order model (M(q) no longer positive definite) or the state diverged")
+            "of the first-order model (M(q) no longer positive definite) or the state diverged; "
+            "stiffer links (arm.link1/link2 EI), a gentler maneuver (maneuver.eta_ddot_max) "
+            "or other controller gains keep it in range")
     return q, q_dot
 
 

@@ -223,3 +223,36 @@ def test_kinetic_energy_is_exact_to_first_order_in_the_deflections(complete):
         assert ratio == pytest.approx(4.0, rel=0.02)
     else:
         assert ratio < 3.0  # a first-order error (ratio 2) plus second-order terms
+
+
+def test_batched_accelerations_and_kinetic_energy_match_the_mass_matrix_sample_by_sample():
+    """Solved in chunks and summed term by term (no (T, N, N) array), over more samples than
+    one chunk: the same as with M(q) of each sample."""
+    from flexarm_core.model import SOLVE_CHUNK
+
+    model = build_model(arm_with_modes(3, 2))
+    states = [random_state(model) for _ in range(5)]
+    q = np.repeat([s[0] for s in states], SOLVE_CHUNK // 2, axis=0)
+    qd = np.repeat([s[1] for s in states], SOLVE_CHUNK // 2, axis=0)
+    u = RNG.normal(0, 0.3, (len(q), 2))
+    a = accelerations(model, q, qd, u)
+    for k in (0, SOLVE_CHUNK - 1, SOLVE_CHUNK, len(q) - 1):
+        np.testing.assert_allclose(a[k], accelerations(model, q[k], qd[k], u[k]), rtol=1e-12)
+        M = mass_matrix(model, q[k])
+        assert kinetic_energy(model, q, qd)[k] == pytest.approx(0.5 * qd[k] @ M @ qd[k],
+                                                                rel=1e-12)
+
+
+def test_a_beam_carrying_a_body_millions_of_times_heavier_is_refused_by_its_density():
+    """A 35 mg link 1 carrying a ten-tonne link 2: M(q) is not positive definite in double
+    precision, so no mode or step could be computed from it."""
+    arm = fc.replace_paths(fc.load_preset("paper"), {
+        "arm.link1.length": 0.035, "arm.link1.hub_radius": 0.0, "arm.link1.rho": 1e-3,
+        "arm.link1.hub_inertia": 1e-30, "arm.link2.length": 10.0, "arm.link2.rho": 1e3,
+        "arm.n_modes": (3, 3)}).arm
+    with pytest.raises(fc.ConfigError) as info:
+        build_model(arm)
+    assert info.value.field == "arm.link1.rho"
+    assert "not positive definite" in str(info.value) and "raise arm.link1.rho" in str(info.value)
+    heavier = dataclasses.replace(arm, link1=dataclasses.replace(arm.link1, rho=1.0))
+    assert build_model(heavier).n_coords == 8  # a gram per millimetre carries it

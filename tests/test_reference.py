@@ -122,3 +122,55 @@ def test_move_too_short_for_its_smoothing_stretches_tf_to_four_delta():
     result = fc.simulate(dataclasses.replace(PAPER, maneuver=maneuver))
     assert any("4 delta" in w for w in result.metrics.warnings)
     np.testing.assert_allclose(result.theta_ref[-1], np.radians([2.0, 1.0]), atol=1e-5)
+
+
+@pytest.mark.parametrize("reference", ["paper", "joint"])
+def test_a_smoothing_time_far_below_any_step_is_planned_as_plain_bang_bang(reference):
+    """1/delta^3 of Eq. 4 overflows for the tiniest delta; below MIN_SMOOTHING_S the profile
+    is the delta = 0 one, and a warning says so."""
+    from flexarm_core.reference import MIN_SMOOTHING_S
+
+    model = build_model(PAPER.arm)
+    plans = [plan_reference(model, dataclasses.replace(PAPER.maneuver, delta=delta,
+                                                       reference=reference))
+             for delta in (1e-300, 0.5 * MIN_SMOOTHING_S, 0.0)]
+    for plan in plans[:2]:
+        assert plan.tf == plans[2].tf
+        np.testing.assert_array_equal(plan.peaks, plans[2].peaks)
+        assert any("plain bang-bang" in w for w in plan.warnings)
+    smoothed = plan_reference(model, dataclasses.replace(PAPER.maneuver, delta=MIN_SMOOTHING_S,
+                                                         reference=reference))
+    assert smoothed.tf == pytest.approx(plans[2].tf, rel=1e-6) and not smoothed.warnings
+
+
+@pytest.mark.parametrize(("reference", "delta", "shown"), [
+    ("paper", 0.1, "tf would be unbounded"), ("joint", 0.1, "tf would be more than 120 s"),
+    ("joint", 0.0, "tf would be unbounded")])
+def test_a_maneuver_longer_than_a_run_is_refused_before_it_is_planned(reference, delta, shown):
+    maneuver = dataclasses.replace(PAPER.maneuver, eta_ddot_max=(5e-324, 5e-324), delta=delta,
+                                   reference=reference)
+    with pytest.raises(fc.ConfigError) as info:
+        plan_reference(build_model(PAPER.arm), maneuver)
+    assert info.value.field == "maneuver.eta_ddot_max" and shown in str(info.value)
+
+
+def test_the_joint_reference_without_smoothing_has_its_torques_peak_at_the_limits():
+    """delta = 0: the profile keeps its shape as tf scales and the torques scale as 1/tf^2, so
+    tf is closed form and one actuator reaches its peak exactly."""
+    maneuver = dataclasses.replace(PAPER.maneuver, delta=0.0, reference="joint")
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, maneuver)
+    steps, _ = integrate_reference(model, plan, plan.tf / 800, 800)
+    ratio = np.max(np.abs(steps.torque), axis=0) / maneuver.eta_ddot_max
+    assert np.max(ratio) == pytest.approx(1.0, rel=1e-9)
+
+
+def test_a_fast_eq6_reference_is_followed_to_rest_at_a_step_it_converges_at():
+    """kv = 2000 1/s: at the coarse rest-check step (2 ms) the stage iteration diverged and
+    its NaN angles passed for the target; the step now follows the fastest pole."""
+    maneuver = dataclasses.replace(PAPER.maneuver, kv=2000.0)
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, maneuver)
+    steps, _ = integrate_reference(model, plan, 5e-4, int(plan.tf / 5e-4))
+    rest = resting_angles(model, plan, steps.t[-1], steps.theta[-1], steps.theta_dot[-1])
+    np.testing.assert_allclose(rest, plan.theta_target, atol=REACH_TOLERANCE_RAD)
