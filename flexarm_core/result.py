@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field, fields
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
 from .config import Config
 from .controller import liapunov_warnings
-from .model import ArmModel
+from .model import ArmModel, accelerations
 
 SETTLE_BAND_DEG = 0.1  # settling: both joint angles within this of the target, for good
 
@@ -144,7 +145,6 @@ class SimResult:
     torque: np.ndarray  # (T, 2) applied joint torques [N m]
     torque_ref: np.ndarray  # (T, 2) reference torques u_ref [N m]
     root_moment: np.ndarray  # (T,) strain-gauge estimate R of the beam's torque on hub 1 [N m]
-    root_moment_true: np.ndarray  # (T,) true reaction I_hub1 theta1'' - u1 [N m]
     root_moment_ref: np.ndarray  # (T,) R_ref of the rigid reference [N m]
     liapunov: np.ndarray  # (T,) U, normalised as in docs/model.md [J]
     dissipation: np.ndarray  # (T,) g12 de1'^2 + a2 g22 de2'^2 >= 0 [W]
@@ -155,6 +155,12 @@ class SimResult:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "metrics", compute_metrics(self))  # frozen: set once here
+
+    @cached_property
+    def root_moment_true(self) -> np.ndarray:
+        """(T,) the true reaction I_hub1 theta1'' - u1 [N m] (solved for when first asked)."""
+        q_ddot = accelerations(self.model, self.q, self.q_dot, self.torque)
+        return self.model.params.link1.hub_inertia * q_ddot[:, 0] - self.torque[:, 0]
 
     def series(self) -> dict[str, Series]:
         """Every time series of the run by name (SERIES, then the modal coordinates a1..,

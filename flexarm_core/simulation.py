@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -12,12 +13,15 @@ from .config import (
     MAX_DURATION_S,
     MAX_SAMPLES,
     MAX_STEP_COORDINATES,
+    ArmParams,
     Config,
     ConfigError,
+    ControllerGains,
+    Maneuver,
 )
 from .controller import control_input, feedback_matrices, followed_reference, liapunov
 from .integrator import GAUSS_C, arm_trajectory
-from .model import ArmModel, accelerations, build_model, max_frequency, tip_deflections
+from .model import ArmModel, build_model, max_frequency, tip_deflections
 from .reference import Reference, ReferencePlan, plan_reference
 from .result import SimResult
 
@@ -145,16 +149,45 @@ def open_loop_response(model: ArmModel, q0: np.ndarray, q_dot0: np.ndarray, dura
     return h * stride * np.arange(len(q)), q, q_dot
 
 
+# Runs that differ only in their gains (a g13 sweep, a dragged gain slider) share the arm's
+# model and the reference they follow: the last few are kept, read-only, for the next runs.
+REUSED_RUNS = 4
+REUSED_STEPS = 50_000  # a longer reference is not kept (about 11 MB at this length)
+
+
+@lru_cache(maxsize=REUSED_RUNS)
+def arm_model(arm: ArmParams) -> ArmModel:
+    """build_model(arm), kept for the next runs of the same arm."""
+    return build_model(arm)
+
+
+@lru_cache(maxsize=REUSED_RUNS)
+def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains, h: float,
+                     n_steps: int) -> tuple[Reference, Reference]:
+    """followed_reference for the arm and maneuver (law: only the controller's kind matters),
+    kept read-only for the next runs."""
+    model = arm_model(arm)
+    references = followed_reference(model, law, plan_reference(model, maneuver), h, n_steps)
+    for reference in references:
+        for array in vars(reference).values():
+            array.setflags(write=False)
+    return references
+
+
 def simulate(config: Config) -> SimResult:
     """Run the configured maneuver. Raises ConfigError (a run over budget: run_budget),
     UnreachableTargetError (the reference ends elsewhere) or SimulationError (integrator
     failure); the config itself is validated on construction."""
-    model = build_model(config.arm)
+    model = arm_model(config.arm)
     gains = config.controller
     plan = plan_reference(model, config.maneuver)
     budget = run_budget(config, model, plan)
     h, n_steps, stride = budget.step, budget.n_steps, budget.stride
-    steps, stages = followed_reference(model, gains, plan, h, n_steps)
+    if n_steps <= REUSED_STEPS:
+        steps, stages = reused_reference(config.arm, config.maneuver,
+                                         ControllerGains(kind=gains.kind), h, n_steps)
+    else:
+        steps, stages = followed_reference(model, gains, plan, h, n_steps)
     Gq, Gv = feedback_matrices(model, gains)
     q0 = np.zeros(model.n_coords)
     q0[:2] = plan.theta0
@@ -170,7 +203,6 @@ def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
     """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
     gains = config.controller
     torque = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
-    q_ddot = accelerations(model, q, q_dot, torque)
     U, dissipation = liapunov(model, gains, q, q_dot, ref.theta, ref.theta_dot)
     enc = model.encoder_row
     return SimResult(
@@ -180,7 +212,6 @@ def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
         theta_ref=ref.theta, theta_ref_dot=ref.theta_dot,
         torque=torque, torque_ref=ref.torque,
         root_moment=q @ model.root_moment_row,
-        root_moment_true=model.params.link1.hub_inertia * q_ddot[:, 0] - torque[:, 0],
         root_moment_ref=ref.root_moment,
         liapunov=U, dissipation=dissipation,
         tip_deflection=tip_deflections(model, q),
