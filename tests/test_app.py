@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import html
 import itertools
+import re
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -14,11 +16,21 @@ import pytest
 import viser
 
 import flexarm_core as fc
-from app.explorer.charts import OFF_CHART, with_marker
-from app.explorer.controls import PARAMS
+from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
+from app.explorer.compare import MAX_KEPT, comparison_markdown
+from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.playback import PLAYBACK_SHARE, PlaybackClock
 from app.explorer.session import Session
 from app.ports import free_port
+from app.runs import (
+    MAX_LABEL_CHARS,
+    KeptRun,
+    clean_label,
+    download_name,
+    file_safe,
+    max_error,
+    residual_vibration_energy,
+)
 from flexarm_core.config import allowed_text, field_metadata
 
 WAIT_S = 30.0
@@ -47,6 +59,34 @@ def simulations(monkeypatch: pytest.MonkeyPatch) -> list[fc.Config]:
 
     monkeypatch.setattr(fc, "simulate", counting)
     return seen
+
+
+class RunLog:
+    """Every config the app simulates, in order, and the most runs ever in progress at once."""
+
+    def __init__(self) -> None:
+        self.configs: list[fc.Config] = []
+        self.active = self.most_at_once = 0
+        self.lock = threading.Lock()
+
+
+@pytest.fixture
+def run_log(monkeypatch: pytest.MonkeyPatch) -> RunLog:
+    log, real = RunLog(), fc.simulate
+
+    def logged(config: fc.Config) -> fc.SimResult:
+        with log.lock:
+            log.configs.append(config)
+            log.active += 1
+            log.most_at_once = max(log.most_at_once, log.active)
+        try:
+            return real(config)
+        finally:
+            with log.lock:
+                log.active -= 1
+
+    monkeypatch.setattr(fc, "simulate", logged)
+    return log
 
 
 class HeldRuns:
@@ -106,8 +146,30 @@ def wait_idle(session: Session) -> None:
         time.sleep(0.01)
 
 
+def wait_until(condition: Callable[[], bool], what: str) -> None:
+    deadline = time.monotonic() + WAIT_S
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
 def status_text(session: Session) -> str:
     return session.controls.status.content
+
+
+def shown_status(session: Session) -> str:
+    """The status line as the tab shows it (tags dropped, entities decoded)."""
+    return html.unescape(re.sub(r"<[^>]+>", "", session.controls.status.content))
+
+
+def click(button: viser.GuiButtonHandle) -> None:
+    """As a click in the tab: the button's callbacks run at once."""
+    button.value = True
+
+
+def set_delta(session: Session, delta: float) -> None:
+    session.controls.params["maneuver.delta"].value = delta
+    wait_idle(session)
 
 
 def test_every_parameter_has_a_control_with_the_allowed_range(new_session) -> None:
@@ -426,3 +488,228 @@ def test_a_run_over_budget_is_refused_before_it_starts(new_session, simulations)
     session.controls.params["maneuver.eta_ddot_max[1]"].value = 1e-8  # allowed, but tf ~ hours
     assert "maneuver.eta_ddot_max: tf would be" in status_text(session)
     assert session.result is good and len(simulations) == runs
+
+
+# Comparing runs ------------------------------------------------------------------------------
+
+def test_a_kept_run_is_labelled_by_what_differs_from_its_preset(new_session) -> None:
+    session = new_session()
+    compare = session.controls.compare
+    assert compare.label.value == "paper preset"
+    set_delta(session, 0.2)
+    session.controls.params["controller.kind"].value = "open-loop"
+    wait_idle(session)
+    assert compare.label.value == "δ = 0.2, open-loop"
+    click(compare.keep)
+    (kept,) = session.kept
+    assert kept.label == "δ = 0.2, open-loop" and kept.result is session.result
+    assert "Kept “δ = 0.2, open-loop” (1 of 4)." in shown_status(session)
+    assert compare.kept.options == ("δ = 0.2, open-loop",) and not compare.remove.disabled
+    click(compare.keep)  # the same run once more
+    assert len(session.kept) == 1 and "kept already" in shown_status(session)
+    angles = [line["label"] for line in session.controls.plots.handles[0].series]
+    assert "shoulder θ1" in angles and "δ = 0.2, open-loop: shoulder θ1" in angles
+    phase = [line["label"] for line in session.controls.plots.phases[0].series]
+    assert "δ = 0.2, open-loop: θ1'" in phase
+    header = session.controls.comparison.content.splitlines()[2]
+    assert header.count("|") == 4  # the metric's name, the current run, the kept run
+    assert "current: δ = 0\\.2, open\\-loop" in header
+
+
+def test_a_typed_label_is_cleaned_limited_and_escaped(new_session) -> None:
+    session = new_session()
+    label = session.controls.compare.label
+    assert session.screen(label, "x" * MAX_LABEL_CHARS)
+    assert not session.screen(label, "x" * (MAX_LABEL_CHARS + 1))
+    assert not session.screen(label, None)
+    assert "Run label: must be text of at most 40 characters" in session.refusal_text(label,
+                                                                                      None)
+    label.value = "<img src=x>\n| *mine*\x00"
+    click(session.controls.compare.keep)
+    assert session.kept[0].label == "<img src=x> | *mine*"
+    table = session.controls.comparison.content
+    assert "<img" not in table and "&lt;img src=x&gt; \\| \\*mine\\*" in table
+    assert clean_label(" a\n\t b ") == "a b" and len(clean_label("y" * 99)) == MAX_LABEL_CHARS
+
+
+def test_labels_name_the_downloaded_file() -> None:
+    assert file_safe("δ = 0.2, open-loop") == "delta0.2-open-loop"
+    assert file_safe("θ1 target = 60, g11 = 3") == "theta1-target60-g11-3"
+    assert file_safe("../<script>") == "script"
+    assert download_name("paper", "δ = 0.2, open-loop") == "flexarm-paper-delta0.2-open-loop.rrd"
+    assert download_name("paper", None) == "flexarm-paper.rrd"
+
+
+def test_a_tab_keeps_at_most_four_runs_removed_one_by_one_or_all(new_session) -> None:
+    session = new_session()
+    compare = session.controls.compare
+    for delta in (0.12, 0.14, 0.16, 0.18):
+        set_delta(session, delta)
+        click(compare.keep)
+    assert [k.label for k in session.kept] == ["δ = 0.12", "δ = 0.14", "δ = 0.16", "δ = 0.18"]
+    assert len({k.color for k in session.kept}) == MAX_KEPT
+    angles = session.controls.plots.handles[0]
+    assert len(angles.series) == 1 + 4 + 2 * MAX_KEPT + 1  # t, the run, 2 per kept run, now
+    set_delta(session, 0.2)
+    click(compare.keep)
+    assert len(session.kept) == MAX_KEPT and "Already 4 kept runs" in shown_status(session)
+    removed = session.kept[1]
+    compare.kept.value = removed.label
+    click(compare.remove)
+    assert removed.label not in compare.kept.options and len(session.kept) == 3
+    assert f"Removed “{removed.label}”." in shown_status(session)
+    click(compare.keep)  # there is room again; the removed run's colour is free again
+    assert session.kept[-1].label == "δ = 0.2" and session.kept[-1].color == removed.color
+    click(compare.clear)
+    assert session.kept == () and compare.kept.options == (NO_CHOICE,)
+    assert compare.remove.disabled and compare.clear.disabled
+    assert len(angles.series) == 1 + 4 + 1 and session.controls.comparison.content == ""
+
+
+def test_a_run_too_long_to_keep_is_refused(new_session, monkeypatch) -> None:
+    session = new_session()
+    monkeypatch.setattr("app.explorer.session.MAX_KEPT_BYTES", 100_000)
+    click(session.controls.compare.keep)
+    assert session.kept == () and "too long to keep (1 MB of samples" in shown_status(session)
+
+
+def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
+                                                                   run_log) -> None:
+    session = new_session()
+    for delta in (0.12, 0.14):
+        set_delta(session, delta)
+        click(session.controls.compare.keep)
+    runs = len(run_log.configs)
+    click(session.controls.compare.compare)
+    wait_idle(session)
+    compared = run_log.configs[runs:]
+    assert [c.controller.kind for c in compared] == ["open-loop", "nontracking", "tracking"]
+    assert all(c.maneuver == session.config.maneuver and c.arm == session.config.arm
+               for c in compared)
+    assert run_log.most_at_once == 1  # one after another
+    assert [k.label for k in session.kept] == ["δ = 0.14", "open-loop", "nontracking",
+                                               "tracking"]
+    assert [k.result.config for k in session.kept[1:]] == compared
+    assert "replacing “δ = 0.12” to keep at most 4" in shown_status(session)
+    assert session.result.config.controller.kind == "tracking"  # the current run stays
+    session.controls.compare.show_arms.value = True  # each kept run's arm, on the clock
+    wait_until(lambda: len(session.arm.kept) == MAX_KEPT, "the kept runs' arms drawn")
+    assert [mesh.color for mesh in session.arm.kept] == [k.color for k in session.kept]
+    session.controls.compare.show_arms.value = False
+    wait_until(lambda: not session.arm.kept, "the kept runs' arms gone")
+
+
+def test_the_comparison_says_what_each_measure_compares() -> None:
+    paper = fc.load_preset("paper")
+    runs = {kind: fc.simulate(fc.replace_path(paper, "controller.kind", kind))
+            for kind in ("tracking", "nontracking", "open-loop")}
+    held = runs["nontracking"]
+    error, against = max_error(held)
+    after = held.t >= held.tf
+    expected = np.degrees(np.max(np.abs(held.theta[after] - np.radians((45.0, 30.0))), axis=0))
+    assert against == "vs the held target, t ≥ tf" and error == pytest.approx(expected)
+    assert error[0] < held.metrics.max_tracking_error_deg[0] / 1.5  # not the 45° still to go
+    assert max_error(runs["tracking"])[1] == "vs the reference"
+    # The feedback damps the modes; open loop leaves them ringing.
+    tracking, open_loop = (residual_vibration_energy(runs[k]) for k in ("tracking", "open-loop"))
+    assert 0 < tracking[1] < open_loop[1] / 100
+    kept = [KeptRun(kind, r, (0, 0, 0)) for kind, r in runs.items() if kind != "tracking"]
+    table = comparison_markdown("tracking", runs["tracking"], kept)
+    assert "max U [J] (weights depend on g13)" in table and "a2 = 1 − g13" in table
+    assert "vs the held target, t ≥ tf" in table
+
+
+def test_phase_portraits_are_xy_curves_drawn_whole() -> None:
+    result = fc.simulate(fc.load_preset("paper"))
+    curves = phase_curves(result, [], 0)
+    x, current, reference, marker = phase_data(curves, (20.0, 30.0))
+    n = len(curves[0][0])
+    np.testing.assert_array_equal(x[:n], curves[0][0])  # θ1 [deg] as x, not time
+    assert np.all(np.isfinite(current[:n])) and np.all(np.isnan(current[n:]))
+    assert np.all(np.isnan(reference[:n])) and np.all(np.isfinite(reference[n:2 * n]))
+    assert (x[-1], marker[-1]) == (20.0, 30.0) and np.count_nonzero(np.isfinite(marker)) == 1
+    lo, hi = nice_range([c[0] for c in curves])
+    assert lo < x.min() and x.max() < hi  # strictly: uPlot then draws every point
+
+
+# Sweeps ------------------------------------------------------------------------------------
+
+def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
+    session = new_session()
+    sweep, runs = session.controls.sweep, len(run_log.configs)
+    for count in (1, 51):
+        sweep.count.value = count
+        click(sweep.run)
+        assert (f"Number of runs: must be an integer in [2, 50], got {count}"
+                in shown_status(session))
+    assert not session.screen(sweep.count, 2.5)  # refused before the control takes it
+    sweep.count.value = 5
+    sweep.stop.value = 12.0
+    click(sweep.run)
+    assert "Sweep not started: maneuver.delta: must be in [0, 10] s, got 12.0" in (
+        shown_status(session))
+    sweep.stop.value = sweep.start.value
+    click(sweep.run)
+    assert "From and To must differ" in shown_status(session)
+    sweep.path.value = "controller.g13"
+    assert (sweep.start.value, sweep.stop.value) == (-1.0, 0.95)  # its slider's span
+    sweep.stop.value = 1.0
+    click(sweep.run)
+    assert "controller.g13: must be in [-1, 1), got 1.0" in shown_status(session)
+    assert len(run_log.configs) == runs and sweep.progress is None  # nothing ran
+
+
+def test_a_sweep_runs_one_at_a_time_between_the_tabs_own_runs(new_session, run_log,
+                                                              held_runs) -> None:
+    session = new_session()
+    sweep, runs = session.controls.sweep, len(run_log.configs)
+    sweep.count.value, sweep.start.value, sweep.stop.value = 6, 0.0, 0.25
+    held_runs.hold()
+    click(sweep.run)
+    assert held_runs.started.wait(WAIT_S)  # the sweep's first run is in progress...
+    session.controls.params["maneuver.target_deg[0]"].value = 50.0  # ...and a slider moves
+    held_runs.release.set()
+    wait_idle(session)
+    made = run_log.configs[runs:]
+    assert len(made) == 7 and run_log.most_at_once == 1
+    assert made[1].maneuver.target_deg[0] == 50.0  # next, not after the whole sweep
+    assert [c.maneuver.delta for c in made[:1] + made[2:]] == [0.0, 0.05, 0.1, 0.15, 0.2, 0.25]
+    assert session.result.config.maneuver.target_deg[0] == 50.0
+    assert sweep.progress is not None and sweep.progress.value == 100.0
+    assert "Sweep of maneuver.delta: 6 runs." in shown_status(session)
+    assert sweep.value.options == ("0", "0.05", "0.1", "0.15", "0.2", "0.25")
+    tf_chart = sweep.charts[0]
+    assert all(chart.visible for chart in sweep.charts) and "maneuver.delta" in tf_chart.title
+    x, tf = tf_chart.data[0], tf_chart.data[1]
+    assert np.all(np.diff(tf[np.isin(x, [0.0, 0.25])]) > 0)  # tf grows with δ
+    sweep.value.value = "0.15"
+    click(sweep.use)
+    wait_idle(session)
+    assert session.controls.params["maneuver.delta"].value == 0.15
+    assert session.result.config.maneuver.delta == 0.15
+
+
+def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
+                                                        held_runs) -> None:
+    session = new_session()
+    sweep, runs = session.controls.sweep, len(run_log.configs)
+    sweep.count.value = 10
+    held_runs.hold()
+    click(sweep.run)
+    assert held_runs.started.wait(WAIT_S)
+    sweep.path.value, sweep.count.value = "controller.g13", 3  # a new sweep replaces it
+    click(sweep.run)
+    held_runs.release.set()
+    wait_idle(session)
+    assert len(run_log.configs) == runs + 1 + 3  # the run in progress, then the new sweep
+    assert session.sweep_result is not None
+    assert session.sweep_result.paths == ("controller.g13",)
+    held_runs.release.clear()
+    held_runs.started.clear()
+    click(sweep.run)
+    assert held_runs.started.wait(WAIT_S)
+    session.close()  # the tab goes mid-sweep
+    held_runs.release.set()
+    wait_idle(session)
+    assert len(run_log.configs) == runs + 1 + 3 + 1  # only the run that was in progress
+

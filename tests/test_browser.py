@@ -10,8 +10,10 @@ from collections.abc import Iterator
 import matplotlib.image
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 import flexarm_core as fc
+from app import style
 
 pytestmark = pytest.mark.browser
 
@@ -137,3 +139,46 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
     type_value(page, "δ [s]", "0.3")
     wait_for_text(page, expected_tf(delta=0.3))
     assert message not in status(page)
+
+
+def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_tab,
+                                                                         tmp_path) -> None:
+    page = open_tab()
+    page.get_by_role("button", name="Keep this run").click(timeout=UPDATE_MS)
+    wait_for_text(page, "Kept “paper preset” (1 of 4).")
+    type_value(page, "δ [s]", "0.3")
+    wait_for_text(page, expected_tf(delta=0.3))
+    legend = page.locator(".uplot", has_text="Joint angles [deg]").locator(".u-legend")
+    legend.get_by_text("paper preset: shoulder θ1").wait_for(timeout=UPDATE_MS)
+    assert "shoulder θ1" in legend.inner_text().replace("paper preset: shoulder θ1", "")
+    table = page.locator("table", has_text="vibration energy [J]")
+    header = table.locator("thead th")
+    assert header.count() == 3  # the measure, then the current run and the kept run
+    assert [header.nth(i).inner_text() for i in (1, 2)] == ["current: δ = 0.3", "paper preset"]
+    with page.expect_download(timeout=UPDATE_MS) as download:
+        page.get_by_role("button", name="Download recording (.rrd)").click(timeout=UPDATE_MS)
+    assert download.value.suggested_filename == "flexarm-paper-delta0.3.rrd"
+    path = tmp_path / "kept.rrd"
+    download.value.save_as(path)
+    entities = {chunk.entity_path for chunk in RrdReader(path).stream().to_chunks()}
+    assert {"/angles/shoulder/theta1", "/kept/paper-preset/angles/shoulder/theta1"} <= entities
+
+
+def test_a_sweep_fills_its_progress_bar_and_draws_its_charts(open_tab) -> None:
+    page = open_tab()
+    page.get_by_role("tab", name="Sweep").click(timeout=UPDATE_MS)
+    type_value(page, "Number of runs", "4")
+    page.get_by_role("button", name="Run sweep").click(timeout=UPDATE_MS)
+    wait_for_text(page, "Sweep of maneuver.delta: 4 runs.")
+    page.wait_for_function("() => [...document.querySelectorAll('[role=progressbar]')]"
+                           ".some(bar => bar.getAttribute('aria-valuenow') === '100')",
+                           timeout=UPDATE_MS)
+    chart = page.locator(".uplot", has_text="tf [s] against maneuver.delta")
+    chart.wait_for(timeout=UPDATE_MS)
+    pixels = matplotlib.image.imread(io.BytesIO(chart.locator("canvas").first.screenshot(
+        timeout=UPDATE_MS)))
+    rgb = (pixels[..., :3] * 255).astype(int)
+    drawn = np.count_nonzero(np.all(np.abs(rgb - style.TF) < 40, axis=-1))  # the tf line
+    assert drawn > 50, "the sweep's tf line is not drawn"
+    page.get_by_role("button", name="Use this value").wait_for(timeout=UPDATE_MS)
+

@@ -319,6 +319,9 @@ def test_tabs_that_leave_during_setup_leave_no_session_and_no_memory(served: Ser
     baseline, log_start = served.status(), len(served.output())
     for i in range(200):
         drop_during_setup(served, wait=i % 2 == 1)
+    # The tabs have left, but the server may not have closed the last one's session yet.
+    wait_until(lambda: re.findall(r"(\d+) total\)", served.output())[-1:] == ["0"],
+               "the server to close every connection")
     log_from = len(served.output())
     with open_tab(served):  # the only session now open is this one's
         wait_until(lambda: open_count(served, log_from)[:1] == [1], "this tab's session")
@@ -415,8 +418,11 @@ def simulation_workers(served: Served) -> list[int]:
 
 def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
     with open_tab(served) as tab:
+        metrics = tab.text_containing("tf =")
         tab.send_update(tab.find("Modes link 1"), {"value": 6})
-        tab.wait_for(lambda: "Simulated in" in status(tab), "the six-mode run")
+        # Its metrics, then the status after them (not the status of the run before).
+        tab.wait_for(lambda: tab.text_containing("tf =") != metrics
+                     and "Simulated in" in status(tab), "the six-mode run")
         workers = simulation_workers(served)
         assert workers, "the simulations run in worker processes"
         tab.send_update(tab.find("Settle time [s]"), {"value": 40.0})  # a run of seconds

@@ -20,6 +20,8 @@ import flexarm_core as fc
 from app.cli import main
 from app.recording import BEAM_POINTS, recording_bytes, write_recording
 from app.rerun_viewer import RerunOutput
+from app.runs import KeptRun
+from app.style import KEPT
 from flexarm_core.model import beam_points
 
 RERUN = Path(sys.executable).with_name("rerun")
@@ -174,6 +176,29 @@ def test_recording_is_named_and_has_a_blueprint(rrd: Path) -> None:
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
     names = read_columns(rrd)["/__properties"]["RecordingInfo:name"]
     assert names[0][0].startswith("paper 20")
+
+
+def test_a_recording_with_kept_runs_holds_each_run(result: fc.SimResult,
+                                                   tmp_path: Path) -> None:
+    slower = fc.simulate(fc.replace_path(fc.load_preset("paper"), "maneuver.delta", 0.2))
+    path = tmp_path / "kept.rrd"
+    path.write_bytes(recording_bytes(result, "δ = 0.1", [KeptRun("δ = 0.2", slower, KEPT[0])]))
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    columns = read_columns(path)
+    for prefix, run in (("", result), ("/kept/delta0.2", slower)):  # each run whole
+        for entity, values in expected_series(run).items():
+            scalars = [v[0] for v in columns[prefix + entity]["Scalars:scalars"]]
+            np.testing.assert_array_equal(scalars, values, err_msg=prefix + entity)
+    kept_theta1 = columns["/kept/delta0.2/angles/shoulder/theta1"]
+    assert kept_theta1["SeriesLines:names"][0][0] == "δ = 0.2: shoulder θ1 [rad]"
+    assert kept_theta1["SeriesLines:colors"][0][0] != columns[
+        "/angles/shoulder/theta1"]["SeriesLines:colors"][0][0]
+    assert len(columns["/kept/delta0.2/arm/beams"]["LineStrips3D:strips"]) > 100
+    document = columns["/kept/delta0.2/configuration"]["TextDocument:text"][0][0]
+    assert "- label: δ = 0\\.2" in document and "| `maneuver.delta` | 0.2 |" in document
+    name = columns["/__properties"]["RecordingInfo:name"][0][0]
+    assert name.startswith("paper · δ = 0.1 · 20") and name.endswith(" + 1 kept run")
 
 
 def test_each_recording_is_its_own(result: fc.SimResult, tmp_path: Path) -> None:

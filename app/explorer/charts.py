@@ -1,13 +1,26 @@
-"""The four uPlot charts of a run, with a vertical marker at the playback time.
+"""The uPlot charts of a run and of the runs kept beside it, with a marker at the playback time.
 
-uPlot draws every series against one shared x array, so the marker is one more series on its
-own fixed [0, 1] scale: off the chart everywhere except a vertical stroke at three copies of
-the current time inserted into x (the other series get their interpolated values there).
+uPlot draws every series against one shared x array (mode 1; viser's charts have no other), so:
+
+- the time charts resample every run onto one time grid spanning the longest run (a run
+  shorter than that is NaN beyond its end: no line), and the marker is one more series on its
+  own fixed [0, 1] scale: off the chart everywhere except a vertical stroke at three copies of
+  the current time inserted into x (the other series get their interpolated values there);
+- the phase portraits (the paper's Figs. 6-7, θ' against θ) are true x-y plots: the curves'
+  points one after another in the shared x array, each series NaN outside its own curve (NaN
+  draws nothing, so no line joins two curves), and the marker a dot at the current run's
+  (θ, θ') at the playback time. uPlot assumes x ascending only to find the samples in view,
+  by bisection: with both scales fixed to ranges that hold every point, the bisection finds the
+  first and the last sample, so every point is drawn; zooming is off on these charts, since a
+  zoomed range would cut the curves at arbitrary samples.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 import viser
@@ -17,8 +30,10 @@ import flexarm_core as fc
 from flexarm_core.result import SERIES_INFO
 
 from .. import style
+from ..runs import KeptRun
 
 PLOT_POINTS = 400  # samples per curve sent to the browser
+PHASE_POINTS = 200  # points per phase portrait curve (the charts resend them with the marker)
 OFF_CHART = -1.0  # marker value below its [0, 1] scale
 MARKER = style.hex_color(style.MARKER)
 
@@ -34,14 +49,32 @@ class Chart:
     series: tuple[str, ...]
     scale: float = 1.0  # display units per SI unit
     peaks: bool = False  # also the actuator peaks ±eta_ddot_max (torque charts)
+    kept: tuple[str, ...] = ()  # what it draws of each kept run: its main measured series
 
 
 CHARTS = (
     Chart("Joint angles [deg]", ("theta1", "theta2", "theta1_ref", "theta2_ref"),
-          180 / np.pi),
-    Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref"), peaks=True),
-    Chart("Liapunov function U [J]", ("liapunov",)),
-    Chart("Tip deflections [mm]", ("tip_deflection1", "tip_deflection2"), 1e3),
+          180 / np.pi, kept=("theta1", "theta2")),
+    Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref"), peaks=True, kept=("u1", "u2")),
+    Chart("Root moment [N·m]", ("root_moment", "root_moment_ref", "root_moment_true"),
+          kept=("root_moment",)),
+    Chart("Liapunov function U [J]", ("liapunov",), kept=("liapunov",)),
+    Chart("Tip deflections [mm]", ("tip_deflection1", "tip_deflection2"), 1e3,
+          kept=("tip_deflection1", "tip_deflection2")),
+)
+
+
+@dataclass(frozen=True)
+class PhaseChart:
+    """A phase portrait: a joint's rate against its angle, with the reference's."""
+
+    title: str
+    joint: int  # 0: shoulder, 1: elbow (its encoder angle)
+
+
+PHASE_CHARTS = (
+    PhaseChart("Shoulder phase portrait: θ1' [deg/s] against θ1 [deg]", 0),
+    PhaseChart("Elbow phase portrait: θ2' [deg/s] against θ2 [deg]", 1),
 )
 
 
@@ -53,9 +86,16 @@ def _line(label: str, color: str, dash: tuple[float, ...] | None = None,
     return series
 
 
-def chart_lines(chart: Chart) -> list[viser.uplot.Series]:
+def _kept_line(run: KeptRun, name: str, first: bool) -> viser.uplot.Series:
+    """A kept run's series: its label in the legend, in its colour (the second of a chart's
+    pair thinner)."""
+    return _line(f"{run.label}: {SERIES_INFO[name].label}", style.hex_color(run.color),
+                 width=1.5 if first else 0.75)
+
+
+def chart_lines(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.Series]:
     """The uPlot series of a chart: each result series in its joint's colour (references
-    dashed and thinner), then the actuator peaks."""
+    dashed and thinner), then the actuator peaks, then each kept run's series."""
     lines = []
     for name in chart.series:
         info = SERIES_INFO[name]
@@ -66,20 +106,101 @@ def chart_lines(chart: Chart) -> list[viser.uplot.Series]:
         for joint, color in enumerate(map(style.hex_color, style.JOINTS)):
             lines += [_line(f"+η̈max {joint + 1}", color, PEAK, 1),
                       _line(f"−η̈max {joint + 1}", color, PEAK, 1)]
+    for run in kept:
+        lines += [_kept_line(run, name, i == 0) for i, name in enumerate(chart.kept)]
     return lines
 
 
-def chart_curves(r: fc.SimResult) -> list[list[np.ndarray]]:
-    """The y arrays of each chart in CHARTS, at the result's full sample rate."""
+def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (),
+                 t: np.ndarray | None = None) -> list[list[np.ndarray]]:
+    """The y arrays of each chart in CHARTS (in chart_lines' order) at times t (default: the
+    result's own); a run is NaN past its end."""
+    t = r.t if t is None else t
     series = r.series()
+    kept_series = [(k.result, k.result.series()) for k in kept]
     charts = []
     for chart in CHARTS:
-        curves = [chart.scale * series[name].values for name in chart.series]
+        curves = [chart.scale * _at(t, r.t, series[name].values) for name in chart.series]
         if chart.peaks:
             for limit in r.config.maneuver.eta_ddot_max:
-                curves += [np.full_like(r.t, limit), np.full_like(r.t, -limit)]
+                curves += [np.full_like(t, limit), np.full_like(t, -limit)]
+        for run, run_series in kept_series:
+            curves += [chart.scale * _at(t, run.t, run_series[name].values)
+                       for name in chart.kept]
         charts.append(curves)
     return charts
+
+
+def _at(t: np.ndarray, times: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """values sampled at `times`, at t (NaN after the last sample)."""
+    if t is times:
+        return values
+    return np.interp(t, times, values, right=np.nan)
+
+
+def time_grid(result: fc.SimResult, kept: Sequence[KeptRun]) -> np.ndarray:
+    """The time charts' shared x: PLOT_POINTS times over the longest of the runs."""
+    end = max(float(r.t[-1]) for r in (result, *(k.result for k in kept)))
+    return np.linspace(0.0, end, PLOT_POINTS)
+
+
+def phase_lines(chart: PhaseChart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.Series]:
+    """The uPlot series of a phase portrait: the angle (x), the current run in its joint's
+    colour, its reference (dashed, paler), each kept run, and the playback marker's dot."""
+    joint = chart.joint + 1
+    color = style.JOINTS[chart.joint]
+    dot = viser.uplot.Series_Points(show=True, size=7, fill=MARKER, stroke=MARKER)
+    return [
+        viser.uplot.Series(label=f"θ{joint} [deg]"),
+        _line(f"θ{joint}'", style.hex_color(color)),
+        _line(f"θ{joint}' ref", style.hex_color(style.paler(color)), REF, 1),
+        *(_line(f"{run.label}: θ{joint}'", style.hex_color(run.color)) for run in kept),
+        viser.uplot.Series(label="now", stroke=MARKER, width=0, points=dot),
+    ]
+
+
+def phase_curves(r: fc.SimResult, kept: Sequence[KeptRun],
+                 joint: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(θ, θ') [deg, deg/s] of the run, its reference and each kept run, PHASE_POINTS each."""
+    def sampled(run: fc.SimResult) -> np.ndarray:
+        return np.unique(np.linspace(0, len(run.t) - 1, PHASE_POINTS).round().astype(int))
+
+    keep = sampled(r)
+    curves = [(r.theta[keep, joint], r.theta_dot[keep, joint]),
+              (r.theta_ref[keep, joint], r.theta_ref_dot[keep, joint])]
+    for run in (k.result for k in kept):
+        index = sampled(run)
+        curves.append((run.theta[index, joint], run.theta_dot[index, joint]))
+    return [(np.degrees(x), np.degrees(y)) for x, y in curves]
+
+
+def nice_range(values: Sequence[np.ndarray]) -> tuple[float, float]:
+    """A fixed axis range holding every finite value with a margin, rounded outwards to a
+    round step (so that a small change of the runs seldom changes it)."""
+    finite = np.concatenate([v[np.isfinite(v)] for v in values])
+    lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
+    span = max(hi - lo, 1e-9 * max(abs(lo), abs(hi)), 1e-12)
+    step = 10.0 ** math.floor(math.log10(span)) / 2
+    return (math.floor((lo - 0.05 * span) / step) * step,
+            math.ceil((hi + 0.05 * span) / step) * step)
+
+
+def phase_data(curves: list[tuple[np.ndarray, np.ndarray]],
+               now: tuple[float, float] | None) -> tuple[np.ndarray, ...]:
+    """uPlot data (x, one y per curve, marker) of a phase portrait: the curves' points one
+    after another, each series NaN outside its own curve, then the marker's point."""
+    x = np.concatenate([cx for cx, _ in curves] + [[now[0] if now else np.nan]])
+    ys, start = [], 0
+    for cx, cy in curves:
+        y = np.full(len(x), np.nan)
+        y[start:start + len(cx)] = cy
+        ys.append(y)
+        start += len(cx)
+    marker = np.full(len(x), np.nan)
+    marker[-1] = now[1] if now else np.nan
+    if now is None:  # no marker: its point at the first curve's start, undrawn
+        x[-1] = x[0]
+    return (x, *ys, marker)
 
 
 def with_marker(t: np.ndarray, curves: list[np.ndarray],
@@ -95,39 +216,161 @@ def with_marker(t: np.ndarray, curves: list[np.ndarray],
 
 @dataclass
 class Plots:
-    """The charts of one session and the downsampled (t, curves) of its current result, kept
-    as one value: `show` and `mark` run on different threads."""
+    """The charts of one session (time charts, phase portraits) and what they draw of the runs
+    on screen; `show` and `mark` run on different threads, one at a time."""
 
     handles: list[viser.GuiUplotHandle]
-    curves: tuple[np.ndarray, list[list[np.ndarray]]] | None = None
+    phases: list[viser.GuiUplotHandle]
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    result: fc.SimResult | None = None  # the current run, for the phase marker
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the time charts' x
+    curves: list[list[np.ndarray]] = field(default_factory=list)  # per time chart
+    phase_curves: list[list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=list)
 
-    def show(self, result: fc.SimResult, t_now: float) -> None:
-        keep = np.unique(np.linspace(0, len(result.t) - 1, PLOT_POINTS).round().astype(int))
-        self.curves = result.t[keep], [[y[keep] for y in ys] for ys in chart_curves(result)]
-        self.mark(t_now)
+    def show(self, result: fc.SimResult, kept: Sequence[KeptRun], t_now: float) -> None:
+        """Draw the current run and the kept runs, marked at t_now."""
+        with self.lock:
+            self.result, self.t = result, time_grid(result, kept)
+            self.curves = chart_curves(result, kept, self.t)
+            self.phase_curves = [phase_curves(result, kept, c.joint) for c in PHASE_CHARTS]
+            for handle, chart, curves in zip(self.handles, CHARTS, self.curves, strict=True):
+                _replace(handle, time_series(chart_lines(chart, kept)),
+                         with_marker(self.t, curves, t_now))
+            for handle, chart, curves in zip(self.phases, PHASE_CHARTS, self.phase_curves,
+                                             strict=True):
+                _replace(handle, phase_lines(chart, kept),
+                         phase_data(curves, self._now(chart.joint, t_now)))
+                x_range, y_range = (nice_range([c[i] for c in curves]) for i in (0, 1))
+                scales = {"x": viser.uplot.Scale(time=False, range=x_range),
+                          "y": viser.uplot.Scale(range=y_range)}
+                if handle.scales != scales:  # (new scales rebuild the chart in the browser)
+                    handle.scales = scales
 
     def mark(self, t_now: float) -> None:
-        if self.curves is None:
-            return
-        t, charts = self.curves
-        for handle, curves in zip(self.handles, charts, strict=True):
-            handle.data = with_marker(t, curves, t_now)
+        """Move the marker to the playback time t_now."""
+        with self.lock:
+            if self.result is None:
+                return
+            for handle, curves in zip(self.handles, self.curves, strict=True):
+                handle.data = with_marker(self.t, curves, t_now)
+            for handle, chart, curves in zip(self.phases, PHASE_CHARTS, self.phase_curves,
+                                             strict=True):
+                handle.data = phase_data(curves, self._now(chart.joint, t_now))
+
+    def _now(self, joint: int, t_now: float) -> tuple[float, float] | None:
+        r = self.result
+        if r is None or t_now > r.t[-1]:
+            return None
+        return (math.degrees(np.interp(t_now, r.t, r.theta[:, joint])),
+                math.degrees(np.interp(t_now, r.t, r.theta_dot[:, joint])))
+
+
+def _replace(handle: viser.GuiUplotHandle, series: list[viser.uplot.Series],
+             data: tuple[np.ndarray, ...]) -> None:
+    """New series and data for a chart. In between, the browser may draw either alone: it
+    copes with more data arrays than series, not fewer, so the longer goes first."""
+    if list(handle.series) == series:
+        handle.data = data
+    elif len(series) > len(handle.series):
+        handle.data, handle.series = data, tuple(series)
+    else:
+        handle.series, handle.data = tuple(series), data
+
+
+def time_series(lines: list[viser.uplot.Series]) -> list[viser.uplot.Series]:
+    """A time chart's uPlot series: t, the lines, the marker."""
+    return [viser.uplot.Series(label="t [s]"), *lines,
+            viser.uplot.Series(label="now", stroke=MARKER, width=1, scale="marker")]
 
 
 def add_plots(gui: viser.GuiApi) -> Plots:
     """Empty charts; `Plots.show` fills them in."""
     handles = []
     for chart in CHARTS:
-        series = chart_lines(chart)
-        empty = tuple(np.zeros(2) for _ in range(len(series) + 2))
+        series = time_series(chart_lines(chart))
         handles.append(gui.add_uplot(
-            data=empty,
-            series=(viser.uplot.Series(label="t [s]"), *series,
-                    viser.uplot.Series(label="now", stroke=MARKER, width=1, scale="marker")),
+            data=tuple(np.zeros(2) for _ in series),
+            series=tuple(series),
             title=chart.title,
             scales={"x": viser.uplot.Scale(time=False),
                     "marker": viser.uplot.Scale(auto=False, range=(0.0, 1.0))},
             legend=viser.uplot.Legend(live=False),
             aspect=2.0,
         ))
-    return Plots(handles)
+    phases = []
+    for phase in PHASE_CHARTS:
+        series = phase_lines(phase)
+        phases.append(gui.add_uplot(
+            data=tuple(np.zeros(2) for _ in series),
+            series=tuple(series),
+            title=phase.title,
+            scales={"x": viser.uplot.Scale(time=False, range=(0.0, 1.0)),
+                    "y": viser.uplot.Scale(range=(0.0, 1.0))},
+            legend=viser.uplot.Legend(live=False),
+            cursor=viser.uplot.Cursor(show=False, drag=viser.uplot.Cursor_Drag(x=False,
+                                                                               y=False)),
+            aspect=1.6,
+        ))
+    return Plots(handles, phases)
+
+
+SWEEP_CHARTS = (  # title, (metric column, legend, colour, scale) per line
+    ("tf [s]", (("tf_s", "tf", style.TF, 1.0),)),
+    ("residual tip deflection [mm]",
+     (("residual_tip_deflection_m_1", "link 1", style.SHOULDER, 1e3),
+      ("residual_tip_deflection_m_2", "link 2", style.ELBOW, 1e3))),
+    ("peak torque [N·m]", (("peak_torque_nm_1", "u1", style.SHOULDER, 1.0),
+                           ("peak_torque_nm_2", "u2", style.ELBOW, 1.0))),
+)
+
+
+def sweep_lines(path: str, lines: tuple[tuple[str, str, style.Color, float], ...],
+                peaks: bool) -> list[viser.uplot.Series]:
+    """A sweep chart's uPlot series: the swept value, each metric with a dot per run, the
+    actuator peaks on the torque chart, the marker."""
+    dots = viser.uplot.Series_Points(show=True, size=5)
+    series = [viser.uplot.Series(label=path)]
+    series += [viser.uplot.Series(label=label, stroke=style.hex_color(color), width=1.5,
+                                  points=dots) for _, label, color, _ in lines]
+    if peaks:
+        flat = viser.uplot.Series_Points(show=False)
+        series += [{**_line(f"η̈max {joint + 1}", style.hex_color(color), PEAK, 1),
+                    "points": flat} for joint, color in enumerate(style.JOINTS)]
+    return [*series, viser.uplot.Series(label="current", stroke=MARKER, width=1,
+                                        scale="marker")]
+
+
+def add_sweep_charts(gui: viser.GuiApi) -> list[viser.GuiUplotHandle]:
+    """The Sweep tab's charts, hidden until a sweep has run (`show_sweep`)."""
+    handles = []
+    for title, lines in SWEEP_CHARTS:
+        series = sweep_lines("value", lines, peaks=title.startswith("peak"))
+        handles.append(gui.add_uplot(
+            data=tuple(np.zeros(2) for _ in series), series=tuple(series), title=title,
+            scales={"x": viser.uplot.Scale(time=False),
+                    "marker": viser.uplot.Scale(auto=False, range=(0.0, 1.0))},
+            legend=viser.uplot.Legend(live=False), aspect=2.2, visible=False))
+    return handles
+
+
+def show_sweep(handles: list[viser.GuiUplotHandle], result: fc.SweepResult,
+               current: float) -> None:
+    """tf, the residual tip deflections and the peak torques of a one-value sweep against that
+    value (its runs that failed left out), the current value marked."""
+    (path,) = result.paths
+    ok = result.status == "ok"
+    x = result.column(path).astype(float)[ok]
+    order = np.argsort(x, kind="stable")
+    columns = result.columns()
+    peaks = result.config.maneuver.eta_ddot_max
+    for handle, (title, lines) in zip(handles, SWEEP_CHARTS, strict=True):
+        is_peak = title.startswith("peak")
+        curves = [scale * columns[name].astype(float)[ok][order] for name, _, _, scale in lines]
+        if is_peak:
+            curves += [np.full(len(x), limit) for limit in peaks]
+        series = sweep_lines(path, lines, is_peak)
+        data = (with_marker(x[order], curves, current) if len(x) else
+                tuple(np.zeros(0) for _ in series))
+        _replace(handle, series, data)
+        handle.title = f"{title} against {path}"
+        handle.visible = True

@@ -16,13 +16,15 @@ from html import escape
 from typing import Any
 
 import viser
+from viser._gui_handles import GuiProgressBarHandle  # (viser does not export it)
 
 import flexarm_core as fc
 from flexarm_core.config import allowed_text, field_metadata
 from flexarm_core.modes import BeamModes
 from flexarm_core.result import describe_metric
 
-from .charts import Plots, add_plots
+from ..runs import MAX_LABEL_CHARS, max_error, residual_vibration_energy
+from .charts import Plots, add_plots, add_sweep_charts
 from .inbound import is_finite_number
 
 PAPER_GAINS = fc.load_preset("paper").controller
@@ -79,6 +81,18 @@ ARM_ADVANCED = (
     Param("simulation.settle", "Settle time [s]"),
 )
 PARAMS = MANEUVER + MANEUVER_ADVANCED + CONTROLLER + ARM + ARM_ADVANCED
+SWEEP_PATHS = ("maneuver.delta", *(f"controller.g{ij}" for ij in (11, 12, 13, 21, 22)),
+               "arm.link1.tip_mass", "arm.link2.tip_mass", "maneuver.target_deg[0]",
+               "maneuver.target_deg[1]")  # the values the Sweep tab varies
+SWEEP_COUNTS = (2, 50)  # runs in one sweep of the Sweep tab, at least and at most
+NO_CHOICE = "—"  # the one option of a dropdown with nothing to choose yet
+
+
+def sweep_span(path: str) -> tuple[float, float]:
+    """The range a sweep of this path starts with: its slider's span."""
+    span = next(p.span for p in PARAMS if p.path == path)
+    assert span is not None, path
+    return span
 
 
 def add_param_input(gui: viser.GuiApi, param: Param, value: Any) -> viser.GuiInputHandle:
@@ -122,9 +136,12 @@ def show_value(handle: viser.GuiInputHandle, value: Any) -> None:
 def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> bool:
     """Whether a control can take a value a tab sent: a button a click (true), a checkbox true
     or false, a dropdown one of its options, a number box or a slider a finite number (an
-    integer for an integer slider; within the slider's span if `within_span`)."""
+    integer for an integer slider; within the slider's span if `within_span`), a text box
+    text of at most MAX_LABEL_CHARS characters. A progress bar takes nothing from a tab."""
     if isinstance(handle, viser.GuiButtonHandle):
         return value is True
+    if isinstance(handle, viser.GuiTextHandle):
+        return isinstance(value, str) and len(value) <= MAX_LABEL_CHARS
     if isinstance(handle, viser.GuiCheckboxHandle):
         return isinstance(value, bool)
     if isinstance(handle, viser.GuiDropdownHandle):
@@ -141,8 +158,12 @@ def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
 def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> str:
     """Why `accepts` refused a value: the control's label, what it takes and what came, e.g.
     "Speed [×]: must be a number in [0.1, 2], got nan"."""
+    if isinstance(handle, GuiProgressBarHandle):
+        return f"The progress bar shows progress and takes no value, got {reprlib.repr(value)}"
     if isinstance(handle, viser.GuiButtonHandle):
         takes = "true (a click)"
+    elif isinstance(handle, viser.GuiTextHandle):
+        takes = f"text of at most {MAX_LABEL_CHARS} characters"
     elif isinstance(handle, viser.GuiCheckboxHandle):
         takes = "true or false"
     elif isinstance(handle, viser.GuiDropdownHandle):
@@ -152,6 +173,35 @@ def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
         spanned = within_span and isinstance(handle, viser.GuiSliderHandle)
         takes = f"{kind} in [{handle.min:g}, {handle.max:g}]" if spanned else f"{kind}, finite"
     return f"{handle.label}: must be {takes}, got {reprlib.repr(value)}"
+
+
+@dataclass
+class CompareControls:
+    """Keeping runs to compare (the "Compare runs" folder)."""
+
+    label: viser.GuiTextHandle  # the current run's label, which a kept run keeps
+    keep: viser.GuiButtonHandle
+    compare: viser.GuiButtonHandle  # runs and keeps every controller kind
+    show_arms: viser.GuiCheckboxHandle
+    kept: viser.GuiDropdownHandle  # the kept runs by label
+    remove: viser.GuiButtonHandle
+    clear: viser.GuiButtonHandle
+
+
+@dataclass
+class SweepControls:
+    """The Sweep tab: one value over a range, its runs' metrics against it."""
+
+    tab: viser.GuiTabHandle  # where the progress bar goes when the first sweep starts
+    path: viser.GuiDropdownHandle
+    start: viser.GuiNumberHandle
+    stop: viser.GuiNumberHandle
+    count: viser.GuiNumberHandle
+    run: viser.GuiButtonHandle
+    charts: list[viser.GuiUplotHandle]  # tf, residual tip deflections, peak torques
+    value: viser.GuiDropdownHandle  # the swept values
+    use: viser.GuiButtonHandle
+    progress: viser.GuiProgressBarHandle | None = None
 
 
 @dataclass
@@ -174,6 +224,9 @@ class Controls:
     rerun_link: viser.GuiHtmlHandle
     metrics: viser.GuiMarkdownHandle
     plots: Plots
+    compare: CompareControls
+    comparison: viser.GuiMarkdownHandle  # the metrics of the current and kept runs
+    sweep: SweepControls
 
 
 def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config) -> Controls:
@@ -215,17 +268,60 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config) -> Control
         frequencies = gui.add_markdown("")
         with gui.add_folder("Advanced", expand_by_default=False):
             add(ARM_ADVANCED)
-    download = gui.add_button("Download recording (.rrd)", icon=viser.Icon.DOWNLOAD)
+    with tabs.add_tab("Sweep") as sweep_tab:
+        sweep = build_sweep_controls(gui, sweep_tab)
+    compare = build_compare_controls(gui)
+    download = gui.add_button("Download recording (.rrd)", icon=viser.Icon.DOWNLOAD,
+                              hint="The current run and the kept runs, in one file.")
     rerun_link = gui.add_html("", visible=False)
     results = gui.add_panel()
     with results.add_tab("Results", viser.Icon.CHART_LINE):
         metrics = gui.add_markdown("")
+        comparison = gui.add_markdown("")
         plots = add_plots(gui)
     results.dock_left()
     results.set_width(440)
     gui.main_panel.dock_right()  # the 3D view fills the space between the panels
     return Controls(status, preset_handle, reset, play, speed, time, loop, magnification,
-                    ghost, top_down, handles, frequencies, download, rerun_link, metrics, plots)
+                    ghost, top_down, handles, frequencies, download, rerun_link, metrics, plots,
+                    compare, comparison, sweep)
+
+
+def build_compare_controls(gui: viser.GuiApi) -> CompareControls:
+    with gui.add_folder("Compare runs"):
+        label = gui.add_text("Run label", "", hint="What the current run is called when kept "
+                             f"and downloaded (at most {MAX_LABEL_CHARS} characters).")
+        keep = gui.add_button("Keep this run", icon=viser.Icon.PIN,
+                              hint="Pin the current run under its label, drawn in every "
+                                   "chart in its own colour (4 at most).")
+        compare = gui.add_button("Compare controllers", icon=viser.Icon.ARROWS_SPLIT,
+                                 hint="Run open-loop, nontracking and tracking on this arm and "
+                                      "maneuver, and keep the three runs.")
+        show_arms = gui.add_checkbox("Show kept arms", False,
+                                     hint="Draw each kept run's arm too, in its colour, on the "
+                                          "same playback clock.")
+        kept = gui.add_dropdown("Kept run", (NO_CHOICE,), disabled=True)
+        remove = gui.add_button("Remove", icon=viser.Icon.TRASH, disabled=True)
+        clear = gui.add_button("Clear kept runs", icon=viser.Icon.CLEAR_ALL, disabled=True)
+    return CompareControls(label, keep, compare, show_arms, kept, remove, clear)
+
+
+def build_sweep_controls(gui: viser.GuiApi, tab: viser.GuiTabHandle) -> SweepControls:
+    path = gui.add_dropdown("Vary", SWEEP_PATHS, initial_value=SWEEP_PATHS[0],
+                            hint="The value to sweep, by its configuration path.")
+    lo, hi = sweep_span(path.value)
+    start = gui.add_number("From", lo, step=_number_step(hi), hint="The first value.")
+    stop = gui.add_number("To", hi, step=_number_step(hi), hint="The last value.")
+    count = gui.add_number("Number of runs", 7, step=1,
+                           hint="Values from From to To, evenly spaced: an integer in "
+                                f"[{SWEEP_COUNTS[0]}, {SWEEP_COUNTS[1]}].")
+    run = gui.add_button("Run sweep", icon=viser.Icon.PLAYER_TRACK_NEXT,
+                         hint="Simulate every value, one run at a time; a new sweep or "
+                              "closing the tab stops it.")
+    charts = add_sweep_charts(gui)
+    value = gui.add_dropdown("Swept value", (NO_CHOICE,), disabled=True, visible=False)
+    use = gui.add_button("Use this value", icon=viser.Icon.CHECK, disabled=True, visible=False)
+    return SweepControls(tab, path, start, stop, count, run, charts, value, use)
 
 
 STATUS_COLORS = {"ok": "#2b8a3e", "running": "#1c7ed6", "error": "#c92a2a"}
@@ -246,22 +342,27 @@ def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
     return f"Modal frequencies: link 1 **{hz(modes1)} Hz**; link 2 **{hz(modes2)} Hz**"
 
 
-def metrics_markdown(m: fc.Metrics, eta_ddot_max: tuple[float, float]) -> str:
+def metrics_markdown(result: fc.SimResult) -> str:
     """The metrics panel: a table of the run's summaries and its warnings."""
+    m, gains = result.metrics, result.config.controller
     settle = describe_metric("settling_time_s", m.settling_time_s)
     peak = [f"{p:.3f} ({p / limit:.0%} of the {limit:.3g} peak)"
-            for p, limit in zip(m.peak_torque_nm, eta_ddot_max, strict=True)]
-    track, tip, residual = (m.max_tracking_error_deg, m.max_tip_deflection_m,
-                            m.residual_tip_deflection_m)
+            for p, limit in zip(m.peak_torque_nm, result.config.maneuver.eta_ddot_max,
+                                strict=True)]
+    (track, against), tip, residual = (max_error(result), m.max_tip_deflection_m,
+                                       m.residual_tip_deflection_m)
     rows = [
         "| | shoulder / link 1 | elbow / link 2 |",
         "|---|---|---|",
         f"| peak torque [N·m] | {peak[0]} | {peak[1]} |",
-        f"| max tracking error [deg] | {track[0]:.3f} | {track[1]:.3f} |",
+        f"| max error {against} [deg] | {track[0]:.3f} | {track[1]:.3f} |",
         f"| max tip deflection [mm] | {tip[0] * 1e3:.2f} | {tip[1] * 1e3:.2f} |",
         f"| residual tip deflection [mm] | {residual[0] * 1e3:.3f} | {residual[1] * 1e3:.3f} |",
     ]
-    header = (f"**tf = {m.tf_s:.4f} s** · settling time {settle} · "
-              f"max U {m.max_liapunov:.3e} J")
+    after_tf, last_second = residual_vibration_energy(result)
+    header = (f"**tf = {m.tf_s:.4f} s** · settling time {settle} · vibration energy after tf "
+              f"≤ {after_tf:.2e} J, in the last 1 s ≤ {last_second:.2e} J · max U "
+              f"{m.max_liapunov:.3e} J (weighted by a2 = 1 − g13 = {1 - gains.g13:g}: compare "
+              "it only at equal g13)")
     warnings = [f"⚠️ {w}" for w in m.warnings] or ["No warnings."]
     return "\n\n".join([header, "\n".join(rows), *warnings])

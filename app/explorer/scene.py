@@ -4,10 +4,13 @@ The arm moves in the horizontal x-y plane (z up). Beams are polylines through ma
 their deflected centre lines (`beam_points`), with the modal coordinates scaled by the
 deflection magnification; the ghost is the rigid arm at the reference angles, two thin lines.
 A frame is four property updates (beams, ghost, elbow motor, payload): each is a message to
-the tab, 30 times a second for every tab.
+the tab, 30 times a second for every tab. Kept runs' arms, when shown, are one more each:
+translucent ribbons in each run's colour, just below the current arm.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import viser
@@ -15,6 +18,7 @@ import viser
 import flexarm_core as fc
 from flexarm_core.model import beam_points
 
+from ..runs import KeptRun
 from ..style import ELBOW, GHOST, HUB, PAYLOAD, SHOULDER
 
 BEAM_POINTS = 48  # points along each beam's centre line
@@ -22,6 +26,8 @@ PLANE_Z = 0.03  # height of the arm above the grid [m]
 BEAM_THICKNESS = 0.012  # drawn beam width [m]
 GHOST_THICKNESS = 0.005  # drawn width of the rigid ghost's links [m]
 MIN_HUB_RADIUS = 0.02  # hubs are drawn at least this big [m]
+KEPT_WIDTH = 0.012  # drawn width of a kept run's beams [m]
+KEPT_OPACITY = 0.45
 
 
 def _segments(polyline: np.ndarray) -> np.ndarray:
@@ -50,6 +56,9 @@ class ArmScene:
             position=(0.0, 0.0, 0.003))
         self.ghost_shown = True
         self.label = scene.add_label("/magnification", "", position=(-0.1, -0.2, 0.0))
+        self.scene = scene
+        self.kept: list[viser.MeshHandle] = []  # the kept runs' arms, if shown
+        self.kept_colors: tuple[tuple[int, int, int], ...] = ()  # of the runs in self.kept
 
     def fit(self, arm: fc.ArmParams) -> None:
         """Size the hubs for an arm."""
@@ -77,6 +86,54 @@ class ArmScene:
         label = f"deflections ×{magnification:g}"  # the time is in the GUI's playback panel
         if self.label.text != label:
             self.label.text = label
+
+
+    def draw_kept(self, runs: Sequence[KeptRun], t: float, magnification: float) -> None:
+        """The kept runs' arms at time t of their runs (or as they end), or none."""
+        colors = tuple(run.color for run in runs)
+        if colors != self.kept_colors:  # other runs: other meshes
+            for mesh in self.kept:
+                mesh.remove()
+            self.kept, self.kept_colors = [], colors
+        for i, run in enumerate(runs):
+            vertices = _ribbons(_kept_arm(run.result, t, magnification))
+            if i < len(self.kept):
+                self.kept[i].vertices = vertices
+                continue
+            self.kept.append(self.scene.add_mesh_simple(
+                f"/kept_arms/{i}", vertices, _ribbon_faces(len(vertices) // 4),
+                color=run.color, opacity=KEPT_OPACITY, side="double", cast_shadow=False,
+                receive_shadow=False, position=(0.0, 0.0, PLANE_Z - 0.004)))
+
+
+def _kept_arm(result: fc.SimResult, t: float, magnification: float) -> np.ndarray:
+    """A run's deflected beams at time t (its last sample after its end): (2, P, 2), each
+    from its joint axis."""
+    index = min(int(np.searchsorted(result.t, t)), len(result.t) - 1)
+    q = result.q[index].copy()
+    q[2:] *= magnification
+    link1, link2 = beam_points(result.model, q, BEAM_POINTS)
+    return np.stack([np.vstack([np.zeros(2), link1]), np.vstack([link1[-1], link2])])
+
+
+def _ribbons(polylines: np.ndarray) -> np.ndarray:
+    """Polylines (L, P, 2) in the plane as flat ribbons KEPT_WIDTH wide: for each segment its
+    four corners (L (P - 1) 4, 3), at z = 0."""
+    start, end = polylines[:, :-1], polylines[:, 1:]
+    along = end - start
+    normal = np.stack([-along[..., 1], along[..., 0]], axis=-1)
+    normal *= 0.5 * KEPT_WIDTH / np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True),
+                                            1e-12)
+    corners = np.stack([start - normal, start + normal, end - normal, end + normal], axis=-2)
+    corners = corners.reshape(-1, 2)
+    return np.column_stack([corners, np.zeros(len(corners))]).astype(np.float32)
+
+
+def _ribbon_faces(segments: int) -> np.ndarray:
+    """Two triangles per segment of `_ribbons`' corners."""
+    base = 4 * np.arange(segments)[:, None]
+    return (base[:, None, :] + np.array([[0, 1, 2], [1, 3, 2]])).reshape(-1, 3).astype(
+        np.uint32)
 
 
 def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:

@@ -8,6 +8,12 @@ and sessions take turns on the pool. The playback clock animates its last good r
 
 A value the tab sends that its control cannot take (NaN, a string for a number, an unknown
 option) is refused before viser takes it (`screen`); the status line names it.
+
+A tab may also keep runs to compare (at most MAX_KEPT, drawn beside the current run in every
+view), and ask for runs in a group: a sweep of one value, or every controller kind. A group's
+runs go one at a time between the tab's own runs, through the same `simulate` (the pool), so a
+tab never has more than one run in progress; a new group of a kind, or closing the tab, drops
+the rest of one still running.
 """
 
 from __future__ import annotations
@@ -17,16 +23,33 @@ import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
 from contextlib import contextmanager
+from dataclasses import dataclass
+from functools import partial
 from typing import Any
 
 import numpy as np
 import viser
 
 import flexarm_core as fc
+from flexarm_core.sweeps import OK, Outcome
 
 from ..pool import RunTimeLimitError, WorkerLostError
+from ..runs import MAX_KEPT_BYTES, KeptRun, clean_label, download_name, result_bytes
+from .charts import show_sweep
+from .compare import (
+    COMPARED_KINDS,
+    MAX_KEPT,
+    PRESET_LABEL,
+    comparison_markdown,
+    default_label,
+    free_color,
+    plain_number,
+    unique_label,
+)
 from .controls import (
+    NO_CHOICE,
     PARAMS,
+    SWEEP_COUNTS,
     accepts,
     build_controls,
     frequencies_markdown,
@@ -34,6 +57,7 @@ from .controls import (
     refusal,
     show_value,
     status_html,
+    sweep_span,
     widen_to,
 )
 from .inbound import screen_values
@@ -53,6 +77,24 @@ def describe_failure(exc: Exception) -> str:
     if isinstance(exc, fc.SimulationError | WorkerLostError | RunTimeLimitError):
         return f"The simulation failed: {exc}"
     return f"The simulation failed unexpectedly ({type(exc).__name__}: {exc})"
+
+
+@dataclass(eq=False)
+class Batch:
+    """Runs a tab asked for together (a sweep's values, the controller kinds), made one at a
+    time between the tab's own runs; `ran(batch, index, result or the exception)` after each."""
+
+    configs: list[fc.Config]
+    ran: Callable[[Batch, int, fc.SimResult | Exception], None]
+    started: int = 0
+    finished: int = 0
+
+    def take(self) -> tuple[int, fc.Config] | None:
+        """The next run to make (its index and configuration), or None."""
+        if self.started == len(self.configs):
+            return None
+        self.started += 1
+        return self.started - 1, self.configs[self.started - 1]
 
 
 class Session:
@@ -94,6 +136,12 @@ class Session:
         self.refused_input: tuple[viser.GuiInputHandle, Any] | None = None
         self.status_stale = False
         self.param_paths: dict[int, str] = {}  # id(handle) -> path, for the parameters' handles
+        self.kept: tuple[KeptRun, ...] = ()  # runs kept to compare, oldest first
+        self.batches: dict[str, Batch] = {}  # "compare", "sweep" -> its group of runs, if any
+        self.notice: tuple[str, str] | None = None  # (kind, text): what a button did
+        self.sweep_result: fc.SweepResult | None = None  # the last sweep that finished
+        self.end = 0.0  # the playback range: the longest of the current and kept runs [s]
+        self.view_lock = threading.Lock()  # one redraw of the runs at a time
         screen_values(client.gui, self.screen, self.refuse)  # before any control exists
         self.controls = build_controls(client.gui, preset, self.config)
         self.param_paths = {id(h): path for path, h in self.controls.params.items()}
@@ -116,6 +164,14 @@ class Session:
             handle.on_update(lambda _: self._request_redraw())
         c.top_down.on_click(self._on_top_down)
         c.download.on_click(self._on_download)
+        c.compare.keep.on_click(lambda _: self.keep_run())
+        c.compare.compare.on_click(lambda _: self.compare_controllers())
+        c.compare.show_arms.on_update(lambda _: self._request_redraw())
+        c.compare.remove.on_click(lambda _: self.remove_kept(c.compare.kept.value))
+        c.compare.clear.on_click(lambda _: self.clear_kept())
+        c.sweep.path.on_update(lambda _: self._on_sweep_path())
+        c.sweep.run.on_click(lambda _: self.start_sweep())
+        c.sweep.use.on_click(lambda _: self.use_swept_value())
 
     def on_param(self, path: str, value: Any) -> None:
         if self.syncing:
@@ -173,6 +229,7 @@ class Session:
         were refused before, and ask for a run. If they do not form a valid configuration (a
         value out of range, or inconsistent with another, such as a hub radius beyond the
         link's length) they are all kept back and tried again with the next change."""
+        self.notice = None  # a new value: what a button did is old news
         with self.lock:
             values = {**self.refused, **changes}
             try:
@@ -205,6 +262,11 @@ class Session:
     def request_run(self, config: fc.Config) -> None:
         with self.lock:
             self.pending = config
+        self._start_runs()
+
+    def _start_runs(self) -> None:
+        """Make the runs asked for, unless they are being made already."""
+        with self.lock:
             if self.running:
                 return
             self.running = True
@@ -212,40 +274,84 @@ class Session:
         self.executor.submit(self._run_pending)
 
     def _run_pending(self) -> None:
-        """Run the newest pending config, then queue up again for any newer one: sessions
-        take turns on the pool, so one dragging user cannot hold a worker."""
+        """Run the newest pending config, or else the next run of a group, then queue up again
+        for any newer one: sessions take turns on the pool, so one dragging user (or one
+        sweep) cannot hold a worker."""
         with self.lock:
             config, self.pending = self.pending, None
-            self.running = config is not None and not self.closed
-        if config is None or not self.running:
+            job = self._next_batch_run() if config is None and not self.closed else None
+            self.running = (config is not None or job is not None) and not self.closed
+        if not self.running:
             self.show_status()
             return
-        start = time.perf_counter()
-        try:
-            result = (self.simulate or fc.simulate)(config)
-            self.run_seconds = time.perf_counter() - start
-            self.install(result)
-        except Exception as exc:  # any failure is shown; the last good result stays
-            self.run_error = describe_failure(exc)
-        else:
-            self.run_error = None
+        simulate = self.simulate or fc.simulate
+        if config is not None:
+            start = time.perf_counter()
+            try:
+                result = simulate(config)
+                self.run_seconds = time.perf_counter() - start
+                self.install(result)
+            except Exception as exc:  # any failure is shown; the last good result stays
+                self.run_error = describe_failure(exc)
+            else:
+                self.run_error = None
+        elif job is not None:
+            batch, index, batch_config = job
+            try:
+                outcome: fc.SimResult | Exception = simulate(batch_config)
+            except Exception as exc:  # a row of the group, not a failure of the tab
+                outcome = exc
+            batch.finished += 1
+            try:
+                batch.ran(batch, index, outcome)
+            except Exception as exc:  # a fault in showing it: said, and the tab goes on
+                self.notice = ("error", describe_failure(exc))
+            self.show_status()
         self.executor.submit(self._run_pending)
+
+    def _next_batch_run(self) -> tuple[Batch, int, fc.Config] | None:
+        """The next run of a group (the controllers to compare first), under self.lock."""
+        for kind in ("compare", "sweep"):
+            batch = self.batches.get(kind)
+            taken = None if batch is None else batch.take()
+            if batch is not None and taken is not None:
+                return batch, *taken
+        return None
 
     def install(self, result: fc.SimResult) -> None:
         """Make a new result the one on screen (metrics, charts, playback range)."""
         if self.closed:
             return
-        c = self.controls
-        end = float(result.t[-1])
-        self.t_now = min(self.t_now, end)
-        with self.updating_tab():
-            c.metrics.content = metrics_markdown(result.metrics,
-                                                 result.config.maneuver.eta_ddot_max)
-            c.time.max = end
-            c.plots.show(result, self.t_now)
-            self.arm.fit(result.config.arm)
         self.result = result
+        with self.updating_tab():
+            self.controls.compare.label.value = default_label(result.config)
+        self.show_runs()
         self.installed_at = time.perf_counter()
+
+    def show_runs(self) -> None:
+        """Draw the current run with the kept runs: metrics, comparison, charts, playback
+        range, the kept runs' controls, and the current value on the sweep charts."""
+        with self.view_lock:
+            result, kept, c = self.result, self.kept, self.controls
+            if result is None or self.closed:
+                return
+            self.end = max(float(r.t[-1]) for r in (result, *(k.result for k in kept)))
+            self.t_now = min(self.t_now, self.end)
+            with self.updating_tab():
+                c.metrics.content = metrics_markdown(result)
+                c.comparison.content = comparison_markdown(self.current_label(), result, kept)
+                c.time.max = self.end
+                c.plots.show(result, kept, self.t_now)
+                self.arm.fit(result.config.arm)
+                labels = tuple(k.label for k in kept) or (NO_CHOICE,)
+                if c.compare.kept.options != labels:
+                    c.compare.kept.options = labels
+                for handle in (c.compare.kept, c.compare.remove, c.compare.clear):
+                    handle.disabled = not kept
+                sweep = self.sweep_result
+                if sweep is not None:
+                    show_sweep(c.sweep.charts, sweep, fc.get_path(result.config,
+                                                                  sweep.paths[0]))
         self._request_redraw()
 
     def show_status(self) -> None:
@@ -256,14 +362,28 @@ class Session:
         elif self.input_error is not None:
             kind, text = "error", (f"{self.input_error}. Showing the last good result; "
                                    "correct the value to re-simulate.")
+        elif self.notice is not None:
+            kind, text = self.notice
         elif self.running:
-            kind, text = "running", "Running…"
+            kind, text = "running", "Running…" + self._batch_progress()
         elif self.run_error is not None:
             kind, text = "error", f"{self.run_error} Showing the last good result."
         else:
             kind, text = "ok", f"Simulated in {self.run_seconds * 1e3:.0f} ms."
         with self.updating_tab():
             self.controls.status.content = status_html(kind, text)
+
+    def _batch_progress(self) -> str:
+        """What the groups of runs in progress have done: " (sweep: 3 of 13 runs done)"."""
+        with self.lock:
+            groups = [f"{kind}: {b.finished} of {len(b.configs)} runs done"
+                      for kind, b in self.batches.items()]
+        return f" ({'; '.join(groups)})" if groups else ""
+
+    def tell(self, kind: str, text: str) -> None:
+        """Say in the status line what a button did ("ok") or why it did not ("error")."""
+        self.notice = (kind, text)
+        self.show_status()
 
     @contextmanager
     def updating_tab(self) -> Iterator[None]:
@@ -279,7 +399,7 @@ class Session:
 
     def toggle_play(self) -> None:
         result = self.result
-        if not self.playing and result is not None and self.t_now >= result.t[-1]:
+        if not self.playing and result is not None and self.t_now >= self.end:
             self.t_now = 0.0
         self.set_playing(not self.playing)
 
@@ -302,7 +422,7 @@ class Session:
         self.redraw = True
 
     def _advance(self, result: fc.SimResult, dt: float) -> None:
-        end = float(result.t[-1])
+        end = self.end or float(result.t[-1])
         t = self.t_now + dt * self.controls.speed.value
         if t > end:
             if self.controls.loop.value:
@@ -337,6 +457,8 @@ class Session:
         index = min(int(np.searchsorted(result.t, self.t_now)), len(result.t) - 1)
         with self.updating_tab():
             self.arm.draw(result, index, c.magnification.value, c.ghost.value)
+            self.arm.draw_kept(self.kept if c.compare.show_arms.value else (), self.t_now,
+                               c.magnification.value)
             c.time.value = round(self.t_now, 3)
             if not self.playing or now - self.last_marker >= MARKER_S:
                 c.plots.mark(self.t_now)
@@ -349,9 +471,10 @@ class Session:
             view_from_above(event.client.camera, self.result.config.arm)
 
     def _on_download(self, event: viser.GuiEvent) -> None:
-        """Send the tab a recording of the result on screen; clicks while one is being
-        prepared are ignored (each costs the server a recording)."""
-        result = self.result
+        """Send the tab a recording of the result on screen and the kept runs, named by the
+        run's label; clicks while one is being prepared are ignored (each costs the server a
+        recording)."""
+        result, kept = self.result, self.kept
         if event.client is None or result is None:
             return
         with self.lock:
@@ -360,15 +483,190 @@ class Session:
             self.downloading = True
         from ..recording import recording_bytes  # lazily: rerun is only needed here
 
+        label: str | None = self.current_label()
+        if label == PRESET_LABEL.format(result.config.name):
+            label = None  # the preset itself: its name says it all
         try:
-            event.client.send_file_download(f"flexarm-{result.config.name}.rrd",
-                                            recording_bytes(result), save_immediately=True)
+            event.client.send_file_download(download_name(result.config.name, label),
+                                            recording_bytes(result, label, kept),
+                                            save_immediately=True)
         finally:
             self.downloading = False
 
+    # Kept runs -------------------------------------------------------------------------
+
+    def current_label(self) -> str:
+        """The current run's label: as typed (cleaned), or what it changes from its preset."""
+        typed = clean_label(self.controls.compare.label.value)
+        if typed:
+            return typed
+        return default_label(self.result.config) if self.result is not None else ""
+
+    def keep_run(self) -> None:
+        """Keep the current run under its label (made unique), if fewer than MAX_KEPT are."""
+        result = self.result
+        if result is None:
+            return
+        if result_bytes(result) > MAX_KEPT_BYTES:
+            self.tell("error", f"This run is too long to keep ({result_bytes(result) / 1e6:.0f} "
+                               f"MB of samples; a kept run may take {MAX_KEPT_BYTES / 1e6:.0f} "
+                               "MB): shorten simulation.settle or use fewer modes.")
+            return
+        with self.lock:
+            same = [k.label for k in self.kept if k.result is result]
+            full = len(self.kept) >= MAX_KEPT
+            if not same and not full:
+                label = unique_label(self.current_label(), [k.label for k in self.kept])
+                self.kept += (KeptRun(label, result, free_color(self.kept)),)
+        if same:
+            self.tell("error", f"This run is kept already, as “{same[0]}”.")
+        elif full:
+            self.tell("error", f"Already {MAX_KEPT} kept runs, as many as a tab keeps: remove "
+                               "one (Compare runs) to keep this one.")
+        else:
+            self.show_runs()
+            self.tell("ok", f"Kept “{label}” ({len(self.kept)} of {MAX_KEPT}).")
+
+    def remove_kept(self, label: str) -> None:
+        with self.lock:
+            before = len(self.kept)
+            self.kept = tuple(k for k in self.kept if k.label != label)
+            removed = len(self.kept) < before
+        if removed:
+            self.show_runs()
+            self.tell("ok", f"Removed “{label}”.")
+
+    def clear_kept(self) -> None:
+        with self.lock:
+            count, self.kept = len(self.kept), ()
+        self.show_runs()
+        self.tell("ok", f"Cleared {count} kept run{'s' if count != 1 else ''}.")
+
+    def compare_controllers(self) -> None:
+        """Run every controller kind on the current arm and maneuver, as a group, and keep
+        the runs labelled by kind once all have run (`_compared`)."""
+        configs = [fc.replace_path(self.config, "controller.kind", kind)
+                   for kind in COMPARED_KINDS]
+        outcomes: dict[int, fc.SimResult | Exception] = {}
+        with self.lock:
+            self.batches["compare"] = Batch(configs, partial(self._compared, outcomes))
+        self.notice = None
+        self._start_runs()
+
+    def _compared(self, outcomes: dict[int, fc.SimResult | Exception], batch: Batch,
+                  index: int, outcome: fc.SimResult | Exception) -> None:
+        outcomes[index] = outcome
+        if batch.finished < len(batch.configs):
+            return
+        runs = [(kind, outcomes[i]) for i, kind in enumerate(COMPARED_KINDS)]
+        with self.lock:
+            if self.batches.get("compare") is not batch or self.closed:
+                return  # asked for again since, or the tab has gone
+            del self.batches["compare"]
+            ran = [(kind, r) for kind, r in runs if isinstance(r, fc.SimResult)
+                   and result_bytes(r) <= MAX_KEPT_BYTES]
+            labels = [kind for kind, _ in ran]
+            stay = [k for k in self.kept if k.label not in labels]
+            replaced = [k for k in self.kept if k.label in labels]
+            if len(stay) + len(ran) > MAX_KEPT:
+                cut = len(stay) + len(ran) - MAX_KEPT
+                replaced, stay = replaced + stay[:cut], stay[cut:]
+            for kind, result in ran:
+                stay.append(KeptRun(kind, result, free_color(stay)))
+            self.kept = tuple(stay)
+        self.show_runs()
+        failed = [f"{kind}: {describe_failure(r)}" if isinstance(r, Exception) else
+                  f"{kind}: too long to keep ({result_bytes(r) / 1e6:.0f} MB of samples)"
+                  for kind, r in runs if kind not in labels]
+        text = f"Compared controllers: kept {', '.join(labels) or 'none'}"
+        if replaced:
+            text += (f", replacing {', '.join(f'“{k.label}”' for k in replaced)} to keep at "
+                     f"most {MAX_KEPT}")
+        self.tell("error" if failed else "ok", ". ".join([text, *failed]) + ".")
+
+    # Sweeps ----------------------------------------------------------------------------
+
+    def _on_sweep_path(self) -> None:
+        """A new value to sweep: its slider's span as the range."""
+        s = self.controls.sweep
+        s.start.value, s.stop.value = sweep_span(s.path.value)
+
+    def start_sweep(self) -> None:
+        """Sweep the chosen value over the typed range (each checked: the count an integer in
+        SWEEP_COUNTS, the values within the field's range), replacing a sweep in progress."""
+        s = self.controls.sweep
+        path, start, stop, count = s.path.value, s.start.value, s.stop.value, s.count.value
+        lo, hi = SWEEP_COUNTS
+        if not lo <= count <= hi:
+            self.tell("error", f"Sweep not started: Number of runs: must be an integer in "
+                               f"[{lo}, {hi}], got {count}.")
+            return
+        if start == stop:
+            self.tell("error", f"Sweep not started: From and To must differ (both {start:g}).")
+            return
+        values = [float(f"{v:.12g}") for v in np.linspace(start, stop, int(count))]
+        try:
+            study = fc.Sweep(self.config, {path: values})
+        except fc.ConfigError as exc:
+            self.tell("error", f"Sweep not started: {exc}.")
+            return
+        with self.lock:
+            self.batches["sweep"] = Batch(study.configs, partial(self._swept, study))
+        with self.updating_tab():
+            if s.progress is None:  # added with the first sweep, below its button
+                with s.tab:
+                    s.progress = self.client.gui.add_progress_bar(0.0, order=s.run.order + 0.5)
+            s.progress.value = 0.0
+        self.notice = None
+        self._start_runs()
+
+    def _swept(self, study: fc.Sweep, batch: Batch, index: int,
+               outcome: fc.SimResult | Exception) -> None:
+        study.outcomes[index] = (Outcome(OK, metrics=outcome.metrics)
+                                 if isinstance(outcome, fc.SimResult)
+                                 else Outcome(type(outcome).__name__, str(outcome)))
+        s = self.controls.sweep
+        with self.lock:
+            if self.batches.get("sweep") is not batch or self.closed:
+                return  # replaced by a newer sweep, or the tab has gone
+            done = batch.finished == len(batch.configs)
+            if done:
+                del self.batches["sweep"]
+        with self.updating_tab():
+            if s.progress is not None:
+                s.progress.value = 100.0 * batch.finished / len(batch.configs)
+        if not done:
+            return
+        result = study.result()
+        self.sweep_result = result
+        (path,) = result.paths
+        with self.updating_tab():
+            s.value.options = tuple(plain_number(v) for v in result.axes[0])
+            for handle in (s.value, s.use):
+                handle.disabled, handle.visible = False, True
+        self.show_runs()
+        failed = result.failed
+        text = f"Sweep of {path}: {len(result.outcomes)} runs"
+        if failed:
+            values, message = failed[0]
+            text += (f", {len(failed)} failed (e.g. at {plain_number(values[path])}: "
+                     f"{message})")
+        self.tell("error" if failed else "ok", text + ".")
+
+    def use_swept_value(self) -> None:
+        """Set the swept value to the one chosen among the last sweep's."""
+        sweep, choice = self.sweep_result, self.controls.sweep.value.value
+        if sweep is None or choice == NO_CHOICE:
+            return
+        (path,) = sweep.paths
+        show_value(self.controls.params[path], float(choice))
+
     def close(self) -> None:
-        """The tab is gone: stop animating and drop any run still in flight."""
+        """The tab is gone: stop animating and drop any run still in flight, and the rest of
+        any group of runs."""
         self.closed = True
+        with self.lock:
+            self.batches.clear()
         self.playback.remove(self)
 
 
