@@ -66,7 +66,7 @@ def run_budget(config: Config, model: ArmModel | None = None,
     """The cost of simulating `config` (milliseconds to compute: the modes and the reference's
     tf, nothing integrated). Raises ConfigError, naming the fields that drive it, if the run
     would exceed MAX_DURATION_S, MAX_SAMPLES or MAX_STEP_COORDINATES."""
-    model = model or build_model(config.arm)
+    model = model or arm_model(config.arm)
     plan = plan or plan_reference(model, config.maneuver)
     settle, rate = config.simulation.settle, config.simulation.sample_rate
     duration = plan.tf + settle  # plan_reference refuses a tf over MAX_DURATION_S itself

@@ -1,10 +1,8 @@
 """The `flexarm simulate` command: output formats, exit statuses, and validation of every
 configuration field at the boundary; hostile inputs and outputs and Ctrl-C in a real process."""
 
-import contextlib
 import csv
 import dataclasses
-import io
 import json
 import math
 import os
@@ -19,6 +17,7 @@ from pathlib import Path
 import matplotlib.image as plt_image
 import numpy as np
 import pytest
+from cli_run import run_flexarm
 from processes import children, cpu_ticks
 
 import flexarm_core as fc
@@ -196,17 +195,6 @@ TIMEOUT_S = 60.0  # a safety net only: every command below ends within seconds
 IS_ROOT = os.geteuid() == 0  # root reads and writes files whatever their permissions
 HUGE = "9" * 400
 
-
-def run_flexarm(args: list[str]) -> subprocess.CompletedProcess:
-    """`flexarm ARGS` through cli.main, with its exit status and output."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            cli.main(args)
-            status = 0
-        except SystemExit as exc:
-            status = exc.code if isinstance(exc.code, int) else 1
-    return subprocess.CompletedProcess(args, status, out.getvalue(), err.getvalue())
 
 
 def refusal(done: subprocess.CompletedProcess) -> str:

@@ -4,14 +4,12 @@ read, and `flexarm lesson` lists and prints them."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 from functools import cache
 
 import pytest
+from cli_run import run_flexarm
 
 import flexarm_core as fc
-from app import cli
 from app.lessons import (
     Lesson,
     LessonError,
@@ -188,15 +186,9 @@ def test_written_numbers_and_their_last_digit() -> None:
 
 
 def flexarm(args: list[str]) -> tuple[int, str, str]:
-    """`flexarm ARGS` through cli.main: exit status, stdout, stderr."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            cli.main(args)
-            status = 0
-        except SystemExit as exc:
-            status = exc.code if isinstance(exc.code, int) else 1
-    return status, out.getvalue(), err.getvalue()
+    """`flexarm ARGS` in this process: exit status, stdout, stderr."""
+    done = run_flexarm(args)
+    return done.returncode, done.stdout, done.stderr
 
 
 def test_flexarm_lesson_list_and_show() -> None:

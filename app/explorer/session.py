@@ -31,6 +31,7 @@ import numpy as np
 import viser
 
 import flexarm_core as fc
+from flexarm_core.simulation import arm_model
 from flexarm_core.sweeps import OK, Outcome
 
 from ..pool import RunTimeLimitError, WorkerLostError
@@ -245,7 +246,7 @@ class Session:
             self.show_status()
             return
         try:  # the modes, tf and the run's cost: milliseconds (bounded searches)
-            model = fc.build_model(config.arm)
+            model = arm_model(config.arm)  # the one the pool's budget check reuses
             fc.run_budget(config, model)
         except fc.ConfigError as exc:  # e.g. no modes found, or a run over budget
             self.input_error = str(exc)
