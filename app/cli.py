@@ -88,7 +88,8 @@ def simulate(
     Args:
         preset: name of a preset in assets/presets/.
         config: path of a TOML configuration (copy a preset and edit it).
-        json_: print the metrics as one JSON object.
+        json_: print the metrics as one JSON object; its "reference_tf_s" gives tf of
+            every reference kind for this arm and maneuver (null: none reaches the target).
         csv: write the time series at 1 kHz to this file.
     """
     cfg = resolve_config(preset, config)
@@ -101,11 +102,15 @@ def simulate(
                        comments="", fmt="%.10g")
         except OSError as exc:
             fail(EXIT_INVALID, f"--csv: cannot write {csv}: {reason(exc)}")
+    times = fc.reference_times(cfg)
     if json_:
-        print(json.dumps(result.metrics.to_dict()))
+        print(json.dumps({**result.metrics.to_dict(), "reference_tf_s": times}))
     else:
         print(f"{cfg.name}: {cfg.description}")
         print(format_metrics(result.metrics))
+        print(f"{'tf of each reference [s]':<37} " + ", ".join(
+            f"{kind} {'none to this target' if tf is None else f'{tf:.4f}'}"
+            for kind, tf in times.items()))
 
 
 def simulate_and_write(preset: str | None, config: Path | None,

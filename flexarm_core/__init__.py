@@ -47,10 +47,11 @@ from .config import (
     replace_path,
     replace_paths,
 )
+from .minimum_time import MinimumTimeError
 from .model import ArmModel, build_model
 from .reference import UnreachableTargetError
 from .result import Metrics, Series, SimResult
-from .simulation import RunBudget, SimulationError, run_budget, simulate
+from .simulation import RunBudget, SimulationError, reference_times, run_budget, simulate
 from .sweeps import Sweep, SweepResult, sweep
 
 __version__ = "0.1.0"
@@ -64,6 +65,7 @@ __all__ = [
     "LinkParams",
     "Maneuver",
     "Metrics",
+    "MinimumTimeError",
     "RunBudget",
     "Series",
     "SimResult",
@@ -81,6 +83,7 @@ __all__ = [
     "load_config",
     "load_preset",
     "preset_names",
+    "reference_times",
     "replace_path",
     "replace_paths",
     "run_budget",

@@ -23,7 +23,8 @@ from typing import Any
 
 PRESETS = files("flexarm_core.presets")  # package data: assets/presets/ in the source tree
 
-REFERENCE_KINDS = ("paper", "joint")
+REFERENCE_KINDS = ("paper", "joint", "minimum-time")
+SHAPER_KINDS = ("none", "zv", "zvd")
 CONTROLLER_KINDS = ("tracking", "nontracking", "open-loop")  # see controller.CONTROL_LAWS
 MIN_BEAM_LENGTH = 0.01  # [m] the shortest flexible span l - r of a link
 
@@ -118,7 +119,14 @@ class Maneuver:
     kv: float = _f(40.0, 0.0, 2e3, "1/s", "Eq. 6 rate gain Kv", lo_open=True)
     reference: str = _choice("paper", REFERENCE_KINDS,
                              "'paper': eta = M(theta) theta (Eqs. 2-6); "
-                             "'joint': the Eq. 4 profile in joint space, torque-limited")
+                             "'joint': the Eq. 4 profile in joint space, torque-limited; "
+                             "'minimum-time': the rigid arm's torque-limited minimum-time "
+                             "maneuver, Eq. 4-smoothed at every switch")
+    shaper: str = _choice("none", SHAPER_KINDS,
+                          "input shaper convolved with the reference's acceleration: 'zv' "
+                          "(adds half a vibration period to tf), 'zvd' (a whole period)")
+    shaper_hz: float = _f(0.0, 0.0, 1e3, "Hz", "vibration frequency the shaper cancels (0: "
+                          "the arm's lowest vibration held at the target, closed loop)")
 
 
 @dataclass(frozen=True)

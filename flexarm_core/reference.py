@@ -9,12 +9,21 @@ Two kinds of reference share the smoothed bang-bang profile of Eq. 4:
 - "joint": the profile drives the joint angles along the straight line from the initial to the
   target angles, time-scaled so the computed torques M theta'' + N peak at the actuator limits
   eta_ddot_max. It always ends at the target.
+
+A third kind goes beyond the paper (its Sec. VI asks for it): "minimum-time", the rigid arm's
+torque-limited minimum-time maneuver with Eq. 4's smoothing at every switch, found by
+optimising the switch times (flexarm_core.minimum_time, which builds on this module). It is a
+solution of Eq. 1 under the torques, so Eq. 6's computed-torque loop tracking it would reproduce
+it exactly (its error starts and stays at zero): it is sampled as planned.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from itertools import pairwise
+from typing import Protocol
 
 import numpy as np
 from scipy.interpolate import PPoly
@@ -110,23 +119,69 @@ def smoothed_bang_bang(tf: float, delta: float) -> Profile:
 
 
 @dataclass(frozen=True)
+class Shaper:
+    """A ZV or ZVD input shaper for a vibration of damped frequency `hz` and damping ratio
+    `zeta` (flexarm_core.shaping tunes it)."""
+
+    kind: str  # "zv" or "zvd"
+    hz: float  # damped frequency of the vibration it cancels [Hz]
+    zeta: float  # its damping ratio [1]
+
+    @property
+    def times(self) -> np.ndarray:
+        """Impulse times [s] (2,) for ZV, (3,) for ZVD."""
+        half = 0.5 / self.hz
+        return np.array([0.0, half] if self.kind == "zv" else [0.0, half, 2 * half])
+
+    @property
+    def amplitudes(self) -> np.ndarray:
+        """Impulse amplitudes [1], summing to 1."""
+        K = math.exp(-self.zeta * math.pi / math.sqrt(1 - self.zeta**2))
+        if self.kind == "zv":
+            return np.array([1.0, K]) / (1 + K)
+        return np.array([1.0, 2 * K, K * K]) / (1 + K) ** 2
+
+    @property
+    def duration(self) -> float:
+        """How much the shaper lengthens the maneuver [s]: T_d / 2 (ZV) or T_d (ZVD)."""
+        return float(self.times[-1])
+
+
+class PlannedMotion(Protocol):
+    """A rigid maneuver planned in joint space: minimum_time.MinimumTimeManeuver."""
+
+    tf: float  # [s]
+
+    def at(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(theta, theta', theta'', u) at times t, each (..., 2); at rest outside [0, tf]."""
+        ...
+
+
+@dataclass(frozen=True)
 class ReferencePlan:
     """What the reference maneuver will do, before it is integrated."""
 
-    kind: str  # "paper" or "joint"
-    profile: Profile
+    kind: str  # "paper", "joint" or "minimum-time"
+    profile: Profile | None  # the unit Eq. 4 profile ("paper", "joint")
     theta0: np.ndarray  # (2,) initial [theta1, theta2] [rad]
     theta_target: np.ndarray  # (2,) target [rad]
-    peaks: np.ndarray  # (2,) signed profile amplitudes: eta'' peaks [N m] ("paper"), or joint
-    #                    accelerations [rad/s^2] ("joint")
-    eta0: np.ndarray  # (2,) eta at the start ("paper"; theta0 for "joint")
+    peaks: np.ndarray  # (2,) signed profile amplitudes: eta'' peaks [N m] ("paper"), joint
+    #                    accelerations [rad/s^2] ("joint"), or the torque peaks [N m]
+    eta0: np.ndarray  # (2,) eta at the start ("paper"; theta0 for the others)
     kp: float
     kv: float
     warnings: tuple[str, ...] = field(default=())
+    motion: PlannedMotion | None = None  # the planned maneuver ("minimum-time")
+    shaper: Shaper | None = None  # the input shaper: the profile is shaped already, the
+    #                               minimum-time maneuver is shaped where it is sampled
 
     @property
     def tf(self) -> float:
-        return self.profile.tf
+        """The maneuver's duration, shaping included [s]."""
+        if self.profile is not None:
+            return self.profile.tf
+        assert self.motion is not None
+        return self.motion.tf + (0.0 if self.shaper is None else self.shaper.duration)
 
 
 def eta(model: ArmModel, theta: np.ndarray) -> np.ndarray:
@@ -167,9 +222,56 @@ def _too_long(tf: float | None) -> ConfigError:
         "make a smaller move (maneuver.target_deg)"))
 
 
-def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
-    """tf and the per-axis peaks of the reference maneuver. A maneuver longer than
-    MAX_DURATION_S is refused (ConfigError naming maneuver.eta_ddot_max)."""
+def plan_reference(model: ArmModel, maneuver: Maneuver,
+                   shaper: Shaper | None = None) -> ReferencePlan:
+    """tf and the per-axis peaks of an Eq. 4 reference maneuver ("paper" or "joint"; the
+    minimum-time one is minimum_time.minimum_time_plan, and simulation.planned_reference plans
+    any kind), its acceleration convolved with the input shaper if one is given
+    (shaping.input_shaper). A maneuver longer than MAX_DURATION_S is refused (ConfigError
+    naming maneuver.eta_ddot_max, or maneuver.shaper_hz if shaping makes it so)."""
+    return shaped_plan(_unshaped_plan(model, maneuver), shaper)
+
+
+def shaped_plan(plan: ReferencePlan, shaper: Shaper | None) -> ReferencePlan:
+    """The plan with its acceleration convolved with the shaper's impulses (None: as it is)."""
+    if shaper is None:
+        return plan
+    tf = plan.tf + shaper.duration
+    if tf > MAX_DURATION_S:
+        raise ConfigError("maneuver.shaper_hz", (
+            f"the {shaper.kind.upper()} shaper at {shaper.hz:.3g} Hz makes tf {tf:,.1f} s, "
+            f"and a run simulates at most {MAX_DURATION_S:g} s: raise maneuver.shaper_hz"))
+    profile = None if plan.profile is None else shaped_profile(plan.profile, shaper)
+    return dataclasses.replace(plan, profile=profile, shaper=shaper)
+
+
+def shaped_profile(profile: Profile, shaper: Shaper) -> Profile:
+    """The profile's acceleration convolved with the shaper's impulses, sum_i A_i a(t - t_i),
+    and its integrals: piecewise cubics again, on the union of the shifted breakpoints."""
+    shifted = [(t_i, A) for t_i, A in zip(shaper.times, shaper.amplitudes, strict=True)]
+    breaks = np.unique(np.concatenate([profile.accel.x + t_i for t_i, _ in shifted]))
+    breaks = breaks[np.concatenate([[True], np.diff(breaks) > 1e-12 * breaks[-1]])]
+    old = profile.accel
+    coefficients = np.zeros((4, len(breaks) - 1))
+    for k, (a, b) in enumerate(pairwise(breaks)):
+        for t_i, A in shifted:
+            middle = (a + b) / 2 - t_i
+            if not 0.0 <= middle <= profile.tf:
+                continue
+            j = min(int(np.searchsorted(old.x, middle, side="right")) - 1, old.c.shape[1] - 1)
+            # the piece in powers of t - t_i - x_j, re-expanded in powers of t - a
+            piece = np.poly1d(old.c[:, j])(np.poly1d([1.0, a - t_i - old.x[j]]))
+            coefficients[4 - len(piece.coeffs):, k] += A * piece.coeffs
+    accel = PPoly(coefficients, breaks)
+    rate = accel.antiderivative()
+    return Profile(float(breaks[-1]), accel, rate, rate.antiderivative())
+
+
+def _unshaped_plan(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
+    """plan_reference without shaping."""
+    if maneuver.reference not in ("paper", "joint"):
+        raise ValueError(f"{maneuver.reference!r} is not an Eq. 4 reference: plan it with "
+                         "simulation.planned_reference")
     theta0 = np.radians(np.array(maneuver.initial_deg, dtype=float))
     target = np.radians(np.array(maneuver.target_deg, dtype=float))
     u_max = np.array(maneuver.eta_ddot_max, dtype=float)
@@ -227,6 +329,14 @@ def plan_reference(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
                          theta0, maneuver.kp, maneuver.kv, tuple(warnings))
 
 
+def longest_tf(model: ArmModel, maneuver: Maneuver, shaper: Shaper | None = None) -> float:
+    """An upper bound on the reference's tf [s], in milliseconds: its tf, or for
+    "minimum-time" the joint reference's tf (the planner refuses a slower maneuver)."""
+    if maneuver.reference == "minimum-time":
+        maneuver = dataclasses.replace(maneuver, reference="joint")
+    return plan_reference(model, maneuver, shaper).tf
+
+
 @dataclass(frozen=True)
 class Reference:
     """The rigid reference maneuver sampled at times t (any shape (...)): angles, rates and
@@ -256,14 +366,30 @@ def _complete(model: ArmModel, t: np.ndarray, theta: np.ndarray, theta_dot: np.n
 
 def joint_reference(model: ArmModel, plan: ReferencePlan, t: np.ndarray) -> Reference:
     """The "joint" reference in closed form at times t."""
+    assert plan.profile is not None
     x, v, a = plan.profile(t)
     theta = plan.theta0 + x[..., None] * plan.peaks
     return _complete(model, t, theta, v[..., None] * plan.peaks, a[..., None] * plan.peaks)
 
 
+def minimum_time_reference(model: ArmModel, plan: ReferencePlan, t: np.ndarray) -> Reference:
+    """The "minimum-time" reference at times t: the planned motion, or with a shaper the
+    motion's sum sum_i A_i theta(t - t_i) (its acceleration convolved with the impulses)."""
+    assert plan.motion is not None
+    shaper = plan.shaper
+    times, amplitudes = ((0.0,), (1.0,)) if shaper is None else (shaper.times,
+                                                                  shaper.amplitudes)
+    motion = [np.zeros((*t.shape, 2)) for _ in range(3)]  # theta, theta', theta''
+    for t_i, A in zip(times, amplitudes, strict=True):
+        for total, part in zip(motion, plan.motion.at(t - t_i)[:3], strict=True):
+            total += A * part
+    return _complete(model, t, *motion)
+
+
 def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_steps: int,
                  y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pr = plan.profile
+    assert pr is not None
     return rigid_reference_trajectory(
         t0=t0, h=h, n_steps=n_steps, y0=y0, profile_breaks=pr.accel.x,
         accel_coefficients=pr.accel.c, rate_coefficients=pr.rate.c,
@@ -278,6 +404,9 @@ def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
     k h + c_i h (n_steps, 2) used by the arm integrator."""
     t_steps = h * np.arange(n_steps + 1)
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
+    if plan.motion is not None:
+        return minimum_time_reference(model, plan, t_steps), minimum_time_reference(
+            model, plan, t_stages)
     if plan.kind == "joint":
         return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
     y0 = np.concatenate([plan.theta0, [0.0, 0.0]])
@@ -295,7 +424,7 @@ def resting_angles(model: ArmModel, plan: ReferencePlan, t: float, theta: np.nda
     """Where the reference, in state (theta, theta') at time t >= tf, comes to rest [rad]:
     Eq. 6 is followed further (eta is constant now, so a coarse step is enough) until both
     rates are below REST_RATE; None if it has not come to rest within REST_HORIZON."""
-    if plan.kind == "joint":
+    if plan.kind != "paper":  # they end at the target by construction
         return plan.theta_target
     y = np.concatenate([theta, theta_dot])
     # The stages converge (fixed-point iteration) only if h times the fastest rate of the

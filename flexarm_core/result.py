@@ -16,9 +16,10 @@ from .model import ArmModel, accelerations
 SETTLE_BAND_DEG = 0.1  # settling: both joint angles within this of the target, for good
 
 
-def metric_field(label: str, unit: str, fmt: str) -> Any:
-    """A metric field: what it is, its unit and number format, for every place that shows it."""
-    return field(metadata={"label": label, "unit": unit, "format": fmt})
+def metric_field(label: str, unit: str, fmt: str, none: str = "not settled") -> Any:
+    """A metric field: what it is, its unit and number format, and how None reads, for every
+    place that shows it."""
+    return field(metadata={"label": label, "unit": unit, "format": fmt, "none": none})
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,9 @@ class Metrics:
     metadata holds its label, unit and format (`describe_metric`)."""
 
     tf_s: float = metric_field("maneuver time tf", "s", ".4f")  # reference maneuver duration
+    shaper_hz: float | None = metric_field(  # damped frequency it cancels
+        "input shaper tuned to", "Hz", ".4g", none="no shaper")
+    shaping_s: float = metric_field("input shaping adds to tf", "s", ".4f")
     link1_frequencies_hz: list[float] = metric_field(  # clamped modal frequencies
         "link 1 frequencies", "Hz", ".4g")
     link2_frequencies_hz: list[float] = metric_field("link 2 frequencies", "Hz", ".4g")
@@ -50,14 +54,11 @@ class Metrics:
         return asdict(self)
 
 
-NOT_SETTLED = "not settled"  # how a settling time of None reads
-
-
 def describe_metric(name: str, value: Any) -> str:
     """One metric as text with its unit: "1.2245 s", "0.4170, 0.0213 N m", "not settled"."""
     meta = next(f.metadata for f in fields(Metrics) if f.name == name)
     if value is None:
-        return NOT_SETTLED
+        return meta["none"]
     values = value if isinstance(value, list) else [value]
     return ", ".join(format(v, meta["format"]) for v in values) + f" {meta['unit']}"
 
@@ -149,8 +150,10 @@ class SimResult:
     liapunov: np.ndarray  # (T,) U, normalised as in docs/model.md [J]
     dissipation: np.ndarray  # (T,) g12 de1'^2 + a2 g22 de2'^2 >= 0 [W]
     tip_deflection: np.ndarray  # (T, 2) tip deflections from the undeformed axes [m]
-    tf: float  # reference maneuver duration [s]
+    tf: float  # reference maneuver duration, shaping included [s]
     reference_warnings: tuple[str, ...] = ()  # from planning the reference (tf raised to 4 delta)
+    shaper_hz: float | None = None  # damped frequency the input shaper cancels [Hz]
+    shaping_s: float = 0.0  # what the input shaper adds to tf [s]
     metrics: Metrics = field(init=False)  # derived from the arrays when the result is made
 
     def __post_init__(self) -> None:
@@ -206,6 +209,8 @@ def compute_metrics(r: SimResult) -> Metrics:
                         f"by the end (off by {miss:.3g} deg)")
     return Metrics(
         tf_s=float(r.tf),
+        shaper_hz=r.shaper_hz,
+        shaping_s=float(r.shaping_s),
         link1_frequencies_hz=(r.model.modes1.omega / (2 * np.pi)).tolist(),
         link2_frequencies_hz=(r.model.modes2.omega / (2 * np.pi)).tolist(),
         reference_final_deg=np.degrees(r.theta_ref[-1]).tolist(),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ from .config import (
     MAX_DURATION_S,
     MAX_SAMPLES,
     MAX_STEP_COORDINATES,
+    REFERENCE_KINDS,
     ArmParams,
     Config,
     ConfigError,
@@ -21,9 +23,21 @@ from .config import (
 )
 from .controller import control_input, feedback_matrices, followed_reference, liapunov
 from .integrator import GAUSS_C, arm_trajectory
+from .minimum_time import minimum_time_plan
 from .model import ArmModel, build_model, max_frequency, tip_deflections
-from .reference import Reference, ReferencePlan, plan_reference
+from .reference import (
+    Reference,
+    ReferencePlan,
+    UnreachableTargetError,
+    check_reaches_target,
+    integrate_reference,
+    longest_tf,
+    plan_reference,
+    resting_angles,
+    shaped_plan,
+)
 from .result import SimResult
+from .shaping import Shaper, input_shaper
 
 # Integrator step: at most MAX_STEP, and omega_max h <= STEP_PHASE for the arm's fastest free
 # vibration, but never below MIN_STEP (modes faster than STEP_PHASE / MIN_STEP, i.e. very
@@ -43,7 +57,7 @@ class SimulationError(RuntimeError):
 class RunBudget:
     """What a run will cost, known before it starts (see the limits in config.py)."""
 
-    tf: float  # the reference maneuver's duration [s]
+    tf: float  # the reference maneuver's duration (its upper bound, see run_budget) [s]
     duration: float  # simulated time tf + settle [s]
     step: float  # integrator step h [s]
     n_steps: int  # integrator steps
@@ -61,20 +75,32 @@ class RunBudget:
         return self.n_steps // self.stride
 
 
+def planned_reference(model: ArmModel, maneuver: Maneuver,
+                      shaper: Shaper | None = None) -> ReferencePlan:
+    """The plan of the maneuver's reference, of any kind, shaped by `shaper`: see
+    reference.plan_reference (raises the same) and minimum_time.minimum_time_plan (raises
+    MinimumTimeError if no such maneuver is found)."""
+    if maneuver.reference == "minimum-time":
+        return shaped_plan(minimum_time_plan(model, maneuver), shaper)
+    return plan_reference(model, maneuver, shaper)
+
+
 def run_budget(config: Config, model: ArmModel | None = None,
                plan: ReferencePlan | None = None) -> RunBudget:
     """The cost of simulating `config` (milliseconds to compute: the modes and the reference's
-    tf, nothing integrated). Raises ConfigError, naming the fields that drive it, if the run
-    would exceed MAX_DURATION_S, MAX_SAMPLES or MAX_STEP_COORDINATES."""
+    tf, nothing integrated; without its plan, a minimum-time reference is costed at the upper
+    bound on its tf, reference.longest_tf). Raises ConfigError, naming the fields that drive
+    it, if the run would exceed MAX_DURATION_S, MAX_SAMPLES or MAX_STEP_COORDINATES."""
     model = model or arm_model(config.arm)
-    plan = plan or plan_reference(model, config.maneuver)
+    tf = plan.tf if plan is not None else longest_tf(
+        model, config.maneuver, input_shaper(model, config.maneuver, config.controller))
     settle, rate = config.simulation.settle, config.simulation.sample_rate
-    duration = plan.tf + settle  # plan_reference refuses a tf over MAX_DURATION_S itself
+    duration = tf + settle  # plan_reference refuses a tf over MAX_DURATION_S itself
     if duration > MAX_DURATION_S:
         raise ConfigError("simulation.settle", (
-            f"tf + settle would be {duration:,.1f} s (tf = {plan.tf:.3f} s), and a run "
+            f"tf + settle would be {duration:,.1f} s (tf = {tf:.3f} s), and a run "
             f"simulates at most {MAX_DURATION_S:g} s: lower simulation.settle to "
-            f"{MAX_DURATION_S - plan.tf:.3g} s or less"))
+            f"{MAX_DURATION_S - tf:.3g} s or less"))
     if duration * rate > MAX_SAMPLES:
         raise ConfigError("simulation.sample_rate", (
             f"the run would have {duration * rate:,.0f} output samples ({duration:.3g} s at "
@@ -82,7 +108,7 @@ def run_budget(config: Config, model: ArmModel | None = None,
             f"simulation.sample_rate to {MAX_SAMPLES / duration:.4g} Hz or less, or shorten "
             "the run (simulation.settle)"))
     h, n_steps, stride = time_grid(model, duration, rate)
-    budget = RunBudget(plan.tf, duration, h, n_steps, stride, model.n_coords)
+    budget = RunBudget(tf, duration, h, n_steps, stride, model.n_coords)
     if budget.step_coordinates > MAX_STEP_COORDINATES:
         raise ConfigError("arm.n_modes", (
             f"the run would take {n_steps:,} integrator steps of {h * 1e6:.3g} µs for "
@@ -162,12 +188,13 @@ def arm_model(arm: ArmParams) -> ArmModel:
 
 
 @lru_cache(maxsize=REUSED_RUNS)
-def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains, h: float,
-                     n_steps: int) -> tuple[Reference, Reference]:
-    """followed_reference for the arm and maneuver (law: only the controller's kind matters),
-    kept read-only for the next runs."""
+def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
+                     shaper: Shaper | None, h: float, n_steps: int) -> tuple[Reference, Reference]:
+    """followed_reference for the arm, maneuver and shaper (law: only the controller's kind
+    matters), kept read-only for the next runs."""
     model = arm_model(arm)
-    references = followed_reference(model, law, plan_reference(model, maneuver), h, n_steps)
+    references = followed_reference(model, law, planned_reference(model, maneuver, shaper), h,
+                                    n_steps)
     for reference in references:
         for array in vars(reference).values():
             array.setflags(write=False)
@@ -180,12 +207,13 @@ def simulate(config: Config) -> SimResult:
     failure); the config itself is validated on construction."""
     model = arm_model(config.arm)
     gains = config.controller
-    plan = plan_reference(model, config.maneuver)
+    shaper = input_shaper(model, config.maneuver, gains)
+    plan = planned_reference(model, config.maneuver, shaper)
     budget = run_budget(config, model, plan)
     h, n_steps, stride = budget.step, budget.n_steps, budget.stride
     if n_steps <= REUSED_STEPS:
         steps, stages = reused_reference(config.arm, config.maneuver,
-                                         ControllerGains(kind=gains.kind), h, n_steps)
+                                         ControllerGains(kind=gains.kind), shaper, h, n_steps)
     else:
         steps, stages = followed_reference(model, gains, plan, h, n_steps)
     Gq, Gv = feedback_matrices(model, gains)
@@ -193,13 +221,12 @@ def simulate(config: Config) -> SimResult:
     q0[:2] = plan.theta0
     q, q_dot = integrate(model, h, n_steps, stride, q0, np.zeros_like(q0),
                          control_input(gains, stages), Gq, Gv)
-    return assemble_result(config, model, plan.tf, q, q_dot, steps[::stride], Gq, Gv,
-                           plan.warnings)
+    return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv)
 
 
-def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
-                    q_dot: np.ndarray, ref: Reference, Gq: np.ndarray, Gv: np.ndarray,
-                    warnings: tuple[str, ...]) -> SimResult:
+def assemble_result(config: Config, model: ArmModel, plan: ReferencePlan, q: np.ndarray,
+                    q_dot: np.ndarray, ref: Reference, Gq: np.ndarray,
+                    Gv: np.ndarray) -> SimResult:
     """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
     gains = config.controller
     torque = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
@@ -215,5 +242,30 @@ def assemble_result(config: Config, model: ArmModel, tf: float, q: np.ndarray,
         root_moment_ref=ref.root_moment,
         liapunov=U, dissipation=dissipation,
         tip_deflection=tip_deflections(model, q),
-        tf=tf, reference_warnings=warnings,
+        tf=plan.tf, reference_warnings=plan.warnings,
+        shaper_hz=None if plan.shaper is None else plan.shaper.hz,
+        shaping_s=0.0 if plan.shaper is None else plan.shaper.duration,
     )
+
+
+def reference_times(config: Config) -> dict[str, float | None]:
+    """tf of every reference kind for the configured arm, maneuver and shaper [s], None for a
+    kind with no maneuver to the target (it ends elsewhere, no minimum-time maneuver is found,
+    or it is too long): what the minimum-time reference saves."""
+    model = arm_model(config.arm)
+    times: dict[str, float | None] = {}
+    for kind in REFERENCE_KINDS:
+        maneuver = dataclasses.replace(config.maneuver, reference=kind)
+        try:
+            plan = planned_reference(model, maneuver,
+                                     input_shaper(model, maneuver, config.controller))
+            if kind == "paper":  # does it come to rest at the target? (Eq. 6, coarse step)
+                h = min(MAX_STEP, 0.5 / max(plan.kv, math.sqrt(plan.kp)))
+                steps, _ = integrate_reference(model, plan, h, math.ceil(plan.tf / h))
+                check_reaches_target(plan, resting_angles(
+                    model, plan, steps.t[-1], steps.theta[-1], steps.theta_dot[-1]))
+        except (UnreachableTargetError, ConfigError):
+            times[kind] = None
+        else:
+            times[kind] = plan.tf
+    return times

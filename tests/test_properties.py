@@ -29,6 +29,7 @@ from flexarm_core.config import (
     CONTROLLER_KINDS,
     MIN_BEAM_LENGTH,
     REFERENCE_KINDS,
+    SHAPER_KINDS,
     field_metadata,
     iter_fields,
 )
@@ -66,7 +67,8 @@ HUGE_INTEGERS = st.integers(min_value=10**399, max_value=10**400) | st.integers(
 SCALARS = st.one_of(
     st.floats(),  # NaN, infinities, subnormals and huge values included
     st.integers(), HUGE_INTEGERS, st.booleans(), st.none(), st.text(max_size=20),
-    st.sampled_from([*REFERENCE_KINDS, *CONTROLLER_KINDS, 0.0, 1.0, 2, 5e-324, -1e-300]))
+    st.sampled_from([*REFERENCE_KINDS, *CONTROLLER_KINDS, *SHAPER_KINDS, 0.0, 1.0, 2, 5e-324,
+                     -1e-300]))
 ANY_VALUE = st.recursive(
     SCALARS,
     lambda inner: st.lists(inner, max_size=3) | st.tuples(inner, inner)
@@ -183,6 +185,7 @@ def configurations(draw: st.DrawFn) -> dict[str, Any]:
         changes[f"{link}.hub_radius"] = share * (length - MIN_BEAM_LENGTH)
     changes["arm.n_modes"] = draw(st.tuples(st.integers(1, 6), st.integers(1, 6)))
     changes["maneuver.reference"] = draw(st.sampled_from(REFERENCE_KINDS))
+    changes["maneuver.shaper"] = draw(st.sampled_from(SHAPER_KINDS))
     changes["controller.kind"] = draw(st.sampled_from(CONTROLLER_KINDS))
     return changes
 
