@@ -2,11 +2,16 @@
 names as future work in Sec. VI)."""
 
 import dataclasses
+import json
 import math
 import pickle
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_run import run_flexarm
 
 import flexarm_core as fc
 from flexarm_core import minimum_time as mt
@@ -169,3 +174,61 @@ def test_the_same_rigid_arm_and_maneuver_are_planned_once():
         PAPER.maneuver, kp=100.0))  # kp does not change the rigid maneuver
     assert again is first
     assert pickle.loads(pickle.dumps(first)).tf == first.tf
+
+
+# As a reference kind ---------------------------------------------------------------------
+
+MINIMUM_TIME = fc.replace_path(PAPER, "maneuver.reference", "minimum-time")
+
+
+def test_a_tracking_run_follows_it_to_the_target():
+    result = fc.simulate(MINIMUM_TIME)
+    planned = mt.minimum_time_maneuver(MODEL, PAPER.maneuver)
+    assert result.metrics.tf_s == planned.tf
+    assert np.all(np.abs(result.torque_ref) <= U_MAX * (1 + 1e-9))  # the reference's torques
+    np.testing.assert_allclose(result.metrics.reference_final_deg, PAPER.maneuver.target_deg,
+                               atol=0.01)
+    np.testing.assert_allclose(result.metrics.final_deg, PAPER.maneuver.target_deg, atol=0.1)
+    assert max(result.metrics.max_tracking_error_deg) < 1.0
+
+
+def test_simulate_json_reports_every_kinds_tf():
+    """On the paper preset: the paper reference's published tf, the joint reference slower, the
+    minimum-time one faster than both."""
+    done = run_flexarm(["simulate", "--config", str(write(MINIMUM_TIME)), "--json"])
+    assert done.returncode == 0, done.stderr
+    times = json.loads(done.stdout)["reference_tf_s"]
+    assert times["paper"] == pytest.approx(1.2245, abs=5e-5)  # paper Sec. V
+    assert times["minimum-time"] < times["paper"] < times["joint"]
+    assert json.loads(done.stdout)["tf_s"] == times["minimum-time"]
+
+
+def write(config: fc.Config) -> Path:
+    path = Path(tempfile.mkdtemp()) / "minimum-time.toml"
+    path.write_text(fc.config_to_toml(config))
+    return path
+
+
+def test_no_maneuver_found_is_exit_3_and_a_failed_row_in_a_sweep(monkeypatch):
+    monkeypatch.setattr(mt, "RK4_STEPS", 1)  # a shooting too crude to reach the target
+    monkeypatch.setattr(mt, "NEWTON_STEPS", 0)
+    config = fc.replace_path(MINIMUM_TIME, "maneuver.target_deg", (17.5, 22.5))  # uncached
+    done = run_flexarm(["simulate", "--config", str(write(config))])
+    assert done.returncode == 3
+    assert "no minimum-time maneuver to the target [17.50, 22.50] deg" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    with ThreadPoolExecutor(1) as in_this_process:  # where the crude shooting is set
+        swept = fc.sweep(config, {"maneuver.target_deg[1]": [22.5, 27.5]}, in_this_process)
+    assert list(swept.status) == ["MinimumTimeError", "MinimumTimeError"]
+
+
+def test_a_runs_budget_is_known_without_planning_it(monkeypatch):
+    """run_budget costs a minimum-time run at the joint reference's tf, which bounds it."""
+    def never(*args: object) -> None:
+        raise AssertionError("the optimiser ran")
+
+    config = fc.replace_path(MINIMUM_TIME, "maneuver.target_deg", (40.0, 35.0))
+    monkeypatch.setattr(mt, "_planned", never)
+    budget = fc.run_budget(config)
+    monkeypatch.undo()
+    assert budget.tf >= fc.simulate(config).tf
