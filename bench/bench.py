@@ -11,7 +11,8 @@ before numpy is imported; OPENBLAS_CORETYPE and friends are left as they are).
     .venv/bin/python bench/bench.py [--quick] [--strict] [--no-explorer] [--sessions N]
                                     [--output PATH]
 
---quick runs fewer repeats (the baseline once; concurrent sessions for 10 s instead of 60 s);
+--quick runs fewer repeats (the baseline once; concurrent sessions for 10 s instead of 60 s,
+δ changes beside a sweeping tab for 10 s instead of 30 s);
 --strict exits 1 when a target is missed; --no-explorer skips the rows of bench_explorer.py
 (they need Debian's chromium and Playwright); --sessions 20 adds its concurrent-sessions row
 with 20 headless Chromium tabs (far more than 5 minutes on 2 cores). The concurrent-sessions
@@ -407,9 +408,10 @@ def run_case(rows: list[Row], label: str, fn: Callable[[], list[Row]]) -> list[R
     return new
 
 
-def explorer_rows(rows: list[Row], sessions: int, seconds: float) -> None:
+def explorer_rows(rows: list[Row], sessions: int, seconds: float,
+                  sweep_seconds: float) -> None:
     """The explorer's latency rows from bench_explorer.py, where Chromium and Playwright are
-    installed."""
+    installed (`sweep_seconds`: how long a tab changes δ while another tab sweeps)."""
     try:
         import bench_explorer
     except ImportError as exc:
@@ -420,7 +422,8 @@ def explorer_rows(rows: list[Row], sessions: int, seconds: float) -> None:
         print(f"  explorer rows skipped: {reason}", file=sys.stderr)
         return
     run_case(rows, "explorer (headless Chromium)", lambda: [
-        Row(**d) for d in bench_explorer.run(sessions=sessions, seconds=seconds)])
+        Row(**d) for d in bench_explorer.run(sessions=sessions, seconds=seconds,
+                                             sweep_seconds=sweep_seconds)])
 
 
 def session_rows(rows: list[Row], seconds: float) -> None:
@@ -511,7 +514,7 @@ def main(argv: list[str] | None = None) -> int:
     run_case(rows, "sweeps", lambda: [Row(**d) for d in bench_sweeps.run(args.quick)])
     seconds = 60.0 if not args.quick else 10.0
     if not args.no_explorer:
-        explorer_rows(rows, args.sessions, seconds)
+        explorer_rows(rows, args.sessions, seconds, 30.0 if not args.quick else 10.0)
     else:
         print("  Chromium rows skipped (--no-explorer)", file=sys.stderr)
     session_rows(rows, seconds)

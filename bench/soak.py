@@ -1,9 +1,12 @@
 """The classroom soak: a class on one `flexarm serve` for ten minutes.
 
 30 websocket clients (bench_sessions.Client: viser's protocol, as a page speaks it) and 2
-headless Chromium tabs each change δ once a second, scrub the time slider every 10 s (which
-pauses playback; they press Play again) and download the recording every 60 s, while playing
-back. It passes when:
+headless Chromium tabs, while playing back, each do one thing a second at most: change δ every
+5 s (a student trying values and watching the result), scrub the time slider every 30 s (which
+pauses playback; they press Play again) and download the recording every 60 s, each member at
+its own offset so the class's actions are spread evenly. `--every 1` makes every member change
+δ each second: 32 runs a second, more than two cores can make, which shows where the server
+saturates. It passes when:
 
 - nothing fails: every change shows its tf, every download arrives whole, no run fails, no
   page error, no connection closes;
@@ -38,8 +41,8 @@ from bench_explorer import (
     FIRST_LOAD_MS,
     HIDE_3D_JS,
     UPDATE_MS,
-    WATCH_JS,
     Server,
+    Tab,
     first_line,
     memory_samples,
     once_a_second,
@@ -51,7 +54,7 @@ TARGET_MEDIAN_S = 0.500
 TARGET_FRAMES_PER_S = 20.0
 MEMORY_GROWTH_LIMIT = 0.10
 WARM_UP_S = 60.0  # memory is judged after this
-SCRUB_EVERY, DOWNLOAD_EVERY = 10, 60  # [s]
+CHANGE_EVERY, SCRUB_EVERY, DOWNLOAD_EVERY = 5, 30, 60  # [s], for each member of the class
 RESULTS = Path(__file__).with_name("soak.json")
 
 
@@ -108,42 +111,23 @@ class SoakClient(Client):
             self.errors.append(f"download not complete within {UPDATE_TIMEOUT_S:g} s")
 
 
-class SoakTab:
+class SoakTab(Tab):
     """A headless Chromium tab doing what a SoakClient does, through the page."""
 
     def __init__(self, page: Any, texts: dict[float, str]) -> None:
-        self.page = page
-        self.texts = texts
-        self.errors: list[str] = []
+        super().__init__(page, texts)
         self.frames = 0
         self.downloads = 0
-        page.on("pageerror", lambda exc: self.errors.append(f"page error: {exc}"))
         page.on("websocket", lambda ws: ws.on("framereceived", self._frame))
 
     def _frame(self, _: object) -> None:
         self.frames += 1
 
-    def row(self, label: str) -> Any:
-        """The control labelled `label`: its label, slider and number box."""
-        return self.page.locator("label", has_text=label).locator(
-            "xpath=ancestor::div[.//input[not(@type='hidden')]][1]")
-
-    async def open(self, url: str) -> None:
+    async def open(self, url: str, hide_3d: bool = True) -> None:
+        """Open the explorer and leave it playing."""
         await self.page.add_init_script(HIDE_3D_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
-        await self.page.wait_for_function("t => document.body.innerText.includes(t)",
-                                          arg=self.texts[PRESET_DELTA], timeout=FIRST_LOAD_MS)
-
-    async def set_delta(self, delta: float) -> float:
-        box = self.row("δ [s]").locator("input:not([type=hidden])").last
-        await box.evaluate(WATCH_JS, self.texts[delta])
-        await box.fill(str(delta), timeout=UPDATE_MS)
-        await box.press("Tab", timeout=UPDATE_MS)
-        await self.page.wait_for_function("t => document.body.innerText.includes(t)",
-                                          arg=self.texts[delta], timeout=UPDATE_MS)
-        elapsed_ms = await self.page.evaluate(
-            "() => window.flexarmUpdate.then(([start, end]) => end - start)")
-        return elapsed_ms / 1000
+        await self.wait_for_text(self.texts[PRESET_DELTA], FIRST_LOAD_MS)
 
     async def scrub(self) -> None:
         """Move the time slider to the start (which pauses playback), then press Play."""
@@ -162,25 +146,29 @@ class SoakTab:
             self.downloads += 1
 
 
-async def act(member: SoakClient | SoakTab, index: int, k: int,
+async def act(member: SoakClient | SoakTab, index: int, k: int, change_every: int,
               latencies: list[float], errors: list[str]) -> None:
-    """Second k of one member of the class: a new δ, and now and then a scrub or a download."""
+    """Second k of member `index` of the class: now and then a new δ, a scrub or a download
+    (at most one of them; the member's index shifts its schedule)."""
+    k += index
     action = "a new δ"
     try:
-        taken = await member.set_delta(DELTAS[1 + (index + k) % (len(DELTAS) - 1)])
-        if taken is not None:
-            latencies.append(taken)
-        if k % SCRUB_EVERY == SCRUB_EVERY // 2:
-            action = "scrubbing"
-            await member.scrub()
         if k % DOWNLOAD_EVERY == DOWNLOAD_EVERY // 2:
             action = "a download"
             await member.download()
+        elif k % SCRUB_EVERY == SCRUB_EVERY // 2:
+            action = "scrubbing"
+            await member.scrub()
+        elif k % change_every == 0:
+            taken = await member.set_delta(DELTAS[1 + (k // change_every) % (len(DELTAS) - 1)])
+            if taken is not None:
+                latencies.append(taken)
     except Exception as exc:  # a timeout in a tab is a failure of the run, not of the soak
         errors.append(f"{type(member).__name__} {index}, {action}: {first_line(exc)}")
 
 
-async def soak(server: Server, clients: int, tabs: int, seconds: float) -> dict[str, Any]:
+async def soak(server: Server, clients: int, tabs: int, seconds: float,
+               change_every: int) -> dict[str, Any]:
     from playwright.async_api import async_playwright
 
     texts = tf_texts()
@@ -207,7 +195,8 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float) -> dict[
         async with memory_samples(lambda: server_rss_mb(server.process.pid)) as memory:
             await asyncio.gather(*(
                 once_a_second(seconds, i / len(members),
-                              lambda k, i=i, m=m: act(m, i, k, latencies, errors))
+                              lambda k, i=i, m=m: act(m, i, k, change_every, latencies,
+                                                      errors))
                 for i, m in enumerate(members)))
         elapsed = time.monotonic() - started
         frame_rates = [(m.frames - f0) / elapsed for m, f0 in zip(members, frames_before,
@@ -227,9 +216,11 @@ def main() -> int:
     parser.add_argument("--clients", type=int, default=30)
     parser.add_argument("--tabs", type=int, default=2)
     parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--every", type=int, default=CHANGE_EVERY,
+                        help="seconds between one member's changes of δ")
     args = parser.parse_args()
     with Server() as server:
-        m = asyncio.run(soak(server, args.clients, args.tabs, args.minutes * 60))
+        m = asyncio.run(soak(server, args.clients, args.tabs, args.minutes * 60, args.every))
     memory = m["memory_mb"]
     after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s
     growth = (max(memory[int(WARM_UP_S / 5):] or memory) - after_warm_up) / after_warm_up
@@ -245,6 +236,7 @@ def main() -> int:
     }
     figures = {
         "clients": args.clients, "tabs": args.tabs, "seconds": round(m["seconds"]),
+        "change_every_s": args.every,
         "updates": len(m["latencies"]), "median_update_s": median,
         "p95_update_s": (statistics.quantiles(m["latencies"], n=20)[-1]
                          if len(m["latencies"]) > 1 else median),
@@ -256,8 +248,9 @@ def main() -> int:
         "first_errors": m["errors"][:20], "rss_mb": memory,
     }
     RESULTS.write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
-    print(f"{args.clients} websocket clients + {args.tabs} Chromium tabs for "
-          f"{m['seconds'] / 60:.1f} min: {len(m['latencies'])} updates, median "
+    print(f"{args.clients} websocket clients + {args.tabs} Chromium tabs, each changing δ "
+          f"every {args.every} s, for {m['seconds'] / 60:.1f} min: {len(m['latencies'])} "
+          "updates, median "
           f"{median * 1e3:.0f} ms (95th percentile {figures['p95_update_s'] * 1e3:.0f} ms); "
           f"{m['downloads']} downloads; {len(m['errors'])} errors; playback "
           f"{slowest_frames:.1f} frames/s in the slowest tab (median "
