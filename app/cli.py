@@ -15,42 +15,20 @@ from typing import Annotated, Literal, TypeVar
 from .exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_UNREACHABLE, fail
 
 try:  # Ctrl-C while these load (most of a short command's time) ends quietly, as in main()
-    import numpy as np
     import tyro
 
     import flexarm_core as fc
     from flexarm_core.result import metric_rows
 
     from .explorer.server import serve
+    from .files import reason, resolve_config, write_csv
+    from .runs import MAX_KEPT, KeptRun
+    from .style import KEPT
 except KeyboardInterrupt:
     raise SystemExit(EXIT_INTERRUPTED) from None
 
 T = TypeVar("T")
 Output = Annotated[Path, tyro.conf.arg(aliases=("-o",))]
-
-# The series of a result (SimResult.series) that the CSV holds, after the time t.
-CSV_SERIES = ("theta1", "theta2", "theta1_ref", "theta2_ref", "theta1_dot", "theta2_dot", "u1",
-              "u2", "u1_ref", "u2_ref", "root_moment", "root_moment_ref", "liapunov",
-              "tip_deflection1", "tip_deflection2")
-CSV_COLUMNS = ",".join(("t", *CSV_SERIES))
-
-
-def resolve_config(preset: str | None, config: Path | None) -> fc.Config:
-    """The configuration named by exactly one of --preset and --config; exits 2 otherwise."""
-    if (preset is None) == (config is None):
-        fail(EXIT_INVALID, "give exactly one of --preset NAME or --config FILE "
-                           f"(presets: {', '.join(fc.preset_names())})")
-    try:
-        return fc.load_preset(preset) if preset is not None else fc.load_config(config)
-    except fc.ConfigError as exc:
-        fail(EXIT_INVALID, str(exc))
-    except OSError as exc:
-        fail(EXIT_INVALID, f"--config: cannot read {config}: {reason(exc)}")
-
-
-def reason(exc: OSError) -> str:
-    """Why a file could not be read or written, e.g. "No space left on device"."""
-    return exc.strerror or str(exc)
 
 
 def run_simulation(config: fc.Config) -> fc.SimResult:
@@ -63,12 +41,6 @@ def run_simulation(config: fc.Config) -> fc.SimResult:
         fail(EXIT_UNREACHABLE, str(exc))
     except fc.SimulationError as exc:
         fail(EXIT_FAILED, str(exc))
-
-
-def result_table(result: fc.SimResult) -> np.ndarray:
-    """The CSV columns of a result (CSV_COLUMNS), shape (T, 16), SI units and radians."""
-    series = result.series()
-    return np.column_stack([result.t, *(series[name].values for name in CSV_SERIES)])
 
 
 def format_metrics(m: fc.Metrics) -> str:
@@ -98,8 +70,7 @@ def simulate(
     result = run_simulation(cfg)
     if csv is not None:
         try:
-            np.savetxt(csv, result_table(result), delimiter=",", header=CSV_COLUMNS,
-                       comments="", fmt="%.10g")
+            write_csv(result, csv)
         except OSError as exc:
             fail(EXIT_INVALID, f"--csv: cannot write {csv}: {reason(exc)}")
     times = fc.reference_times(cfg)
@@ -124,19 +95,49 @@ def simulate_and_write(preset: str | None, config: Path | None,
         fail(EXIT_INVALID, f"--output: {cannot}: {reason(exc)}")
 
 
-def record(output: Output, preset: str | None = None, config: Path | None = None) -> None:
+def record(output: Output, preset: str | None = None, config: Path | None = None,
+           vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()) -> None:
     """Simulate a maneuver and write its rerun recording (.rrd) to share or open in rerun.
 
     Args:
         output: the .rrd file to write.
         preset: name of a preset in assets/presets/.
         config: path of a TOML configuration.
+        vary: PATH=V1,V2,... (or START:STOP:COUNT), repeatable: one run per combination,
+            the first recorded as the run and the others kept beside it (at most 5 runs),
+            each labelled by its values, as the explorer's kept runs are.
     """
     from .recording import write_recording  # rerun is imported by the commands that use it
 
-    simulate_and_write(preset, config, lambda result: write_recording(result, output),
-                       f"cannot write {output}")
+    if not vary:
+        simulate_and_write(preset, config, lambda result: write_recording(result, output),
+                           f"cannot write {output}")
+    else:
+        results, labels = compared_runs(resolve_config(preset, config), list(vary))
+        kept = [KeptRun(label, result, color) for label, result, color
+                in zip(labels[1:], results[1:], KEPT, strict=False)]
+        try:
+            write_recording(results[0], output, labels[0], kept)
+        except OSError as exc:
+            fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
     print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
+
+
+def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult], list[str]]:
+    """The runs of every combination of the --vary values (at most 1 + MAX_KEPT), and their
+    labels ("shaper = zv, delta = 0.2"); exits as simulate does if one fails."""
+    from .sweeping import SweepArgumentError, parse_all
+
+    try:
+        study = fc.Sweep(base, parse_all(vary))
+    except (SweepArgumentError, fc.ConfigError) as exc:
+        fail(EXIT_INVALID, str(exc))
+    if len(study) > 1 + MAX_KEPT:
+        fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording compares at most "
+                           f"{1 + MAX_KEPT}")
+    labels = [", ".join(f"{path.rsplit('.', 1)[-1]} = {fc.get_path(c, path)}"
+                        for path in study.paths) for c in study.configs]
+    return [run_simulation(c) for c in study.configs], labels
 
 
 def figures(output: Output, preset: str | None = None, config: Path | None = None,

@@ -332,7 +332,8 @@ def _encoded(result: fc.SimResult, label: str | None,
     return data
 
 
-def write_recording(result: fc.SimResult, path: Path) -> None:
-    Path(path).write_bytes(recording_bytes(result))
+def write_recording(result: fc.SimResult, path: Path, label: str | None = None,
+                    kept: Sequence[KeptRun] = ()) -> None:
+    Path(path).write_bytes(recording_bytes(result, label, kept))
 
 

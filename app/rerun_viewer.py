@@ -4,7 +4,9 @@ a running viewer, or nowhere), and the processes and checks that takes."""
 from __future__ import annotations
 
 import atexit
+import ipaddress
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -26,14 +28,17 @@ SERVER_START_TIMEOUT_S = 15.0
 # What the web server keeps of the recordings sent to it, for viewers that connect later; past
 # this, the oldest are dropped (rerun's default is 1 GiB).
 SERVER_MEMORY_LIMIT = "256MiB"
+LOOPBACK = "127.0.0.1"
+HOST_NAME = re.compile(r"[A-Za-z0-9.-]{1,253}|\[[0-9A-Fa-f:.]{2,45}\]")  # in a link
 
 
-def start_rerun(*args: str, detach: bool = False) -> tuple[subprocess.Popen, str]:
-    """Start the bundled `rerun` binary with its gRPC server on a free loopback port; returns
-    the process once the server listens, and the server's URL."""
+def start_rerun(*args: str, bind: str = LOOPBACK,
+                detach: bool = False) -> tuple[subprocess.Popen, int]:
+    """Start the bundled `rerun` binary with its gRPC server on a free port of `bind`; returns
+    the process once the server listens, and the server's port."""
     port = free_port()
     process = subprocess.Popen(
-        [str(RERUN_BINARY), "--bind", "127.0.0.1", "--port", str(port), *args],
+        [str(RERUN_BINARY), "--bind", bind, "--port", str(port), *args],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         env={**os.environ, "RERUN_APP_ONLY": "true"}, start_new_session=detach)
     try:
@@ -42,7 +47,21 @@ def start_rerun(*args: str, detach: bool = False) -> tuple[subprocess.Popen, str
         process.kill()
         process.wait()
         raise
-    return process, f"rerun+http://127.0.0.1:{port}/proxy"
+    return process, port
+
+
+def grpc_url(host: str, port: int) -> str:
+    return f"rerun+http://{host}:{port}/proxy"
+
+
+def link_host(header: str | None) -> str | None:
+    """The host of an HTTP Host header ("192.168.1.20:8080" -> "192.168.1.20", "[::1]:8080"
+    -> "[::1]"), or None unless it is a plain host name or IP address (a header is whatever
+    the browser, or anyone, sent)."""
+    if not header:
+        return None
+    host = header.partition("]")[0] + "]" if header.startswith("[") else header.partition(":")[0]
+    return host if HOST_NAME.fullmatch(host) else None
 
 
 def check_viewer_reachable(url: str) -> None:
@@ -58,42 +77,59 @@ def check_viewer_reachable(url: str) -> None:
 
 
 class RerunOutput:
-    """Where runs go: "web" (rerun's gRPC server and web viewer on loopback ports, started and
-    stopped here), "spawn" (the native viewer, left open for the user), "connect" (a running
-    viewer at `connect_url`) or "off".
+    """Where runs go: "web" (rerun's gRPC server and web viewer, started and stopped here, on
+    `bind`: loopback unless the explorer is shared), "spawn" (the native viewer, left open for
+    the user), "connect" (a running viewer at `connect_url`) or "off".
 
-    `viewer_url` is the link to show ("web": the web viewer already connected to the server).
-    Each `send` is a recording of its own, so runs can be compared side by side in the viewer.
+    `viewer_url` is the link to show ("web": the web viewer already connected to the server),
+    and `viewer_link(host)` the same for a browser that reached the explorer at `host`. Each
+    `send` is a recording of its own, so runs can be compared side by side in the viewer.
     """
 
-    def __init__(self, mode: str, connect_url: str | None = None) -> None:
+    def __init__(self, mode: str, connect_url: str | None = None,
+                 bind: str = LOOPBACK) -> None:
         if mode not in RERUN_MODES:
             raise ValueError(f"rerun mode must be one of {', '.join(RERUN_MODES)}, got {mode!r}")
         self.mode = mode
         self.viewer_url: str | None = None
         self.grpc_url: str | None = None
         self._server: subprocess.Popen | None = None
+        self._ports: tuple[int, int] | None = None  # "web": (gRPC, web viewer)
+        # The explorer streams to the server on loopback if it listens there too.
+        local = LOOPBACK if ipaddress.ip_address(bind).is_unspecified else bind
         if mode == "web":
             web_port = free_port()
-            self._server, self.grpc_url = start_rerun(
+            self._server, port = start_rerun(
                 "--serve-web", "--web-viewer-port", str(web_port),
-                "--server-memory-limit", SERVER_MEMORY_LIMIT)
+                "--server-memory-limit", SERVER_MEMORY_LIMIT, bind=bind)
             atexit.register(self.close)
             try:
                 wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S, "rerun")
             except RuntimeError:
                 self.close()
                 raise
-            self.viewer_url = f"http://127.0.0.1:{web_port}/?url={quote(self.grpc_url, safe='')}"
+            self._ports = (port, web_port)
+            self.grpc_url = grpc_url(local, port)
+            self.viewer_url = self.viewer_link(local)
         elif mode == "spawn":
             if sys.platform == "linux" and not (os.environ.get("DISPLAY")
                                                 or os.environ.get("WAYLAND_DISPLAY")):
                 raise RuntimeError("--rerun spawn needs a display (neither DISPLAY nor "
                                    "WAYLAND_DISPLAY is set); use --rerun web instead")
-            _, self.grpc_url = start_rerun(detach=True)
+            _, port = start_rerun(detach=True)
+            self.grpc_url = grpc_url(LOOPBACK, port)
         elif mode == "connect":
             self.grpc_url = self.viewer_url = connect_url or DEFAULT_CONNECT_URL
             check_viewer_reachable(self.grpc_url)
+
+    def viewer_link(self, host: str) -> str | None:
+        """The viewer's link for a browser that reached the explorer at `host` (a host name or
+        IP address, as in its address bar): the web viewer and its data at that same host, so
+        a student's browser on the classroom network reaches both."""
+        if self._ports is None:
+            return self.viewer_url
+        port, web_port = self._ports
+        return f"http://{host}:{web_port}/?url={quote(grpc_url(host, port), safe='')}"
 
     def send(self, result: fc.SimResult) -> None:
         """Stream one run to the viewer as a new recording named "<preset> <time>"; its

@@ -19,6 +19,7 @@ from flexarm_core.model import kinetic_energy, potential_energy
 from .style import Color
 
 MAX_LABEL_CHARS = 40
+MAX_KEPT = 4  # runs kept beside the current one, in a tab or a recording
 MAX_KEPT_BYTES = 25_000_000  # the arrays of one kept run at most (the paper preset's: 0.9 MB)
 GREEK = {"δ": "delta", "θ": "theta", "η": "eta", "ρ": "rho", "ω": "omega"}
 MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]()#+\-.!|~$])")
@@ -62,11 +63,11 @@ def markdown_text(text: str) -> str:
     return escape(MARKDOWN_SPECIAL.sub(r"\\\1", text), quote=False)
 
 
-def download_name(preset: str, label: str | None) -> str:
+def download_name(preset: str, label: str | None, suffix: str = ".rrd") -> str:
     """"flexarm-paper-delta0.2-open-loop.rrd": the preset, then the label file-safe (none for
-    an unnamed run)."""
+    an unnamed run), then the suffix."""
     slug = file_safe(label) if label else ""
-    return f"flexarm-{file_safe(preset) or 'run'}{'-' + slug if slug else ''}.rrd"
+    return f"flexarm-{file_safe(preset) or 'run'}{'-' + slug if slug else ''}{suffix}"
 
 
 def max_error(result: fc.SimResult) -> tuple[list[float], str]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import html
 import itertools
+import json
 import re
 import threading
 import time
@@ -14,13 +15,17 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 import viser
+from cli_run import run_flexarm
 
 import flexarm_core as fc
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
 from app.explorer.compare import MAX_KEPT, comparison_markdown
 from app.explorer.controls import NO_CHOICE, PARAMS
+from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.playback import PLAYBACK_SHARE, PlaybackClock
 from app.explorer.session import Session
+from app.files import CSV_COLUMNS
+from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
 from app.runs import (
     MAX_LABEL_CHARS,
@@ -713,3 +718,193 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
     wait_idle(session)
     assert len(run_log.configs) == runs + 1 + 3 + 1  # only the run that was in progress
 
+
+
+# Lessons, settings files and data -----------------------------------------------------------
+
+def choose_lesson(session: Session, lesson: Lesson) -> list[viser.GuiButtonHandle]:
+    """Choose a lesson in the Lessons tab: its steps' buttons."""
+    session.lessons.choice.value = lesson_label(lesson)
+    return session.lessons.steps
+
+
+def reached_angles(status: str) -> dict[str, float]:
+    """The angles an unreachable target's reference rests at, as the status line gives them."""
+    found = re.search(r"comes to rest at \[(-?[\d.]+), (-?[\d.]+)\] deg", status)
+    assert found is not None, status
+    return {"reached_deg_1": float(found[1]), "reached_deg_2": float(found[2])}
+
+
+@pytest.mark.parametrize("lesson", lessons(), ids=lambda lesson: f"lesson{lesson.number}")
+def test_every_step_of_every_lesson_loads_and_runs_in_the_explorer(new_session,
+                                                                   lesson: Lesson) -> None:
+    session = new_session()
+    steps = choose_lesson(session, lesson)
+    assert session.lessons.text.content == lesson.markdown
+    assert [button.label for button in steps] == [
+        f"Step {i}: {step.title}" for i, step in enumerate(lesson.steps, start=1)]
+    for number, button in enumerate(steps, start=1):
+        click(button)
+        wait_idle(session)
+        expected = lesson.config(number)
+        assert session.config == expected and session.controls.preset.value == lesson.preset
+        shown = {p.path: session.controls.params[p.path].value for p in PARAMS}
+        assert shown == {p.path: fc.get_path(expected, p.path) for p in PARAMS}, number
+        if lesson.step(number).fails:
+            status = shown_status(session)
+            assert "The reference cannot reach the target" in status, status
+            measured = reached_angles(status)
+        else:
+            assert session.result.config == expected and "Simulated in" in shown_status(session)
+            tf = session.result.metrics.tf_s
+            assert f"tf = {tf:.4f} s" in session.controls.metrics.content
+            measured = measure(session.result)
+        wrong = [f"{e.metric}: {e.value:g} ± {e.tolerance:g}, the explorer shows "
+                 f"{measured.get(e.metric)!r}" for e in lesson.expected(number)
+                 if not e.met_by(measured)]
+        assert not wrong, f"lesson {lesson.number}, step {number}: " + "; ".join(wrong)
+
+
+def test_another_lesson_replaces_the_step_buttons_and_reset_returns_to_the_preset(
+        new_session) -> None:
+    session = new_session()
+    tab = session.lessons
+    assert tab.choice.value == NO_LESSON and tab.steps == [] and tab.text.content == ""
+    first = choose_lesson(session, find_lesson(1))
+    orders = [button.order for button in first]
+    assert len(first) == 3 and orders == sorted(orders)
+    assert tab.choice.order < orders[0] and orders[-1] < tab.text.order  # between the two
+    fourth = choose_lesson(session, find_lesson(4))
+    assert all(button._impl.removed for button in first)
+    assert fourth[0].label == "Step 1: Strong moment feedback: g13 = −0.75"
+    click(fourth[0])
+    wait_idle(session)
+    assert session.controls.params["controller.g13"].value == -0.75
+    click(session.controls.reset)
+    wait_idle(session)
+    assert session.config == fc.load_preset("paper")
+    assert session.controls.params["controller.g13"].value == -0.25
+    tab.choice.value = NO_LESSON
+    assert tab.steps == [] and tab.text.content == ""
+    assert all(button._impl.removed for button in fourth)
+
+
+def sent_files(session: Session, monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, bytes]]:
+    """The files the session sends its tab from now on: (name, content)."""
+    files: list[tuple[str, bytes]] = []
+    monkeypatch.setattr(session.client, "send_file_download",
+                        lambda name, content, **_: files.append((name, content)))
+    return files
+
+
+def test_downloaded_settings_run_with_simulate_config_as_in_the_tab(new_session, monkeypatch,
+                                                                    tmp_path) -> None:
+    session = new_session()
+    files = sent_files(session, monkeypatch)
+    set_delta(session, 0.25)
+    session.controls.params["controller.g13"].value = -0.5
+    wait_idle(session)
+    settings = session.controls.settings
+    settings.name.value, settings.description.value = "My arm: δ", "Slower.\nLess feedback."
+    click(settings.download)
+    ((name, content),) = files
+    assert name == "my-arm-delta.toml"
+    path = tmp_path / name
+    path.write_bytes(content)
+    assert fc.load_config(path) == fc.replace_paths(  # the description on one line
+        session.config, {"name": "My arm: δ", "description": "Slower. Less feedback."})
+    shown = re.search(r"tf = (\d+\.\d{4}) s", session.controls.metrics.content)
+    ran = run_flexarm(["simulate", "--config", str(path), "--json"])
+    assert ran.returncode == 0, ran.stderr
+    assert f"{json.loads(ran.stdout)['tf_s']:.4f}" == shown[1]
+
+
+def test_settings_are_not_downloaded_with_a_name_or_value_the_config_refuses(
+        new_session, monkeypatch) -> None:
+    session = new_session()
+    files, settings = sent_files(session, monkeypatch), session.controls.settings
+    assert session.screen(settings.name, "x" * 101) and not session.screen(settings.name, 3)
+    assert "Settings name: must be text, got 3" in session.refusal_text(settings.name, 3)
+    settings.name.value = "x" * 101
+    assert "Settings file: name: must be text of at most 100 characters" in shown_status(session)
+    click(settings.download)
+    assert "Settings not downloaded: name: must be text of at most 100" in shown_status(session)
+    settings.name.value = "fine"
+    assert "Simulated in" in shown_status(session)
+    session.controls.params["arm.link1.EI"].value = -1.0
+    click(settings.download)
+    assert files == [] and "arm.link1.EI: must be in (0, 1e+09]" in shown_status(session)
+
+
+def upload(session: Session, name: str, content: bytes) -> None:
+    """As a tab's upload of a file to "Upload settings" (past inbound.UploadGate)."""
+    session.load_upload(viser.UploadedFile(name, content))
+    wait_idle(session)
+
+
+def test_an_uploaded_settings_file_is_listed_shown_and_run(new_session) -> None:
+    session = new_session()
+    mine = fc.replace_paths(fc.load_preset("paper"), {"name": "my-arm", "maneuver.delta": 0.25,
+                                                      "arm.link2.tip_mass": 0.3})
+    upload(session, "my-arm.toml", fc.config_to_toml(mine).encode())
+    preset = session.controls.preset
+    assert session.config == mine and session.result.config == mine
+    assert preset.value == "my-arm" and preset.options == ("my-arm", *fc.preset_names())
+    assert session.controls.params["maneuver.delta"].value == 0.25
+    assert session.controls.settings.name.value == "my-arm"
+    set_delta(session, 0.1)
+    click(session.controls.reset)  # back to the uploaded file, not to a shipped preset
+    wait_idle(session)
+    assert session.result.config == mine
+    again = fc.replace_path(fc.load_preset("paper"), "maneuver.delta", 0.3)  # named "paper"
+    upload(session, "paper.toml", fc.config_to_toml(again).encode())
+    assert preset.options == ("paper (paper.toml)", *fc.preset_names())  # replaces "my-arm"
+    assert preset.value == "paper (paper.toml)" and session.result.config == again
+    preset.value = "paper"
+    wait_idle(session)
+    assert session.result.config == fc.load_preset("paper")
+
+
+def test_an_invalid_uploaded_file_is_refused_as_simulate_config_refuses_it(
+        new_session, tmp_path) -> None:
+    session = new_session()
+    good = session.result
+    bad = {"delta.toml": b"[maneuver]\ndelta = 12.0\n",
+           "typo.toml": b"[maneuver]\ndelat = 0.2\n",
+           "broken.toml": b"[maneuver\n",
+           "latin1.toml": 'name = "café"\n'.encode("latin-1"),
+           "big.rrd": b"#" * 1_000_001}
+    for name, content in bad.items():
+        path = tmp_path / name
+        path.write_bytes(content)
+        cli = run_flexarm(["simulate", "--config", str(path)])
+        assert cli.returncode == 2
+        message = cli.stderr.strip().removeprefix("flexarm: error: ").replace(str(path), name)
+        upload(session, name, content)
+        assert shown_status(session) == f"Settings not loaded: {message}.", name
+        assert session.result is good and session.config == fc.load_preset("paper")
+    upload(session, "delta.toml", bad["delta.toml"])
+    assert shown_status(session) == ("Settings not loaded: maneuver.delta: must be in [0, 10] s, "
+                                     "got 12.0.")
+    upload(session, "big.rrd", bad["big.rrd"])
+    assert "big.rrd: larger than 1,000,000 bytes" in shown_status(session)
+
+
+def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_path) -> None:
+    session = new_session()
+    files = sent_files(session, monkeypatch)
+    click(session.controls.data)
+    set_delta(session, 0.2)
+    click(session.controls.data)
+    (paper_name, _), (name, content) = files
+    assert (paper_name, name) == ("flexarm-paper.csv", "flexarm-paper-delta0.2.csv")
+    path = tmp_path / "cli.csv"
+    assert run_flexarm(["simulate", "--preset", "paper", "--csv", str(path)]).returncode == 0
+    assert files[0][1] == path.read_bytes()  # the paper preset runs at 1 kHz, as --csv does
+    lines = content.decode().splitlines()
+    assert lines[0] == CSV_COLUMNS == path.read_text().splitlines()[0]
+    table = np.loadtxt(lines[1:], delimiter=",")
+    np.testing.assert_allclose(table[:, 0], session.result.t, rtol=1e-9)
+    theta1 = CSV_COLUMNS.split(",").index("theta1")
+    np.testing.assert_allclose(table[:, theta1], session.result.theta[:, 0], rtol=1e-9,
+                               atol=1e-12)

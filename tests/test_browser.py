@@ -4,16 +4,22 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
+import re
 import time
 from collections.abc import Iterator
 
 import matplotlib.image
 import numpy as np
 import pytest
+from cli_run import run_flexarm
 from rerun.chunk import RrdReader
 
 import flexarm_core as fc
 from app import style
+from app.explorer.lessons_tab import lesson_label
+from app.files import CSV_COLUMNS
+from app.lessons import find_lesson
 
 pytestmark = pytest.mark.browser
 
@@ -182,3 +188,89 @@ def test_a_sweep_fills_its_progress_bar_and_draws_its_charts(open_tab) -> None:
     assert drawn > 50, "the sweep's tf line is not drawn"
     page.get_by_role("button", name="Use this value").wait_for(timeout=UPDATE_MS)
 
+
+
+def choose(page, label: str, option: str) -> None:
+    """Pick an option of the dropdown with this label."""
+    value_box(page, label).click(timeout=UPDATE_MS)
+    page.get_by_role("option", name=option, exact=True).click(timeout=UPDATE_MS)
+
+
+def metrics_tf(tf_s: float) -> str:
+    """The metrics panel's first line for a run of this tf (not a lesson's text quoting it)."""
+    return f"tf = {tf_s:.4f} s · settling time"
+
+
+def shown_tf(page) -> str:
+    """The tf the metrics panel shows, as it shows it."""
+    found = re.search(r"tf = (\d+\.\d{4}) s · settling time", page.locator("body").inner_text())
+    assert found is not None, "no tf in the metrics panel"
+    return found[1]
+
+
+def test_a_lessons_steps_load_their_values_and_run(open_tab) -> None:
+    lesson = find_lesson(1)
+    assert lesson is not None
+    page = open_tab()
+    page.get_by_role("tab", name="Lessons").click(timeout=UPDATE_MS)
+    choose(page, "Lesson", lesson_label(lesson))
+    page.get_by_role("heading", name=lesson.title).wait_for(timeout=UPDATE_MS)  # its text
+    for number, step in enumerate(lesson.steps, start=1):
+        page.get_by_role("button", name=f"Step {number}: {step.title}").click(timeout=UPDATE_MS)
+        wait_for_text(page, metrics_tf(fc.simulate(lesson.config(number)).metrics.tf_s))
+        assert "Simulated in" in status(page)
+        page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
+        delta = step.values["maneuver.delta"]
+        assert value_box(page, "δ [s]").input_value() == f"{delta:g}"
+        page.get_by_role("tab", name="Lessons").click(timeout=UPDATE_MS)
+    choose(page, "Lesson", lesson_label(find_lesson(2)))  # another lesson: its own steps
+    page.get_by_role("button", name="Step 1: Open loop: u = u_ref").wait_for(timeout=UPDATE_MS)
+    assert page.get_by_role("button", name=f"Step 1: {lesson.steps[0].title}").count() == 0
+
+
+def test_settings_download_run_with_simulate_config_and_upload_back(open_tab,
+                                                                    tmp_path) -> None:
+    page = open_tab()
+    type_value(page, "δ [s]", "0.3")
+    wait_for_text(page, metrics_tf(fc.simulate(fc.replace_path(
+        fc.load_preset("paper"), "maneuver.delta", 0.3)).metrics.tf_s))
+    type_value(page, "Settings name", "classroom arm")
+    with page.expect_download(timeout=UPDATE_MS) as download:
+        page.get_by_role("button", name="Download settings (.toml)").click(timeout=UPDATE_MS)
+    assert download.value.suggested_filename == "classroom-arm.toml"
+    path = tmp_path / "classroom-arm.toml"
+    download.value.save_as(path)
+    tf = shown_tf(page)
+    ran = run_flexarm(["simulate", "--config", str(path), "--json"])
+    assert ran.returncode == 0, ran.stderr
+    assert f"{json.loads(ran.stdout)['tf_s']:.4f}" == tf  # what the explorer showed
+    assert fc.load_config(path).name == "classroom arm"
+    page.get_by_role("button", name="Reset to preset").click(timeout=UPDATE_MS)
+    wait_for_text(page, metrics_tf(1.2245))
+    with page.expect_file_chooser(timeout=UPDATE_MS) as chooser:
+        page.get_by_role("button", name="Upload settings").click(timeout=UPDATE_MS)
+    chooser.value.set_files(path)
+    wait_for_text(page, f"tf = {tf} s · settling time")
+    assert value_box(page, "δ [s]").input_value() == "0.3"
+    assert value_box(page, "Preset").input_value() == "classroom arm"
+    bad = tmp_path / "bad.toml"
+    bad.write_text(path.read_text().replace("delta = 0.3", "delta = 12.0"))
+    with page.expect_file_chooser(timeout=UPDATE_MS) as chooser:
+        page.get_by_role("button", name="Upload settings").click(timeout=UPDATE_MS)
+    chooser.value.set_files(bad)
+    wait_for_text(page, "Settings not loaded: maneuver.delta: must be in [0, 10] s, got 12.0.")
+    assert f"tf = {tf} s" in page.locator("body").inner_text()  # the last good run stays
+
+
+def test_the_data_download_has_the_columns_of_simulate_csv(open_tab, tmp_path) -> None:
+    page = open_tab()
+    with page.expect_download(timeout=UPDATE_MS) as download:
+        page.get_by_role("button", name="Download data (.csv)").click(timeout=UPDATE_MS)
+    assert download.value.suggested_filename == "flexarm-paper.csv"
+    path = tmp_path / "run.csv"
+    download.value.save_as(path)
+    assert path.read_text().splitlines()[0] == CSV_COLUMNS
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    paper = fc.simulate(fc.load_preset("paper"))
+    assert table.shape == (len(paper.t), 16)
+    np.testing.assert_allclose(table[:, 1], paper.theta[:, 0], rtol=1e-8, atol=1e-10)

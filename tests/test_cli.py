@@ -19,9 +19,12 @@ import numpy as np
 import pytest
 from cli_run import run_flexarm
 from processes import children, cpu_ticks
+from viser_client import ViserTab
 
 import flexarm_core as fc
-from app import cli
+from app import cli, files
+from app.exits import one_line
+from app.ports import free_port, stop_process, wait_for_port
 from flexarm_core.config import PRESETS, dict_to_toml
 
 JSON_KEYS = {"tf_s", "link1_frequencies_hz", "link2_frequencies_hz", "reference_final_deg",
@@ -65,7 +68,7 @@ def test_csv_time_series_at_one_kilohertz(tmp_path, capsys):
     code, _, _ = run(["simulate", "--preset", "paper", "--csv", str(path)], capsys)
     assert code == 0
     header = path.read_text().splitlines()[0]
-    assert header == cli.CSV_COLUMNS
+    assert header == files.CSV_COLUMNS
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     assert data.shape[1] == 16
     np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, atol=1e-9)
@@ -96,6 +99,9 @@ def out_of_range_values(config: fc.Config):
             yield path, "no-such-kind"
         elif "int_range" in meta:
             yield path, [meta["int_range"][1] + 1, 2]
+        elif "int" in meta:
+            yield path, meta["int"][1] + 1
+            yield path, meta["int"][0] - 1
         elif "range" in meta:
             lo, hi, _, _ = meta["range"]
             bad = hi * 1.5 + 1 if math.isfinite(hi) else -1.0
@@ -446,3 +452,62 @@ def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
     status = [row["status"] for row in csv.DictReader((tmp_path / "sweep.csv").open())]
     assert len(status) == 2000 and status.count("ok") > 0 and status.count("not run") > 0
     assert "not run (stopped)" in out
+
+
+# A settings file a tab uploads is read as --config reads a file, and `serve --config`.
+
+@pytest.mark.parametrize("case", HOSTILE_CONFIGS)
+def test_an_uploaded_file_is_refused_with_the_message_of_simulate_config(case: str,
+                                                                         tmp_path: Path) -> None:
+    make, _ = HOSTILE_CONFIGS[case]
+    path = Path(make(tmp_path))
+    if not path.is_file():
+        pytest.skip("not a file's content: nothing a tab can upload")
+    line = refusal(run_flexarm(["simulate", "--config", str(path)]))
+    with pytest.raises(fc.ConfigError) as refused:
+        files.config_from_bytes(path.read_bytes(), "sent.toml")
+    assert f"flexarm: error: {one_line(str(refused.value))}" == line.replace(str(path),
+                                                                            "sent.toml")
+
+
+@pytest.mark.parametrize("case", ["1e400", "not TOML", "over 1 MB", "a FIFO", "a directory",
+                                  "a missing file"])
+def test_serve_refuses_a_bad_config_as_simulate_does(case: str, tmp_path: Path) -> None:
+    make, _ = HOSTILE_CONFIGS[case]
+    path = make(tmp_path)
+    expected = refusal(run_flexarm(["simulate", "--config", path]))
+    assert refusal(run_flexarm(["serve", "--rerun", "off", "--config", path])) == expected
+    both = run_flexarm(["serve", "--preset", "paper", "--config", path])
+    assert "give at most one of --preset NAME or --config FILE" in refusal(both)
+
+
+def test_serve_starts_every_tab_from_its_config_file(tmp_path: Path) -> None:
+    mine = fc.replace_paths(fc.load_preset("paper"), {"name": "my-arm", "maneuver.delta": 0.25})
+    path = tmp_path / "my-arm.toml"
+    path.write_text(fc.config_to_toml(mine))
+    tf = f"tf = {fc.simulate(mine).metrics.tf_s:.4f} s"
+    port, log = free_port(), tmp_path / "serve.log"
+    with log.open("w") as out:
+        process = subprocess.Popen([FLEXARM, "serve", "--port", str(port), "--rerun", "off",
+                                    "--config", str(path)], stdin=subprocess.DEVNULL,
+                                   stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for_port(port, process, 60.0, "flexarm serve")
+        deadline = time.monotonic() + 60.0
+        while "flexarm explorer: http://" not in log.read_text():  # its tabs are guarded
+            assert time.monotonic() < deadline and process.poll() is None, log.read_text()
+            time.sleep(0.05)
+        for _ in range(2):  # every tab
+            with ViserTab(f"http://127.0.0.1:{port}") as tab:
+                tab.wait_for(lambda tab=tab: tf in tab.text_containing("tf ="), "its run")
+                preset = tab.find("Preset")
+                props = tab.inputs()[preset]["props"]
+                assert tab.value(preset) == "my-arm"
+                assert tuple(props["options"]) == ("my-arm", *fc.preset_names())
+                tab.send_update(tab.find("δ [s]"), {"value": 0.1})
+                tab.wait_for(lambda tab=tab: tf not in tab.text_containing("tf ="), "δ = 0.1")
+                tab.send_update(tab.find("Reset to preset"), {"value": True})
+                tab.wait_for(lambda tab=tab: tf in tab.text_containing("tf ="), "the reset")
+    finally:
+        stop_process(process)
+    assert "Traceback" not in log.read_text()

@@ -36,7 +36,7 @@ from websockets.exceptions import ConnectionClosed
 
 import flexarm_core as fc
 from app.explorer.controls import PARAMS
-from app.explorer.inbound import MAX_BURST
+from app.explorer.inbound import MAX_BURST, MAX_MESSAGE_BYTES, UPLOAD_PART_BYTES
 from app.explorer.playback import PlaybackClock
 from app.explorer.server import Tabs, startup_message
 from app.explorer.session import Session
@@ -198,6 +198,68 @@ def test_an_upload_to_a_control_is_refused_and_not_buffered(served: Served) -> N
         big.send({"type": "FileTransferPart", "source_component_uuid": None,
                   "transfer_uuid": "x", "part_index": 0, "content": b"x" * 2**20})
         assert big.closed.wait(WAIT_S)
+
+
+def start_upload(tab: ViserTab, button: str, name: str, size: int, parts: int) -> str:
+    """Start an upload as the browser does (FileTransferStartUpload): its transfer's uuid."""
+    transfer = str(uuid.uuid4())
+    tab.send({"type": "FileTransferStartUpload", "source_component_uuid": button,
+              "transfer_uuid": transfer, "filename": name, "mime_type": "",
+              "part_count": parts, "size_bytes": size})
+    return transfer
+
+
+def send_part(tab: ViserTab, button: str, transfer: str, index: int, content: bytes) -> None:
+    tab.send({"type": "FileTransferPart", "source_component_uuid": button,
+              "transfer_uuid": transfer, "part_index": index, "content": content})
+
+
+def test_an_oversized_upload_is_refused_with_a_message_and_not_buffered(served: Served) -> None:
+    part = UPLOAD_PART_BYTES  # as a browser sends a 5 MB file
+    with open_tab(served) as tab, open_tab(served) as other:
+        button = tab.find("Upload settings", inputs_only=False)
+        before, log_from = served.status()["rss_kb"], len(served.output())
+        transfer = start_upload(tab, button, "big.rrd", 10 * part, 10)
+        tab.wait_for(lambda: "Settings not loaded: big.rrd: larger than 1,000,000 bytes (a "
+                     "preset is 1 KB)." in status(tab), "the refusal")
+        tab.wait_for(lambda: tab.acks == 1, "the tab told the transfer is over")
+        for index in range(10):
+            send_part(tab, button, transfer, index, b"x" * part)
+        pause(tab)  # everything sent before has been handled
+        grown_mb = (served.status()["rss_kb"] - before) / 1024
+        assert tab.acks == 1 and grown_mb < 4, f"{tab.acks} acknowledgements, +{grown_mb} MB"
+        # Declared within the limit, but more sent than declared: dropped, and said.
+        transfer = start_upload(tab, button, "liar.toml", 1000, 1)
+        send_part(tab, button, transfer, 0, b"#" * 2000)
+        tab.wait_for(lambda: "liar.toml: the upload sent other than it declared" in status(tab),
+                     "the second refusal")
+        assert tab.acks == 1
+        # To another control than the upload button: dropped unread.
+        transfer = start_upload(tab, tab.find("δ [s]"), "x.toml", 10, 1)
+        send_part(tab, tab.find("δ [s]"), transfer, 0, b"#" * 10)
+        # A settings file within the limit, to the button: loaded and run.
+        mine = fc.replace_paths(fc.load_preset("paper"), {"name": "mine",
+                                                          "maneuver.delta": 0.2})
+        content = fc.config_to_toml(mine).encode()
+        transfer = start_upload(tab, button, "mine.toml", len(content), 1)
+        send_part(tab, button, transfer, 0, content)
+        expected_tf = tf_text(0.2)
+        tab.wait_for(lambda: expected_tf in tab.text_containing("tf ="), "the uploaded run")
+        assert tab.value(tab.find("Preset")) == "mine" and tab.acks == 2
+        tab.send_update(button, {"value": {"name": "x", "content": b"x"}})  # not as a file
+        tab.wait_for(lambda: "Upload settings: must be a file chosen with the button, got "
+                     in status(tab), "the value refused")
+        other.send_update(other.find("δ [s]"), {"value": 0.3})  # the other tab goes on
+        other.wait_for(lambda: tf_text(0.3) in other.text_containing("tf ="), "δ = 0.3")
+        assert "Traceback" not in served.output()[log_from:]
+
+
+def test_a_big_message_that_is_not_an_uploaded_part_closes_its_tab(served: Served) -> None:
+    with open_tab(served) as tab, open_tab(served) as other:
+        tab.send_update(tab.find("Run label"), {"value": "x" * (MAX_MESSAGE_BYTES + 1)})
+        assert tab.closed.wait(WAIT_S)
+        other.send_update(other.find("δ [s]"), {"value": 0.3})
+        other.wait_for(lambda: tf_text(0.3) in other.text_containing("tf ="), "δ = 0.3")
 
 
 def test_a_tab_that_floods_the_server_is_closed_and_the_others_go_on(served: Served) -> None:

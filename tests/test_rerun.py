@@ -201,6 +201,26 @@ def test_a_recording_with_kept_runs_holds_each_run(result: fc.SimResult,
     assert name.startswith("paper · δ = 0.1 · 20") and name.endswith(" + 1 kept run")
 
 
+def test_record_vary_writes_a_comparison(tmp_path: Path, capsys) -> None:
+    """`flexarm record --vary`: the first value's run, the others kept beside it, each whole
+    and named by its values; more runs than a comparison holds is exit 2."""
+    path = tmp_path / "shapers.rrd"
+    main(["record", "-o", str(path), "--preset", "paper", "--vary",
+          "maneuver.shaper=none,zv,zvd"])
+    columns = read_columns(path)
+    name = columns["/__properties"]["RecordingInfo:name"][0][0]
+    assert name.startswith("paper · shaper = none · 20") and name.endswith(" + 2 kept runs")
+    for shaper in ("zv", "zvd"):
+        run = fc.simulate(fc.replace_path(fc.load_preset("paper"), "maneuver.shaper", shaper))
+        entity = f"/kept/shaper{shaper}/angles/shoulder/theta1"
+        scalars = [v[0] for v in columns[entity]["Scalars:scalars"]]
+        np.testing.assert_array_equal(scalars, run.theta[:, 0])
+    with pytest.raises(SystemExit) as exit_:
+        main(["record", "-o", str(path), "--preset", "paper", "--vary",
+              "maneuver.delta=0:0.3:6"])
+    assert exit_.value.code == 2 and "at most 5" in capsys.readouterr().err
+
+
 def test_each_recording_is_its_own(result: fc.SimResult, tmp_path: Path) -> None:
     ids = set()
     for i in range(2):

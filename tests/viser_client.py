@@ -134,13 +134,17 @@ class ViserTab:
             assert time.monotonic() < deadline, f"timed out waiting for {what}"
             time.sleep(0.02)
 
-    def find(self, label: str) -> str:
-        """The uuid of the control with this label (waits until the server has sent it)."""
+    def find(self, label: str, inputs_only: bool = True) -> str:
+        """The uuid of the control with this label (waits until the server has sent it); of
+        any element with it (an upload button, say: it has no value) unless `inputs_only`."""
         found: list[str] = []
 
         def present() -> bool:
-            found[:] = [uuid for uuid, e in self.inputs().items()
-                        if e["props"]["label"] == label]
+            with self.lock:
+                elements = {uuid: e for uuid, e in self.elements.items()
+                            if e["input"] or not inputs_only}
+                found[:] = [uuid for uuid, e in elements.items()
+                            if e["props"].get("label") == label]
             return bool(found)
 
         self.wait_for(present, f"a control labelled {label!r}")

@@ -20,11 +20,17 @@ from functools import cache
 import flexarm_core as fc
 from flexarm_core.result import describe_metric
 
-from ..runs import MAX_LABEL_CHARS, KeptRun, markdown_text, max_error, residual_vibration_energy
+from ..runs import MAX_KEPT as MAX_KEPT  # runs a tab keeps at once
+from ..runs import (
+    MAX_LABEL_CHARS,
+    KeptRun,
+    markdown_text,
+    max_error,
+    residual_vibration_energy,
+)
 from ..style import KEPT, Color
 from .controls import PARAMS
 
-MAX_KEPT = 4  # runs a tab keeps at once
 COMPARED_KINDS = ("open-loop", "nontracking", "tracking")  # "Compare controllers", in order
 PRESET_LABEL = "{} preset"  # the label of a run that differs from its preset in nothing
 PARAM_NAMES = {p.path: re.sub(r"\s*\[.*\]$", "", p.label) for p in PARAMS}  # "δ [s]" -> "δ"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import reprlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from html import escape
 from typing import Any
@@ -19,7 +20,7 @@ import viser
 from viser._gui_handles import GuiProgressBarHandle  # (viser does not export it)
 
 import flexarm_core as fc
-from flexarm_core.config import allowed_text, field_metadata
+from flexarm_core.config import MAX_CONFIG_BYTES, allowed_text, field_metadata
 from flexarm_core.modes import BeamModes
 from flexarm_core.result import describe_metric
 
@@ -137,11 +138,12 @@ def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
     """Whether a control can take a value a tab sent: a button a click (true), a checkbox true
     or false, a dropdown one of its options, a number box or a slider a finite number (an
     integer for an integer slider; within the slider's span if `within_span`), a text box
-    text of at most MAX_LABEL_CHARS characters. A progress bar takes nothing from a tab."""
+    text (of at most MAX_LABEL_CHARS characters if `within_span`). A progress bar takes nothing
+    from a tab, nor an upload button (its file comes as an upload, see inbound.UploadGate)."""
     if isinstance(handle, viser.GuiButtonHandle):
         return value is True
     if isinstance(handle, viser.GuiTextHandle):
-        return isinstance(value, str) and len(value) <= MAX_LABEL_CHARS
+        return isinstance(value, str) and (not within_span or len(value) <= MAX_LABEL_CHARS)
     if isinstance(handle, viser.GuiCheckboxHandle):
         return isinstance(value, bool)
     if isinstance(handle, viser.GuiDropdownHandle):
@@ -162,8 +164,10 @@ def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
         return f"The progress bar shows progress and takes no value, got {reprlib.repr(value)}"
     if isinstance(handle, viser.GuiButtonHandle):
         takes = "true (a click)"
+    elif isinstance(handle, viser.GuiUploadButtonHandle):
+        takes = "a file chosen with the button"
     elif isinstance(handle, viser.GuiTextHandle):
-        takes = f"text of at most {MAX_LABEL_CHARS} characters"
+        takes = f"text of at most {MAX_LABEL_CHARS} characters" if within_span else "text"
     elif isinstance(handle, viser.GuiCheckboxHandle):
         takes = "true or false"
     elif isinstance(handle, viser.GuiDropdownHandle):
@@ -205,12 +209,23 @@ class SweepControls:
 
 
 @dataclass
+class SettingsControls:
+    """The tab's configuration as a file to download or upload (the "Preset" folder)."""
+
+    name: viser.GuiTextHandle  # the name and description the downloaded file gives
+    description: viser.GuiTextHandle
+    download: viser.GuiButtonHandle
+    upload: viser.GuiUploadButtonHandle
+
+
+@dataclass
 class Controls:
     """Every GUI handle of one session."""
 
     status: viser.GuiHtmlHandle
     preset: viser.GuiDropdownHandle
     reset: viser.GuiButtonHandle
+    settings: SettingsControls
     play: viser.GuiButtonHandle
     speed: viser.GuiSliderHandle
     time: viser.GuiSliderHandle
@@ -221,16 +236,20 @@ class Controls:
     params: dict[str, viser.GuiInputHandle]
     frequencies: viser.GuiMarkdownHandle
     download: viser.GuiButtonHandle
+    data: viser.GuiButtonHandle  # the current run's time series as CSV
     rerun_link: viser.GuiHtmlHandle
     metrics: viser.GuiMarkdownHandle
     plots: Plots
     compare: CompareControls
     comparison: viser.GuiMarkdownHandle  # the metrics of the current and kept runs
     sweep: SweepControls
+    tabs: viser.GuiTabGroupHandle  # Maneuver, Controller, Arm, Sweep (and more may follow)
 
 
-def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config) -> Controls:
-    """The control panel (right) and the results panel (left: metrics and charts)."""
+def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config,
+                   choices: Sequence[str] | None = None) -> Controls:
+    """The control panel (right) and the results panel (left: metrics and charts). The preset
+    dropdown offers `choices` (default: the shipped presets) with `preset` chosen."""
     gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
     status = gui.add_html(status_html("running", "starting…"))
     with gui.add_folder("Playback"):
@@ -248,8 +267,10 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config) -> Control
                                  hint="Translucent rigid arm following the reference.")
         top_down = gui.add_button("Top-down view", icon=viser.Icon.ARROW_DOWN)
     with gui.add_folder("Preset"):
-        preset_handle = gui.add_dropdown("Preset", fc.preset_names(), initial_value=preset)
+        preset_handle = gui.add_dropdown("Preset", choices or fc.preset_names(),
+                                         initial_value=preset)
         reset = gui.add_button("Reset to preset", icon=viser.Icon.REFRESH)
+        settings = build_settings_controls(gui, config)
     handles: dict[str, viser.GuiInputHandle] = {}
 
     def add(group: tuple[Param, ...]) -> None:
@@ -273,6 +294,9 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config) -> Control
     compare = build_compare_controls(gui)
     download = gui.add_button("Download recording (.rrd)", icon=viser.Icon.DOWNLOAD,
                               hint="The current run and the kept runs, in one file.")
+    data = gui.add_button("Download data (.csv)", icon=viser.Icon.TABLE_EXPORT,
+                          hint="The current run's time series, with the columns of "
+                               "`flexarm simulate --csv` (SI units, radians).")
     rerun_link = gui.add_html("", visible=False)
     results = gui.add_panel()
     with results.add_tab("Results", viser.Icon.CHART_LINE):
@@ -282,9 +306,27 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config) -> Control
     results.dock_left()
     results.set_width(440)
     gui.main_panel.dock_right()  # the 3D view fills the space between the panels
-    return Controls(status, preset_handle, reset, play, speed, time, loop, magnification,
-                    ghost, top_down, handles, frequencies, download, rerun_link, metrics, plots,
-                    compare, comparison, sweep)
+    return Controls(status, preset_handle, reset, settings, play, speed, time, loop,
+                    magnification, ghost, top_down, handles, frequencies, download, data,
+                    rerun_link, metrics, plots, compare, comparison, sweep, tabs)
+
+
+def build_settings_controls(gui: viser.GuiApi, config: fc.Config) -> SettingsControls:
+    name = gui.add_text("Settings name", config.name,
+                        hint="The name the downloaded settings file gives; the file is "
+                             "named by it.")
+    description = gui.add_text("Description", config.description, multiline=True,
+                               hint="What the downloaded settings are for (on one line in "
+                                    "the file).")
+    download = gui.add_button("Download settings (.toml)", icon=viser.Icon.FILE_DOWNLOAD,
+                              hint="Every value of the controls as a preset file, for "
+                                   "`flexarm simulate --config` or Upload settings.")
+    upload = gui.add_upload_button("Upload settings", icon=viser.Icon.FILE_UPLOAD,
+                                   mime_type=".toml,application/toml,text/plain",
+                                   hint=f"Load a preset file (.toml, at most "
+                                        f"{MAX_CONFIG_BYTES / 1e6:g} MB), checked as `flexarm "
+                                        "simulate --config` checks one, and run it.")
+    return SettingsControls(name, description, download, upload)
 
 
 def build_compare_controls(gui: viser.GuiApi) -> CompareControls:

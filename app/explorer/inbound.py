@@ -4,22 +4,27 @@ viser hands every message a websocket sends to the handlers registered for its t
 its hundred-odd message types (uploads to any control among them), and its GUI handler sets
 whatever property of a control a message names, casting the value as it goes (a NaN, a string
 or a list for a number reaches the explorer, or raises inside viser). A tab of the explorer
-sends only camera poses and new control values, so:
+sends only camera poses, new control values and the file of its one upload button, so:
 
-- `guard_server` lets only those two message types through, each no bigger than
-  MAX_MESSAGE_BYTES, and of a control update only its "value" (the one property viser's
-  browser client sends); everything else, uploads and share-link requests among it, is
-  dropped unread. A connection that sends more than MAX_MESSAGES_PER_S (a browser sends
-  tens a second) is closed: a flood would take the server's time from every other tab.
+- `guard_server` lets only those message types through, each no bigger than
+  MAX_MESSAGE_BYTES (a part of an uploaded file no bigger than MAX_UPLOAD_MESSAGE_BYTES: the
+  browser sends a file in parts of UPLOAD_PART_BYTES), of a control update only its "value"
+  (the one property viser's browser client sends), and of an upload only messages whose
+  fields have their types; everything else, share-link requests among it, is dropped unread.
+  A connection that sends more than MAX_MESSAGES_PER_S (a browser sends tens a second) is
+  closed: a flood would take the server's time from every other tab.
 - `screen_values` asks the owner of a set of controls whether each new value is one the
   control can take, before viser casts or stores it; a refused value never reaches viser.
+- `UploadGate` lets an upload reach viser only for one upload button of a tab, only with a
+  declared size within a limit, and only parts of that transfer within its declared size:
+  what viser buffers for a tab is never more than the limit. Uploads are otherwise dropped.
 - A connection that sends what viser cannot decode is closed by viser, and one that closes
   before its websocket opens is dropped; the traceback websockets logs for each becomes one
   line (`log_connection_failures_in_one_line`).
 
-Both replace viser 1.1's own handlers in place (its private `_incoming_handlers` and
-`_handle_incoming_message`): if a viser upgrade moves them, they raise when the server or a
-session starts, or tests/test_hostile.py fails.
+They replace viser 1.1's own handlers in place (its private `_incoming_handlers` and
+`_handle_incoming_message`) and wrap the `recv` of each connection: if a viser upgrade moves
+them, they raise when the server or a session starts, or tests/test_hostile.py fails.
 """
 
 from __future__ import annotations
@@ -28,18 +33,24 @@ import logging
 import math
 import time
 from collections.abc import Awaitable, Callable
-from typing import Any
+from typing import Any, Literal
 
+import msgspec
 import viser
 from viser import _messages
 from viser.infra import WebsockClientConnection, WebsockMessageHandler
+from websockets.asyncio.server import ServerConnection
 
 MAX_MESSAGE_BYTES = 64 * 1024  # a tab's messages are a few hundred bytes; a bigger one closes it
+UPLOAD_PART_BYTES = 512 * 1024  # viser's browser client sends an uploaded file in such parts
+MAX_UPLOAD_MESSAGE_BYTES = UPLOAD_PART_BYTES + 4096  # a part with its fields; a bigger one closes
+MAX_UPLOAD_PARTS = 64  # parts of one uploaded file at most (a browser sends one per 512 KiB)
 # viser's client sends at most 50 camera poses and 20 control values a second (throttled) and
 # a click per click: a connection over this rate, on average or in a burst, is closed.
 MAX_MESSAGES_PER_S = 200
 MAX_BURST = 400
-CLOSE_POLICY_VIOLATION = 1008  # the websocket close code
+CLOSE_POLICY_VIOLATION = 1008  # the websocket close codes
+CLOSE_MESSAGE_TOO_BIG = 1009
 CAMERA_VECTORS = {"wxyz": 4, "position": 3, "look_at": 3, "up_direction": 3}
 CAMERA_NUMBERS = ("fov", "near", "far", "image_height", "image_width")
 
@@ -56,12 +67,14 @@ def guard_server(server: viser.ViserServer) -> None:
     async def not_flooding(client_id: int) -> bool:
         return client_id not in flooding
 
-    _admit_only_tab_messages(websock, not_flooding)  # the server's own GUI's and scene's
+    # The server's own GUI and scene (with no upload button: uploads are for a tab's own).
+    _admit_only_tab_messages(websock, not_flooding, uploads=False)
 
     async def guard_connection(connection: WebsockClientConnection) -> None:
         """Runs as a tab connects, before its first message is read."""
         socket = websock._live_connections[connection.client_id]
-        socket.protocol.max_message_size = MAX_MESSAGE_BYTES
+        socket.protocol.max_message_size = MAX_UPLOAD_MESSAGE_BYTES
+        socket.recv = _small_unless_upload_part(socket)  # type: ignore[method-assign]
         rate = MessageRate()
 
         async def within_rate(client_id: int) -> bool:
@@ -74,7 +87,7 @@ def guard_server(server: viser.ViserServer) -> None:
                 await socket.close(CLOSE_POLICY_VIOLATION, "too many messages")
             return False
 
-        _admit_only_tab_messages(connection, within_rate)
+        _admit_only_tab_messages(connection, within_rate, uploads=True)
 
     async def forget(connection: WebsockClientConnection) -> None:
         flooding.discard(connection.client_id)
@@ -134,8 +147,44 @@ class OneLineConnectionFailures(logging.Filter):
 ONE_LINE_CONNECTION_FAILURES = OneLineConnectionFailures()
 
 
+class UploadPart(msgspec.Struct, forbid_unknown_fields=True):
+    """A part of an uploaded file as a tab sends it (viser's FileTransferPart)."""
+
+    type: Literal["FileTransferPart"]
+    source_component_uuid: str
+    transfer_uuid: str
+    part_index: int
+    content: bytes
+
+
+def is_upload_part(raw: object) -> bool:
+    """Whether a message as received is a part of an uploaded file, and nothing else (told
+    without decoding anything else: msgspec stops at the first field that does not fit)."""
+    try:
+        msgspec.msgpack.decode(raw, type=UploadPart)  # type: ignore[call-overload]
+    except (msgspec.DecodeError, TypeError):
+        return False
+    return True
+
+
+def _small_unless_upload_part(socket: ServerConnection) -> Callable[..., Awaitable[Any]]:
+    """The connection's `recv`, closing the connection on a message over MAX_MESSAGE_BYTES
+    that is not a part of an uploaded file (the connection's own limit is the part's,
+    MAX_UPLOAD_MESSAGE_BYTES, and websockets closes it beyond that)."""
+    receive = socket.recv
+
+    async def recv(*args: Any, **kwargs: Any) -> Any:
+        raw = await receive(*args, **kwargs)
+        if len(raw) > MAX_MESSAGE_BYTES and not is_upload_part(raw):
+            await socket.close(CLOSE_MESSAGE_TOO_BIG, "message too big")
+            return await receive(*args, **kwargs)  # raises ConnectionClosed
+        return raw
+
+    return recv
+
+
 def _admit_only_tab_messages(handler: WebsockMessageHandler,
-                             allowed: Callable[[int], Awaitable[bool]]) -> None:
+                             allowed: Callable[[int], Awaitable[bool]], uploads: bool) -> None:
     """Replace the handler's dispatch of incoming messages by one of messages from clients
     `allowed(client_id)` (asked for every message), as `admitted` lets them through."""
     dispatch = handler._handle_incoming_message
@@ -143,16 +192,27 @@ def _admit_only_tab_messages(handler: WebsockMessageHandler,
     async def admitted_only(client_id: int, message: _messages.Message) -> None:
         if not await allowed(client_id):
             return
-        message = admitted(message)
+        message = admitted(message, uploads)
         if message is not None:
             await dispatch(client_id, message)
 
     handler._handle_incoming_message = admitted_only  # type: ignore[method-assign]
 
 
-def admitted(message: _messages.Message) -> _messages.Message | None:
+UPLOAD_FIELDS = {  # the fields of an upload's messages and their types
+    _messages.FileTransferStartUpload: {"source_component_uuid": str, "transfer_uuid": str,
+                                        "filename": str, "mime_type": str, "part_count": int,
+                                        "size_bytes": int},
+    _messages.FileTransferPart: {"source_component_uuid": str, "transfer_uuid": str,
+                                 "part_index": int, "content": bytes},
+}
+
+
+def admitted(message: _messages.Message, uploads: bool = False) -> _messages.Message | None:
     """The message as viser may handle it, or None to drop it: a camera pose of finite
-    numbers, or a control's new value (whatever else the update names is left out)."""
+    numbers, a control's new value (whatever else the update names is left out) or, if
+    `uploads`, a message of an upload whose fields have their types (`UploadGate` decides
+    whether it goes on)."""
     if type(message) is _messages.GuiUpdateMessage:
         if (isinstance(message.uuid, str) and isinstance(message.updates, dict)
                 and "value" in message.updates):
@@ -160,6 +220,11 @@ def admitted(message: _messages.Message) -> _messages.Message | None:
         return None
     if type(message) is _messages.ViewerCameraMessage:
         return message if camera_is_valid(message) else None
+    fields = UPLOAD_FIELDS.get(type(message)) if uploads else None
+    if fields is not None and all(
+            isinstance(value := getattr(message, name), kind) and not isinstance(value, bool)
+            for name, kind in fields.items()):
+        return message
     return None
 
 
@@ -198,3 +263,77 @@ def screen_values(gui: viser.GuiApi, accepts: Accepts, refused: Refused) -> None
         await take(client_id, message)
 
     handlers[index] = screened
+
+
+class UploadGate:
+    """Which uploads of a tab's `gui` reach viser: only to `button` (none until it is set),
+    with a declared size of at most `max_bytes` in at most MAX_UPLOAD_PARTS parts, one at a
+    time (a new one drops the one under way), and only parts of that transfer within its
+    declared size. viser buffers what it is let through, so a tab never has more than
+    `max_bytes` buffered. An upload to the button that does not fit is refused and the tab
+    told that the transfer is over (its button works again); one that sends more than it
+    declared is dropped. Either calls `refused(filename, too_large)`: whether its declared
+    size was over `max_bytes` (on viser's event loop: it must be quick). Create it before the
+    controls, like `screen_values`."""
+
+    def __init__(self, gui: viser.GuiApi, max_bytes: int,
+                 refused: Callable[[str, bool], None]) -> None:
+        self.gui, self.max_bytes, self.refused = gui, max_bytes, refused
+        self.button: viser.GuiUploadButtonHandle | None = None
+        self.transfer: tuple[str, list[int]] | None = None  # uuid, [bytes received, declared]
+        self._start = self._replace(_messages.FileTransferStartUpload, self.start)
+        self._part = self._replace(_messages.FileTransferPart, self.part)
+
+    def _replace(self, kind: type[_messages.Message],
+                 screened: Callable[[int, Any], None]) -> Callable[[int, Any], None]:
+        """Put `screened` in place of viser's handler of `kind` for this GUI; its own."""
+        handlers = self.gui._websock_interface._incoming_handlers[kind]
+        (index,) = [i for i, h in enumerate(handlers) if getattr(h, "__self__", None) is self.gui]
+        own = handlers[index]
+        handlers[index] = screened
+        return own
+
+    def _to_button(self, message: _messages.FileTransferStartUpload
+                   | _messages.FileTransferPart) -> bool:
+        return self.button is not None and message.source_component_uuid == self.button._impl.uuid
+
+    def _drop(self) -> None:
+        """Forget the transfer under way, and what viser holds of it."""
+        if self.transfer is not None:
+            self.gui._current_file_upload_states.pop(self.transfer[0], None)
+            self.transfer = None
+
+    def start(self, client_id: int, message: _messages.FileTransferStartUpload) -> None:
+        if not self._to_button(message):
+            return
+        self._drop()
+        size, parts = message.size_bytes, message.part_count
+        if not 0 <= size <= self.max_bytes or not (
+                parts == 0 if size == 0 else 1 <= parts <= min(size, MAX_UPLOAD_PARTS)):
+            self._release(message, size)
+            self.refused(message.filename, size > self.max_bytes)
+            return
+        self.transfer = (message.transfer_uuid, [0, size])
+        self._start(client_id, message)
+
+    def part(self, client_id: int, message: _messages.FileTransferPart) -> None:
+        transfer = self.transfer
+        if transfer is None or message.transfer_uuid != transfer[0] or not self._to_button(
+                message):
+            return
+        uuid, counts = transfer
+        counts[0] += len(message.content)
+        if counts[0] > counts[1]:  # more than it declared
+            state = self.gui._current_file_upload_states.get(uuid)
+            self._drop()
+            self.refused("" if state is None else state["filename"], False)
+            return
+        self._part(client_id, message)
+        if uuid not in self.gui._current_file_upload_states:  # complete
+            self.transfer = None
+
+    def _release(self, message: _messages.FileTransferStartUpload, size: int) -> None:
+        """Tell the tab a transfer is over (its button is disabled until then)."""
+        self.gui._websock_interface.queue_message(_messages.FileTransferPartAck(
+            source_component_uuid=message.source_component_uuid,
+            transfer_uuid=message.transfer_uuid, transferred_bytes=size, total_bytes=size))

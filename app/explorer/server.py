@@ -13,6 +13,7 @@ import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from html import escape
+from pathlib import Path
 from typing import Literal, Protocol
 
 import viser
@@ -20,12 +21,13 @@ import viser
 import flexarm_core as fc
 
 from ..exits import EXIT_INVALID, fail
+from ..files import resolve_config
 from ..pool import SimulationPool
 from ..ports import MAX_PORT, network_names, resolve_host
 from .inbound import guard_server, log_connection_failures_in_one_line
 from .playback import PlaybackClock
 from .scene import set_initial_view
-from .session import Session
+from .session import Session, choice_label
 
 RUN_TIME_LIMIT_S = 20.0  # a run that takes longer is stopped (budgeted runs take seconds)
 RUN_THREADS = 64  # sessions waiting for a run at once (more wait their turn for a thread)
@@ -121,10 +123,24 @@ class Tabs:
               flush=True)
 
 
+def starting_point(preset: str | None, config: Path | None) -> tuple[str, fc.Config | None]:
+    """What every new tab starts from: the preset dropdown's choice and, for --config, the
+    configuration it stands for (read as `simulate --config` reads it); exits 2 otherwise."""
+    if config is None:
+        name = preset or "paper"
+        if name not in fc.preset_names():
+            fail(EXIT_INVALID, f"--preset: unknown preset {name!r}; available: "
+                               f"{', '.join(fc.preset_names())}")
+        return name, None
+    start = resolve_config(preset, config, default="paper")
+    return choice_label(start, config.name, fc.preset_names()), start
+
+
 def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
-    preset: str = "paper",
+    preset: str | None = None,
+    config: Path | None = None,
     rerun: Literal["web", "spawn", "connect", "off"] = "web",
     rerun_url: str | None = None,
 ) -> None:
@@ -134,7 +150,9 @@ def serve(
         host: address to bind; 0.0.0.0 shares the explorer with the local network (it has no
             authentication: see SECURITY.md).
         port: port to listen on.
-        preset: preset every new tab starts from (a name in assets/presets/).
+        preset: preset every new tab starts from (a name in assets/presets/; default paper).
+        config: a TOML configuration every new tab starts from instead (listed in the preset
+            dropdown by its name; "Reset to preset" returns to it).
         rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
             spawn, connect, or off.
         rerun_url: Rerun gRPC address for --rerun connect.
@@ -147,12 +165,10 @@ def serve(
         address = resolve_host(host)
     except ValueError as exc:
         fail(EXIT_INVALID, f"--host: {exc}")
-    if preset not in fc.preset_names():
-        fail(EXIT_INVALID, f"--preset: unknown preset {preset!r}; available: "
-                           f"{', '.join(fc.preset_names())}")
+    choice, start = starting_point(preset, config)
     # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
-    simulations = SimulationPool(preset, time_limit=RUN_TIME_LIMIT_S)
+    simulations = SimulationPool(preset or "paper", time_limit=RUN_TIME_LIMIT_S)
     try:
         rerun_output = RerunOutput(rerun, rerun_url)
     except (ValueError, RuntimeError) as exc:
@@ -160,7 +176,7 @@ def serve(
     log_connection_failures_in_one_line()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
-    set_initial_view(server.initial_camera, fc.load_preset(preset).arm)
+    set_initial_view(server.initial_camera, (start or fc.load_preset(choice)).arm)
     # A thread per session waiting for its run: the pool decides who runs next.
     executor = ThreadPoolExecutor(max_workers=RUN_THREADS, thread_name_prefix="simulate")
     streamer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rerun")
@@ -176,8 +192,8 @@ def serve(
     playback = PlaybackClock()
 
     def new_session(client: viser.ClientHandle) -> Session:
-        session = Session(client, preset, executor, playback,
-                          None if rerun == "off" else stream, simulations)
+        session = Session(client, choice, executor, playback,
+                          None if rerun == "off" else stream, simulations, start)
         if rerun_output.viewer_url is not None:
             link = session.controls.rerun_link
             link.content = (f'<a href="{escape(rerun_output.viewer_url)}" target="_blank" '

@@ -9,6 +9,11 @@ and sessions take turns on the pool. The playback clock animates its last good r
 A value the tab sends that its control cannot take (NaN, a string for a number, an unknown
 option) is refused before viser takes it (`screen`); the status line names it.
 
+A tab may also start from a lesson's step (the Lessons tab, lessons_tab.py), download its
+configuration as a preset file and upload one back (checked as `flexarm simulate --config`
+checks a file; the upload is gated in inbound.UploadGate), and download the current run's time
+series as CSV.
+
 A tab may also keep runs to compare (at most MAX_KEPT, drawn beside the current run in every
 view), and ask for runs in a group: a sweep of one value, or every controller kind. A group's
 runs go one at a time between the tab's own runs, through the same `simulate` (the pool), so a
@@ -31,11 +36,20 @@ import numpy as np
 import viser
 
 import flexarm_core as fc
+from flexarm_core.config import MAX_CONFIG_BYTES
 from flexarm_core.simulation import arm_model
 from flexarm_core.sweeps import OK, Outcome
 
+from ..files import config_from_bytes, csv_bytes, shown_source, too_large
 from ..pool import RunTimeLimitError, WorkerLostError
-from ..runs import MAX_KEPT_BYTES, KeptRun, clean_label, download_name, result_bytes
+from ..runs import (
+    MAX_KEPT_BYTES,
+    KeptRun,
+    clean_label,
+    download_name,
+    file_safe,
+    result_bytes,
+)
 from .charts import show_sweep
 from .compare import (
     COMPARED_KINDS,
@@ -61,7 +75,8 @@ from .controls import (
     sweep_span,
     widen_to,
 )
-from .inbound import screen_values
+from .inbound import UploadGate, screen_values
+from .lessons_tab import LessonsTab
 from .playback import PlaybackClock
 from .scene import ArmScene, view_from_above
 
@@ -78,6 +93,29 @@ def describe_failure(exc: Exception) -> str:
     if isinstance(exc, fc.SimulationError | WorkerLostError | RunTimeLimitError):
         return f"The simulation failed: {exc}"
     return f"The simulation failed unexpectedly ({type(exc).__name__}: {exc})"
+
+
+def choice_label(config: fc.Config, source: str, taken: list[str]) -> str:
+    """How the preset dropdown lists a configuration read from a file: by its name, or if a
+    choice has that name already, with the file's name too ("paper (my-arm.toml)")."""
+    return (config.name if config.name not in taken
+            else unique_label(f"{config.name} ({source})", taken))
+
+
+def one_line_text(text: str) -> str:
+    """Text as a preset file's name or description holds it: on one line (runs of whitespace,
+    line breaks too, become one space), printable characters only."""
+    return "".join(ch for ch in " ".join(text.split()) if ch.isprintable())
+
+
+def settings_file(config: fc.Config) -> tuple[str, bytes]:
+    """A configuration as a preset file: its name ("my-arm.toml", by the configuration's
+    name) and content, which reads back as the same configuration (checked)."""
+    content = fc.config_to_toml(config).encode()
+    name = f"{file_safe(config.name) or 'flexarm-settings'}.toml"
+    if config_from_bytes(content, name) != config:
+        raise fc.ConfigError(name, "would not read back as the same configuration")
+    return name, content
 
 
 @dataclass(eq=False)
@@ -104,10 +142,13 @@ class Session:
     def __init__(self, client: viser.ClientHandle | viser.ViserServer, preset: str,
                  executor: Executor, playback: PlaybackClock,
                  on_result: Callable[[fc.SimResult], None] | None = None,
-                 simulate: Callable[[fc.Config], fc.SimResult] | None = None) -> None:
-        """`on_result` gets each result that stayed on screen for SETTLED_S, so a dragged
-        slider streams the value it stopped at rather than every intermediate run. Runs are
-        `simulate(config)` (default fc.simulate) on the executor's threads."""
+                 simulate: Callable[[fc.Config], fc.SimResult] | None = None,
+                 config: fc.Config | None = None) -> None:
+        """The tab starts from the shipped preset `preset` or, if `config` is given, from that
+        (listed in the preset dropdown as `preset`, before the shipped ones). `on_result` gets
+        each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
+        it stopped at rather than every intermediate run. Runs are `simulate(config)` (default
+        fc.simulate) on the executor's threads."""
         self.client = client
         self.executor = executor
         self.playback = playback
@@ -115,7 +156,10 @@ class Session:
         self.simulate = simulate
         self.lock = threading.Lock()
         self.closed = False
-        self.config = fc.load_preset(preset)  # the configuration the controls show
+        # The preset dropdown's choices that are not shipped presets: label -> configuration.
+        self.choices: dict[str, fc.Config] = {} if config is None else {preset: config}
+        self.uploaded: str | None = None  # the choice of the last settings file uploaded
+        self.config = config or fc.load_preset(preset)  # the configuration the controls show
         self.refused: dict[str, Any] = {}  # path -> a value in a control that config refused
         self.pending: fc.Config | None = None  # the newest config not yet simulated
         self.running = False
@@ -144,8 +188,15 @@ class Session:
         self.end = 0.0  # the playback range: the longest of the current and kept runs [s]
         self.view_lock = threading.Lock()  # one redraw of the runs at a time
         screen_values(client.gui, self.screen, self.refuse)  # before any control exists
-        self.controls = build_controls(client.gui, preset, self.config)
+        uploads = UploadGate(client.gui, MAX_CONFIG_BYTES, self.refuse_upload)
+        self.controls = build_controls(client.gui, preset, self.config,
+                                       [*self.choices, *fc.preset_names()])
+        uploads.button = self.controls.settings.upload
         self.param_paths = {id(h): path for path, h in self.controls.params.items()}
+        settings = self.controls.settings
+        self.texts = {id(settings.name), id(settings.description)}  # checked by the config
+        self.lessons = LessonsTab(client.gui, self.controls.tabs, self.show_config,
+                                  self.updating_tab)
         self.arm = ArmScene(client.scene)
         self._connect_callbacks()
         self.apply_changes({})
@@ -157,8 +208,13 @@ class Session:
         c = self.controls
         for path, handle in c.params.items():
             handle.on_update(lambda event, path=path: self.on_param(path, event.target.value))
-        c.preset.on_update(lambda _: self.load_preset(c.preset.value))
+        c.preset.on_update(lambda _: self.syncing or self.load_preset(c.preset.value))
         c.reset.on_click(lambda _: self.load_preset(c.preset.value))
+        for handle in (c.settings.name, c.settings.description):
+            handle.on_update(lambda _: self.syncing or self.check_settings_text())
+        c.settings.download.on_click(lambda _: self.download_settings())
+        c.settings.upload.on_upload(lambda _: self.load_upload(c.settings.upload.value))
+        c.data.on_click(lambda _: self.download_data())
         c.play.on_click(lambda _: self.toggle_play())
         c.time.on_update(self._on_time)
         for handle in (c.magnification, c.ghost):
@@ -186,10 +242,14 @@ class Session:
         (`controls.accepts`: a finite number, one of its options, ...), for a parameter's
         slider also beyond its span (the range is the configuration's to check, and the slider
         widens to a typed value). A value taken clears the notice of an earlier refused one."""
-        taken = accepts(handle, value, within_span=id(handle) not in self.param_paths)
+        taken = accepts(handle, value, within_span=not self._checked_by_config(handle))
         if taken and self.refused_input is not None:
             self.refused_input, self.status_stale = None, True
         return taken
+
+    def _checked_by_config(self, handle: viser.GuiInputHandle) -> bool:
+        """A parameter's control or a settings text box: the configuration checks its value."""
+        return id(handle) in self.param_paths or id(handle) in self.texts
 
     def refuse(self, handle: viser.GuiInputHandle, value: Any) -> None:
         """A value the control could not take (it keeps its own): the status line says so
@@ -205,22 +265,34 @@ class Session:
                 fc.replace_path(self.config, path, value)
             except fc.ConfigError as exc:
                 return str(exc)
-        return refusal(handle, value, within_span=path is None)
+        return refusal(handle, value, within_span=not self._checked_by_config(handle))
 
     def load_preset(self, name: str) -> None:
-        """Every value from a shipped preset (a name in fc.preset_names()), then one run."""
-        try:
-            config = fc.load_preset(name)
-        except fc.ConfigError as exc:  # not the name of a shipped preset
-            self.input_error = str(exc)
-            self.show_status()
-            return
+        """Every value from a choice of the preset dropdown (a shipped preset, a name in
+        fc.preset_names(), or one of self.choices), then one run."""
+        config = self.choices.get(name)
+        if config is None:
+            try:
+                config = fc.load_preset(name)
+            except fc.ConfigError as exc:  # not the name of a shipped preset
+                self.input_error = str(exc)
+                self.show_status()
+                return
+        self.show_config(None, config)
+
+    def show_config(self, choice: str | None, config: fc.Config) -> None:
+        """Every value from a configuration into the controls (and the preset dropdown set to
+        `choice`, if given, without loading it again), then one run."""
         with self.lock:
             self.config, self.refused = config, {}
+        settings = self.controls.settings
         self.syncing = True
         try:
+            if choice is not None:
+                self.controls.preset.value = choice
             for param in PARAMS:
                 show_value(self.controls.params[param.path], fc.get_path(config, param.path))
+            settings.name.value, settings.description.value = config.name, config.description
         finally:
             self.syncing = False
         self.apply_changes({})
@@ -473,24 +545,97 @@ class Session:
 
     def _on_download(self, event: viser.GuiEvent) -> None:
         """Send the tab a recording of the result on screen and the kept runs, named by the
-        run's label; clicks while one is being prepared are ignored (each costs the server a
-        recording)."""
+        run's label."""
         result, kept = self.result, self.kept
         if event.client is None or result is None:
             return
+        from ..recording import recording_bytes  # lazily: rerun is only needed here
+
+        label = self._file_label(result)
+        self._send(download_name(result.config.name, label),
+                   lambda: recording_bytes(result, label, kept))
+
+    # Settings and data files ------------------------------------------------------------
+
+    def settings_config(self) -> fc.Config:
+        """The configuration on screen with the name and description typed for its file, each
+        on one line (`one_line_text`); ConfigError if they do not fit it (naming the field)."""
+        s = self.controls.settings
+        return fc.replace_paths(self.config, {"name": one_line_text(s.name.value),
+                                              "description": one_line_text(s.description.value)})
+
+    def check_settings_text(self) -> None:
+        """A name or description typed: checked as the configuration checks them."""
+        try:
+            self.settings_config()
+        except fc.ConfigError as exc:
+            self.tell("error", f"Settings file: {exc}.")
+        else:
+            self.notice = None
+            self.show_status()
+
+    def download_settings(self) -> None:
+        """Send the tab its configuration as a preset file, named by the name typed; not
+        while the controls hold a value the configuration refused."""
+        if self.input_error is not None:
+            self.tell("error", f"Settings not downloaded: {self.input_error}.")
+            return
+        try:
+            name, content = settings_file(self.settings_config())
+        except fc.ConfigError as exc:
+            self.tell("error", f"Settings not downloaded: {exc}.")
+            return
+        self.client.send_file_download(name, content, save_immediately=True)
+
+    def refuse_upload(self, filename: str, oversized: bool) -> None:
+        """An upload inbound.UploadGate refused (on viser's event loop): said in the status
+        line at the next tick of the playback clock."""
+        why = too_large() if oversized else "the upload sent other than it declared"
+        self.notice = ("error", f"Settings not loaded: {shown_source(filename)}: {why}.")
+        self.status_stale = True
+
+    def load_upload(self, file: viser.UploadedFile) -> None:
+        """A settings file uploaded: checked as `flexarm simulate --config` checks a file, then
+        listed in the preset dropdown (in place of the last one uploaded), shown and run."""
+        source = shown_source(file.name)
+        try:
+            config = config_from_bytes(file.content, source)
+        except fc.ConfigError as exc:
+            self.tell("error", f"Settings not loaded: {exc}.")
+            return
+        with self.lock:
+            choices = {k: v for k, v in self.choices.items() if k != self.uploaded}
+            label = choice_label(config, source, [*choices, *fc.preset_names()])
+            self.choices, self.uploaded = {**choices, label: config}, label
+        self.syncing = True
+        try:
+            with self.updating_tab():
+                self.controls.preset.options = (*self.choices, *fc.preset_names())
+        finally:
+            self.syncing = False
+        self.show_config(label, config)
+
+    def download_data(self) -> None:
+        """Send the tab the current run's time series as CSV, named by the run's label."""
+        result = self.result
+        if result is not None:
+            self._send(download_name(result.config.name, self._file_label(result), ".csv"),
+                       lambda: csv_bytes(result))
+
+    def _file_label(self, result: fc.SimResult) -> str | None:
+        """The run's label for a downloaded file's name: none for the preset itself."""
+        label = self.current_label()
+        return None if label == PRESET_LABEL.format(result.config.name) else label
+
+    def _send(self, name: str, content: Callable[[], bytes]) -> None:
+        """Send the tab a file made by `content()`; clicks while one is being made are
+        ignored (each costs the server the file)."""
         with self.lock:
             if self.downloading:
                 return
             self.downloading = True
-        from ..recording import recording_bytes  # lazily: rerun is only needed here
-
-        label: str | None = self.current_label()
-        if label == PRESET_LABEL.format(result.config.name):
-            label = None  # the preset itself: its name says it all
         try:
-            event.client.send_file_download(download_name(result.config.name, label),
-                                            recording_bytes(result, label, kept),
-                                            save_immediately=True)
+            self.client.send_file_download(name, content(), save_immediately=True)
         finally:
             self.downloading = False
 

@@ -1,0 +1,78 @@
+"""The Lessons tab: a lesson of assets/labs/ followed in the explorer. Choosing one shows its
+text and a button per step; a step's button loads that step's configuration into the tab as
+choosing a preset does (the controls show its values, and it runs)."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+
+import viser
+
+import flexarm_core as fc
+
+from ..lessons import Lesson, LessonError, lessons
+
+NO_LESSON = "—"  # the dropdown's entry before a lesson is chosen
+
+
+def lesson_label(lesson: Lesson) -> str:
+    """A lesson as the dropdown lists it: "1. The rigid reference: δ and tf"."""
+    return f"{lesson.number}. {lesson.title}"
+
+
+def step_label(number: int, title: str) -> str:
+    """A step's button: "Step 1: Bang-bang: δ = 0"."""
+    return f"Step {number}: {title}"
+
+
+class LessonsTab:
+    """The Lessons tab of one browser tab. `load(preset, config)` puts a step's configuration
+    (made from the lesson's preset) into the controls and runs it; `updating()` wraps the
+    changes to the tab (Session.updating_tab)."""
+
+    def __init__(self, gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
+                 load: Callable[[str, fc.Config], None],
+                 updating: Callable[[], AbstractContextManager[None]]) -> None:
+        self.gui, self.load, self.updating = gui, load, updating
+        try:
+            self.lessons = {lesson_label(lesson): lesson for lesson in lessons()}
+            problem = ""
+        except LessonError as exc:  # a broken lesson file: said, and the rest goes on
+            self.lessons, problem = {}, f"The lessons cannot be read: {exc}"
+        with tabs.add_tab("Lessons", viser.Icon.SCHOOL) as self.tab:
+            self.choice = gui.add_dropdown(
+                "Lesson", (NO_LESSON, *self.lessons), initial_value=NO_LESSON,
+                hint="A lab to follow: its text, and a button per step that sets the step's "
+                     "values (as a preset does) and runs them.")
+            self.text = gui.add_markdown(problem)
+        self.steps: list[viser.GuiButtonHandle] = []
+        self.lock = threading.Lock()  # one change of lesson at a time
+        self.choice.on_update(lambda _: self.show(self.choice.value))
+
+    def show(self, label: str) -> None:
+        """Show the lesson with this dropdown label (none for NO_LESSON): its text, and its
+        steps' buttons in place of the last lesson's."""
+        lesson = self.lessons.get(label)
+        with self.lock, self.updating():
+            for button in self.steps:
+                button.remove()
+            self.steps = []
+            self.text.content = "" if lesson is None else lesson.markdown
+            if lesson is not None:
+                self._add_steps(lesson)
+
+    def _add_steps(self, lesson: Lesson) -> None:
+        low, high = self.choice.order, self.text.order  # the buttons go between the two
+        count = len(lesson.steps)
+        with self.tab:
+            for number, step in enumerate(lesson.steps, start=1):
+                button = self.gui.add_button(
+                    step_label(number, step.title), icon=viser.Icon.PLAYER_PLAY,
+                    order=low + (high - low) * number / (count + 1),
+                    hint="Set this step's values (the others as the lesson's preset has "
+                         "them) and run.")
+                button.on_click(lambda _, lesson=lesson, number=number:
+                                self.load(lesson.preset, lesson.config(number)))
+                self.steps.append(button)

@@ -1,0 +1,90 @@
+"""What flexarm reads and writes as files, for the command line and the explorer alike: a
+configuration named by --preset or --config, a settings file a tab sends (read as --config
+reads one), and a run's time series as CSV (`flexarm simulate --csv`, "Download data (.csv)").
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+import flexarm_core as fc
+from flexarm_core.config import MAX_CONFIG_BYTES, _config_from_toml
+
+from .exits import EXIT_INVALID, fail
+
+# The series of a result (SimResult.series) that the CSV holds, after the time t.
+CSV_SERIES = ("theta1", "theta2", "theta1_ref", "theta2_ref", "theta1_dot", "theta2_dot", "u1",
+              "u2", "u1_ref", "u2_ref", "root_moment", "root_moment_ref", "liapunov",
+              "tip_deflection1", "tip_deflection2")
+CSV_COLUMNS = ",".join(("t", *CSV_SERIES))
+MAX_SOURCE_CHARS = 100  # a file name as a message quotes it
+
+
+def resolve_config(preset: str | None, config: Path | None,
+                   default: str | None = None) -> fc.Config:
+    """The configuration named by exactly one of --preset and --config (or by neither, if
+    there is a `default` preset); exits 2 otherwise, or with the loader's message."""
+    if preset is None and config is None and default is not None:
+        preset = default
+    if (preset is None) == (config is None):
+        fail(EXIT_INVALID, f"give {'at most' if default else 'exactly'} one of --preset NAME "
+                           f"or --config FILE (presets: {', '.join(fc.preset_names())})")
+    try:
+        return fc.load_preset(preset) if preset is not None else fc.load_config(config)
+    except fc.ConfigError as exc:
+        fail(EXIT_INVALID, str(exc))
+    except OSError as exc:
+        fail(EXIT_INVALID, f"--config: cannot read {config}: {reason(exc)}")
+
+
+def reason(exc: OSError) -> str:
+    """Why a file could not be read or written, e.g. "No space left on device"."""
+    return exc.strerror or str(exc)
+
+
+def too_large() -> str:
+    """Why a file over MAX_CONFIG_BYTES is not read, in the loader's words."""
+    return f"larger than {MAX_CONFIG_BYTES:,} bytes (a preset is 1 KB)"
+
+
+def shown_source(name: str) -> str:
+    """A file name sent by a tab as messages quote it: printable, at most MAX_SOURCE_CHARS."""
+    printable = "".join(ch for ch in name if ch.isprintable()).strip()
+    short = printable[:MAX_SOURCE_CHARS]
+    return (short + "…" if len(printable) > MAX_SOURCE_CHARS else short) or "the file"
+
+
+def config_from_bytes(content: bytes, source: str) -> fc.Config:
+    """A configuration file's content (a settings file a tab sent), checked as
+    `flexarm simulate --config` checks a file: at most MAX_CONFIG_BYTES of UTF-8 TOML, every
+    value in its range. Raises ConfigError naming the field, or the file as `source`."""
+    if len(content) > MAX_CONFIG_BYTES:
+        raise fc.ConfigError(source, too_large())
+    try:
+        text = content.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise fc.ConfigError(source, f"not UTF-8 text (at byte {exc.start})") from exc
+    return _config_from_toml(text, source)
+
+
+def result_table(result: fc.SimResult) -> np.ndarray:
+    """The CSV columns of a result (CSV_COLUMNS), shape (T, 16), SI units and radians."""
+    series = result.series()
+    return np.column_stack([result.t, *(series[name].values for name in CSV_SERIES)])
+
+
+def write_csv(result: fc.SimResult, file: str | Path | TextIO) -> None:
+    """The time series of a result as CSV: a header of CSV_COLUMNS, then a row per sample."""
+    np.savetxt(file, result_table(result), delimiter=",", header=CSV_COLUMNS, comments="",
+               fmt="%.10g")
+
+
+def csv_bytes(result: fc.SimResult) -> bytes:
+    """`write_csv` as the bytes of a file (UTF-8)."""
+    text = io.StringIO()
+    write_csv(result, text)
+    return text.getvalue().encode()
