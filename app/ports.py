@@ -4,12 +4,14 @@ benchmark start (`flexarm serve`), and the checks of where `flexarm serve` may l
 from __future__ import annotations
 
 import ipaddress
+import re
 import socket
 import subprocess
 import time
 
 MAX_PORT = 65535
 PROBE_ADDRESS = "192.0.2.1"  # TEST-NET-1 (RFC 5737): never reached, only routed to
+HOST_NAME = re.compile(r"[A-Za-z0-9.-]{1,253}|\[[0-9A-Fa-f:.]{2,45}\]")  # as a link has it
 
 
 def resolve_host(host: str) -> str:
@@ -79,3 +81,13 @@ def stop_process(process: subprocess.Popen, timeout_s: float = 10.0) -> None:
     except subprocess.TimeoutExpired:
         process.kill()
         process.wait()
+
+
+def link_host(header: str | None) -> str | None:
+    """The host of an HTTP Host header ("192.168.1.20:8080" -> "192.168.1.20", "[::1]:8080"
+    -> "[::1]"), or None unless it is a plain host name or IP address (a header is whatever
+    the browser, or anyone, sent)."""
+    if not header:
+        return None
+    host = header.partition("]")[0] + "]" if header.startswith("[") else header.partition(":")[0]
+    return host if HOST_NAME.fullmatch(host) else None

@@ -6,7 +6,6 @@ from __future__ import annotations
 import atexit
 import ipaddress
 import os
-import re
 import socket
 import subprocess
 import sys
@@ -29,7 +28,6 @@ SERVER_START_TIMEOUT_S = 15.0
 # this, the oldest are dropped (rerun's default is 1 GiB).
 SERVER_MEMORY_LIMIT = "256MiB"
 LOOPBACK = "127.0.0.1"
-HOST_NAME = re.compile(r"[A-Za-z0-9.-]{1,253}|\[[0-9A-Fa-f:.]{2,45}\]")  # in a link
 
 
 def start_rerun(*args: str, bind: str = LOOPBACK,
@@ -52,16 +50,6 @@ def start_rerun(*args: str, bind: str = LOOPBACK,
 
 def grpc_url(host: str, port: int) -> str:
     return f"rerun+http://{host}:{port}/proxy"
-
-
-def link_host(header: str | None) -> str | None:
-    """The host of an HTTP Host header ("192.168.1.20:8080" -> "192.168.1.20", "[::1]:8080"
-    -> "[::1]"), or None unless it is a plain host name or IP address (a header is whatever
-    the browser, or anyone, sent)."""
-    if not header:
-        return None
-    host = header.partition("]")[0] + "]" if header.startswith("[") else header.partition(":")[0]
-    return host if HOST_NAME.fullmatch(host) else None
 
 
 def check_viewer_reachable(url: str) -> None:

@@ -14,7 +14,7 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from html import escape
 from pathlib import Path
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import viser
 
@@ -23,11 +23,14 @@ import flexarm_core as fc
 from ..exits import EXIT_INVALID, fail
 from ..files import resolve_config
 from ..pool import SimulationPool
-from ..ports import MAX_PORT, network_names, resolve_host
+from ..ports import MAX_PORT, link_host, network_names, resolve_host
 from .inbound import guard_server, log_connection_failures_in_one_line
 from .playback import PlaybackClock
 from .scene import set_initial_view
 from .session import Session, choice_label
+
+if TYPE_CHECKING:
+    from ..rerun_viewer import RerunOutput
 
 RUN_TIME_LIMIT_S = 20.0  # a run that takes longer is stopped (budgeted runs take seconds)
 RUN_THREADS = 64  # sessions waiting for a run at once (more wait their turn for a thread)
@@ -39,19 +42,44 @@ def stop_on_signal(signum: int, frame: object) -> None:
 
 def url(host: str, port: int) -> str:
     """The explorer's address for a browser: http://host:port ([host] for an IPv6 address)."""
-    return f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+    bare = ":" in host and not host.startswith("[")
+    return f"http://[{host}]:{port}" if bare else f"http://{host}:{port}"
 
 
-def startup_message(host: str, address: str, port: int) -> str:
-    """What `serve` prints once it listens on `address` (what `host` resolved to): the address
-    to open; for one other machines can reach, also where else they reach it and a warning
-    that the explorer has no authentication."""
+def host_names(address: str) -> list[str]:
+    """The names a browser reaches a server bound to `address` by, as a link writes them:
+    the address itself on loopback, else network_names ([...] around an IPv6 address)."""
     if ipaddress.ip_address(address).is_loopback:
-        return f"flexarm explorer: {url(host, port)}  (Ctrl-C to stop)"
-    first, *others = network_names(address)
+        return [f"[{address}]" if ":" in address else address]
+    return [f"[{n}]" if ":" in n else n for n in network_names(address)]
+
+
+def browser_host(server: viser.ViserServer, client: viser.ClientHandle) -> str | None:
+    """The host a tab's browser reached the explorer at (its address bar's, from the Host
+    header of its websocket), or None if unknown or not a plain name or address. (viser keeps
+    the connection private.)"""
+    connections = getattr(getattr(server, "_websock_server", None), "_live_connections", {})
+    connection = connections.get(client.client_id)
+    request = getattr(connection, "request", None)
+    return link_host(request.headers.get("Host") if request is not None else None)
+
+
+def startup_message(host: str, address: str, port: int,
+                    rerun_output: RerunOutput | None = None) -> str:
+    """What `serve` prints once it listens on `address` (what `host` resolved to): the address
+    to open and the rerun viewer's; for one other machines can reach, also where else they
+    reach both and a warning that the explorer has no authentication."""
+    names = host_names(address)
+    viewers = [] if rerun_output is None else [
+        v for v in (rerun_output.viewer_link(n) for n in names) if v is not None]
+    if ipaddress.ip_address(address).is_loopback:
+        return "\n".join([f"flexarm explorer: {url(host, port)}  (Ctrl-C to stop)",
+                          *(f"rerun viewer: {v}" for v in viewers[:1])])
+    first, *others = names
     lines = [f"flexarm explorer: {url(first, port)}  (Ctrl-C to stop)"]
     if others:
         lines.append("flexarm explorer: also at " + " or ".join(url(o, port) for o in others))
+    lines += [f"rerun viewer: {v}" for v in dict.fromkeys(viewers)]
     lines.append("flexarm explorer: warning: the explorer has no authentication: anyone who can "
                  "reach this port can use it. Run it only on a trusted classroom network, or "
                  "behind a reverse proxy that asks for a password (see SECURITY.md).")
@@ -170,9 +198,10 @@ def serve(
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
     simulations = SimulationPool(preset or "paper", time_limit=RUN_TIME_LIMIT_S)
     try:
-        rerun_output = RerunOutput(rerun, rerun_url)
+        rerun_output = RerunOutput(rerun, rerun_url, bind=address)
     except (ValueError, RuntimeError) as exc:
         fail(EXIT_INVALID, f"--rerun {rerun}: {exc}")
+    first_host = host_names(address)[0]
     log_connection_failures_in_one_line()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
@@ -194,11 +223,12 @@ def serve(
     def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, choice, executor, playback,
                           None if rerun == "off" else stream, simulations, start)
-        if rerun_output.viewer_url is not None:
+        viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
+        if viewer is not None:
             link = session.controls.rerun_link
-            link.content = (f'<a href="{escape(rerun_output.viewer_url)}" target="_blank" '
-                            'rel="noopener" style="padding: 0 0.75em">Open the Rerun viewer '
-                            "(every run is a recording)</a>")
+            link.content = (f'<a href="{escape(viewer)}" target="_blank" rel="noopener" '
+                            'style="padding: 0 0.75em">Open the Rerun viewer (every run is a '
+                            "recording)</a>")
             link.visible = True
         return session
 
@@ -209,7 +239,7 @@ def serve(
     guard_server(server)  # (disconnects any tab that came before it)
 
     # (viser takes the next free port if this one is taken)
-    print(startup_message(host, address, server.get_port()), flush=True)
+    print(startup_message(host, address, server.get_port(), rerun_output), flush=True)
     signal.signal(signal.SIGTERM, stop_on_signal)  # `kill` stops as cleanly as Ctrl-C
     try:
         while True:
