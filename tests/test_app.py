@@ -19,8 +19,8 @@ from cli_run import run_flexarm
 
 import flexarm_core as fc
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
-from app.explorer.compare import MAX_KEPT, comparison_markdown
-from app.explorer.controls import NO_CHOICE, PARAMS
+from app.explorer.compare import comparison_markdown
+from app.explorer.controls import NO_CHOICE, PARAMS, metrics_markdown
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.playback import PLAYBACK_SHARE, PlaybackClock
 from app.explorer.session import Session
@@ -28,6 +28,7 @@ from app.files import CSV_COLUMNS
 from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
 from app.runs import (
+    MAX_KEPT,
     MAX_LABEL_CHARS,
     KeptRun,
     clean_label,
@@ -585,7 +586,7 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
         set_delta(session, delta)
         click(session.controls.compare.keep)
     runs = len(run_log.configs)
-    click(session.controls.compare.compare)
+    click(session.controls.compare.compare[0])  # "Compare controllers"
     wait_idle(session)
     compared = run_log.configs[runs:]
     assert [c.controller.kind for c in compared] == ["open-loop", "nontracking", "tracking"]
@@ -602,6 +603,33 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
     assert [mesh.color for mesh in session.arm.kept] == [k.color for k in session.kept]
     session.controls.compare.show_arms.value = False
     wait_until(lambda: not session.arm.kept, "the kept runs' arms gone")
+
+
+def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log) -> None:
+    """"Compare references": the paper's, the joint and the minimum-time reference on the same
+    arm, kept by name, the minimum-time one the fastest; "Compare shapers" then keeps none,
+    ZV and ZVD, each shaped run longer by what its shaper adds, said in the metrics."""
+    session = new_session()
+    click(session.controls.compare.compare[1])  # "Compare references"
+    wait_idle(session)
+    assert [k.label for k in session.kept] == ["paper reference", "joint reference",
+                                               "minimum-time reference"]
+    tf = {k.label: k.result.tf for k in session.kept}
+    assert tf["minimum-time reference"] < tf["paper reference"] < tf["joint reference"]
+    assert "Compared references: kept paper reference" in shown_status(session)
+    click(session.controls.compare.clear)
+    click(session.controls.compare.compare[2])  # "Compare shapers"
+    wait_idle(session)
+    shaped = {k.label: k.result for k in session.kept}
+    assert list(shaped) == ["no shaper", "ZV shaper", "ZVD shaper"]
+    for label in ("ZV shaper", "ZVD shaper"):
+        m = shaped[label].metrics
+        assert m.tf_s == pytest.approx(shaped["no shaper"].tf + m.shaping_s)
+        assert f"shaper at {m.shaper_hz:.4g} Hz: +{m.shaping_s:.4f} s" in metrics_markdown(
+            shaped[label])
+    session.controls.params["maneuver.shaper"].value = "zvd"
+    wait_idle(session)
+    assert session.result.metrics.shaper_hz == shaped["ZVD shaper"].metrics.shaper_hz
 
 
 def test_the_comparison_says_what_each_measure_compares() -> None:

@@ -20,7 +20,6 @@ from functools import cache
 import flexarm_core as fc
 from flexarm_core.result import describe_metric
 
-from ..runs import MAX_KEPT as MAX_KEPT  # runs a tab keeps at once
 from ..runs import (
     MAX_LABEL_CHARS,
     KeptRun,
@@ -31,7 +30,6 @@ from ..runs import (
 from ..style import KEPT, Color
 from .controls import PARAMS
 
-COMPARED_KINDS = ("open-loop", "nontracking", "tracking")  # "Compare controllers", in order
 PRESET_LABEL = "{} preset"  # the label of a run that differs from its preset in nothing
 PARAM_NAMES = {p.path: re.sub(r"\s*\[.*\]$", "", p.label) for p in PARAMS}  # "δ [s]" -> "δ"
 

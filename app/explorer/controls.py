@@ -20,7 +20,12 @@ import viser
 from viser._gui_handles import GuiProgressBarHandle  # (viser does not export it)
 
 import flexarm_core as fc
-from flexarm_core.config import MAX_CONFIG_BYTES, allowed_text, field_metadata
+from flexarm_core.config import (
+    MAX_CONFIG_BYTES,
+    REFERENCE_KINDS,
+    allowed_text,
+    field_metadata,
+)
 from flexarm_core.modes import BeamModes
 from flexarm_core.result import describe_metric
 
@@ -51,8 +56,10 @@ MANEUVER = (
     Param("maneuver.eta_ddot_max[0]", "η̈max shoulder [N·m]", (0.05, 5.0), 0.01),
     Param("maneuver.eta_ddot_max[1]", "η̈max elbow [N·m]", (0.01, 1.0), 0.001),
     Param("maneuver.reference", "Reference"),
+    Param("maneuver.shaper", "Input shaper"),
 )
 MANEUVER_ADVANCED = (
+    Param("maneuver.shaper_hz", "Shaper frequency [Hz] (0: tuned)"),
     Param("maneuver.kp", "Kp [1/s²]"),
     Param("maneuver.kv", "Kv [1/s]"),
 )
@@ -87,6 +94,23 @@ SWEEP_PATHS = ("maneuver.delta", *(f"controller.g{ij}" for ij in (11, 12, 13, 21
                "maneuver.target_deg[1]")  # the values the Sweep tab varies
 SWEEP_COUNTS = (2, 50)  # runs in one sweep of the Sweep tab, at least and at most
 NO_CHOICE = "—"  # the one option of a dropdown with nothing to choose yet
+@dataclass(frozen=True)
+class Comparison:
+    """Runs of every choice of one value, made in one click and kept: "Compare controllers"."""
+
+    name: str  # what is compared, as the button and the status line say it: "controllers"
+    path: str  # the configuration value the runs differ in
+    labels: dict[str, str]  # each choice, in the order run, -> its kept run's label
+
+
+COMPARISONS = (
+    Comparison("controllers", "controller.kind",
+               {kind: kind for kind in ("open-loop", "nontracking", "tracking")}),
+    Comparison("references", "maneuver.reference",
+               {kind: f"{kind} reference" for kind in REFERENCE_KINDS}),
+    Comparison("shapers", "maneuver.shaper",
+               {"none": "no shaper", "zv": "ZV shaper", "zvd": "ZVD shaper"}),
+)
 
 
 def sweep_span(path: str) -> tuple[float, float]:
@@ -185,7 +209,7 @@ class CompareControls:
 
     label: viser.GuiTextHandle  # the current run's label, which a kept run keeps
     keep: viser.GuiButtonHandle
-    compare: viser.GuiButtonHandle  # runs and keeps every controller kind
+    compare: tuple[viser.GuiButtonHandle, ...]  # one per compare.COMPARISONS
     show_arms: viser.GuiCheckboxHandle
     kept: viser.GuiDropdownHandle  # the kept runs by label
     remove: viser.GuiButtonHandle
@@ -336,9 +360,11 @@ def build_compare_controls(gui: viser.GuiApi) -> CompareControls:
         keep = gui.add_button("Keep this run", icon=viser.Icon.PIN,
                               hint="Pin the current run under its label, drawn in every "
                                    "chart in its own colour (4 at most).")
-        compare = gui.add_button("Compare controllers", icon=viser.Icon.ARROWS_SPLIT,
-                                 hint="Run open-loop, nontracking and tracking on this arm and "
-                                      "maneuver, and keep the three runs.")
+        compare = tuple(
+            gui.add_button(f"Compare {c.name}", icon=viser.Icon.ARROWS_SPLIT,
+                           hint=f"Run {', '.join(c.labels)} ({c.path}) on this arm and "
+                                f"maneuver, and keep the {len(c.labels)} runs.")
+            for c in COMPARISONS)
         show_arms = gui.add_checkbox("Show kept arms", False,
                                      hint="Draw each kept run's arm too, in its colour, on the "
                                           "same playback clock.")
@@ -402,8 +428,11 @@ def metrics_markdown(result: fc.SimResult) -> str:
         f"| residual tip deflection [mm] | {residual[0] * 1e3:.3f} | {residual[1] * 1e3:.3f} |",
     ]
     after_tf, last_second = residual_vibration_energy(result)
-    header = (f"**tf = {m.tf_s:.4f} s** · settling time {settle} · vibration energy after tf "
-              f"≤ {after_tf:.2e} J, in the last 1 s ≤ {last_second:.2e} J · max U "
+    shaping = ("" if m.shaper_hz is None else
+               f" ({result.config.maneuver.shaper.upper()} shaper at {m.shaper_hz:.4g} Hz: "
+               f"+{m.shaping_s:.4f} s)")
+    header = (f"**tf = {m.tf_s:.4f} s**{shaping} · settling time {settle} · vibration energy "
+              f"after tf ≤ {after_tf:.2e} J, in the last 1 s ≤ {last_second:.2e} J · max U "
               f"{m.max_liapunov:.3e} J (weighted by a2 = 1 − g13 = {1 - gains.g13:g}: compare "
               "it only at equal g13)")
     warnings = [f"⚠️ {w}" for w in m.warnings] or ["No warnings."]

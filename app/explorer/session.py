@@ -43,6 +43,7 @@ from flexarm_core.sweeps import OK, Outcome
 from ..files import config_from_bytes, csv_bytes, shown_source, too_large
 from ..pool import RunTimeLimitError, WorkerLostError
 from ..runs import (
+    MAX_KEPT,
     MAX_KEPT_BYTES,
     KeptRun,
     clean_label,
@@ -52,8 +53,6 @@ from ..runs import (
 )
 from .charts import show_sweep
 from .compare import (
-    COMPARED_KINDS,
-    MAX_KEPT,
     PRESET_LABEL,
     comparison_markdown,
     default_label,
@@ -62,9 +61,11 @@ from .compare import (
     unique_label,
 )
 from .controls import (
+    COMPARISONS,
     NO_CHOICE,
     PARAMS,
     SWEEP_COUNTS,
+    Comparison,
     accepts,
     build_controls,
     frequencies_markdown,
@@ -222,7 +223,8 @@ class Session:
         c.top_down.on_click(self._on_top_down)
         c.download.on_click(self._on_download)
         c.compare.keep.on_click(lambda _: self.keep_run())
-        c.compare.compare.on_click(lambda _: self.compare_controllers())
+        for button, comparison in zip(c.compare.compare, COMPARISONS, strict=True):
+            button.on_click(lambda _, comparison=comparison: self.compare(comparison))
         c.compare.show_arms.on_update(lambda _: self._request_redraw())
         c.compare.remove.on_click(lambda _: self.remove_kept(c.compare.kept.value))
         c.compare.clear.on_click(lambda _: self.clear_kept())
@@ -688,43 +690,44 @@ class Session:
         self.show_runs()
         self.tell("ok", f"Cleared {count} kept run{'s' if count != 1 else ''}.")
 
-    def compare_controllers(self) -> None:
-        """Run every controller kind on the current arm and maneuver, as a group, and keep
-        the runs labelled by kind once all have run (`_compared`)."""
-        configs = [fc.replace_path(self.config, "controller.kind", kind)
-                   for kind in COMPARED_KINDS]
+    def compare(self, comparison: Comparison) -> None:
+        """Run every choice of the comparison's value on the current arm and maneuver, as a
+        group, and keep the runs under their labels once all have run (`_compared`)."""
+        configs = [fc.replace_path(self.config, comparison.path, choice)
+                   for choice in comparison.labels]
         outcomes: dict[int, fc.SimResult | Exception] = {}
         with self.lock:
-            self.batches["compare"] = Batch(configs, partial(self._compared, outcomes))
+            self.batches["compare"] = Batch(configs, partial(self._compared, comparison,
+                                                             outcomes))
         self.notice = None
         self._start_runs()
 
-    def _compared(self, outcomes: dict[int, fc.SimResult | Exception], batch: Batch,
-                  index: int, outcome: fc.SimResult | Exception) -> None:
+    def _compared(self, comparison: Comparison, outcomes: dict[int, fc.SimResult | Exception],
+                  batch: Batch, index: int, outcome: fc.SimResult | Exception) -> None:
         outcomes[index] = outcome
         if batch.finished < len(batch.configs):
             return
-        runs = [(kind, outcomes[i]) for i, kind in enumerate(COMPARED_KINDS)]
+        runs = [(label, outcomes[i]) for i, label in enumerate(comparison.labels.values())]
         with self.lock:
             if self.batches.get("compare") is not batch or self.closed:
                 return  # asked for again since, or the tab has gone
             del self.batches["compare"]
-            ran = [(kind, r) for kind, r in runs if isinstance(r, fc.SimResult)
+            ran = [(label, r) for label, r in runs if isinstance(r, fc.SimResult)
                    and result_bytes(r) <= MAX_KEPT_BYTES]
-            labels = [kind for kind, _ in ran]
+            labels = [label for label, _ in ran]
             stay = [k for k in self.kept if k.label not in labels]
             replaced = [k for k in self.kept if k.label in labels]
             if len(stay) + len(ran) > MAX_KEPT:
                 cut = len(stay) + len(ran) - MAX_KEPT
                 replaced, stay = replaced + stay[:cut], stay[cut:]
-            for kind, result in ran:
-                stay.append(KeptRun(kind, result, free_color(stay)))
+            for label, result in ran:
+                stay.append(KeptRun(label, result, free_color(stay)))
             self.kept = tuple(stay)
         self.show_runs()
-        failed = [f"{kind}: {describe_failure(r)}" if isinstance(r, Exception) else
-                  f"{kind}: too long to keep ({result_bytes(r) / 1e6:.0f} MB of samples)"
-                  for kind, r in runs if kind not in labels]
-        text = f"Compared controllers: kept {', '.join(labels) or 'none'}"
+        failed = [f"{label}: {describe_failure(r)}" if isinstance(r, Exception) else
+                  f"{label}: too long to keep ({result_bytes(r) / 1e6:.0f} MB of samples)"
+                  for label, r in runs if label not in labels]
+        text = f"Compared {comparison.name}: kept {', '.join(labels) or 'none'}"
         if replaced:
             text += (f", replacing {', '.join(f'“{k.label}”' for k in replaced)} to keep at "
                      f"most {MAX_KEPT}")
