@@ -29,6 +29,7 @@ from multiprocessing.context import SpawnProcess
 
 import flexarm_core as fc
 
+T = typing.TypeVar("T")
 HEAVY_STEP_COORDINATES = 300_000  # a run over this budget is heavy (the paper preset: 38,700)
 START_TIMEOUT_S = 120.0  # a new worker must be ready within this
 RESTART_DELAY_S = 1.0  # between attempts to start a worker that failed to start
@@ -43,18 +44,23 @@ class RunTimeLimitError(RuntimeError):
 
 
 def serve_simulations(connection: Connection, preset: str) -> None:
-    """A worker process: simulate each Config received and send back (True, result) or
-    (False, the exception), until the pool closes the connection."""
+    """A worker process: simulate each Config received, or call each (function, args) received
+    (SimulationPool.run), and send back (True, the result) or (False, the exception), until the
+    pool closes the connection."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the parent to handle
     fc.simulate(fc.load_preset(preset))  # load the compiled kernels before the first real run
     connection.send(None)  # ready
     while True:
         try:
-            config = connection.recv()
+            job = connection.recv()
         except EOFError:
             return
         try:
-            reply: tuple[bool, object] = (True, fc.simulate(config))
+            if isinstance(job, fc.Config):
+                reply: tuple[bool, object] = (True, fc.simulate(job))
+            else:
+                function, args = job
+                reply = (True, function(*args))
         except Exception as exc:
             reply = (False, exc)
         try:
@@ -184,13 +190,22 @@ class SimulationPool:
         """Simulate config in a worker; raises what fc.simulate raises (its ConfigError for a
         run over budget before any worker is taken), WorkerLostError or RunTimeLimitError."""
         heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
+        return typing.cast(fc.SimResult, self._run(config, heavy))
+
+    def run(self, function: typing.Callable[..., T], *args: object) -> T:
+        """function(*args) in a worker, as a light run (function: a module's, args picklable):
+        off the calling process, under the same time limit; raises what it raises,
+        WorkerLostError or RunTimeLimitError."""
+        return typing.cast(T, self._run((function, args), heavy=False))
+
+    def _run(self, job: object, heavy: bool) -> object:
         worker = self._acquire(heavy)
         while not worker.process.is_alive():  # died while idle: that costs no run
             self._release(worker, heavy, healthy=False)
             worker = self._acquire(heavy)
         healthy = False
         try:
-            worker.connection.send(config)
+            worker.connection.send(job)
             if not worker.connection.poll(self.time_limit):
                 raise RunTimeLimitError(
                     f"the run took longer than the limit of {self.time_limit:g} s a run may take "
@@ -206,7 +221,7 @@ class SimulationPool:
             self._release(worker, heavy, healthy)
         if not ok:
             raise typing.cast(Exception, value)
-        return typing.cast(fc.SimResult, value)
+        return value
 
     def close(self) -> None:
         """End every worker; runs waiting for one fail with RuntimeError."""

@@ -248,13 +248,14 @@ def assemble_result(config: Config, model: ArmModel, plan: ReferencePlan, q: np.
     )
 
 
-def reference_times(config: Config) -> dict[str, float | None]:
-    """tf of every reference kind for the configured arm, maneuver and shaper [s], None for a
+def reference_times(config: Config,
+                    kinds: tuple[str, ...] = REFERENCE_KINDS) -> dict[str, float | None]:
+    """tf of each reference kind for the configured arm, maneuver and shaper [s], None for a
     kind with no maneuver to the target (it ends elsewhere, no minimum-time maneuver is found,
     or it is too long): what the minimum-time reference saves."""
     model = arm_model(config.arm)
     times: dict[str, float | None] = {}
-    for kind in REFERENCE_KINDS:
+    for kind in kinds:
         maneuver = dataclasses.replace(config.maneuver, reference=kind)
         try:
             plan = planned_reference(model, maneuver,

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import io
 import itertools
 import json
 import re
 import threading
 import time
+import zipfile
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 
@@ -617,6 +619,12 @@ def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log)
     tf = {k.label: k.result.tf for k in session.kept}
     assert tf["minimum-time reference"] < tf["paper reference"] < tf["joint reference"]
     assert "Compared references: kept paper reference" in shown_status(session)
+    assert session.result.config.maneuver.reference == "paper"  # the current run stays
+    session.controls.params["maneuver.reference"].value = "minimum-time"
+    wait_idle(session)
+    assert (f"**tf = {tf['minimum-time reference']:.4f} s** (paper: "
+            f"{tf['paper reference']:.4f} s, joint: {tf['joint reference']:.4f} s)"
+            in session.controls.metrics.content)
     click(session.controls.compare.clear)
     click(session.controls.compare.compare[2])  # "Compare shapers"
     wait_idle(session)
@@ -916,6 +924,19 @@ def test_an_invalid_uploaded_file_is_refused_as_simulate_config_refuses_it(
                                      "got 12.0.")
     upload(session, "big.rrd", bad["big.rrd"])
     assert "big.rrd: larger than 1,000,000 bytes" in shown_status(session)
+
+
+def test_the_figures_download_holds_what_flexarm_figures_draws(new_session, monkeypatch,
+                                                               tmp_path) -> None:
+    session = new_session()
+    files = sent_files(session, monkeypatch)
+    click(session.controls.figures)
+    (name, content), = files
+    assert name == "flexarm-paper.zip"
+    assert run_flexarm(["figures", "--preset", "paper", "-o", str(tmp_path)]).returncode == 0
+    with zipfile.ZipFile(io.BytesIO(content)) as archive:
+        assert sorted(archive.namelist()) == sorted(p.name for p in tmp_path.glob("*.png"))
+        assert all(archive.read(n)[:8] == b"\x89PNG\r\n\x1a\n" for n in archive.namelist())
 
 
 def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_path) -> None:

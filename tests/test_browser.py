@@ -7,6 +7,7 @@ import io
 import json
 import re
 import time
+import zipfile
 from collections.abc import Iterator
 
 import matplotlib.image
@@ -274,3 +275,18 @@ def test_the_data_download_has_the_columns_of_simulate_csv(open_tab, tmp_path) -
     paper = fc.simulate(fc.load_preset("paper"))
     assert table.shape == (len(paper.t), 16)
     np.testing.assert_allclose(table[:, 1], paper.theta[:, 0], rtol=1e-8, atol=1e-10)
+
+
+def test_the_figures_download_is_drawn_by_a_worker(open_tab, tmp_path) -> None:
+    """"Download figures (.zip)": the PNGs of `flexarm figures`, drawn in a worker process of
+    the server."""
+    page = open_tab()
+    with page.expect_download(timeout=UPDATE_MS) as download:
+        page.get_by_role("button", name="Download figures (.zip)").click(timeout=UPDATE_MS)
+    assert download.value.suggested_filename == "flexarm-paper.zip"
+    path = tmp_path / "figures.zip"
+    download.value.save_as(path)
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+        assert len(names) == 7 and all(n.endswith(".png") for n in names)
+        assert "fig4_shoulder_angle.png" in names

@@ -87,6 +87,13 @@ def test_errors_of_a_run_come_back_as_themselves(pool) -> None:
         pool(over_budget)
 
 
+def test_other_work_runs_in_a_worker_and_its_errors_come_back(pool) -> None:
+    """pool.run(function, *args): called in the worker process, not this one."""
+    assert pool.run(os.getpid) == worker_pids(pool)[0] != os.getpid()
+    with pytest.raises(ZeroDivisionError):
+        pool.run(divmod, 1, 0)
+
+
 def test_heavy_runs_leave_a_worker_to_light_ones() -> None:
     pool = SimulationPool("paper", workers=2)
     try:

@@ -261,6 +261,7 @@ class Controls:
     frequencies: viser.GuiMarkdownHandle
     download: viser.GuiButtonHandle
     data: viser.GuiButtonHandle  # the current run's time series as CSV
+    figures: viser.GuiButtonHandle  # the current run's figures as a zip of PNGs
     rerun_link: viser.GuiHtmlHandle
     metrics: viser.GuiMarkdownHandle
     plots: Plots
@@ -321,6 +322,9 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config,
     data = gui.add_button("Download data (.csv)", icon=viser.Icon.TABLE_EXPORT,
                           hint="The current run's time series, with the columns of "
                                "`flexarm simulate --csv` (SI units, radians).")
+    figures = gui.add_button("Download figures (.zip)", icon=viser.Icon.PHOTO,
+                             hint="The paper's Figs. 4-9 and U(t) of the current run, as "
+                                  "`flexarm figures` draws them (PNG, SI units).")
     rerun_link = gui.add_html("", visible=False)
     results = gui.add_panel()
     with results.add_tab("Results", viser.Icon.CHART_LINE):
@@ -332,7 +336,7 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config,
     gui.main_panel.dock_right()  # the 3D view fills the space between the panels
     return Controls(status, preset_handle, reset, settings, play, speed, time, loop,
                     magnification, ghost, top_down, handles, frequencies, download, data,
-                    rerun_link, metrics, plots, compare, comparison, sweep, tabs)
+                    figures, rerun_link, metrics, plots, compare, comparison, sweep, tabs)
 
 
 def build_settings_controls(gui: viser.GuiApi, config: fc.Config) -> SettingsControls:
@@ -410,8 +414,10 @@ def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
     return f"Modal frequencies: link 1 **{hz(modes1)} Hz**; link 2 **{hz(modes2)} Hz**"
 
 
-def metrics_markdown(result: fc.SimResult) -> str:
-    """The metrics panel: a table of the run's summaries and its warnings."""
+def metrics_markdown(result: fc.SimResult,
+                     others: dict[str, float | None] | None = None) -> str:
+    """The metrics panel: a table of the run's summaries and its warnings; `others`, the tf of
+    other reference kinds on the same arm and maneuver (fc.reference_times), beside tf."""
     m, gains = result.metrics, result.config.controller
     settle = describe_metric("settling_time_s", m.settling_time_s)
     peak = [f"{p:.3f} ({p / limit:.0%} of the {limit:.3g} peak)"
@@ -431,6 +437,10 @@ def metrics_markdown(result: fc.SimResult) -> str:
     shaping = ("" if m.shaper_hz is None else
                f" ({result.config.maneuver.shaper.upper()} shaper at {m.shaper_hz:.4g} Hz: "
                f"+{m.shaping_s:.4f} s)")
+    if others:
+        shaping += " (" + ", ".join(
+            f"{kind}: {'cannot reach the target' if tf is None else f'{tf:.4f} s'}"
+            for kind, tf in others.items()) + ")"
     header = (f"**tf = {m.tf_s:.4f} s**{shaping} · settling time {settle} · vibration energy "
               f"after tf ≤ {after_tf:.2e} J, in the last 1 s ≤ {last_second:.2e} J · max U "
               f"{m.max_liapunov:.3e} J (weighted by a2 = 1 − g13 = {1 - gains.g13:g}: compare "

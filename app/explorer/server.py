@@ -12,6 +12,7 @@ import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from functools import partial
 from html import escape
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Protocol
@@ -185,7 +186,8 @@ def serve(
             spawn, connect, or off.
         rerun_url: Rerun gRPC address for --rerun connect.
     """
-    from ..rerun_viewer import RerunOutput  # lazily: rerun is not needed by the rest of the app
+    from ..figures import figures_zip  # lazily: matplotlib and rerun are not needed by the
+    from ..rerun_viewer import RerunOutput  # rest of the app
 
     if not 1 <= port <= MAX_PORT:
         fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {port}")
@@ -222,7 +224,8 @@ def serve(
 
     def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, choice, executor, playback,
-                          None if rerun == "off" else stream, simulations, start)
+                          None if rerun == "off" else stream, simulations, start,
+                          partial(simulations.run, figures_zip))
         viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
         if viewer is not None:
             link = session.controls.rerun_link

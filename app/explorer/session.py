@@ -29,7 +29,7 @@ from collections.abc import Callable, Iterator
 from concurrent.futures import Executor
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import partial
+from functools import lru_cache, partial
 from typing import Any
 
 import numpy as np
@@ -83,6 +83,15 @@ from .scene import ArmScene, view_from_above
 
 MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
+
+
+@lru_cache(maxsize=32)
+def other_references(config: fc.Config) -> dict[str, float | None] | None:
+    """For a minimum-time run, the tf of the paper and joint references it is measured against
+    (milliseconds to plan both); None for the other kinds."""
+    if config.maneuver.reference != "minimum-time":
+        return None
+    return fc.reference_times(config, ("paper", "joint"))
 
 
 def describe_failure(exc: Exception) -> str:
@@ -144,17 +153,20 @@ class Session:
                  executor: Executor, playback: PlaybackClock,
                  on_result: Callable[[fc.SimResult], None] | None = None,
                  simulate: Callable[[fc.Config], fc.SimResult] | None = None,
-                 config: fc.Config | None = None) -> None:
+                 config: fc.Config | None = None,
+                 draw_figures: Callable[[fc.SimResult], bytes] | None = None) -> None:
         """The tab starts from the shipped preset `preset` or, if `config` is given, from that
         (listed in the preset dropdown as `preset`, before the shipped ones). `on_result` gets
         each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
         it stopped at rather than every intermediate run. Runs are `simulate(config)` (default
-        fc.simulate) on the executor's threads."""
+        fc.simulate) on the executor's threads, and the figures to download
+        `draw_figures(result)` (default figures.figures_zip, in this process)."""
         self.client = client
         self.executor = executor
         self.playback = playback
         self.on_result = on_result
         self.simulate = simulate
+        self.draw_figures = draw_figures
         self.lock = threading.Lock()
         self.closed = False
         # The preset dropdown's choices that are not shipped presets: label -> configuration.
@@ -216,6 +228,7 @@ class Session:
         c.settings.download.on_click(lambda _: self.download_settings())
         c.settings.upload.on_upload(lambda _: self.load_upload(c.settings.upload.value))
         c.data.on_click(lambda _: self.download_data())
+        c.figures.on_click(lambda _: self.download_figures())
         c.play.on_click(lambda _: self.toggle_play())
         c.time.on_update(self._on_time)
         for handle in (c.magnification, c.ghost):
@@ -413,7 +426,7 @@ class Session:
             self.end = max(float(r.t[-1]) for r in (result, *(k.result for k in kept)))
             self.t_now = min(self.t_now, self.end)
             with self.updating_tab():
-                c.metrics.content = metrics_markdown(result)
+                c.metrics.content = metrics_markdown(result, other_references(result.config))
                 c.comparison.content = comparison_markdown(self.current_label(), result, kept)
                 c.time.max = self.end
                 c.plots.show(result, kept, self.t_now)
@@ -623,6 +636,22 @@ class Session:
         if result is not None:
             self._send(download_name(result.config.name, self._file_label(result), ".csv"),
                        lambda: csv_bytes(result))
+
+    def download_figures(self) -> None:
+        """Send the tab the current run's figures (`flexarm figures`) as a zip of PNGs, drawn
+        by `draw_figures` (a worker process, in the server: matplotlib takes about a second);
+        a failure is said in the status line."""
+        result = self.result
+        if result is None:
+            return
+        from ..figures import figures_zip  # lazily: matplotlib is only needed here
+
+        draw = self.draw_figures or figures_zip
+        try:
+            self._send(download_name(result.config.name, self._file_label(result), ".zip"),
+                       lambda: draw(result))
+        except Exception as exc:  # a worker lost or stopped: this download only
+            self.tell("error", f"The figures were not drawn: {describe_failure(exc)}")
 
     def _file_label(self, result: fc.SimResult) -> str | None:
         """The run's label for a downloaded file's name: none for the preset itself."""
