@@ -64,7 +64,7 @@ def parse_vary(argument: str) -> tuple[str, list[Any]]:
     if "choices" in meta:
         values: list[Any] = [v.strip() for v in spec.split(",")]
         return path, values
-    integer = "int_range" in meta
+    integer = "int_range" in meta or "int" in meta  # n_modes[i], delay_samples, a seed
     if ":" in spec:
         parts = spec.split(":")
         if len(parts) != 3:

@@ -37,6 +37,10 @@ MIN_BEAM_LENGTH = 0.01  # [m] the shortest flexible span l - r of a link
 MAX_DURATION_S = 120.0  # [s] simulated time tf + simulation.settle
 MAX_STEP_COORDINATES = 3_000_000  # integrator steps x coordinates (2 joints + the modes)
 MAX_SAMPLES = 200_000  # output samples, (tf + settle) x simulation.sample_rate
+# A digital controller (controller.sample_rate) adds control samples, one per integrator
+# step at most: the step divides the sample period, so MAX_STEP_COORDINATES bounds them too.
+MAX_CONTROL_RATE = 100_000.0  # [Hz]
+MAX_DELAY_SAMPLES = 100
 
 
 class ConfigError(ValueError):
@@ -59,13 +63,18 @@ def _f(default: Any, lo: float, hi: float, unit: str, doc: str, *, lo_open: bool
 
 
 def _pair(default: tuple[float, float], lo: float, hi: float, unit: str, doc: str, *,
-          lo_open: bool = False) -> Any:
-    meta = {"range": (lo, hi, lo_open, False), "unit": unit, "doc": doc, "pair": True}
+          lo_open: bool = False, hi_open: bool = False) -> Any:
+    meta = {"range": (lo, hi, lo_open, hi_open), "unit": unit, "doc": doc, "pair": True}
     return field(default=default, metadata=meta)
 
 
 def _choice(default: str, choices: tuple[str, ...], doc: str) -> Any:
     return field(default=default, metadata={"choices": choices, "doc": doc})
+
+
+def _int(default: int, lo: int, hi: int, doc: str) -> Any:
+    """An integer field in [lo, hi] (a scalar; a pair of integers uses "int_range")."""
+    return field(default=default, metadata={"int": (lo, hi), "doc": doc})
 
 
 @dataclass(frozen=True)
@@ -99,6 +108,12 @@ class ArmParams:
         tip_mass=0.1, tip_inertia=1e-5))
     n_modes: tuple[int, int] = field(default=(2, 2), metadata={
         "int_range": (1, 6), "doc": "assumed modes per link"})
+    # The real arm (docs/model.md, "The real arm"); 0 keeps the paper's ideal model.
+    damping_ratio: tuple[float, float] = _pair(
+        (0.0, 0.0), 0.0, 1.0, "1", "modal structural damping ratio zeta of every clamped mode "
+        "of [link 1, link 2] (0: undamped, as in the paper)", hi_open=True)
+    elbow_backlash_deg: float = _f(0.0, 0.0, 10.0, "deg", "total width of the elbow "
+                                   "transmission's dead zone, motor-side encoder (0: none)")
 
 
 @dataclass(frozen=True)
@@ -130,6 +145,18 @@ class Maneuver:
 
 
 @dataclass(frozen=True)
+class SensorNoise:
+    """White noise on the sensors the controller reads (not on the arm's true state): one
+    normal draw per integrator step under continuous control, per sample when sampling."""
+
+    encoder_deg: float = _f(0.0, 0.0, 10.0, "deg", "std of the noise on both joint angles")
+    rate_deg_s: float = _f(0.0, 0.0, 1e3, "deg/s", "std of the noise on both joint rates")
+    root_moment_nm: float = _f(0.0, 0.0, 10.0, "N m", "std of the noise on the strain-gauge "
+                               "root moment")
+    seed: int = _int(0, 0, 2**32 - 1, "seed of the noise: the same seed, the same run")
+
+
+@dataclass(frozen=True)
 class ControllerGains:
     """The Liapunov controller (Eqs. 9, 13, 21); g13 is dimensionless."""
 
@@ -140,6 +167,15 @@ class ControllerGains:
     g13: float = _f(-0.25, -1.0, 1.0, "1", "root-moment gain (a2 = 1 - g13 > 0)", hi_open=True)
     g21: float = _f(5.64924, 0.0, 1e4, "N m/rad", "elbow angle gain", lo_open=True)
     g22: float = _f(1.41231, 0.0, 1e4, "N m s/rad", "elbow rate gain", lo_open=True)
+    # The real arm (docs/model.md, "The real arm"); the defaults keep the paper's ideal loop.
+    torque_limit: tuple[float, float] = _pair(
+        (0.0, 0.0), 0.0, 1e3, "N m", "motor saturation |u| <= limit of [shoulder, elbow] "
+        "(0: no limit)")
+    sample_rate: float = _f(0.0, 0.0, MAX_CONTROL_RATE, "Hz", "digital controller's sampling "
+                            "rate, zero-order hold (0: continuous control)")
+    delay_samples: int = _int(1, 0, MAX_DELAY_SAMPLES, "sample periods between sampling the "
+                              "sensors and applying the torque (used only when sampling)")
+    sensor_noise: SensorNoise = field(default_factory=lambda: SensorNoise())
 
 
 @dataclass(frozen=True)
@@ -169,8 +205,8 @@ def allowed_text(meta: Mapping[str, Any]) -> str:
     """The allowed values of a field from its metadata, e.g. "(0, 1e+09] N m^2"."""
     if "choices" in meta:
         return "one of " + ", ".join(meta["choices"])
-    if "int_range" in meta:
-        lo, hi = meta["int_range"]
+    if "int_range" in meta or "int" in meta:
+        lo, hi = meta.get("int_range") or meta["int"]
         return f"an integer in [{lo}, {hi}]"
     lo, hi, lo_open, hi_open = meta["range"]
     unit = "" if meta["unit"] == "1" else f" {meta['unit']}"  # "1": dimensionless
@@ -210,6 +246,10 @@ def _check_field(path: str, value: Any, meta: Mapping[str, Any]) -> None:
                 isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
                 for v in value)):
             raise ConfigError(path, f"must be two integers in [{lo}, {hi}], got {_shown(value)}")
+    elif "int" in meta:
+        lo, hi = meta["int"]
+        if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
+            raise ConfigError(path, f"must be {allowed_text(meta)}, got {_shown(value)}")
     elif meta.get("pair"):
         if not isinstance(value, tuple) or len(value) != 2:
             raise ConfigError(path, f"must be a pair of numbers, got {_shown(value)}")

@@ -4,7 +4,8 @@ Every control law is a known input w(t) plus linear feedback of the generalised 
 
     u = w(t) - Gq q - Gv q',
 
-so the integrator needs only w at its stage times and the two (2, N) feedback matrices. A
+so the integrator needs only w at its stage times and the two (2, N) feedback matrices (the
+real arm's motor limits, backlash, sampling and sensor noise act on this u: simulation.py). A
 controller kind is one entry of CONTROL_LAWS and its choice in config.CONTROLLER_KINDS; what it
 feeds back, which reference it follows and its known input are decided here and nowhere else.
 """

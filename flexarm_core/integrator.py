@@ -1,8 +1,12 @@
 # cython: boundscheck=False, wraparound=False, cdivision=True, initializedcheck=False
 """Compiled time stepping: the closed-loop flexible arm and the Eq. 6 rigid reference.
 
-The closed loop is  M(q) q'' + h(q, q') + K q = B (w(t) - Gq q - Gv q'): every control law of
-the paper (Eqs. 9, 21 and open loop) is a known input w(t) plus linear feedback of q and q'.
+The closed loop is  M(q) q'' + h(q, q') + D q' + K q = B (w(t) - Gq q - Gv q'): every control
+law of the paper (Eqs. 9, 21 and open loop) is a known input w(t) plus linear feedback of q and
+q', and D is the structural damping (zero for the paper's arm). The real arm's controller
+(docs/model.md, "The real arm") adds two loops on the same steps: motors that saturate (and
+a dead zone for elbow backlash) as a clip in the right-hand side, and a digital controller
+whose torque is computed at the samples and held in between.
 
 Integrator choice (docs/model.md, Sec. 7; `make bench` prints the closed-loop poles behind
 it): the loop is stiff, with a fast real pole from g12 acting through the small effective hub
@@ -12,7 +16,7 @@ collocation method (order 4; Hairer and Wanner, Solving ODEs II, Sec. IV.5) is A
 symplectic: |R(i y)| = 1, so it adds no numerical damping to the modes (free-vibration energy
 is kept, see tests/test_model.py), and R(-6) = 1/7 still damps a pole six times faster than
 the step. Its stage equations are solved by simplified Newton with the exact stiff part of the
-Jacobian (-M^-1 (K + B Gq), -M^-1 B Gv), factored again only when the elbow has turned (M
+Jacobian (-M^-1 (K + B Gq), -M^-1 (D + B Gv)), factored again only when the elbow has turned (M
 depends on theta2) or Newton slows down; the neglected terms are the slow Coriolis and dM/dq
 ones, so 2-3 iterations converge. Where they are not slow (large deflections), a step falls
 back to the full finite-difference Jacobian.
@@ -36,6 +40,7 @@ if not cython.compiled:
                   RuntimeWarning, stacklevel=2)
 
 SQRT3 = math.sqrt(3.0)
+SQRT3_C = cython.declare(cython.double, 1.7320508075688772)
 GAUSS_C = np.array([0.5 - SQRT3 / 6, 0.5 + SQRT3 / 6])
 GAUSS_A = np.array([[0.25, 0.25 - SQRT3 / 6], [0.25 + SQRT3 / 6, 0.25]])
 GAUSS_D = np.array([-SQRT3, SQRT3])  # y1 = y0 + d . Z, d = b^T A^-1
@@ -143,17 +148,70 @@ def cholesky_solve(L: cython.double[:, ::1], b: cython.double[::1]) -> cython.vo
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
+def saturated(u: cython.double, limit: cython.double, dead: cython.double) -> cython.double:
+    """u through a dead zone of half-width `dead` (none if <= 0), then clipped to
+    [-limit, limit] (no limit if <= 0)."""
+    if dead > 0.0:
+        if u > dead:
+            u -= dead
+        elif u < -dead:
+            u += dead
+        else:
+            return 0.0
+    if limit > 0.0:
+        if u > limit:
+            return limit
+        if u < -limit:
+            return -limit
+    return u
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def feedback_jacobian_into(Keff: cython.double[:, ::1], Deff: cython.double[:, ::1],
+                           B: cython.double[:, ::1], Gq: cython.double[:, ::1],
+                           Gv: cython.double[:, ::1], active0: cython.bint,
+                           active1: cython.bint, Kj: cython.double[:, ::1],
+                           Dj: cython.double[:, ::1]) -> cython.void:
+    """Kj = Keff + B S Gq, Dj = Deff + B S Gv with S = diag(active0, active1): the stiff
+    matrices of a saturating loop, whose feedback acts only on a joint within its limit."""
+    n: cython.Py_ssize_t = Keff.shape[0]
+    i: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    b0: cython.double
+    b1: cython.double
+    for i in range(n):
+        b0 = B[i, 0] if active0 else 0.0
+        b1 = B[i, 1] if active1 else 0.0
+        for j in range(n):
+            Kj[i, j] = Keff[i, j] + b0 * Gq[0, j] + b1 * Gq[1, j]
+            Dj[i, j] = Deff[i, j] + b0 * Gv[0, j] + b1 * Gv[1, j]
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
 def accelerations_into(q: cython.double[::1], q_dot: cython.double[::1], w: cython.double[::1],
                        M0: cython.double[:, ::1], C: cython.double[:, ::1],
                        alpha: cython.double[::1], beta: cython.double[::1],
                        gamma: cython.double[::1], Keff: cython.double[:, ::1],
                        Deff: cython.double[:, ::1], B: cython.double[:, ::1],
+                       Gq: cython.double[:, ::1], Gv: cython.double[:, ::1],
+                       u_limit: cython.double[::1], saturate: cython.bint,
                        M: cython.double[:, ::1], L: cython.double[:, ::1],
                        a: cython.double[::1]) -> cython.bint:
-    """q'' = M^-1 (B w - Keff q - Deff q' - h(q, q')) into a; False if M is not SPD."""
+    """q'' = M^-1 (B u - Keff q - Deff q' - h(q, q')) into a, u = w, or with `saturate`
+    u = clip(dead zone(w - Gq q - Gv q', u_limit[2:]), +-u_limit[:2]) (a limit or a
+    half-width <= 0: none); False if M is not SPD."""
     n: cython.Py_ssize_t = q.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
+    u0: cython.double = w[0]
+    u1: cython.double = w[1]
+    if saturate:
+        u0 = saturated(w[0] - dot(Gq[0], q) - dot(Gv[0], q_dot), u_limit[0], u_limit[2])
+        u1 = saturated(w[1] - dot(Gq[1], q) - dot(Gv[1], q_dot), u_limit[1], u_limit[3])
     c: cython.double = cos(q[1])
     s: cython.double = sin(q[1])
     wa: cython.double = dot(alpha, q_dot)
@@ -166,7 +224,7 @@ def accelerations_into(q: cython.double[::1], q_dot: cython.double[::1], w: cyth
     for i in range(n):
         # h = (dM/dt) q' - 1/2 q'^T (dM/dq_i) q'  (see model.bias_forces)
         h = q_dot[1] * (-s * (alpha[i] * wb + beta[i] * wa)) - s * th1_omega * gamma[i]
-        f = B[i, 0] * w[0] + B[i, 1] * w[1]
+        f = B[i, 0] * u0 + B[i, 1] * u1
         for j in range(n):
             f -= Keff[i, j] * q[j] + Deff[i, j] * q_dot[j]
         a[i] = f - h
@@ -275,6 +333,8 @@ def full_jacobian(q: cython.double[::1], q_dot: cython.double[::1], w: cython.do
                   alpha: cython.double[::1], beta: cython.double[::1],
                   gamma: cython.double[::1], Keff: cython.double[:, ::1],
                   Deff: cython.double[:, ::1], B: cython.double[:, ::1],
+                  Gq: cython.double[:, ::1], Gv: cython.double[:, ::1],
+                  u_limit: cython.double[::1], saturate: cython.bint,
                   M: cython.double[:, ::1], L: cython.double[:, ::1],
                   qp: cython.double[::1], vp: cython.double[::1], ap: cython.double[::1],
                   am: cython.double[::1], Jq: cython.double[:, ::1],
@@ -300,11 +360,11 @@ def full_jacobian(q: cython.double[::1], q_dot: cython.double[::1], w: cython.do
             x0 = x[j]
             eps = 1e-7 * max(1.0, fabs(x0))
             x[j] = x0 + eps
-            ok = accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B, M, L,
-                                    ap)
+            ok = accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B, Gq,
+                                    Gv, u_limit, saturate, M, L, ap)
             x[j] = x0 - eps
             ok = ok and accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B,
-                                           M, L, am)
+                                           Gq, Gv, u_limit, saturate, M, L, am)
             x[j] = x0
             if not ok:
                 return False
@@ -348,7 +408,9 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
                  C: cython.double[:, ::1], alpha: cython.double[::1],
                  beta: cython.double[::1], gamma: cython.double[::1],
                  Keff: cython.double[:, ::1], Deff: cython.double[:, ::1],
-                 B: cython.double[:, ::1], gauss_a: cython.double[:, ::1],
+                 B: cython.double[:, ::1], Gq: cython.double[:, ::1],
+                 Gv: cython.double[:, ::1], u_limit: cython.double[::1],
+                 saturate: cython.bint, gauss_a: cython.double[:, ::1],
                  W: cython.double[:, ::1], piv: cython.Py_ssize_t[::1],
                  Zv: cython.double[:, ::1], Zq: cython.double[:, ::1],
                  acc: cython.double[:, ::1], Qs: cython.double[::1], Vs: cython.double[::1],
@@ -372,7 +434,7 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
                 Qs[m] = q[m] + Zq[i, m]
                 Vs[m] = q_dot[m] + Zv[i, m]
             if not accelerations_into(Qs, Vs, w_step[i], M0, C, alpha, beta, gamma, Keff, Deff,
-                                      B, M, L, acc[i]):
+                                      B, Gq, Gv, u_limit, saturate, M, L, acc[i]):
                 return -1
         for i in range(2):
             for m in range(n):
@@ -395,27 +457,125 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
     return -1
 
 
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def saturation_state(q: cython.double[::1], q_dot: cython.double[::1], w: cython.double[::1],
+                     Gq: cython.double[:, ::1], Gv: cython.double[:, ::1],
+                     u_limit: cython.double[::1]) -> cython.int:
+    """Which joints' feedback acts at this state: bit 0 the shoulder, bit 1 the elbow (a
+    joint outside its dead zone and within its limit, or without one)."""
+    u0: cython.double = w[0] - dot(Gq[0], q) - dot(Gv[0], q_dot)
+    u1: cython.double = w[1] - dot(Gq[1], q) - dot(Gv[1], q_dot)
+    return ((fabs(u0) > u_limit[2] or u_limit[2] <= 0.0)
+            and (fabs(u0) - max(u_limit[2], 0.0) < u_limit[0] or u_limit[0] <= 0.0)) + 2 * (
+        (fabs(u1) > u_limit[3] or u_limit[3] <= 0.0)
+        and (fabs(u1) - max(u_limit[3], 0.0) < u_limit[1] or u_limit[1] <= 0.0))
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def sub_steps(q: cython.double[::1], q_dot: cython.double[::1], h: cython.double,
+              n_sub: cython.Py_ssize_t, w_step: cython.double[:, ::1],
+              M0: cython.double[:, ::1], C: cython.double[:, ::1], alpha: cython.double[::1],
+              beta: cython.double[::1], gamma: cython.double[::1],
+              Keff: cython.double[:, ::1], Deff: cython.double[:, ::1],
+              B: cython.double[:, ::1], Gq: cython.double[:, ::1], Gv: cython.double[:, ::1],
+              u_limit: cython.double[::1], Kj: cython.double[:, ::1],
+              Dj: cython.double[:, ::1], gauss_a: cython.double[:, ::1],
+              gauss_d: cython.double[::1], W: cython.double[:, ::1],
+              piv: cython.Py_ssize_t[::1], Zv: cython.double[:, ::1],
+              Zq: cython.double[:, ::1], acc: cython.double[:, ::1], Qs: cython.double[::1],
+              Vs: cython.double[::1], M: cython.double[:, ::1], L: cython.double[:, ::1],
+              rhs: cython.double[::1], col: cython.double[::1], Jq: cython.double[:, ::1],
+              Jv: cython.double[:, ::1], w_sub: cython.double[:, ::1],
+              qs: cython.double[::1], vs: cython.double[::1]) -> cython.bint:
+    """One step of a saturating loop as n_sub Gauss-Legendre steps of h / n_sub, for a step
+    across a saturation kink where Newton does not converge at the full step: w at the
+    substeps' stages interpolated linearly between the step's two stage values, the Newton
+    matrix made afresh for each substep's saturation state. q and q_dot are advanced only if
+    every substep converges."""
+    n: cython.Py_ssize_t = q.shape[0]
+    i: cython.Py_ssize_t
+    m: cython.Py_ssize_t
+    r: cython.Py_ssize_t
+    st: cython.Py_ssize_t
+    active: cython.int
+    c: cython.double
+    f: cython.double
+    c1: cython.double = 0.5 - SQRT3_C / 6
+    c2: cython.double = 0.5 + SQRT3_C / 6
+    hs: cython.double = h / n_sub
+    for m in range(n):
+        qs[m] = q[m]
+        vs[m] = q_dot[m]
+    for i in range(n_sub):
+        for st in range(2):
+            c = (i + (c1 if st == 0 else c2)) / n_sub
+            f = (c - c1) / (c2 - c1)
+            for r in range(2):
+                w_sub[st, r] = w_step[0, r] + f * (w_step[1, r] - w_step[0, r])
+        active = saturation_state(qs, vs, w_sub[0], Gq, Gv, u_limit)
+        feedback_jacobian_into(Keff, Deff, B, Gq, Gv, active & 1, active & 2, Kj, Dj)
+        if not (stiff_jacobian(qs, M0, C, gamma, Kj, Dj, M, L, col, Jq, Jv)
+                and factor_newton_matrix(hs, gauss_a, Jq, Jv, W, piv)):
+            return False
+        for st in range(2):
+            for m in range(n):
+                Zv[st, m] = 0.0
+        if solve_stages(qs, vs, hs, w_sub, M0, C, alpha, beta, gamma, Keff, Deff, B, Gq, Gv,
+                        u_limit, True, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs) < 0:
+            return False
+        for m in range(n):
+            qs[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
+            vs[m] += gauss_d[0] * Zv[0, m] + gauss_d[1] * Zv[1, m]
+    for m in range(n):
+        q[m] = qs[m]
+        q_dot[m] = vs[m]
+    return True
+
+
+MAX_SUBSTEP_LEVEL = cython.declare(cython.int, 6)  # a failed saturating step is retried as
+# 2, 4, ... 64 substeps
+
+DIVERGED = cython.declare(cython.double, 1e8)  # |q| or |q'| beyond this: a sampled loop
+# that went unstable (a bound no arm in the model's range reaches), stopped at once
+
+
 def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.Py_ssize_t,
                   q0: cython.double[::1], q_dot0: cython.double[::1],
                   w_stages: cython.double[:, :, ::1], M0: cython.double[:, ::1],
                   C: cython.double[:, ::1], alpha: cython.double[::1],
                   beta: cython.double[::1], gamma: cython.double[::1],
                   Keff: cython.double[:, ::1], Deff: cython.double[:, ::1],
-                  B: cython.double[:, ::1], gauss_a: cython.double[:, ::1],
-                  gauss_d: cython.double[::1],
-                  gauss_p: cython.double[:, ::1]) -> tuple[np.ndarray, np.ndarray, int]:
+                  B: cython.double[:, ::1], Gq: cython.double[:, ::1],
+                  Gv: cython.double[:, ::1], u_limit: cython.double[::1],
+                  saturate: cython.bint, sample_steps: cython.Py_ssize_t,
+                  delay: cython.Py_ssize_t, w_samples: cython.double[:, ::1],
+                  gauss_a: cython.double[:, ::1], gauss_d: cython.double[::1],
+                  gauss_p: cython.double[:, ::1]) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                           int]:
     """Gauss-Legendre steps of the closed-loop arm (all arrays C-contiguous float64).
 
-    w_stages (n_steps, 2, 2) holds the input w at the two stage times of every step. Returns
-    (q, q_dot) every `stride` steps, shapes (n_steps // stride + 1, N), and a status: the step at
-    which the solve failed, or -1. Runs without the GIL.
+    Three loops (arm_trajectory): continuous linear feedback folded into Keff, Deff (w_stages
+    (n_steps, 2, 2) holds w at the two stage times of every step); continuous saturating
+    feedback (`saturate`: Keff, Deff without the feedback, u = clip(w - Gq q - Gv q') in the
+    right-hand side); or sampled (sample_steps > 0: every sample_steps steps the commanded
+    u = w_samples[j] - Gq q - Gv q' is computed from the state, and clip(u) of `delay`
+    samples before is held over the period; w_stages is not used). Returns (q, q_dot) every
+    `stride` steps, shapes (n_steps // stride + 1, N), the commanded torques of the samples
+    (len(w_samples), 2) and a status: the step at which the solve failed or the state
+    diverged, or -1. Runs without the GIL.
     """
     n: cython.Py_ssize_t = q0.shape[0]
     n_out: cython.Py_ssize_t = n_steps // stride + 1
     q_out_array = np.empty((n_out, n))
     q_dot_out_array = np.empty((n_out, n))
+    u_samples_array = np.zeros((w_samples.shape[0], 2))
     q_out: cython.double[:, ::1] = q_out_array
     q_dot_out: cython.double[:, ::1] = q_dot_out_array
+    u_samples: cython.double[:, ::1] = u_samples_array
     q: cython.double[::1] = np.empty(n)
     q_dot: cython.double[::1] = np.empty(n)
     M: cython.double[:, ::1] = np.empty((n, n))
@@ -432,12 +592,29 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
     Qs: cython.double[::1] = np.empty(n)
     Vs: cython.double[::1] = np.empty(n)
     rhs: cython.double[::1] = np.empty(2 * n)
+    w_held: cython.double[:, ::1] = np.zeros((2, 2))
+    w_sub: cython.double[:, ::1] = np.zeros((2, 2))
+    qs: cython.double[::1] = np.empty(n)
+    vs: cython.double[::1] = np.empty(n)
+    advanced: cython.bint = False
+    level: cython.int
+    Kj: cython.double[:, ::1] = Keff  # the stiff matrices of the Newton Jacobian
+    Dj: cython.double[:, ::1] = Deff
+    if saturate:
+        Kj = np.empty((n, n))
+        Dj = np.empty((n, n))
+    sampled: cython.bint = sample_steps > 0
+    w_k: cython.double[:, ::1] = w_held
     infinity: cython.double = math.inf
     theta2_factored: cython.double = infinity
+    active_factored: cython.int = -1
+    active: cython.int = 0
+    u0: cython.double
     iterations: cython.int = 0
     failed: cython.Py_ssize_t = -1
     k: cython.Py_ssize_t
     i: cython.Py_ssize_t
+    j: cython.Py_ssize_t
     m: cython.Py_ssize_t
     with cython.nogil:
         for m in range(n):
@@ -446,11 +623,32 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
             q_out[0, m] = q[m]
             q_dot_out[0, m] = q_dot[m]
         for k in range(n_steps):
+            if sampled:
+                if k % sample_steps == 0:  # a sample: read the sensors, hold a torque
+                    j = k // sample_steps
+                    u_samples[j, 0] = w_samples[j, 0] - dot(Gq[0], q) - dot(Gv[0], q_dot)
+                    u_samples[j, 1] = w_samples[j, 1] - dot(Gq[1], q) - dot(Gv[1], q_dot)
+                    for i in range(2):
+                        u0 = 0.0
+                        if j >= delay:
+                            u0 = saturated(u_samples[j - delay, i], u_limit[i],
+                                           u_limit[2 + i])
+                        w_held[0, i] = u0
+                        w_held[1, i] = u0
+            else:
+                w_k = w_stages[k]
+            if saturate:  # which joints are within their limits: the Jacobian's feedback
+                active = saturation_state(q, q_dot, w_k[0], Gq, Gv, u_limit)
+                if active != active_factored:
+                    feedback_jacobian_into(Keff, Deff, B, Gq, Gv, active & 1, active & 2,
+                                           Kj, Dj)
+                    active_factored = active
+                    theta2_factored = infinity
             # The Newton matrix depends on M(theta2): refactor when the elbow has turned or
             # Newton slowed down.
             if fabs(q[1] - theta2_factored) > REFACTOR_ANGLE or iterations > REFACTOR_ITERATIONS:
                 theta2_factored = q[1]
-                if not (stiff_jacobian(q, M0, C, gamma, Keff, Deff, M, L, col, Jq, Jv)
+                if not (stiff_jacobian(q, M0, C, gamma, Kj, Dj, M, L, col, Jq, Jv)
                         and factor_newton_matrix(h, gauss_a, Jq, Jv, W, piv)):
                     failed = k
                     break
@@ -458,35 +656,60 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
             for i in range(2):
                 for m in range(n):
                     Zv[i, m] = gauss_p[i, 0] * Zv_old[0, m] + gauss_p[i, 1] * Zv_old[1, m]
-            iterations = solve_stages(q, q_dot, h, w_stages[k], M0, C, alpha, beta, gamma, Keff,
-                                      Deff, B, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs)
+            iterations = solve_stages(q, q_dot, h, w_k, M0, C, alpha, beta, gamma, Keff,
+                                      Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W, piv, Zv,
+                                      Zq, acc, Qs, Vs, M, L, rhs)
             if iterations < 0:
                 # Newton failed with the stiff Jacobian: retry with the full one at this
                 # state, then let the next step start afresh.
                 theta2_factored = infinity
-                if not (full_jacobian(q, q_dot, w_stages[k, 0], M0, C, alpha, beta, gamma, Keff,
-                                      Deff, B, M, L, Qs, Vs, acc[0], acc[1], Jq, Jv)
+                if not (full_jacobian(q, q_dot, w_k[0], M0, C, alpha, beta, gamma, Keff,
+                                      Deff, B, Gq, Gv, u_limit, saturate, M, L, Qs, Vs, acc[0],
+                                      acc[1], Jq, Jv)
                         and factor_newton_matrix(h, gauss_a, Jq, Jv, W, piv)):
                     failed = k
                     break
                 for i in range(2):
                     for m in range(n):
                         Zv[i, m] = 0.0
-                iterations = solve_stages(q, q_dot, h, w_stages[k], M0, C, alpha, beta, gamma,
-                                          Keff, Deff, B, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs,
-                                          M, L, rhs)
+                iterations = solve_stages(q, q_dot, h, w_k, M0, C, alpha, beta, gamma,
+                                          Keff, Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W,
+                                          piv, Zv, Zq, acc, Qs, Vs, M, L, rhs)
+            advanced = False
+            if iterations < 0 and saturate:  # across a saturation kink: substeps
+                for level in range(1, MAX_SUBSTEP_LEVEL + 1):
+                    if sub_steps(q, q_dot, h, 1 << level, w_k, M0, C, alpha, beta, gamma,
+                                 Keff, Deff, B, Gq, Gv, u_limit, Kj, Dj, gauss_a, gauss_d, W,
+                                 piv, Zv, Zq, acc, Qs, Vs, M, L, rhs, col, Jq, Jv, w_sub, qs,
+                                 vs):
+                        advanced = True
+                        break
+                active_factored = -1  # Kj, Dj and the Newton matrix made afresh next step
+                theta2_factored = infinity
+                iterations = 0
+                for i in range(2):
+                    for m in range(n):
+                        Zv[i, m] = 0.0
+                if not advanced:
+                    failed = k
+                    break
             if iterations < 0:
                 failed = k
                 break
             for m in range(n):
-                q[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
-                q_dot[m] += gauss_d[0] * Zv[0, m] + gauss_d[1] * Zv[1, m]
+                if not advanced:
+                    q[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
+                    q_dot[m] += gauss_d[0] * Zv[0, m] + gauss_d[1] * Zv[1, m]
                 Zv_old[0, m] = Zv[0, m]
                 Zv_old[1, m] = Zv[1, m]
                 if (k + 1) % stride == 0:
                     q_out[(k + 1) // stride, m] = q[m]
                     q_dot_out[(k + 1) // stride, m] = q_dot[m]
-    return q_out_array, q_dot_out_array, failed
+                if sampled and not (fabs(q[m]) < DIVERGED and fabs(q_dot[m]) < DIVERGED):
+                    failed = k + 1
+            if failed >= 0:
+                break
+    return q_out_array, q_dot_out_array, u_samples_array, failed
 
 
 # The Eq. 6 rigid reference -------------------------------------------------------------------
@@ -630,19 +853,42 @@ def _c(a: object) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float)
 
 
+NO_SAMPLES = np.zeros((0, 2))
+
+
 def arm_trajectory(*, h: float, n_steps: int, stride: int, q0: np.ndarray, q_dot0: np.ndarray,
                    w_stages: np.ndarray, M0: np.ndarray, C: np.ndarray, alpha: np.ndarray,
                    beta: np.ndarray, gamma: np.ndarray, stiffness: np.ndarray,
-                   damping: np.ndarray,
-                   input_matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """The closed-loop arm M(q) q'' + h(q, q') + stiffness q + damping q' = B w(t), with
+                   damping: np.ndarray, input_matrix: np.ndarray,
+                   Gq: np.ndarray | None = None, Gv: np.ndarray | None = None,
+                   torque_limit: np.ndarray | None = None, sample_steps: int = 0,
+                   delay: int = 0, w_samples: np.ndarray | None = None,
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The closed-loop arm M(q) q'' + h(q, q') + stiffness q + damping q' = B u, with
     M(q) from M0, C, alpha, beta, gamma (model.mass_matrix) and B = input_matrix, from
-    (q0, q_dot0) in n_steps Gauss-Legendre steps of h [s]; w_stages (n_steps, 2, 2) is w at
-    the two stage times of each step. Returns q and q' every `stride` steps, (n_out, N) each,
-    and the step at which the integrator failed, or -1."""
+    (q0, q_dot0) in n_steps Gauss-Legendre steps of h [s].
+
+    Without Gq, Gv: u = w(t), w_stages (n_steps, 2, 2) being w at the two stage times of each
+    step (linear feedback folded into stiffness and damping). With Gq, Gv (2, N) and
+    torque_limit (2,) (a limit <= 0: none), or (4,) with the half-widths of a dead zone
+    applied before the limits: u = clip(w - Gq q - Gv q'), continuously, or
+    with sample_steps > 0 sampled every sample_steps steps, u_j = w_samples[j] - Gq q - Gv q'
+    at the sample, clip(u_{j - delay}) held over the period (zero before). Returns q and q'
+    every `stride` steps, (n_out, N) each, the sampled commanded torques (len(w_samples), 2)
+    and the step at which the integrator failed or the state diverged, or -1."""
+    feedback = Gq is not None
+    n = len(q0)
+    Gq = np.zeros((2, n)) if Gq is None else Gq
+    Gv = np.zeros((2, n)) if Gv is None else Gv
+    limit = np.zeros(4)
+    if torque_limit is not None:
+        limit[:len(torque_limit)] = torque_limit
+    samples = NO_SAMPLES if w_samples is None else w_samples
+    saturate = feedback and sample_steps == 0
     return integrate_arm(h, n_steps, stride, _c(q0), _c(q_dot0), _c(w_stages), _c(M0), _c(C),
                          _c(alpha), _c(beta), _c(gamma), _c(stiffness), _c(damping),
-                         _c(input_matrix), GAUSS_A, GAUSS_D, GAUSS_P)
+                         _c(input_matrix), _c(Gq), _c(Gv), _c(limit), saturate,
+                         sample_steps, delay, _c(samples), GAUSS_A, GAUSS_D, GAUSS_P)
 
 
 def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndarray,

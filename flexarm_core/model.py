@@ -89,6 +89,7 @@ class ArmModel:
     input_matrix: np.ndarray  # Q = input_matrix @ [u1, u2] (Eq. 20)
     root_moment_row: np.ndarray  # R = root_moment_row . q, strain-gauge root moment [N m]
     encoder_row: np.ndarray  # theta2e = encoder_row . q, elbow encoder angle [rad]
+    damping: np.ndarray  # D (N, N): structural damping 2 zeta_i omega_k on the modes [1/s]
 
     @property
     def n_coords(self) -> int:
@@ -169,8 +170,13 @@ def build_model(arm: ArmParams, complete: bool = True) -> ArmModel:
     M0, K = (M0 + M0.T) / 2, (K + K.T) / 2  # exactly symmetric despite quadrature rounding
     C = np.outer(alpha, beta) + np.outer(beta, alpha)
     _check_positive_definite(arm, M0, C)
+    # Modal damping (docs/model.md, "The real arm"): the clamped modes are mass-orthonormal,
+    # so 2 zeta omega_k on the diagonal damps mode k of link i at the rate zeta_i omega_k.
+    D = np.zeros((N, N))
+    D[ia, ia] = np.diag(2.0 * arm.damping_ratio[0] * modes1.omega)
+    D[ib, ib] = np.diag(2.0 * arm.damping_ratio[1] * modes2.omega)
     return ArmModel(arm, modes1, modes2, M0, C, alpha, beta, gamma, K, input_matrix,
-                    root_moment_row, encoder_row)
+                    root_moment_row, encoder_row, D)
 
 
 def _check_positive_definite(arm: ArmParams, M0: np.ndarray, C: np.ndarray) -> None:
@@ -257,9 +263,11 @@ SOLVE_CHUNK = 4096  # samples whose mass matrices are made at once (14 x 14 each
 
 
 def accelerations(model: ArmModel, q: np.ndarray, q_dot: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """q'' from M q'' = Q - h - K q with Q = input_matrix u; batched over leading axes, solved
-    SOLVE_CHUNK samples at a time (M(q) of every sample of a long run takes 300 MB or more)."""
-    rhs = u @ model.input_matrix.T - bias_forces(model, q, q_dot) - q @ model.K.T
+    """q'' from M q'' = Q - h - K q - D q' with Q = input_matrix u; batched over leading axes,
+    solved SOLVE_CHUNK samples at a time (M(q) of every sample of a long run takes 300 MB or
+    more)."""
+    rhs = (u @ model.input_matrix.T - bias_forces(model, q, q_dot) - q @ model.K.T
+           - q_dot @ model.damping.T)
     flat_q = np.broadcast_to(q, rhs.shape).reshape(-1, model.n_coords)
     flat_rhs = rhs.reshape(-1, model.n_coords)
     q_ddot = np.empty_like(flat_rhs)

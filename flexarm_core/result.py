@@ -48,6 +48,10 @@ class Metrics:
         "residual tip deflections (last 1 s)", "m", ".3e")
     max_liapunov: float = metric_field("max U", "J", ".4e")
     final_liapunov: float = metric_field("final U", "J", ".4e")
+    saturation_time_s: list[float] = metric_field(  # time with |commanded u| over the limit
+        "time in torque saturation", "s", ".4f")
+    control_rate_hz: float | None = metric_field(  # a digital controller's achieved rate
+        "controller sampling rate", "Hz", ".6g", none="continuous")
     warnings: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict:
@@ -124,7 +128,27 @@ SERIES: tuple[tuple[SeriesInfo, str, int | None], ...] = (
     (_info("tip_deflection2", "tip_deflection/link2", "link 2 tip deflection", "m", 1),
      "tip_deflection", 1),
 )
-SERIES_INFO = {info.name: info for info, _, _ in SERIES}
+# The real arm's series, listed by series() only when they differ from the ideal ones above
+# (torque limits or a digital controller; sensor noise), with the SimResult array each
+# defaults to.
+REAL_ARM: tuple[tuple[SeriesInfo, str, int | None], ...] = (
+    (_info("u1_cmd", "torques/shoulder/u1_cmd", "u1 commanded", "N m", 0),
+     "torque_commanded", 0),
+    (_info("u2_cmd", "torques/elbow/u2_cmd", "u2 commanded", "N m", 1), "torque_commanded", 1),
+    (_info("theta1_sensor", "sensors/shoulder/theta1", "shoulder encoder θ1 (noisy)", "rad", 0),
+     "sensor_theta", 0),
+    (_info("theta2_sensor", "sensors/elbow/theta2", "elbow encoder θ2 (noisy)", "rad", 1),
+     "sensor_theta", 1),
+    (_info("theta1_dot_sensor", "sensors/shoulder/theta1_dot", "shoulder rate θ1' (noisy)",
+           "rad/s", 0), "sensor_theta_dot", 0),
+    (_info("theta2_dot_sensor", "sensors/elbow/theta2_dot", "elbow rate θ2' (noisy)", "rad/s",
+           1), "sensor_theta_dot", 1),
+    (_info("root_moment_sensor", "sensors/root_moment", "root moment R (noisy strain gauge)",
+           "N m"), "sensor_root_moment", None),
+)
+REAL_ARM_SERIES = {"torque_commanded": "torque", "sensor_theta": "theta",
+                   "sensor_theta_dot": "theta_dot", "sensor_root_moment": "root_moment"}
+SERIES_INFO = {info.name: info for info, _, _ in (*SERIES, *REAL_ARM)}
 
 
 @dataclass(frozen=True)
@@ -154,10 +178,21 @@ class SimResult:
     reference_warnings: tuple[str, ...] = ()  # from planning the reference (tf raised to 4 delta)
     shaper_hz: float | None = None  # damped frequency the input shaper cancels [Hz]
     shaping_s: float = 0.0  # what the input shaper adds to tf [s]
+    # The real arm (docs/model.md, "The real arm"); each defaults to its ideal counterpart.
+    torque_commanded: np.ndarray | None = None  # (T, 2) the controller's torques before the
+    #   motors saturate (and held by a digital controller) [N m]; default: torque
+    sensor_theta: np.ndarray | None = None  # (T, 2) joint angles as the sensors read them,
+    #   noise included [rad]; default: theta
+    sensor_theta_dot: np.ndarray | None = None  # (T, 2) [rad/s]; default: theta_dot
+    sensor_root_moment: np.ndarray | None = None  # (T,) [N m]; default: root_moment
+    control_rate_hz: float = 0.0  # the digital controller's achieved rate (0: continuous)
     metrics: Metrics = field(init=False)  # derived from the arrays when the result is made
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "metrics", compute_metrics(self))  # frozen: set once here
+        for name, ideal in REAL_ARM_SERIES.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, getattr(self, ideal))  # frozen: set once here
+        object.__setattr__(self, "metrics", compute_metrics(self))
 
     @cached_property
     def root_moment_true(self) -> np.ndarray:
@@ -169,7 +204,9 @@ class SimResult:
         """Every time series of the run by name (SERIES, then the modal coordinates a1..,
         b1.. [sqrt(kg) m]): the table the CSV, the recordings and the charts are made from."""
         table = []
-        for info, array, column in SERIES:
+        real = [row for row in REAL_ARM
+                if getattr(self, row[1]) is not getattr(self, REAL_ARM_SERIES[row[1]])]
+        for info, array, column in (*SERIES, *real):
             values = getattr(self, array)
             table.append(Series(**vars(info), values=values if column is None
                                 else values[:, column]))
@@ -222,5 +259,17 @@ def compute_metrics(r: SimResult) -> Metrics:
         residual_tip_deflection_m=np.max(np.abs(r.tip_deflection[last_second]), axis=0).tolist(),
         max_liapunov=float(np.max(r.liapunov)),
         final_liapunov=float(r.liapunov[-1]),
+        saturation_time_s=saturation_time(r).tolist(),
+        control_rate_hz=float(r.control_rate_hz) if r.control_rate_hz else None,
         warnings=warnings,
     )
+
+
+def saturation_time(r: SimResult) -> np.ndarray:
+    """(2,) time each motor spends saturated [s]: output intervals that start with the
+    applied torque at its limit (resolved at the output rate, simulation.sample_rate)."""
+    limit = np.asarray(r.config.controller.torque_limit, dtype=float)
+    if not np.any(limit) or len(r.t) < 2:
+        return np.zeros(2)
+    over = (np.abs(r.torque[:-1]) >= limit) & (limit > 0)
+    return np.diff(r.t) @ over

@@ -21,7 +21,13 @@ from .config import (
     ControllerGains,
     Maneuver,
 )
-from .controller import control_input, feedback_matrices, followed_reference, liapunov
+from .controller import (
+    control_input,
+    control_law,
+    feedback_matrices,
+    followed_reference,
+    liapunov,
+)
 from .integrator import GAUSS_C, arm_trajectory
 from .minimum_time import minimum_time_plan
 from .model import ArmModel, build_model, max_frequency, tip_deflections
@@ -63,6 +69,18 @@ class RunBudget:
     n_steps: int  # integrator steps
     stride: int  # integrator steps per output sample
     n_coords: int  # generalized coordinates: 2 joint angles + the modes of both links
+    sample_steps: int = 0  # integrator steps per control sample (0: continuous control)
+
+    @property
+    def control_rate(self) -> float:
+        """The digital controller's achieved sampling rate [Hz] (0: continuous): the
+        configured rate rounded to a whole number of integrator steps per period."""
+        return 1.0 / (self.sample_steps * self.step) if self.sample_steps else 0.0
+
+    @property
+    def n_control_samples(self) -> int:
+        """Control samples (sensor readings and torque updates): at most one a step."""
+        return -(-self.n_steps // self.sample_steps) if self.sample_steps else 0
 
     @property
     def step_coordinates(self) -> int:
@@ -107,8 +125,18 @@ def run_budget(config: Config, model: ArmModel | None = None,
             f"{rate:g} Hz), and a run has at most {MAX_SAMPLES:,}: lower "
             f"simulation.sample_rate to {MAX_SAMPLES / duration:.4g} Hz or less, or shorten "
             "the run (simulation.settle)"))
-    h, n_steps, stride = time_grid(model, duration, rate)
-    budget = RunBudget(tf, duration, h, n_steps, stride, model.n_coords)
+    control_rate = config.controller.sample_rate
+    h, n_steps, stride = time_grid(model, duration, rate, control_rate)
+    budget = RunBudget(tf, duration, h, n_steps, stride, model.n_coords,
+                       sample_steps(h, control_rate))
+    if budget.step_coordinates > MAX_STEP_COORDINATES and control_rate and (
+            time_grid(model, duration, rate)[1] * model.n_coords <= MAX_STEP_COORDINATES):
+        raise ConfigError("controller.sample_rate", (
+            f"a digital controller at {control_rate:g} Hz needs {n_steps:,} integrator steps "
+            f"of {h * 1e6:.3g} µs (a whole number per control period) for {model.n_coords} "
+            f"coordinates, and a run takes at most {MAX_STEP_COORDINATES:,} step-coordinates: "
+            "a rate that is a multiple or a divisor of simulation.sample_rate, a slower one, "
+            "or a shorter run (simulation.settle)"))
     if budget.step_coordinates > MAX_STEP_COORDINATES:
         raise ConfigError("arm.n_modes", (
             f"the run would take {n_steps:,} integrator steps of {h * 1e6:.3g} µs for "
@@ -120,15 +148,41 @@ def run_budget(config: Config, model: ArmModel | None = None,
     return budget
 
 
-def time_grid(model: ArmModel, duration: float,
-              sample_rate: float) -> tuple[float, int, int]:
-    """(step h, number of steps, steps per output sample): h divides the sample period."""
+# A digital controller's period is a whole number of integrator steps, within this fraction
+# of the configured one (the achieved rate is reported: Metrics.control_rate_hz).
+CONTROL_PERIOD_TOLERANCE = 0.01
+
+
+def time_grid(model: ArmModel, duration: float, sample_rate: float,
+              control_rate: float = 0.0) -> tuple[float, int, int]:
+    """(step h, number of steps, steps per output sample): h divides the sample period, and
+    with a digital controller (control_rate > 0 Hz) a whole number of steps, sample_steps(h,
+    control_rate), makes its period within CONTROL_PERIOD_TOLERANCE."""
     omega = max_frequency(model)  # 0 for links too soft to have a stiffness in a double
     max_step = MAX_STEP if omega * MAX_STEP <= STEP_PHASE else max(MIN_STEP, STEP_PHASE / omega)
     stride = max(1, math.ceil(1.0 / (sample_rate * max_step)))
+    if control_rate * MAX_SAMPLE_STEPS * max_step >= 1.0:  # the first stride from there
+        # whose step fits the control period (a slower controller samples once, at t = 0)
+        strides = np.arange(stride, max(stride, math.ceil(0.5 / CONTROL_PERIOD_TOLERANCE
+                                                           * control_rate / sample_rate)) + 2)
+        steps = np.maximum(1, np.rint(strides * sample_rate / control_rate))
+        error = np.abs(steps * control_rate / (strides * sample_rate) - 1.0)
+        stride = int(strides[np.argmax(error <= CONTROL_PERIOD_TOLERANCE)])
     h = 1.0 / (sample_rate * stride)
     n_samples = max(1, math.ceil(duration * sample_rate - 1e-9))
     return h, n_samples * stride, stride
+
+
+MAX_SAMPLE_STEPS = 2**40  # a control period longer than any run: one sample, at t = 0
+
+
+def sample_steps(h: float, control_rate: float) -> int:
+    """Integrator steps per control period (0: continuous control)."""
+    if control_rate <= 0:
+        return 0
+    if control_rate * h * MAX_SAMPLE_STEPS < 1.0:
+        return MAX_SAMPLE_STEPS
+    return max(1, round(1.0 / (control_rate * h)))
 
 
 # Entries this small (SI units) are zero for the physics, a hundred decades below anything a
@@ -148,18 +202,54 @@ def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarr
     """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
     q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
     B = _flushed(model.input_matrix)
-    q, q_dot, failed = arm_trajectory(
+    q, q_dot, _, failed = arm_trajectory(
         h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
         w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
         alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
-        stiffness=_flushed(model.K + B @ Gq), damping=_flushed(B @ Gv), input_matrix=B)
-    if failed >= 0:
-        raise SimulationError(
-            f"the integrator failed at t = {failed * h:.4f} s: the deflections left the range "
-            "of the first-order model (M(q) no longer positive definite) or the state diverged; "
-            "stiffer links (arm.link1/link2 EI), a gentler maneuver (maneuver.eta_ddot_max) "
-            "or other controller gains keep it in range")
+        stiffness=_flushed(model.K + B @ Gq), damping=_flushed(model.damping + B @ Gv),
+        input_matrix=B)
+    _check_failed(failed, h)
     return q, q_dot
+
+
+def _check_failed(failed: int, h: float, sampled: bool = False) -> None:
+    if failed < 0:
+        return
+    if sampled:
+        raise SimulationError(
+            f"the sampled loop diverged by t = {failed * h:.4f} s: the digital controller "
+            "samples too slowly for these gains (docs/model.md, \"The real arm\"); a higher "
+            "controller.sample_rate, fewer controller.delay_samples or lower rate gains "
+            "(controller.g12, g22) keep it stable")
+    raise SimulationError(
+        f"the integrator failed at t = {failed * h:.4f} s: the deflections left the range "
+        "of the first-order model (M(q) no longer positive definite) or the state diverged; "
+        "stiffer links (arm.link1/link2 EI), a gentler maneuver (maneuver.eta_ddot_max) "
+        "or other controller gains keep it in range")
+
+
+def integrate_real(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
+                   q_dot0: np.ndarray, w_stages: np.ndarray, Gq: np.ndarray, Gv: np.ndarray,
+                   torque_limit: np.ndarray, sample_steps: int = 0, delay: int = 0,
+                   w_samples: np.ndarray | None = None,
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arm under u = clip(w - Gq q - Gv q', +-torque_limit) (a limit of 0: none):
+    continuously (w at the Gauss stages, w_stages (n_steps, 2, 2)), or with sample_steps > 0
+    by a digital controller that computes u_j from the state every sample_steps steps
+    (w_samples (n_samples, 2) is w at the samples) and holds clip(u_{j - delay}) over the
+    period. Returns q and q' every `stride` steps and the commanded torques of the samples;
+    SimulationError if the integrator fails or the sampled loop diverges."""
+    B = _flushed(model.input_matrix)
+    q, q_dot, u_samples, failed = arm_trajectory(
+        h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
+        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
+        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
+        stiffness=_flushed(model.K), damping=_flushed(model.damping), input_matrix=B,
+        Gq=_flushed(Gq), Gv=_flushed(Gv), torque_limit=np.asarray(torque_limit, dtype=float),
+        sample_steps=sample_steps, delay=delay,
+        w_samples=None if w_samples is None else _flushed(w_samples))
+    _check_failed(failed, h, sample_steps > 0)
+    return q, q_dot, u_samples
 
 
 def open_loop_response(model: ArmModel, q0: np.ndarray, q_dot0: np.ndarray, duration: float,
@@ -201,10 +291,48 @@ def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
     return references
 
 
+def sensor_noise(config: Config, n: int) -> np.ndarray | None:
+    """(n, 5) normal draws of the sensor noise [theta1, theta2e (rad), theta1', theta2e'
+    (rad/s), R (N m)], reproducible by controller.sensor_noise.seed; None if it is all 0."""
+    noise = config.controller.sensor_noise
+    std = np.array([math.radians(noise.encoder_deg)] * 2 + [math.radians(noise.rate_deg_s)] * 2
+                   + [noise.root_moment_nm])
+    if not np.any(std):
+        return None
+    return np.random.default_rng(noise.seed).standard_normal((n, 5)) * std
+
+
+def noise_torque(gains: ControllerGains, noise: np.ndarray) -> np.ndarray:
+    """(..., 2) what sensor noise (..., 5) adds to the commanded torques: the feedback of
+    the measured (true + noise) angles, rates and root moment (Eqs. 9 and 21), a known input."""
+    if not control_law(gains).feedback:
+        return np.zeros((*noise.shape[:-1], 2))
+    return -np.stack([gains.g11 * noise[..., 0] + gains.g12 * noise[..., 2]
+                      + gains.g13 * noise[..., 4],
+                      gains.g21 * noise[..., 1] + gains.g22 * noise[..., 3]], axis=-1)
+
+
+def torque_shaping(config: Config) -> np.ndarray:
+    """[u1 limit, u2 limit, u1 dead zone, u2 dead zone] [N m] between the commanded and the
+    applied torques (0: none). Elbow backlash of width b read by the motor-side encoder, with
+    a massless motor, is a dead zone of half-width g21 b/2 in the elbow's torque (docs/model.md,
+    "The real arm"); without feedback it moves nothing."""
+    gains = config.controller
+    backlash = math.radians(config.arm.elbow_backlash_deg)
+    dead = gains.g21 * backlash / 2 if control_law(gains).feedback else 0.0
+    return np.array([*gains.torque_limit, 0.0, dead], dtype=float)
+
+
+def is_ideal(config: Config) -> bool:
+    """The paper's continuous, linear loop (the fast path): no limits, dead zone or sampling."""
+    return not np.any(torque_shaping(config)) and config.controller.sample_rate == 0
+
+
 def simulate(config: Config) -> SimResult:
     """Run the configured maneuver. Raises ConfigError (a run over budget: run_budget),
     UnreachableTargetError (the reference ends elsewhere) or SimulationError (integrator
-    failure); the config itself is validated on construction."""
+    failure, or a sampled loop that diverges); the config itself is validated on
+    construction."""
     model = arm_model(config.arm)
     gains = config.controller
     shaper = input_shaper(model, config.maneuver, gains)
@@ -219,32 +347,100 @@ def simulate(config: Config) -> SimResult:
     Gq, Gv = feedback_matrices(model, gains)
     q0 = np.zeros(model.n_coords)
     q0[:2] = plan.theta0
-    q, q_dot = integrate(model, h, n_steps, stride, q0, np.zeros_like(q0),
-                         control_input(gains, stages), Gq, Gv)
-    return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv)
+    p = budget.sample_steps
+    # Sensor noise: one draw per integrator step (continuous) or per control sample.
+    noise = sensor_noise(config, budget.n_control_samples if p else n_steps + 1)
+    real = RealLoop(noise=noise, sample_steps=p, limit=torque_shaping(config))
+    if p:  # the digital controller: u held over each period
+        w_samples = control_input(gains, steps)[:n_steps:p]
+        if noise is not None:
+            w_samples = w_samples + noise_torque(gains, noise)
+        q, q_dot, real.u_samples = integrate_real(
+            model, h, n_steps, stride, q0, np.zeros_like(q0), np.zeros((1, 2, 2)), Gq, Gv,
+            real.limit, p, gains.delay_samples, w_samples)
+        return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv, real,
+                               budget)
+    w_stages = control_input(gains, stages)
+    if noise is not None:
+        w_stages = w_stages + noise_torque(gains, noise[:-1])[:, None, :]
+    if is_ideal(config):
+        q, q_dot = integrate(model, h, n_steps, stride, q0, np.zeros_like(q0), w_stages, Gq,
+                             Gv)
+    else:  # motors that saturate, backlash: the nonlinearity in the right-hand side
+        q, q_dot, _ = integrate_real(model, h, n_steps, stride, q0, np.zeros_like(q0),
+                                     w_stages, Gq, Gv, real.limit)
+    return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv, real, budget)
+
+
+@dataclass
+class RealLoop:
+    """What a run of the real arm's loop adds to the result: sensor noise, the motors'
+    limits and a digital controller's commanded samples."""
+
+    noise: np.ndarray | None = None  # (steps + 1 or samples, 5), see sensor_noise
+    sample_steps: int = 0  # integrator steps per control sample (0: continuous)
+    limit: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(4))  # see
+    #   torque_shaping
+    u_samples: np.ndarray | None = None  # (samples, 2) commanded torques when sampling
+
+
+def _clipped(u: np.ndarray, shaping: np.ndarray) -> np.ndarray:
+    """The applied torques from the commanded ones (..., 2): through the dead zones, then
+    clipped to the limits (torque_shaping); u itself if there are none."""
+    if not np.any(shaping):
+        return u
+    limit, dead = shaping[:2], shaping[2:]
+    u = np.sign(u) * np.maximum(np.abs(u) - dead, 0.0)
+    return np.where(limit > 0, np.clip(u, -limit, limit), u)
 
 
 def assemble_result(config: Config, model: ArmModel, plan: ReferencePlan, q: np.ndarray,
                     q_dot: np.ndarray, ref: Reference, Gq: np.ndarray,
-                    Gv: np.ndarray) -> SimResult:
+                    Gv: np.ndarray, real: RealLoop | None = None,
+                    budget: RunBudget | None = None) -> SimResult:
     """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
     gains = config.controller
-    torque = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
-    U, dissipation = liapunov(model, gains, q, q_dot, ref.theta, ref.theta_dot)
+    real = real or RealLoop()
+    stride = budget.stride if budget is not None else 1
+    k_out = stride * np.arange(len(q))  # the integrator step of every output sample
     enc = model.encoder_row
+    theta = np.stack([q[:, 0], q @ enc], axis=1)
+    theta_dot = np.stack([q_dot[:, 0], q_dot @ enc], axis=1)
+    root_moment = q @ model.root_moment_row
+    noise = None
+    if real.sample_steps:
+        p, u = real.sample_steps, real.u_samples
+        j = np.minimum(k_out // p, len(u) - 1)  # the latest sample at every output time
+        held = j - gains.delay_samples
+        commanded = np.where((held >= 0)[:, None], u[np.maximum(held, 0)], 0.0)
+        if real.noise is not None:
+            noise = real.noise[j]
+    else:
+        commanded = control_input(gains, ref) - q @ Gq.T - q_dot @ Gv.T
+        if real.noise is not None:
+            noise = real.noise[k_out]
+            commanded = commanded + noise_torque(gains, noise)
+    torque = _clipped(commanded, real.limit)
+    U, dissipation = liapunov(model, gains, q, q_dot, ref.theta, ref.theta_dot)
+    sensors = {}
+    if noise is not None:
+        sensors = {"sensor_theta": theta + noise[:, :2], "sensor_theta_dot": theta_dot
+                   + noise[:, 2:4], "sensor_root_moment": root_moment + noise[:, 4]}
     return SimResult(
         config=config, model=model, t=ref.t, q=q, q_dot=q_dot,
-        theta=np.stack([q[:, 0], q @ enc], axis=1),
-        theta_dot=np.stack([q_dot[:, 0], q_dot @ enc], axis=1),
+        theta=theta, theta_dot=theta_dot,
         theta_ref=ref.theta, theta_ref_dot=ref.theta_dot,
         torque=torque, torque_ref=ref.torque,
-        root_moment=q @ model.root_moment_row,
+        root_moment=root_moment,
         root_moment_ref=ref.root_moment,
         liapunov=U, dissipation=dissipation,
         tip_deflection=tip_deflections(model, q),
         tf=plan.tf, reference_warnings=plan.warnings,
         shaper_hz=None if plan.shaper is None else plan.shaper.hz,
         shaping_s=0.0 if plan.shaper is None else plan.shaper.duration,
+        torque_commanded=commanded if commanded is not torque else None,
+        control_rate_hz=budget.control_rate if budget is not None else 0.0,
+        **sensors,
     )
 
 

@@ -31,6 +31,10 @@ from .result import Metrics
 from .simulation import SimulationError, simulate
 
 OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that stopped it
+# Runs per task, at most: a task's own cost (pickling, a Dask scheduler's round trip: about as
+# long as a paper-preset run) is then small beside its runs', and a sweep still has at least
+# TASKS_AT_LEAST tasks to share among the workers.
+MAX_RUNS_PER_TASK, TASKS_AT_LEAST = 8, 16
 RUN_ERRORS = (ConfigError, UnreachableTargetError, SimulationError)  # a row, not a crash
 
 
@@ -49,6 +53,11 @@ def run_point(config: Config) -> Outcome:
         return Outcome(OK, metrics=simulate(config).metrics)
     except RUN_ERRORS as exc:
         return Outcome(type(exc).__name__, str(exc))
+
+
+def run_points(configs: Sequence[Config]) -> list[Outcome]:
+    """run_point for each configuration, in order: one task of a sweep."""
+    return [run_point(config) for config in configs]
 
 
 def metric_columns(metrics: Metrics) -> dict[str, Any]:
@@ -176,15 +185,18 @@ class Sweep:
         return len(self.configs)
 
     def run(self, executor: Executor) -> Iterator[int]:
-        """Submit every run to the executor and yield the index of each as it finishes (its
-        outcome is then in `outcomes`). Closing the iterator early cancels the rest."""
-        futures: dict[Future, int] = {executor.submit(run_point, config): i
-                                      for i, config in enumerate(self.configs)}
+        """Submit every run to the executor, a few consecutive runs per task (MAX_RUNS_PER_TASK),
+        and yield the index of each run as it finishes (its outcome is then in `outcomes`).
+        Closing the iterator early cancels the rest."""
+        size = max(1, min(MAX_RUNS_PER_TASK, len(self.configs) // TASKS_AT_LEAST))
+        futures: dict[Future, int] = {executor.submit(run_points, self.configs[i:i + size]): i
+                                      for i in range(0, len(self.configs), size)}
         try:
             for future in as_completed(futures):
-                index = futures[future]
-                self.outcomes[index] = future.result()
-                yield index
+                first = futures[future]
+                for index, outcome in enumerate(future.result(), start=first):
+                    self.outcomes[index] = outcome
+                    yield index
         finally:
             for future in futures:
                 future.cancel()

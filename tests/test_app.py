@@ -640,6 +640,31 @@ def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log)
     assert session.result.metrics.shaper_hz == shaped["ZVD shaper"].metrics.shaper_hz
 
 
+def test_the_real_arm_tab_switches_and_warns(new_session) -> None:
+    """A torque limit: the torque chart shows the commanded torque beyond the applied one and
+    the status line warns; a sampling rate too slow for the paper's gains is a failed run in
+    that tab, and the next value runs."""
+    session = new_session()
+    assert "Real arm" not in shown_status(session)
+    session.controls.params["controller.torque_limit[0]"].value = 0.5
+    wait_idle(session)
+    result = session.result
+    assert np.max(np.abs(result.torque[:, 0])) <= 0.5 + 1e-9
+    assert np.max(np.abs(result.torque_commanded[:, 0])) > 0.6  # what the controller asked
+    assert "Real arm: torque limits on" in shown_status(session)
+    torques = session.controls.plots.handles[1]
+    labels = [line.get("label") for line in torques.series]  # series 0 is the time axis
+    commanded = np.asarray(torques.data[labels.index("u1 commanded")])
+    applied = np.asarray(torques.data[labels.index("shoulder torque u1")])
+    assert np.nanmax(np.abs(commanded)) > 0.6 > 0.5 + 1e-9 >= np.nanmax(np.abs(applied))
+    session.controls.params["controller.sample_rate"].value = 100.0
+    wait_idle(session)
+    assert "controller.sample_rate" in shown_status(session) and session.result is result
+    session.controls.params["controller.sample_rate"].value = 0.0
+    wait_idle(session)
+    assert session.result is not result and "Simulated in" in shown_status(session)
+
+
 def test_the_comparison_says_what_each_measure_compares() -> None:
     paper = fc.load_preset("paper")
     runs = {kind: fc.simulate(fc.replace_path(paper, "controller.kind", kind))

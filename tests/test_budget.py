@@ -65,3 +65,15 @@ def test_the_budget_is_what_the_run_does() -> None:
     assert len(result.t) == budget.n_samples + 1  # the samples after t = 0, and t = 0
     assert result.q.shape == (len(result.t), budget.n_coords) and budget.n_coords == 2 + 3 + 1
     assert budget.n_steps * budget.step == pytest.approx(budget.n_samples / 500)
+
+
+def test_a_digital_controller_is_costed_and_refused_by_its_rate() -> None:
+    config = fc.replace_paths(PAPER, {"controller.sample_rate": 20_000.0})
+    budget = fc.run_budget(config)
+    assert budget.control_rate == 20_000.0 and budget.step == 5e-5
+    assert budget.n_control_samples == budget.n_steps  # one sample a step here
+    result = fc.simulate(config)
+    assert result.metrics.control_rate_hz == 20_000.0
+    # 99,999 Hz is no multiple of 1 kHz: a step of 1/(100 kHz) or less, for a minute
+    error = refusal({"controller.sample_rate": 99_999.0, "simulation.settle": 60.0})
+    assert error.field == "controller.sample_rate" and f"{MAX_STEP_COORDINATES:,}" in str(error)

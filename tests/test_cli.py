@@ -131,7 +131,7 @@ def test_every_field_has_a_range():
                 yield f"{prefix}{f.name}"
 
     numeric = set(leaves(fc.load_preset("paper"), "")) - {"name", "description"}
-    assert len(numeric) == 34
+    assert len(numeric) == 43
     assert {path for path, _ in CASES} == numeric
 
 

@@ -165,6 +165,16 @@ def near_paper(path: str, value: float) -> st.SearchStrategy[float]:
     return st.floats(-1.0, 1.0).map(lambda e: clipped(low, high)(value * 10.0**e))
 
 
+# The real arm's switches (docs/model.md, "The real arm"): each is off (the paper's ideal
+# model) in two draws of three, so most runs still explore the rest of the space; on, it is
+# drawn over its full range like any other field.
+REAL_ARM = {"arm.damping_ratio", "arm.elbow_backlash_deg", "controller.torque_limit",
+            "controller.sample_rate",
+            "controller.sensor_noise.encoder_deg", "controller.sensor_noise.rate_deg_s",
+            "controller.sensor_noise.root_moment_nm"}
+INTEGERS = [path for path in FIELDS if "int" in field_metadata(path)]
+
+
 @st.composite
 def configurations(draw: st.DrawFn) -> dict[str, Any]:
     """Changes to the paper preset: a random set of numeric fields drawn over their full
@@ -173,7 +183,12 @@ def configurations(draw: st.DrawFn) -> dict[str, Any]:
     changes: dict[str, Any] = {}
     for path in NUMERIC:
         value = fc.get_path(PAPER, path)
-        if field_metadata(path).get("pair"):
+        if path in REAL_ARM:
+            off = draw(st.sampled_from([True, True, False]))
+            pair = field_metadata(path).get("pair")
+            changes[path] = value if off else (
+                tuple(draw(full_range(path)) for _ in value) if pair else draw(full_range(path)))
+        elif field_metadata(path).get("pair"):
             changes[path] = tuple(draw(full_range(path) if path in wild
                                        else near_paper(path, v)) for v in value)
         else:
@@ -184,6 +199,9 @@ def configurations(draw: st.DrawFn) -> dict[str, Any]:
         changes[f"{link}.length"] = length
         changes[f"{link}.hub_radius"] = share * (length - MIN_BEAM_LENGTH)
     changes["arm.n_modes"] = draw(st.tuples(st.integers(1, 6), st.integers(1, 6)))
+    for path in INTEGERS:  # controller.delay_samples, the noise's seed
+        lo, hi = field_metadata(path)["int"]
+        changes[path] = draw(st.sampled_from([lo, hi]) | st.integers(lo, hi))
     changes["maneuver.reference"] = draw(st.sampled_from(REFERENCE_KINDS))
     changes["maneuver.shaper"] = draw(st.sampled_from(SHAPER_KINDS))
     changes["controller.kind"] = draw(st.sampled_from(CONTROLLER_KINDS))
@@ -250,6 +268,19 @@ EVERY_LAW = [{"controller.kind": kind, "maneuver.reference": reference}
 @example(changes={"controller.kind": "nontracking", "controller.g11": 5e-324,
                   "controller.g21": 5e-324, "arm.n_modes": (6, 6), "arm.link1.EI": 93.5,
                   "simulation.settle": 10.0})
+# The real arm: a digital controller too slow for the gains, a tight limit, all at once.
+@example(changes={"controller.sample_rate": 1000.0})
+@example(changes={"controller.sample_rate": 5e-324})
+@example(changes={"controller.sample_rate": 100000.0, "arm.n_modes": (6, 6)})
+@example(changes={"controller.torque_limit": (5e-324, 1e-3), "arm.damping_ratio": (0.99, 0.5)})
+@example(changes={"arm.elbow_backlash_deg": 10.0, "controller.kind": "nontracking",
+                  "controller.torque_limit": (0.2, 0.05)})
+@example(changes={"controller.torque_limit": (0.3, 0.05), "controller.sample_rate": 40000.0,
+                  "controller.delay_samples": 0, "controller.sensor_noise.encoder_deg": 10.0,
+                  "controller.sensor_noise.rate_deg_s": 1000.0,
+                  "controller.sensor_noise.root_moment_nm": 10.0})
+@example(changes={"controller.sensor_noise.rate_deg_s": 1000.0, "arm.n_modes": (6, 6),
+                  "simulation.settle": 18.7, "simulation.sample_rate": 10000.0})
 @example(changes=EVERY_LAW[0])
 @example(changes=EVERY_LAW[1])
 @example(changes=EVERY_LAW[2])

@@ -38,7 +38,12 @@ OFF_CHART = -1.0  # marker value below its [0, 1] scale
 MARKER = style.hex_color(style.MARKER)
 
 
-REF, PEAK = (6.0, 4.0), (2.0, 3.0)  # dash patterns of references and actuator peaks
+REF, PEAK, COMMANDED = (6.0, 4.0), (2.0, 3.0), (1.0, 2.0)  # dash patterns: references,
+# actuator peaks, and the torques a controller commands (beyond a motor's limit, say)
+
+
+# A real-arm series -> its ideal counterpart, which it equals when series() leaves it out.
+IDEAL = {"u1_cmd": "u1", "u2_cmd": "u2"}
 
 
 @dataclass(frozen=True)
@@ -55,7 +60,8 @@ class Chart:
 CHARTS = (
     Chart("Joint angles [deg]", ("theta1", "theta2", "theta1_ref", "theta2_ref"),
           180 / np.pi, kept=("theta1", "theta2")),
-    Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref"), peaks=True, kept=("u1", "u2")),
+    Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref", "u1_cmd", "u2_cmd"), peaks=True,
+          kept=("u1", "u2")),
     Chart("Root moment [N·m]", ("root_moment", "root_moment_ref", "root_moment_true"),
           kept=("root_moment",)),
     Chart("Liapunov function U [J]", ("liapunov",), kept=("liapunov",)),
@@ -100,8 +106,8 @@ def chart_lines(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.
     for name in chart.series:
         info = SERIES_INFO[name]
         color = style.hex_color(style.series_color(name, info.joint))
-        lines.append(_line(info.label, color, REF, 1) if info.reference
-                     else _line(info.label, color))
+        dash = REF if info.reference else COMMANDED if name in IDEAL else None
+        lines.append(_line(info.label, color, dash, 1 if dash else 1.5))
     if chart.peaks:
         for joint, color in enumerate(map(style.hex_color, style.JOINTS)):
             lines += [_line(f"+η̈max {joint + 1}", color, PEAK, 1),
@@ -120,7 +126,9 @@ def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (),
     kept_series = [(k.result, k.result.series()) for k in kept]
     charts = []
     for chart in CHARTS:
-        curves = [chart.scale * _at(t, r.t, series[name].values) for name in chart.series]
+        curves = [chart.scale * _at(t, r.t, series[IDEAL.get(name, name)].values
+                                    if name not in series else series[name].values)
+                  for name in chart.series]
         if chart.peaks:
             for limit in r.config.maneuver.eta_ddot_max:
                 curves += [np.full_like(t, limit), np.full_like(t, -limit)]

@@ -88,7 +88,32 @@ ARM_ADVANCED = (
     Param("arm.n_modes[1]", "Modes link 2"),
     Param("simulation.settle", "Settle time [s]"),
 )
-PARAMS = MANEUVER + MANEUVER_ADVANCED + CONTROLLER + ARM + ARM_ADVANCED
+# The real arm's switches, each off (0) in the paper's ideal model, with what it does.
+REAL_ARM = (
+    (Param("arm.damping_ratio[0]", "ζ link 1", (0.0, 0.1), 0.001),
+     "structural damping of link 1's modes (a real beam's: about 0.005–0.02)"),
+    (Param("arm.damping_ratio[1]", "ζ link 2", (0.0, 0.1), 0.001), "the same for link 2"),
+    (Param("controller.torque_limit[0]", "Shoulder limit [N·m]", (0.0, 3.0), 0.01),
+     "the shoulder motor saturates at this torque (0: no limit)"),
+    (Param("controller.torque_limit[1]", "Elbow limit [N·m]", (0.0, 0.5), 0.005),
+     "the same for the elbow motor"),
+    (Param("controller.sample_rate", "Sampling rate [Hz]"),
+     "a digital controller: sample, compute, hold the torque one period (0: continuous)"),
+    (Param("controller.delay_samples", "Delay [samples]"),
+     "periods between sampling and applying the torque (only when sampling)"),
+    (Param("controller.sensor_noise.encoder_deg", "Encoder noise [deg]", (0.0, 0.1), 0.001),
+     "white noise on the joint angles the controller reads"),
+    (Param("controller.sensor_noise.rate_deg_s", "Rate noise [deg/s]", (0.0, 10.0), 0.1),
+     "white noise on the joint rates"),
+    (Param("controller.sensor_noise.root_moment_nm", "Root-moment noise [N·m]", (0.0, 0.05),
+           0.0005), "white noise on the strain-gauge root moment"),
+    (Param("controller.sensor_noise.seed", "Noise seed"),
+     "the same seed, the same noise: two students with one seed see one run"),
+    (Param("arm.elbow_backlash_deg", "Elbow backlash [deg]", (0.0, 2.0), 0.01),
+     "play in the elbow's gears: a dead zone the motor turns through before it drives link 2"),
+)
+PARAMS = (MANEUVER + MANEUVER_ADVANCED + CONTROLLER + ARM + ARM_ADVANCED
+          + tuple(param for param, _ in REAL_ARM))
 SWEEP_PATHS = ("maneuver.delta", *(f"controller.g{ij}" for ij in (11, 12, 13, 21, 22)),
                "arm.link1.tip_mass", "arm.link2.tip_mass", "maneuver.target_deg[0]",
                "maneuver.target_deg[1]")  # the values the Sweep tab varies
@@ -130,6 +155,8 @@ def add_param_input(gui: viser.GuiApi, param: Param, value: Any) -> viser.GuiInp
     if "int_range" in meta:
         lo, hi = meta["int_range"]
         return gui.add_slider(param.label, lo, hi, 1, int(value), hint=hint)
+    if "int" in meta:  # a whole number of anything: a box that steps by one
+        return gui.add_number(param.label, int(value), step=1, hint=hint)
     if param.span is None:
         return gui.add_number(param.label, float(value), step=_number_step(value), hint=hint)
     lo, hi = min(param.span[0], value), max(param.span[1], value)
@@ -314,6 +341,12 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config,
         frequencies = gui.add_markdown("")
         with gui.add_folder("Advanced", expand_by_default=False):
             add(ARM_ADVANCED)
+    with tabs.add_tab("Real arm"):
+        gui.add_markdown("The paper's arm is ideal. Each switch makes it more like a lab arm; "
+                         "all are off (0) by default:\n\n" + "\n".join(
+                             f"- **{param.label}**: {what}" for param, what in REAL_ARM))
+        for param, _ in REAL_ARM:
+            handles[param.path] = add_param_input(gui, param, fc.get_path(config, param.path))
     with tabs.add_tab("Sweep") as sweep_tab:
         sweep = build_sweep_controls(gui, sweep_tab)
     compare = build_compare_controls(gui)
@@ -396,11 +429,12 @@ def build_sweep_controls(gui: viser.GuiApi, tab: viser.GuiTabHandle) -> SweepCon
     return SweepControls(tab, path, start, stop, count, run, charts, value, use)
 
 
-STATUS_COLORS = {"ok": "#2b8a3e", "running": "#1c7ed6", "error": "#c92a2a"}
+STATUS_COLORS = {"ok": "#2b8a3e", "running": "#1c7ed6", "warning": "#e67700", "error": "#c92a2a"}
 
 
 def status_html(kind: str, text: str) -> str:
-    """The status line: kind is "ok", "running" or "error"."""
+    """The status line: kind is "ok", "running", "warning" (a run, of an arm that is not the
+    paper's ideal one) or "error"."""
     return (f'<div class="flexarm-status flexarm-status-{kind}" style="padding: 0 0.75em; '
             f'color: {STATUS_COLORS[kind]}; font-size: 0.85em; overflow-wrap: anywhere">'
             f"{escape(text)}</div>")
@@ -412,6 +446,19 @@ def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
         return ", ".join(f"{f:.3g}" for f in modes.omega / (2 * math.pi))
 
     return f"Modal frequencies: link 1 **{hz(modes1)} Hz**; link 2 **{hz(modes2)} Hz**"
+
+
+def real_arm_warning(config: fc.Config) -> str | None:
+    """What the status line says when a switch that makes runs incomparable with the ideal
+    arm's is on (saturation, noise, sampling, backlash), so nobody compares unaware."""
+    c, noise = config.controller, config.controller.sensor_noise
+    on = [name for name, active in (
+        ("torque limits", any(c.torque_limit)),
+        ("sensor noise", any((noise.encoder_deg, noise.rate_deg_s, noise.root_moment_nm))),
+        (f"sampling at {c.sample_rate:g} Hz", c.sample_rate > 0),
+        ("elbow backlash", config.arm.elbow_backlash_deg > 0),
+        ("damping", any(config.arm.damping_ratio))) if active]
+    return None if not on else f"Real arm: {', '.join(on)} on (not the paper's ideal arm)."
 
 
 def metrics_markdown(result: fc.SimResult,

@@ -70,6 +70,7 @@ from .controls import (
     build_controls,
     frequencies_markdown,
     metrics_markdown,
+    real_arm_warning,
     refusal,
     show_value,
     status_html,
@@ -458,6 +459,9 @@ class Session:
             kind, text = "error", f"{self.run_error} Showing the last good result."
         else:
             kind, text = "ok", f"Simulated in {self.run_seconds * 1e3:.0f} ms."
+            warning = None if self.result is None else real_arm_warning(self.result.config)
+            if warning is not None:
+                kind, text = "warning", f"{text} {warning}"
         with self.updating_tab():
             self.controls.status.content = status_html(kind, text)
 
