@@ -4,8 +4,8 @@ worker processes started here; and one run inside a sweep (metrics only) against
 `simulate()` of the same configuration.
 
 A sweep's run keeps only its metrics, and runs that differ only in their gains share the arm's
-model and reference (flexarm_core.simulation keeps the last few); a lone simulate() has
-neither and computes every series.
+model, the reference's plan and the reference (flexarm_core.simulation keeps the last few); a
+lone simulate() has none of them and computes every series.
 
 Rates are compared within this run: the pool against cores × the one-by-one rate, Dask against
 the pool. Pools are started and warmed up (every worker has run once) before they are timed, as
@@ -69,12 +69,14 @@ def timed_sweep(vary: dict[str, list[float]], executor: Executor | None) -> floa
 
 def full_simulate_times(repeats: int) -> list[float]:
     """Seconds of a full simulate() of the paper preset as a lone run sees it: nothing kept
-    from a run before (simulation.arm_model and reused_reference cleared), every series
-    computed (SimResult.series(), as the explorer, the CSV and the recordings ask for)."""
+    from a run before (simulation's arm_model, reused_plan and reused_reference cleared),
+    every series computed (SimResult.series(), as the explorer, the CSV and the recordings
+    ask for)."""
     paper = fc.load_preset("paper")
     times = []
     for _ in range(repeats):
         simulation.arm_model.cache_clear()
+        simulation.reused_plan.cache_clear()
         simulation.reused_reference.cache_clear()
         start = time.perf_counter()
         fc.simulate(paper).series()

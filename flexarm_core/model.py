@@ -242,16 +242,21 @@ def kinetic_energy(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndar
     (..., N, N) array is made."""
     q, q_dot = np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
     rates = q_dot[..., :2]
-    quadratic = (np.einsum("...i,ij,...j->...", q_dot, model.M0, q_dot)
-                 + np.cos(q[..., 1]) * np.einsum("...i,ij,...j->...", q_dot, model.C, q_dot)
-                 + np.sin(q[..., 1]) * (q @ model.gamma)
-                 * np.einsum("...i,ij,...j->...", rates, _S0, rates))
+    quadratic = (quadratic_form(q_dot, model.M0)
+                 + np.cos(q[..., 1]) * quadratic_form(q_dot, model.C)
+                 + np.sin(q[..., 1]) * (q @ model.gamma) * quadratic_form(rates, _S0))
     return 0.5 * quadratic
+
+
+def quadratic_form(x: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """x^T A x over the leading axes of x (..., n), A (n, n): a matrix product first, which is
+    several times faster than one three-operand einsum."""
+    return np.einsum("...i,...i->...", x @ A, x)
 
 
 def potential_energy(model: ArmModel, q: np.ndarray) -> np.ndarray:
     """V = 1/2 q^T K q [J] (Eq. 18; horizontal plane, no gravity)."""
-    return 0.5 * np.einsum("...i,ij,...j->...", q, model.K, q)
+    return 0.5 * quadratic_form(q, model.K)
 
 
 def shoulder_momentum(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:

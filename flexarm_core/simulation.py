@@ -278,6 +278,12 @@ def arm_model(arm: ArmParams) -> ArmModel:
 
 
 @lru_cache(maxsize=REUSED_RUNS)
+def reused_plan(arm: ArmParams, maneuver: Maneuver, shaper: Shaper | None) -> ReferencePlan:
+    """planned_reference for the arm, maneuver and shaper, kept for the next runs."""
+    return planned_reference(arm_model(arm), maneuver, shaper)
+
+
+@lru_cache(maxsize=REUSED_RUNS)
 def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
                      shaper: Shaper | None, h: float, n_steps: int) -> tuple[Reference, Reference]:
     """followed_reference for the arm, maneuver and shaper (law: only the controller's kind
@@ -336,7 +342,7 @@ def simulate(config: Config) -> SimResult:
     model = arm_model(config.arm)
     gains = config.controller
     shaper = input_shaper(model, config.maneuver, gains)
-    plan = planned_reference(model, config.maneuver, shaper)
+    plan = reused_plan(config.arm, config.maneuver, shaper)
     budget = run_budget(config, model, plan)
     h, n_steps, stride = budget.step, budget.n_steps, budget.stride
     if n_steps <= REUSED_STEPS:
