@@ -4,6 +4,7 @@ and each off by default (the paper's ideal model, unchanged)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -12,9 +13,9 @@ import pytest
 from scipy.signal import find_peaks
 
 import flexarm_core as fc
-from flexarm_core.controller import feedback_matrices
-from flexarm_core.model import build_model, kinetic_energy, mass_matrix, potential_energy
+from flexarm_core.model import build_model, kinetic_energy, potential_energy
 from flexarm_core.result import describe_metric
+from flexarm_core.shaping import held_poles
 from flexarm_core.simulation import open_loop_response
 
 PAPER = fc.load_preset("paper")
@@ -176,14 +177,10 @@ def test_open_loop_saturation_clips_the_reference_torque():
 # 3. The digital controller --------------------------------------------------------------------
 
 def fastest_real_pole(config: fc.Config) -> float:
-    """|λ| of the linearised continuous closed loop's fastest real pole [1/s]."""
-    model = build_model(config.arm)
-    Gq, Gv = feedback_matrices(model, config.controller)
-    N, B = model.n_coords, model.input_matrix
-    M_inv = np.linalg.inv(mass_matrix(model, np.zeros(N)))
-    A = np.block([[np.zeros((N, N)), np.eye(N)],
-                  [-M_inv @ (model.K + B @ Gq), -M_inv @ (B @ Gv)]])
-    poles = np.linalg.eigvals(A)
+    """|λ| of the fastest real pole of the continuous closed loop, linearised at rest at the
+    start of the maneuver (θ2 = 0 on every preset: where the pole is fastest) [1/s]."""
+    at_start = dataclasses.replace(config.maneuver, target_deg=config.maneuver.initial_deg)
+    poles = held_poles(build_model(config.arm), at_start, config.controller)
     return float(-poles[np.abs(poles.imag) < 1e-9].real.min())
 
 
