@@ -12,7 +12,7 @@ from typing import TextIO
 import numpy as np
 
 import flexarm_core as fc
-from flexarm_core.config import MAX_CONFIG_BYTES, _config_from_toml
+from flexarm_core.config import MAX_CONFIG_BYTES
 
 from .exits import EXIT_INVALID, fail
 
@@ -68,7 +68,7 @@ def config_from_bytes(content: bytes, source: str) -> fc.Config:
         text = content.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise fc.ConfigError(source, f"not UTF-8 text (at byte {exc.start})") from exc
-    return _config_from_toml(text, source)
+    return fc.config_from_toml(text, source)
 
 
 def result_table(result: fc.SimResult) -> np.ndarray:

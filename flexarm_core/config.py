@@ -9,6 +9,7 @@ offending field, its unit and the allowed range. A configuration is checked when
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import stat
@@ -394,8 +395,8 @@ def config_to_dict(config: Config) -> dict[str, Any]:
 
 
 def _toml_value(value: Any) -> str:
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, str):  # a JSON string is a TOML basic string, but for DEL
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, list | tuple):
@@ -426,7 +427,7 @@ def load_config(path: str | Path) -> Config:
     open it). Only a regular file of at most MAX_CONFIG_BYTES of UTF-8 text is read: a FIFO,
     a device or a directory is refused before reading, so loading never waits or reads on."""
     source = str(path)
-    return _config_from_toml(_read_config_text(path, source), source)
+    return config_from_toml(_read_config_text(path, source), source)
 
 
 def _open_nonblocking(path: str, flags: int) -> int:
@@ -447,7 +448,10 @@ def _read_config_text(path: str | Path, source: str) -> str:
         raise ConfigError(source, f"not UTF-8 text (at byte {exc.start})") from exc
 
 
-def _config_from_toml(text: str, source: str) -> Config:
+def config_from_toml(text: str, source: str) -> Config:
+    """A configuration from the text of a TOML file, checked as `load_config` checks a file;
+    ConfigError names the field, or `source` (what the text is, e.g. its file) for text that
+    is not valid TOML."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -473,4 +477,4 @@ def load_preset(name: str) -> Config:
     if name not in preset_names():
         raise ConfigError("preset", f"unknown preset {name!r}; available: "
                                     f"{', '.join(preset_names())}")
-    return _config_from_toml(PRESETS.joinpath(f"{name}.toml").read_text(), f"preset {name}")
+    return config_from_toml(PRESETS.joinpath(f"{name}.toml").read_text(), f"preset {name}")

@@ -4,6 +4,8 @@ field, the TOML form of a configuration, and what a configuration file may be.""
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import flexarm_core as fc
 from flexarm_core.config import MAX_CONFIG_BYTES, allowed_text, field_metadata
@@ -108,3 +110,15 @@ def test_name_and_description_are_short_text(path: str, value: object) -> None:
     with pytest.raises(fc.ConfigError) as caught:
         fc.config_from_dict({path: value})
     assert caught.value.field == path and "text of at most" in str(caught.value)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(text=st.text(max_size=60))
+def test_any_name_or_description_the_configuration_takes_survives_its_file(text) -> None:
+    """Line breaks, quotes, backslashes and control characters included."""
+    for path in ("name", "description"):
+        try:
+            config = fc.replace_path(PAPER, path, text)
+        except fc.ConfigError:
+            continue
+        assert fc.config_from_toml(fc.config_to_toml(config), "a preset file") == config
