@@ -8,6 +8,7 @@ import re
 import socket
 import subprocess
 import time
+from collections.abc import Callable
 
 MAX_PORT = 65535
 PROBE_ADDRESS = "192.0.2.1"  # TEST-NET-1 (RFC 5737): never reached, only routed to
@@ -69,6 +70,20 @@ def wait_for_port(port: int, process: subprocess.Popen, timeout_s: float, name: 
                 return
         time.sleep(0.05)
     raise RuntimeError(f"{name} did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
+
+
+SERVING = "flexarm explorer: http"  # what `flexarm serve` prints once its tabs are guarded
+
+
+def wait_for_output(read: Callable[[], str], text: str, process: subprocess.Popen,
+                    timeout_s: float, name: str) -> None:
+    """Until `text` is in what `read()` returns (a process's output so far); RuntimeError,
+    with that output, if `process` (called `name`) exits first or the time runs out."""
+    deadline = time.monotonic() + timeout_s
+    while text not in read():
+        if process.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"{name} did not print {text!r}:\n{read()[-2000:]}")
+        time.sleep(0.05)
 
 
 def stop_process(process: subprocess.Popen, timeout_s: float = 10.0) -> None:

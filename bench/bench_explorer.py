@@ -35,6 +35,7 @@ import asyncio
 import contextlib
 import dataclasses
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -47,7 +48,7 @@ from typing import Any
 
 import flexarm_core as fc
 from app.explorer.controls import SWEEP_COUNTS, SWEEP_PATHS, sweep_span
-from app.ports import free_port, stop_process, wait_for_port
+from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 from flexarm_core.model import build_model
 from flexarm_core.reference import plan_reference
 
@@ -156,11 +157,16 @@ class Server:
             stdin=subprocess.DEVNULL)
         try:
             wait_for_port(self.port, self.process, 60.0, "flexarm serve")
+            # Clients that connect before the server guards its tabs are disconnected.
+            wait_for_output(self.output, SERVING, self.process, 60.0, "flexarm serve")
         except RuntimeError as exc:
-            self.log.seek(0)
-            log = self.log.read().decode()[-2000:]
+            log = self.output()[-2000:]
             self.close()
             raise RuntimeError(f"{exc}\n{log}") from exc
+
+    def output(self) -> str:
+        """What the server has printed so far (read without moving its file position)."""
+        return os.pread(self.log.fileno(), 1 << 20, 0).decode(errors="replace")
 
     @property
     def url(self) -> str:

@@ -16,7 +16,9 @@ saturates. It passes when:
   by at most 10% over the rest.
 
 The Chromium tabs hide their 3D canvas (bench_explorer.HIDE_3D): with software WebGL one frame
-takes ~200 ms of a page's main thread, and what is measured here is the server.
+takes ~200 ms of a page's main thread, and what is measured here is the server. For the same
+reason the class (this process, its clients and the tabs) runs at a lower CPU priority than the
+server: in a classroom it runs on the students' machines, not on the server's cores.
 
     make soak       (or .venv/bin/python bench/soak.py [--clients 30] [--tabs 2] [--minutes 10])
 
@@ -28,6 +30,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
 import statistics
 import sys
 import time
@@ -55,6 +58,7 @@ TARGET_FRAMES_PER_S = 20.0
 MEMORY_GROWTH_LIMIT = 0.10
 WARM_UP_S = 60.0  # memory is judged after this
 CHANGE_EVERY, SCRUB_EVERY, DOWNLOAD_EVERY = 5, 30, 60  # [s], for each member of the class
+CLASS_NICENESS = 10  # the clients' and tabs' CPU priority below the server's (see main)
 RESULTS = Path(__file__).with_name("soak.json")
 
 
@@ -64,6 +68,7 @@ class SoakClient(Client):
     def __init__(self, url: str, texts: dict[float, str]) -> None:
         super().__init__(url, texts)
         self.time_id: str | None = None
+        self.time_shown = 0.0  # the time slider's value, as playback moves it
         self.download_id: str | None = None
         self.transfers: dict[str, list[int]] = {}  # uuid -> [bytes expected, bytes received]
         self.downloads = 0
@@ -74,6 +79,8 @@ class SoakClient(Client):
         kind, label = message["type"], message.get("props", {}).get("label")
         if kind == "GuiSliderMessage" and label == "Time [s]":
             self.time_id = message["uuid"]
+        elif kind == "GuiUpdateMessage" and message["uuid"] == self.time_id:
+            self.time_shown = message["updates"].get("value", self.time_shown)
         elif kind == "GuiButtonMessage" and label == "Download recording (.rrd)":
             self.download_id = message["uuid"]
         elif kind == "GuiUpdateMessage" and message["uuid"] == self.pause_id:
@@ -93,9 +100,11 @@ class SoakClient(Client):
         await self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
 
     async def scrub(self) -> None:
-        """Move the time slider to the start (which pauses playback), then press Play."""
+        """Move the time slider near the start (which pauses playback), then press Play. (Not
+        to the value it shows: a slider moved to where it is does not report a change.)"""
+        to = 0.0 if self.time_shown != 0.0 else 0.001
         await self.send({"type": "GuiUpdateMessage", "uuid": self.time_id,
-                         "updates": {"value": 0.0}})
+                         "updates": {"value": to}})
         for label in ("Play", "Pause"):
             if not await self.wait_for(lambda label=label: self.play_label == label,
                                        UPDATE_TIMEOUT_S):
@@ -220,6 +229,10 @@ def main() -> int:
                         help="seconds between one member's changes of δ")
     args = parser.parse_args()
     with Server() as server:
+        # The class runs on this machine too; in a classroom it runs on the students' own. At a
+        # lower CPU priority than the server, it measures the server rather than competing
+        # with it for the cores (the Chromium tabs, started later, inherit the priority).
+        os.nice(CLASS_NICENESS)
         m = asyncio.run(soak(server, args.clients, args.tabs, args.minutes * 60, args.every))
     memory = m["memory_mb"]
     after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from app.ports import free_port, stop_process, wait_for_port
+from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -36,6 +36,9 @@ def server_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
             wait_for_port(port, process, SERVER_START_TIMEOUT_S, "flexarm serve")
         except RuntimeError as exc:
             raise RuntimeError(f"{exc}\n{log.read_text()}") from exc
+        # Tabs that connect before the server guards them are disconnected (a browser
+        # reconnects, a test's websocket client does not): wait until it says so.
+        wait_for_output(log.read_text, SERVING, process, SERVER_START_TIMEOUT_S, "flexarm serve")
         yield f"http://127.0.0.1:{port}"
     finally:
         stop_process(process)

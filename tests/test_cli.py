@@ -24,7 +24,7 @@ from viser_client import ViserTab
 import flexarm_core as fc
 from app import cli, files
 from app.exits import one_line
-from app.ports import free_port, stop_process, wait_for_port
+from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 from flexarm_core.config import PRESETS, dict_to_toml
 
 JSON_KEYS = {"tf_s", "link1_frequencies_hz", "link2_frequencies_hz", "reference_final_deg",
@@ -493,10 +493,7 @@ def test_serve_starts_every_tab_from_its_config_file(tmp_path: Path) -> None:
                                    stdout=out, stderr=subprocess.STDOUT)
     try:
         wait_for_port(port, process, 60.0, "flexarm serve")
-        deadline = time.monotonic() + 60.0
-        while "flexarm explorer: http://" not in log.read_text():  # its tabs are guarded
-            assert time.monotonic() < deadline and process.poll() is None, log.read_text()
-            time.sleep(0.05)
+        wait_for_output(log.read_text, SERVING, process, 60.0, "flexarm serve")  # guarded
         for _ in range(2):  # every tab
             with ViserTab(f"http://127.0.0.1:{port}") as tab:
                 tab.wait_for(lambda tab=tab: tf in tab.text_containing("tf ="), "its run")

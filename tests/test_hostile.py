@@ -40,7 +40,7 @@ from app.explorer.inbound import MAX_BURST, MAX_MESSAGE_BYTES, UPLOAD_PART_BYTES
 from app.explorer.playback import PlaybackClock
 from app.explorer.server import Tabs, startup_message
 from app.explorer.session import Session
-from app.ports import free_port, stop_process, wait_for_port
+from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 
 START_S = 60.0
 WAIT_S = 30.0
@@ -81,10 +81,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
             stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:
         wait_for_port(port, process, START_S, "flexarm serve")
-        deadline = time.monotonic() + START_S
-        while "flexarm explorer: http://" not in log.read_text():  # its tabs are guarded
-            assert time.monotonic() < deadline, log.read_text()
-            time.sleep(0.05)
+        wait_for_output(log.read_text, SERVING, process, START_S, "flexarm serve")  # guarded
         yield Served(f"http://127.0.0.1:{port}", process.pid, log)
     finally:
         stop_process(process)

@@ -19,7 +19,7 @@ from rerun.chunk import RrdReader
 
 import flexarm_core as fc
 from app.cli import main
-from app.ports import free_port, stop_process, wait_for_port
+from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 from app.recording import BEAM_POINTS, recording_bytes, write_recording
 from app.rerun_viewer import RerunOutput
 from app.runs import KeptRun
@@ -367,6 +367,7 @@ def test_a_shared_explorer_links_each_browser_to_the_viewer_at_its_own_address(
     page = browser.new_page()
     try:
         wait_for_port(port, process, 60.0, "flexarm serve")
+        wait_for_output(log.read_text, SERVING, process, 60.0, "flexarm serve")
         page.goto(f"http://127.0.0.2:{port}", timeout=PAGE_TIMEOUT_MS)
         link = page.get_by_role("link", name="Open the Rerun viewer (every run is a recording)")
         href = link.get_attribute("href", timeout=PAGE_TIMEOUT_MS)

@@ -13,8 +13,9 @@ import traceback
 from typing import Protocol
 
 FRAME_S = 1 / 30  # animation frame period [s]
-PLAYBACK_SHARE = 0.5  # under load, frames slow down so drawing takes at most this share of
-# the server's time (the rest is for simulations and GUI updates)
+PLAYBACK_SHARE = 2 / 3  # under load, frames slow down so drawing takes at most this share of
+# the server's time (the rest is for simulations and GUI updates: a class's runs, one a student
+# every few seconds, need far less; `make soak` measures both)
 
 
 class Animated(Protocol):
