@@ -134,7 +134,7 @@ def test_two_tabs_keep_their_own_parameters_and_one_may_close(open_tab) -> None:
 
 def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None:
     page = open_tab()
-    page.get_by_role("tab", name="Arm").click(timeout=UPDATE_MS)
+    page.get_by_role("tab", name="Arm", exact=True).click(timeout=UPDATE_MS)
     page.get_by_text("Advanced").locator("visible=true").first.click(timeout=UPDATE_MS)
     type_value(page, "EI1 [N·m²]", "-1")
     message = "arm.link1.EI: must be in (0, 1e+09] N m^2, got -1.0"
