@@ -22,7 +22,8 @@ TF: Color = (95, 61, 196)  # the maneuver time tf, in the explorer's sweep chart
 KEPT: tuple[Color, ...] = ((12, 166, 120), (214, 51, 108), (245, 159, 0), (130, 201, 30))
 
 WHOLE_ARM = {"liapunov": LIAPUNOV, "dissipation": DISSIPATION, "root_moment": ROOT_MOMENT,
-             "root_moment_true": TRUE_MOMENT, "root_moment_ref": ROOT_MOMENT}
+             "root_moment_true": TRUE_MOMENT, "root_moment_ref": ROOT_MOMENT,
+             "root_moment_sensor": ROOT_MOMENT}
 
 
 def paler(color: Color, amount: float = 0.55) -> Color:

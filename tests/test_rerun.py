@@ -223,6 +223,24 @@ def test_record_vary_writes_a_comparison(tmp_path: Path, capsys) -> None:
     assert exit_.value.code == 2 and "at most 5" in capsys.readouterr().err
 
 
+def test_a_real_arm_run_records_commanded_torques_and_noisy_sensors(tmp_path: Path) -> None:
+    """Beside the applied torques and the true state: what the controller asked for and what
+    its sensors read."""
+    run = fc.simulate(fc.replace_paths(fc.load_preset("paper"), {
+        "controller.torque_limit": (0.5, 0.1), "controller.sensor_noise.encoder_deg": 0.01,
+        "controller.sensor_noise.root_moment_nm": 0.001}))
+    path = tmp_path / "real.rrd"
+    write_recording(run, path)
+    columns = read_columns(path)
+    for entity, values in (("/torques/shoulder/u1_cmd", run.torque_commanded[:, 0]),
+                           ("/torques/shoulder/u1", run.torque[:, 0]),
+                           ("/sensors/shoulder/theta1", run.sensor_theta[:, 0]),
+                           ("/sensors/root_moment", run.sensor_root_moment)):
+        scalars = [v[0] for v in columns[entity]["Scalars:scalars"]]
+        np.testing.assert_array_equal(scalars, values, err_msg=entity)
+    assert np.max(np.abs(run.torque_commanded[:, 0])) > 0.5 >= np.max(np.abs(run.torque[:, 0]))
+
+
 def test_each_recording_is_its_own(result: fc.SimResult, tmp_path: Path) -> None:
     ids = set()
     for i in range(2):
