@@ -9,6 +9,8 @@ import re
 import time
 import zipfile
 from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import matplotlib.image
 import numpy as np
@@ -162,11 +164,8 @@ def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_
     header = table.locator("thead th")
     assert header.count() == 3  # the measure, then the current run and the kept run
     assert [header.nth(i).inner_text() for i in (1, 2)] == ["current: δ = 0.3", "paper preset"]
-    with page.expect_download(timeout=UPDATE_MS) as download:
-        page.get_by_role("button", name="Download recording (.rrd)").click(timeout=UPDATE_MS)
-    assert download.value.suggested_filename == "flexarm-paper-delta0.3.rrd"
-    path = tmp_path / "kept.rrd"
-    download.value.save_as(path)
+    path = downloaded(page, "Download recording (.rrd)", tmp_path)
+    assert path.name == "flexarm-paper-delta0.3.rrd"
     entities = {chunk.entity_path for chunk in RrdReader(path).stream().to_chunks()}
     assert {"/angles/shoulder/theta1", "/kept/paper-preset/angles/shoulder/theta1"} <= entities
 
@@ -236,11 +235,8 @@ def test_settings_download_run_with_simulate_config_and_upload_back(open_tab,
     wait_for_text(page, metrics_tf(fc.simulate(fc.replace_path(
         fc.load_preset("paper"), "maneuver.delta", 0.3)).metrics.tf_s))
     type_value(page, "Settings name", "classroom arm")
-    with page.expect_download(timeout=UPDATE_MS) as download:
-        page.get_by_role("button", name="Download settings (.toml)").click(timeout=UPDATE_MS)
-    assert download.value.suggested_filename == "classroom-arm.toml"
-    path = tmp_path / "classroom-arm.toml"
-    download.value.save_as(path)
+    path = downloaded(page, "Download settings (.toml)", tmp_path)
+    assert path.name == "classroom-arm.toml"
     tf = shown_tf(page)
     ran = run_flexarm(["simulate", "--config", str(path), "--json"])
     assert ran.returncode == 0, ran.stderr
@@ -263,13 +259,18 @@ def test_settings_download_run_with_simulate_config_and_upload_back(open_tab,
     assert f"tf = {tf} s" in page.locator("body").inner_text()  # the last good run stays
 
 
-def test_the_data_download_has_the_columns_of_simulate_csv(open_tab, tmp_path) -> None:
-    page = open_tab()
+def downloaded(page: Any, button: str, folder: Path) -> Path:
+    """Click a download button and save the file the page gets, under its suggested name."""
     with page.expect_download(timeout=UPDATE_MS) as download:
-        page.get_by_role("button", name="Download data (.csv)").click(timeout=UPDATE_MS)
-    assert download.value.suggested_filename == "flexarm-paper.csv"
-    path = tmp_path / "run.csv"
+        page.get_by_role("button", name=button).click(timeout=UPDATE_MS)
+    path = folder / download.value.suggested_filename
     download.value.save_as(path)
+    return path
+
+
+def test_the_data_download_has_the_columns_of_simulate_csv(open_tab, tmp_path) -> None:
+    path = downloaded(open_tab(), "Download data (.csv)", tmp_path)
+    assert path.name == "flexarm-paper.csv"
     assert path.read_text().splitlines()[0] == CSV_COLUMNS
     table = np.loadtxt(path, delimiter=",", skiprows=1)
     paper = fc.simulate(fc.load_preset("paper"))
@@ -280,12 +281,8 @@ def test_the_data_download_has_the_columns_of_simulate_csv(open_tab, tmp_path) -
 def test_the_figures_download_is_drawn_by_a_worker(open_tab, tmp_path) -> None:
     """"Download figures (.zip)": the PNGs of `flexarm figures`, drawn in a worker process of
     the server."""
-    page = open_tab()
-    with page.expect_download(timeout=UPDATE_MS) as download:
-        page.get_by_role("button", name="Download figures (.zip)").click(timeout=UPDATE_MS)
-    assert download.value.suggested_filename == "flexarm-paper.zip"
-    path = tmp_path / "figures.zip"
-    download.value.save_as(path)
+    path = downloaded(open_tab(), "Download figures (.zip)", tmp_path)
+    assert path.name == "flexarm-paper.zip"
     with zipfile.ZipFile(path) as archive:
         names = archive.namelist()
         assert len(names) == 7 and all(n.endswith(".png") for n in names)

@@ -345,8 +345,7 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config,
         gui.add_markdown("The paper's arm is ideal. Each switch makes it more like a lab arm; "
                          "all are off (0) by default:\n\n" + "\n".join(
                              f"- **{param.label}**: {what}" for param, what in REAL_ARM))
-        for param, _ in REAL_ARM:
-            handles[param.path] = add_param_input(gui, param, fc.get_path(config, param.path))
+        add(tuple(param for param, _ in REAL_ARM))
     with tabs.add_tab("Sweep") as sweep_tab:
         sweep = build_sweep_controls(gui, sweep_tab)
     compare = build_compare_controls(gui)
