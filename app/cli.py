@@ -103,9 +103,9 @@ def record(output: Output, preset: str | None = None, config: Path | None = None
         output: the .rrd file to write.
         preset: name of a preset in assets/presets/.
         config: path of a TOML configuration.
-        vary: PATH=V1,V2,... (or START:STOP:COUNT), repeatable: one run per combination,
-            the first recorded as the run and the others kept beside it (at most 5 runs),
-            each labelled by its values, as the explorer's kept runs are.
+        vary: PATH=V1,V2,... (or START:STOP:COUNT), repeatable: one run per combination
+            (at most 5), each its own recording in the file, named by its values, as a
+            download of the explorer's kept runs is.
     """
     from .recording import write_recording  # rerun is imported by the commands that use it
 

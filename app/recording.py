@@ -5,12 +5,12 @@ One `log_*` function per concern, each sending whole arrays with `send_columns` 
 "sim_time" timeline (simulated seconds); `recording_bytes` / `write_recording` make a complete
 .rrd file of a run. Where recordings are sent live is app/rerun_viewer.py.
 
-A run downloaded with the runs kept beside it in the explorer is one recording: the run at the
-root as always, each kept run the same entities under "kept/<its label, file-safe>/", its
-lines in its colour and named by its label, on the same timeline. One recording, because
-rerun's viewer overlays only what one recording holds: the default layout draws every kept
-run in the current run's plots and its arm in the same 3D view. (rerun-sdk 0.41 also cannot
-join two finished .rrd files, footers and all, into one that its reader accepts.)
+A run downloaded with the runs kept beside it (`comparison_bytes`) is one .rrd holding each
+run as a recording of its own, the current run first, all of one application and so under the
+same default layout: rerun's viewer lists them in its recordings panel, named by their labels,
+and shows whichever is picked the same way, on the same timeline. rerun-sdk 0.41 writes one
+recording per file (two finished .rrd files, footers and all, do not concatenate into one its
+reader accepts), so the runs are written one by one and joined by rerun's own `rerun rrd merge`.
 
 rerun-sdk keeps every recording stream it creates, with its two threads and its buffers, until
 `release_recordings()` drops those that nothing refers to any more: a long-running server calls
@@ -19,7 +19,9 @@ it after each recording (the explorer makes one per run it streams and per downl
 
 from __future__ import annotations
 
-import dataclasses
+import subprocess
+import sys
+import tempfile
 import uuid
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -35,7 +37,7 @@ import flexarm_core as fc
 from flexarm_core.model import beam_points
 from flexarm_core.result import metric_rows
 
-from .runs import KeptRun, file_safe, markdown_text
+from .runs import KeptRun, markdown_text
 from .style import ELBOW, GHOST, PAYLOAD, PEAK, SHOULDER, Color, paler, series_color
 
 APP_ID = "flexarm"
@@ -46,6 +48,7 @@ BEAM_POINTS = 32  # points along each drawn beam
 ARM_RATE_HZ = 250.0
 HUB_THICKNESS = 0.02  # drawn height of the hub cylinders [m]
 FLUSH_TIMEOUT_S = 10.0
+MERGE_TIMEOUT_S = 60.0  # `rerun rrd merge` of a comparison (5 paper runs: about 0.1 s)
 
 
 @dataclass(frozen=True)
@@ -59,28 +62,22 @@ class Line:
     width: float = 2.0
 
 
-def result_lines(result: fc.SimResult, kept: KeptRun | None = None) -> list[Line]:
+def result_lines(result: fc.SimResult) -> list[Line]:
     """Every time series of a run (SimResult.series) as a plotted line: references paler and
-    thinner than the line they belong to, modes of a link in lighter shades of its colour. A
-    kept run's lines are in its colour, named with its label first."""
+    thinner than the line they belong to, modes of a link in lighter shades of its colour."""
     lines = []
     for s in result.series().values():
         if s.path.startswith("rates/"):  # a recording plots the angles, not their rates
             continue
         color, width = series_color(s.name, s.joint), 2.0
-        if kept is not None:
-            color, width = kept.color, 1.5
-            if s.reference:
-                color, width = paler(color), 1.0
-        elif s.reference:
+        if s.reference:
             color, width = paler(color), 1.5
         elif s.name == "root_moment_true":
             width = 1.0
         elif s.path.startswith("modal/"):
             n_modes = (result.model.modes1, result.model.modes2)[s.joint].n
             color = paler(color, 0.6 * (int(s.name[1:]) - 1) / n_modes)
-        name = f"{s.label} [{s.unit}]" if kept is None else f"{kept.label}: {s.label} [{s.unit}]"
-        lines.append(Line(s.path, name, s.values, color, width))
+        lines.append(Line(s.path, f"{s.label} [{s.unit}]", s.values, color, width))
     return lines
 
 
@@ -97,10 +94,9 @@ def log_line(rec: rr.RecordingStream, t: np.ndarray, line: Line) -> None:
                      columns=rr.Scalars.columns(scalars=line.values))
 
 
-def log_time_series(result: fc.SimResult, rec: rr.RecordingStream, prefix: str = "",
-                    kept: KeptRun | None = None) -> None:
-    for line in result_lines(result, kept):
-        log_line(rec, result.t, dataclasses.replace(line, path=prefix + line.path))
+def log_time_series(result: fc.SimResult, rec: rr.RecordingStream) -> None:
+    for line in result_lines(result):
+        log_line(rec, result.t, line)
 
 
 def log_torque_peaks(result: fc.SimResult, rec: rr.RecordingStream) -> None:
@@ -124,10 +120,8 @@ def interleave(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a, b], axis=1).reshape(2 * len(a), *a.shape[1:])
 
 
-def log_arm(result: fc.SimResult, rec: rr.RecordingStream, prefix: str = "",
-            color: Color | None = None) -> None:
-    """The arm over time: deflected beams, hubs, payload and the rigid reference ghost (under
-    `prefix`, all in one `color` if given: a kept run's)."""
+def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
+    """The arm over time: deflected beams, hubs, payload and the rigid reference ghost."""
     model, arm = result.model, result.config.arm
     step = max(1, round(result.config.simulation.sample_rate / ARM_RATE_HZ))
     frames = np.unique(np.r_[np.arange(0, len(result.t), step), len(result.t) - 1])
@@ -139,15 +133,15 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream, prefix: str = "",
     ghost_q[:, :2] = result.theta_ref[frames]
     ghost1, ghost2 = (in_3d(p) for p in beam_points(model, ghost_q, BEAM_POINTS))
 
-    links = [SHOULDER, ELBOW] if color is None else [color, paler(color, 0.3)]
-    root = f"{prefix}arm"
+    links = [SHOULDER, ELBOW]
+    root = "arm"
     rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(f"{root}/beams", rr.LineStrips3D.from_fields(colors=links, radii=0.004),
             static=True)
     rec.send_columns(f"{root}/beams", indexes=times, columns=rr.LineStrips3D.columns(
         strips=interleave(link1, link2)).partition([2] * T))
     rec.log(f"{root}/reference", rr.LineStrips3D.from_fields(
-        colors=GHOST if color is None else paler(color), radii=0.002, labels="rigid reference"),
+        colors=GHOST, radii=0.002, labels="rigid reference"),
         static=True)
     rec.send_columns(f"{root}/reference", indexes=times, columns=rr.LineStrips3D.columns(
         strips=interleave(ghost1, ghost2)).partition([2] * T))
@@ -158,7 +152,7 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream, prefix: str = "",
     rec.send_columns(f"{root}/hubs", indexes=times,
                      columns=rr.Cylinders3D.columns(centers=hubs).partition([2] * T))
     rec.log(f"{root}/payload", rr.Points3D.from_fields(
-        radii=0.015, colors=PAYLOAD if color is None else color, labels="payload"), static=True)
+        radii=0.015, colors=PAYLOAD, labels="payload"), static=True)
     rec.send_columns(f"{root}/payload", indexes=times,
                      columns=rr.Points3D.columns(positions=link2[:, -1]))
 
@@ -192,49 +186,38 @@ def configuration_markdown(result: fc.SimResult, label: str | None = None) -> st
     return "\n".join(lines) + "\n"
 
 
-def log_configuration(result: fc.SimResult, rec: rr.RecordingStream, prefix: str = "",
+def log_configuration(result: fc.SimResult, rec: rr.RecordingStream,
                       label: str | None = None) -> None:
-    rec.log(f"{prefix}configuration", rr.TextDocument(configuration_markdown(result, label),
-                                                      media_type=rr.MediaType.MARKDOWN),
-            static=True)
+    rec.log("configuration", rr.TextDocument(configuration_markdown(result, label),
+                                             media_type=rr.MediaType.MARKDOWN), static=True)
 
 
-def contents(origin: str, prefixes: tuple[str, ...]) -> list[str]:
-    """A view's entities: the origin's subtree, and the same subtree of each kept run."""
-    return [f"+ /{prefix}{origin}/**" for prefix in ("", *prefixes)]
-
-
-def plot(origin: str, name: str, prefixes: tuple[str, ...] = ()) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(origin=origin, name=name, contents=contents(origin, prefixes),
+def plot(origin: str, name: str) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(origin=origin, name=name,
                               plot_legend=rrb.PlotLegend(corner="RightBottom"))
 
 
-def blueprint(kept: tuple[tuple[str, str], ...] = ()) -> rrb.Blueprint:
-    """The default layout: the arm (and the configuration) beside a grid of time series; kept
-    runs, (entity prefix, label) each, drawn in the same views, their configurations in tabs."""
-    prefixes = tuple(prefix for prefix, _ in kept)
+def blueprint() -> rrb.Blueprint:
+    """The default layout: the arm (and the configuration) beside a grid of time series."""
     arm_view = rrb.Spatial3DView(
-        origin="arm", name="arm (grey: rigid reference)", contents=contents("arm", prefixes),
+        origin="arm", name="arm (grey: rigid reference)",
         eye_controls=rrb.EyeControls3D(position=[0.35, -0.45, 1.1], look_target=[0.35, 0.3, 0.0],
                                        eye_up=[0.0, 0.0, 1.0]))
     plots = rrb.Grid(
-        plot("angles/shoulder", "shoulder angle θ1 [rad]", prefixes),
-        plot("angles/elbow", "elbow angle θ2 [rad]", prefixes),
-        plot("energy/liapunov", "Liapunov function U [J]", prefixes),
-        plot("torques/shoulder", "shoulder torque u1 [N m]", prefixes),
-        plot("torques/elbow", "elbow torque u2 [N m]", prefixes),
-        plot("energy/dissipation", "dissipation [W]", prefixes),
-        plot("root_moment", "root moment [N m]", prefixes),
-        plot("tip_deflection", "tip deflections [m]", prefixes),
+        plot("angles/shoulder", "shoulder angle θ1 [rad]"),
+        plot("angles/elbow", "elbow angle θ2 [rad]"),
+        plot("energy/liapunov", "Liapunov function U [J]"),
+        plot("torques/shoulder", "shoulder torque u1 [N m]"),
+        plot("torques/elbow", "elbow torque u2 [N m]"),
+        plot("energy/dissipation", "dissipation [W]"),
+        plot("root_moment", "root moment [N m]"),
+        plot("tip_deflection", "tip deflections [m]"),
         plot("modal", "modal coordinates (mass-normalised) [√kg m]"),
         grid_columns=3,
     )
-    documents = [rrb.TextDocumentView(origin=f"{prefix}configuration",
-                                      name=f"configuration: {label}") for prefix, label in kept]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Tabs(arm_view, rrb.TextDocumentView(origin="configuration", name="configuration"),
-                     *documents),
+            rrb.Tabs(arm_view, rrb.TextDocumentView(origin="configuration", name="configuration")),
             plots,
             column_shares=[2, 3],
         ),
@@ -243,26 +226,14 @@ def blueprint(kept: tuple[tuple[str, str], ...] = ()) -> rrb.Blueprint:
     )
 
 
-def recording_name(result: fc.SimResult, label: str | None = None, kept: int = 0) -> str:
-    """"paper 2026-01-05 10:00:00", with a label "paper · δ = 0.2 · 2026-...", and "+ 2 kept
-    runs" if it holds any."""
+def recording_name(result: fc.SimResult, label: str | None = None,
+                   place: tuple[int, int] | None = None) -> str:
+    """"paper 2026-01-05 10:00:00", with a label "paper · δ = 0.2 · 2026-...", and
+    " (2 of 3)" for the second run of a comparison of three."""
     stamp = f"{datetime.now():%Y-%m-%d %H:%M:%S}"
     name = f"{result.config.name} {stamp}" if label is None else (
         f"{result.config.name} · {label} · {stamp}")
-    return name + (f" + {kept} kept run{'s' if kept > 1 else ''}" if kept else "")
-
-
-def kept_prefixes(kept: Sequence[KeptRun]) -> list[str]:
-    """Where each kept run's entities go: "kept/<label, file-safe>/", made unique."""
-    prefixes: list[str] = []
-    for run in kept:
-        slug = file_safe(run.label) or "run"
-        prefix, n = f"kept/{slug}/", 1
-        while prefix in prefixes:
-            n += 1
-            prefix = f"kept/{slug}-{n}/"
-        prefixes.append(prefix)
-    return prefixes
+    return name if place is None else f"{name} ({place[0]} of {place[1]})"
 
 
 def new_recording() -> rr.RecordingStream:
@@ -276,8 +247,8 @@ def release_recordings() -> None:
     rerun_bindings.flush_and_cleanup_orphaned_recordings()
 
 
-def send_blueprint(rec: rr.RecordingStream, kept: tuple[tuple[str, str], ...] = ()) -> None:
-    """The default layout (`blueprint(kept)`) into a recording, active and default.
+def send_blueprint(rec: rr.RecordingStream) -> None:
+    """The default layout (`blueprint()`) into a recording, active and default.
 
     What `rec.send_blueprint` does, except that the blueprint's own stream is disconnected when
     sent: rerun-sdk 0.41 leaves it tied to its memory sink, which keeps it, its two threads and
@@ -286,35 +257,57 @@ def send_blueprint(rec: rr.RecordingStream, kept: tuple[tuple[str, str], ...] = 
         application_id=APP_ID, make_default=False, make_thread_default=False,
         default_enabled=True))
     stream.set_time("blueprint", sequence=0)
-    blueprint(kept)._log_to_stream(stream)
+    blueprint()._log_to_stream(stream)
     rerun_bindings.send_blueprint(stream.memory_recording().storage, make_active=True,
                                   make_default=True, recording=rec.to_native())
     stream.disconnect()
 
 
 def log_result(result: fc.SimResult, rec: rr.RecordingStream, label: str | None = None,
-               kept: Sequence[KeptRun] = ()) -> None:
-    """Everything about a run: name, default layout, time series, the 3D arm, configuration;
-    and of each kept run, the same under its prefix (`kept_prefixes`)."""
-    prefixes = kept_prefixes(kept)
-    rec.send_recording_name(recording_name(result, label, len(kept)))
-    send_blueprint(rec, tuple((p, run.label) for p, run in zip(prefixes, kept, strict=True)))
+               place: tuple[int, int] | None = None) -> None:
+    """Everything about a run: name (`recording_name`), default layout, time series, the 3D
+    arm, configuration. Of a comparison's runs only the first carries the layout: rerun's
+    viewer lays out every recording of an application by the same blueprint."""
+    rec.send_recording_name(recording_name(result, label, place))
+    if place is None or place[0] == 1:
+        send_blueprint(rec)
     log_configuration(result, rec, label=label)
     log_time_series(result, rec)
     log_torque_peaks(result, rec)
     log_arm(result, rec)
-    for prefix, run in zip(prefixes, kept, strict=True):
-        log_configuration(run.result, rec, prefix, run.label)
-        log_time_series(run.result, rec, prefix, run)
-        log_arm(run.result, rec, prefix, run.color)
 
 
 def recording_bytes(result: fc.SimResult, label: str | None = None,
                     kept: Sequence[KeptRun] = ()) -> bytes:
-    """A complete .rrd of a run (footer included), with the runs kept beside it if any, in
-    memory; its recording stream is released."""
+    """A complete .rrd of a run (footer included), in memory; with runs kept beside it, the
+    comparison of them all (`comparison_bytes`). Every recording stream made is released."""
+    if kept:
+        return comparison_bytes([(result, label), *((run.result, run.label) for run in kept)])
+    return _recording(result, label)
+
+
+def comparison_bytes(runs: Sequence[tuple[fc.SimResult, str | None]]) -> bytes:
+    """One .rrd of several (run, label) pairs, each its own recording in the order given,
+    named by its label and its place ("(2 of 3)"), all under one default layout."""
+    with tempfile.TemporaryDirectory(prefix="flexarm-comparison-") as folder:
+        parts = []
+        for i, (result, label) in enumerate(runs):
+            parts.append(Path(folder) / f"{i}.rrd")
+            parts[-1].write_bytes(_recording(result, label, (i + 1, len(runs))))
+        joined = Path(folder) / "comparison.rrd"
+        merge = subprocess.run(
+            [sys.executable, "-m", "rerun_cli", "rrd", "merge", *map(str, parts), "-o",
+             str(joined)], capture_output=True, text=True, timeout=MERGE_TIMEOUT_S, check=False)
+        if merge.returncode != 0 or not joined.is_file():
+            last = (merge.stderr.strip().splitlines() or ["no message"])[-1]
+            raise RuntimeError(f"rerun could not join the recordings: {last}")
+        return joined.read_bytes()
+
+
+def _recording(result: fc.SimResult, label: str | None,
+               place: tuple[int, int] | None = None) -> bytes:
     try:
-        data = _encoded(result, label, kept)
+        data = _encoded(result, label, place)
     finally:
         release_recordings()  # after _encoded returned: nothing refers to its stream any more
     if data is None:
@@ -323,10 +316,10 @@ def recording_bytes(result: fc.SimResult, label: str | None = None,
 
 
 def _encoded(result: fc.SimResult, label: str | None,
-             kept: Sequence[KeptRun]) -> bytes | None:
+             place: tuple[int, int] | None) -> bytes | None:
     rec = new_recording()
     stream = rec.binary_stream()
-    log_result(result, rec, label, kept)
+    log_result(result, rec, label, place)
     data = stream.read(flush=True, flush_timeout_sec=FLUSH_TIMEOUT_S)
     rec.disconnect()
     return data
@@ -335,5 +328,3 @@ def _encoded(result: fc.SimResult, label: str | None,
 def write_recording(result: fc.SimResult, path: Path, label: str | None = None,
                     kept: Sequence[KeptRun] = ()) -> None:
     Path(path).write_bytes(recording_bytes(result, label, kept))
-
-

@@ -166,8 +166,14 @@ def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_
     assert [header.nth(i).inner_text() for i in (1, 2)] == ["current: δ = 0.3", "paper preset"]
     path = downloaded(page, "Download recording (.rrd)", tmp_path)
     assert path.name == "flexarm-paper-delta0.3.rrd"
-    entities = {chunk.entity_path for chunk in RrdReader(path).stream().to_chunks()}
-    assert {"/angles/shoulder/theta1", "/kept/paper-preset/angles/shoulder/theta1"} <= entities
+    reader, names = RrdReader(path), set()
+    for store in reader.recordings():  # each run a recording of its own
+        chunks = reader.stream(store=store).to_chunks()
+        assert "/angles/shoulder/theta1" in {chunk.entity_path for chunk in chunks}
+        name = next(batch for batch in (c.to_record_batch() for c in chunks)
+                    if "RecordingInfo:name" in batch.schema.names)["RecordingInfo:name"]
+        names.add(name.to_pylist()[0][0].split(" · ")[1])
+    assert names == {"δ = 0.3", "paper preset"}
 
 
 def test_a_sweep_fills_its_progress_bar_and_draws_its_charts(open_tab) -> None:

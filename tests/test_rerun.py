@@ -15,7 +15,7 @@ from urllib.parse import unquote
 import numpy as np
 import pyarrow as pa
 import pytest
-from rerun.chunk import RrdReader
+from rerun.chunk import RrdReader, StoreEntry
 
 import flexarm_core as fc
 from app.cli import main
@@ -42,11 +42,11 @@ def rrd(result: fc.SimResult, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def read_columns(path: Path) -> dict[str, dict[str, list]]:
+def read_columns(path: Path, store: StoreEntry | None = None) -> dict[str, dict[str, list]]:
     """entity path -> column name -> values over all rows ("sim_time" in seconds), for the
-    temporal data in time order."""
+    temporal data in time order; of the file's first recording unless another is named."""
     columns: dict[str, dict[str, list]] = {}
-    for chunk in RrdReader(path).stream().to_chunks():
+    for chunk in RrdReader(path).stream(store=store).to_chunks():
         batch = chunk.to_record_batch()
         entity = columns.setdefault(chunk.entity_path, {})
         for name, column in zip(batch.schema.names, batch.columns, strict=True):
@@ -180,42 +180,60 @@ def test_recording_is_named_and_has_a_blueprint(rrd: Path) -> None:
     assert names[0][0].startswith("paper 20")
 
 
-def test_a_recording_with_kept_runs_holds_each_run(result: fc.SimResult,
-                                                   tmp_path: Path) -> None:
+def recorded_runs(path: Path) -> list[tuple[str, dict[str, dict[str, list]]]]:
+    """Each recording of a comparison: its name and its columns (`read_columns`), in the order
+    of the places its name gives ("(2 of 3)"), which must be 1 to n."""
+    runs = []
+    for store in RrdReader(path).recordings():
+        columns = read_columns(path, store)
+        runs.append((columns["/__properties"]["RecordingInfo:name"][0][0], columns))
+    runs.sort(key=lambda run: int(run[0].rsplit("(", 1)[1].split()[0]))
+    assert [name.rsplit("(", 1)[1] for name, _ in runs] == [
+        f"{i} of {len(runs)})" for i in range(1, len(runs) + 1)]
+    return runs
+
+
+def test_a_recording_with_kept_runs_holds_each_run_as_its_own_recording(
+        result: fc.SimResult, tmp_path: Path) -> None:
+    """One file, a recording per run (the current run first), every one whole, named by its
+    label and place, all of one application, so laid out by its one blueprint."""
     slower = fc.simulate(fc.replace_path(fc.load_preset("paper"), "maneuver.delta", 0.2))
     path = tmp_path / "kept.rrd"
     path.write_bytes(recording_bytes(result, "δ = 0.1", [KeptRun("δ = 0.2", slower, KEPT[0])]))
+    ok = subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True,
+                        text=True, timeout=60)
+    assert ok.returncode == 0, ok.stderr
     reader = RrdReader(path)
-    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
-    columns = read_columns(path)
-    for prefix, run in (("", result), ("/kept/delta0.2", slower)):  # each run whole
+    stores = reader.recordings()
+    assert len({store.recording_id for store in stores}) == 2
+    assert len(reader.blueprints()) == 1
+    assert {store.application_id for store in (*stores, *reader.blueprints())} == {"flexarm"}
+    runs = recorded_runs(path)
+    for (name, columns), run, label in zip(runs, (result, slower), ("δ = 0.1", "δ = 0.2"),
+                                           strict=True):
+        assert name.startswith(f"paper · {label} · 20"), name
         for entity, values in expected_series(run).items():
-            scalars = [v[0] for v in columns[prefix + entity]["Scalars:scalars"]]
-            np.testing.assert_array_equal(scalars, values, err_msg=prefix + entity)
-    kept_theta1 = columns["/kept/delta0.2/angles/shoulder/theta1"]
-    assert kept_theta1["SeriesLines:names"][0][0] == "δ = 0.2: shoulder θ1 [rad]"
-    assert kept_theta1["SeriesLines:colors"][0][0] != columns[
-        "/angles/shoulder/theta1"]["SeriesLines:colors"][0][0]
-    assert len(columns["/kept/delta0.2/arm/beams"]["LineStrips3D:strips"]) > 100
-    document = columns["/kept/delta0.2/configuration"]["TextDocument:text"][0][0]
-    assert "- label: δ = 0\\.2" in document and "| `maneuver.delta` | 0.2 |" in document
-    name = columns["/__properties"]["RecordingInfo:name"][0][0]
-    assert name.startswith("paper · δ = 0.1 · 20") and name.endswith(" + 1 kept run")
+            scalars = [v[0] for v in columns[entity]["Scalars:scalars"]]
+            np.testing.assert_array_equal(scalars, values, err_msg=f"{label}: {entity}")
+        assert len(columns["/arm/beams"]["LineStrips3D:strips"]) > 100
+        document = columns["/configuration"]["TextDocument:text"][0][0]
+        delta = run.config.maneuver.delta
+        assert f"- label: δ = {delta:g}".replace(".", "\\.") in document
+        assert f"| `maneuver.delta` | {delta:g} |" in document
 
 
 def test_record_vary_writes_a_comparison(tmp_path: Path, capsys) -> None:
-    """`flexarm record --vary`: the first value's run, the others kept beside it, each whole
-    and named by its values; more runs than a comparison holds is exit 2."""
+    """`flexarm record --vary`: a recording per value, in order, each whole and named by its
+    values; more runs than a comparison holds is exit 2."""
     path = tmp_path / "shapers.rrd"
     main(["record", "-o", str(path), "--preset", "paper", "--vary",
           "maneuver.shaper=none,zv,zvd"])
-    columns = read_columns(path)
-    name = columns["/__properties"]["RecordingInfo:name"][0][0]
-    assert name.startswith("paper · shaper = none · 20") and name.endswith(" + 2 kept runs")
-    for shaper in ("zv", "zvd"):
+    runs = recorded_runs(path)
+    assert len(runs) == 3
+    for (name, columns), shaper in zip(runs, ("none", "zv", "zvd"), strict=True):
+        assert name.startswith(f"paper · shaper = {shaper} · 20"), name
         run = fc.simulate(fc.replace_path(fc.load_preset("paper"), "maneuver.shaper", shaper))
-        entity = f"/kept/shaper{shaper}/angles/shoulder/theta1"
-        scalars = [v[0] for v in columns[entity]["Scalars:scalars"]]
+        scalars = [v[0] for v in columns["/angles/shoulder/theta1"]["Scalars:scalars"]]
         np.testing.assert_array_equal(scalars, run.theta[:, 0])
     with pytest.raises(SystemExit) as exit_:
         main(["record", "-o", str(path), "--preset", "paper", "--vary",

@@ -350,7 +350,8 @@ def build_controls(gui: viser.GuiApi, preset: str, config: fc.Config,
         sweep = build_sweep_controls(gui, sweep_tab)
     compare = build_compare_controls(gui)
     download = gui.add_button("Download recording (.rrd)", icon=viser.Icon.DOWNLOAD,
-                              hint="The current run and the kept runs, in one file.")
+                              hint="The current run and the kept runs, in one file: each its own "
+                                   "recording, to switch between in rerun.")
     data = gui.add_button("Download data (.csv)", icon=viser.Icon.TABLE_EXPORT,
                           hint="The current run's time series, with the columns of "
                                "`flexarm simulate --csv` (SI units, radians).")
