@@ -61,8 +61,15 @@ def _predictor_matrix() -> np.ndarray:
 GAUSS_P = _predictor_matrix()
 
 MAX_NEWTON = cython.declare(cython.int, 12)
-NEWTON_TOL = cython.declare(cython.double, 1e-9)  # on the rate increments, relative to
-# max(1, |q'|): well below the method's own error, so tightening it changes nothing measurable
+NEWTON_TOL = cython.declare(cython.double, 1e-9)  # on the rate increments' remaining error,
+# relative to max(1, |q'|): well below the method's own error, so tightening it changes nothing
+# measurable. The remaining error is estimated as Hairer & Wanner's RADAU5 does (Solving ODEs
+# II, Sec. IV.8): eta |dZ| with eta = theta / (1 - theta), theta the contraction rate
+# |dZ_k| / |dZ_k-1|; a step's first iterate is judged by max(eta of the step before,
+# ETA_FLOOR)^0.8, so a step the predictor got right takes one iteration.
+ETA_FLOOR = cython.declare(cython.double, 1e-3)  # eta is taken as at least this: on the
+# paper preset theta is 5e-4 typically and 0.05 at worst, so a first iterate accepted by
+# the estimate is off by at most 50 x less than it would allow
 REFACTOR_ANGLE = cython.declare(cython.double, 0.02)  # refactor the Newton matrix after the
 # elbow turns this far [rad] ...
 REFACTOR_ITERATIONS = cython.declare(cython.int, 4)  # ... or after a step needing more iterations
@@ -83,14 +90,13 @@ def dot(x: cython.double[::1], y: cython.double[::1]) -> cython.double:
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
-def mass_matrix_into(q: cython.double[::1], M0: cython.double[:, ::1], C: cython.double[:, ::1],
-                     gamma: cython.double[::1], M: cython.double[:, ::1]) -> cython.void:
-    """M(q) = M0 + cos(theta2) C + sin(theta2) (gamma . q) S0 (docs/model.md), written into M."""
-    n: cython.Py_ssize_t = q.shape[0]
+def mass_matrix_into(c: cython.double, sg: cython.double, M0: cython.double[:, ::1],
+                     C: cython.double[:, ::1], M: cython.double[:, ::1]) -> cython.void:
+    """M(q) = M0 + cos(theta2) C + sin(theta2) (gamma . q) S0 (docs/model.md), written into M,
+    from c = cos(theta2) and sg = sin(theta2) (gamma . q)."""
+    n: cython.Py_ssize_t = M.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
-    c: cython.double = cos(q[1])
-    sg: cython.double = sin(q[1]) * dot(gamma, q)
     for i in range(n):
         for j in range(n):
             M[i, j] = M0[i, j] + c * C[i, j]
@@ -103,7 +109,8 @@ def mass_matrix_into(q: cython.double[::1], M0: cython.double[:, ::1], C: cython
 @cython.nogil
 @cython.exceptval(check=False)
 def cholesky_into(M: cython.double[:, ::1], L: cython.double[:, ::1]) -> cython.bint:
-    """Lower Cholesky factor of the symmetric positive definite M; False if M is not."""
+    """Lower Cholesky factor of the symmetric positive definite M, its diagonal stored as
+    reciprocals (cholesky_solve then multiplies instead of dividing); False if M is not."""
     n: cython.Py_ssize_t = M.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
@@ -115,12 +122,12 @@ def cholesky_into(M: cython.double[:, ::1], L: cython.double[:, ::1]) -> cython.
             s -= L[j, k] * L[j, k]
         if s <= 0.0:
             return False
-        L[j, j] = sqrt(s)
+        L[j, j] = 1.0 / sqrt(s)
         for i in range(j + 1, n):
             s = M[i, j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
-            L[i, j] = s / L[j, j]
+            L[i, j] = s * L[j, j]
     return True
 
 
@@ -128,7 +135,7 @@ def cholesky_into(M: cython.double[:, ::1], L: cython.double[:, ::1]) -> cython.
 @cython.nogil
 @cython.exceptval(check=False)
 def cholesky_solve(L: cython.double[:, ::1], b: cython.double[::1]) -> cython.void:
-    """Solve L L^T x = b in place."""
+    """Solve L L^T x = b in place (L from cholesky_into)."""
     n: cython.Py_ssize_t = b.shape[0]
     i: cython.Py_ssize_t
     k: cython.Py_ssize_t
@@ -137,12 +144,12 @@ def cholesky_solve(L: cython.double[:, ::1], b: cython.double[::1]) -> cython.vo
         s = b[i]
         for k in range(i):
             s -= L[i, k] * b[k]
-        b[i] = s / L[i, i]
+        b[i] = s * L[i, i]
     for i in range(n - 1, -1, -1):
         s = b[i]
         for k in range(i + 1, n):
             s -= L[k, i] * b[k]
-        b[i] = s / L[i, i]
+        b[i] = s * L[i, i]
 
 
 @cython.cfunc
@@ -230,7 +237,7 @@ def accelerations_into(q: cython.double[::1], q_dot: cython.double[::1], w: cyth
         a[i] = f - h
     a[0] -= (q_dot[1] * c * gq + s * gv) * (2.0 * q_dot[0] + q_dot[1])
     a[1] -= (q_dot[1] * c * gq + s * gv) * q_dot[0] - (-s * wa * wb + c * gq * th1_omega)
-    mass_matrix_into(q, M0, C, gamma, M)
+    mass_matrix_into(c, s * gq, M0, C, M)
     if not cholesky_into(M, L):
         return False
     cholesky_solve(L, a)
@@ -241,7 +248,8 @@ def accelerations_into(q: cython.double[::1], q_dot: cython.double[::1], w: cyth
 @cython.nogil
 @cython.exceptval(check=False)
 def lu_factor(A: cython.double[:, ::1], piv: cython.Py_ssize_t[::1]) -> cython.bint:
-    """LU with partial pivoting in place; False if singular."""
+    """LU with partial pivoting in place, U's diagonal stored as reciprocals for lu_solve;
+    False if singular."""
     n: cython.Py_ssize_t = A.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
@@ -267,6 +275,8 @@ def lu_factor(A: cython.double[:, ::1], piv: cython.Py_ssize_t[::1]) -> cython.b
             f = A[i, k]
             for j in range(k + 1, n):
                 A[i, j] -= f * A[k, j]
+    for k in range(n):
+        A[k, k] = 1.0 / A[k, k]
     return True
 
 
@@ -275,6 +285,7 @@ def lu_factor(A: cython.double[:, ::1], piv: cython.Py_ssize_t[::1]) -> cython.b
 @cython.exceptval(check=False)
 def lu_solve(LU: cython.double[:, ::1], piv: cython.Py_ssize_t[::1],
              b: cython.double[::1]) -> cython.void:
+    """Solve A x = b in place, A factored by lu_factor."""
     n: cython.Py_ssize_t = b.shape[0]
     i: cython.Py_ssize_t
     k: cython.Py_ssize_t
@@ -293,7 +304,7 @@ def lu_solve(LU: cython.double[:, ::1], piv: cython.Py_ssize_t[::1],
         s = b[i]
         for k in range(i + 1, n):
             s -= LU[i, k] * b[k]
-        b[i] = s / LU[i, i]
+        b[i] = s * LU[i, i]
 
 
 @cython.cfunc
@@ -308,7 +319,7 @@ def stiff_jacobian(q: cython.double[::1], M0: cython.double[:, ::1], C: cython.d
     n: cython.Py_ssize_t = q.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
-    mass_matrix_into(q, M0, C, gamma, M)
+    mass_matrix_into(cos(q[1]), sin(q[1]) * dot(gamma, q), M0, C, M)
     if not cholesky_into(M, L):
         return False
     for j in range(n):
@@ -415,14 +426,19 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
                  Zv: cython.double[:, ::1], Zq: cython.double[:, ::1],
                  acc: cython.double[:, ::1], Qs: cython.double[::1], Vs: cython.double[::1],
                  M: cython.double[:, ::1], L: cython.double[:, ::1],
-                 rhs: cython.double[::1]) -> cython.int:
+                 rhs: cython.double[::1], eta: cython.double[::1]) -> cython.int:
     """Simplified Newton for the stage rate increments Zv (2, N) of one step, starting from
-    the given Zv; Zq follows from Zv exactly. Returns the iterations used, or -1."""
+    the given Zv; Zq follows from Zv exactly. eta[0] carries the convergence estimate from
+    step to step (NEWTON_TOL; 1 for a step judged afresh). Returns the iterations used, or
+    -1."""
     n: cython.Py_ssize_t = q.shape[0]
     i: cython.Py_ssize_t
     m: cython.Py_ssize_t
     iteration: cython.int
     change: cython.double
+    previous: cython.double = 0.0
+    theta: cython.double
+    eta_k: cython.double = max(eta[0], ETA_FLOOR) ** 0.8
     scale: cython.double = 1.0
     for m in range(n):
         scale = max(scale, fabs(q_dot[m]))
@@ -448,7 +464,12 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
                 change = max(change, fabs(rhs[i * n + m]))
         if not isfinite(change):
             return -1
-        if change <= NEWTON_TOL * scale:
+        if iteration > 1:
+            theta = change / previous if previous > 0.0 else 0.0
+            eta_k = theta / (1.0 - theta) if theta < 1.0 else 1e300  # diverging: go on
+        previous = change
+        if eta_k * change <= NEWTON_TOL * scale:
+            eta[0] = eta_k
             for i in range(2):
                 for m in range(n):
                     Zq[i, m] = h * (gauss_a[i, 0] * (q_dot[m] + Zv[0, m])
@@ -490,7 +511,8 @@ def sub_steps(q: cython.double[::1], q_dot: cython.double[::1], h: cython.double
               Vs: cython.double[::1], M: cython.double[:, ::1], L: cython.double[:, ::1],
               rhs: cython.double[::1], col: cython.double[::1], Jq: cython.double[:, ::1],
               Jv: cython.double[:, ::1], w_sub: cython.double[:, ::1],
-              qs: cython.double[::1], vs: cython.double[::1]) -> cython.bint:
+              qs: cython.double[::1], vs: cython.double[::1],
+              eta: cython.double[::1]) -> cython.bint:
     """One step of a saturating loop as n_sub Gauss-Legendre steps of h / n_sub, for a step
     across a saturation kink where Newton does not converge at the full step: w at the
     substeps' stages interpolated linearly between the step's two stage values, the Newton
@@ -524,8 +546,10 @@ def sub_steps(q: cython.double[::1], q_dot: cython.double[::1], h: cython.double
         for st in range(2):
             for m in range(n):
                 Zv[st, m] = 0.0
+        eta[0] = 1.0
         if solve_stages(qs, vs, hs, w_sub, M0, C, alpha, beta, gamma, Keff, Deff, B, Gq, Gv,
-                        u_limit, True, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs) < 0:
+                        u_limit, True, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs,
+                        eta) < 0:
             return False
         for m in range(n):
             qs[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
@@ -595,6 +619,7 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
     w_held: cython.double[:, ::1] = np.zeros((2, 2))
     w_sub: cython.double[:, ::1] = np.zeros((2, 2))
     qs: cython.double[::1] = np.empty(n)
+    eta: cython.double[::1] = np.ones(1)  # Newton's convergence estimate (solve_stages)
     vs: cython.double[::1] = np.empty(n)
     advanced: cython.bint = False
     level: cython.int
@@ -658,7 +683,7 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
                     Zv[i, m] = gauss_p[i, 0] * Zv_old[0, m] + gauss_p[i, 1] * Zv_old[1, m]
             iterations = solve_stages(q, q_dot, h, w_k, M0, C, alpha, beta, gamma, Keff,
                                       Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W, piv, Zv,
-                                      Zq, acc, Qs, Vs, M, L, rhs)
+                                      Zq, acc, Qs, Vs, M, L, rhs, eta)
             if iterations < 0:
                 # Newton failed with the stiff Jacobian: retry with the full one at this
                 # state, then let the next step start afresh.
@@ -672,16 +697,17 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
                 for i in range(2):
                     for m in range(n):
                         Zv[i, m] = 0.0
+                eta[0] = 1.0
                 iterations = solve_stages(q, q_dot, h, w_k, M0, C, alpha, beta, gamma,
                                           Keff, Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W,
-                                          piv, Zv, Zq, acc, Qs, Vs, M, L, rhs)
+                                          piv, Zv, Zq, acc, Qs, Vs, M, L, rhs, eta)
             advanced = False
             if iterations < 0 and saturate:  # across a saturation kink: substeps
                 for level in range(1, MAX_SUBSTEP_LEVEL + 1):
                     if sub_steps(q, q_dot, h, 1 << level, w_k, M0, C, alpha, beta, gamma,
                                  Keff, Deff, B, Gq, Gv, u_limit, Kj, Dj, gauss_a, gauss_d, W,
                                  piv, Zv, Zq, acc, Qs, Vs, M, L, rhs, col, Jq, Jv, w_sub, qs,
-                                 vs):
+                                 vs, eta):
                         advanced = True
                         break
                 active_factored = -1  # Kj, Dj and the Newton matrix made afresh next step

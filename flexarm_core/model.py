@@ -16,7 +16,7 @@ arm of Sec. II is the same model without modes.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.linalg import eigh
@@ -94,6 +94,13 @@ class ArmModel:
     @property
     def n_coords(self) -> int:
         return self.M0.shape[0]
+
+    @cached_property
+    def max_frequency(self) -> float:
+        """The fastest free vibration of the arm at rest [rad/s]: sqrt of the largest
+        eigenvalue of K v = w^2 M(0) v (no gyroscopic or control terms)."""
+        w2 = eigh(self.K, mass_matrix(self, np.zeros(self.n_coords)), eigvals_only=True)
+        return float(np.sqrt(max(w2.max(), 0.0)))
 
     @property
     def link1_slice(self) -> slice:
@@ -281,13 +288,6 @@ def accelerations(model: ArmModel, q: np.ndarray, q_dot: np.ndarray, u: np.ndarr
         q_ddot[part] = np.linalg.solve(mass_matrix(model, flat_q[part]),
                                        flat_rhs[part, :, None])[..., 0]
     return q_ddot.reshape(rhs.shape)
-
-
-def max_frequency(model: ArmModel) -> float:
-    """The fastest free vibration of the arm at rest [rad/s]: sqrt of the largest eigenvalue
-    of K v = w^2 M(0) v (no gyroscopic or control terms)."""
-    w2 = eigh(model.K, mass_matrix(model, np.zeros(model.n_coords)), eigvals_only=True)
-    return float(np.sqrt(max(w2.max(), 0.0)))
 
 
 def rigid_mass_matrix(model: ArmModel, theta2: np.ndarray | float) -> np.ndarray:

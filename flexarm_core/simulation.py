@@ -30,7 +30,7 @@ from .controller import (
 )
 from .integrator import GAUSS_C, arm_trajectory
 from .minimum_time import minimum_time_plan
-from .model import ArmModel, build_model, max_frequency, tip_deflections
+from .model import ArmModel, build_model, tip_deflections
 from .reference import (
     Reference,
     ReferencePlan,
@@ -143,7 +143,7 @@ def run_budget(config: Config, model: ArmModel | None = None,
             f"{model.n_coords} coordinates ({budget.step_coordinates:,} step-coordinates), and "
             f"a run takes at most {MAX_STEP_COORDINATES:,}: use fewer modes (arm.n_modes), "
             "less stiff or heavier links (arm.link1/link2 EI and rho: the fastest mode, "
-            f"{max_frequency(model) / (2 * math.pi):,.0f} Hz, sets the step), or a shorter "
+            f"{model.max_frequency / (2 * math.pi):,.0f} Hz, sets the step), or a shorter "
             "run (simulation.settle)"))
     return budget
 
@@ -158,7 +158,7 @@ def time_grid(model: ArmModel, duration: float, sample_rate: float,
     """(step h, number of steps, steps per output sample): h divides the sample period, and
     with a digital controller (control_rate > 0 Hz) a whole number of steps, sample_steps(h,
     control_rate), makes its period within CONTROL_PERIOD_TOLERANCE."""
-    omega = max_frequency(model)  # 0 for links too soft to have a stiffness in a double
+    omega = model.max_frequency  # 0 for links too soft to have a stiffness in a double
     max_step = MAX_STEP if omega * MAX_STEP <= STEP_PHASE else max(MIN_STEP, STEP_PHASE / omega)
     stride = max(1, math.ceil(1.0 / (sample_rate * max_step)))
     if control_rate * MAX_SAMPLE_STEPS * max_step >= 1.0:  # the first stride from there

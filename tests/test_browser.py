@@ -88,10 +88,16 @@ def status(page) -> str:
     return page.locator(".flexarm-status").inner_text(timeout=UPDATE_MS)
 
 
+def wait_for_status(page, text: str) -> None:
+    """Until the status line says `text` (it follows a result once the tab's turn on the
+    simulation pool is over)."""
+    page.locator(".flexarm-status", has_text=text).wait_for(timeout=UPDATE_MS)
+
+
 def test_page_loads_draws_the_arm_and_downloads_the_run(open_tab, tmp_path) -> None:
     page = open_tab()
     assert page.get_by_text("Flexible two-link arm").is_visible()
-    assert "Simulated in" in status(page)
+    wait_for_status(page, "Simulated in")
     canvases = page.locator("canvas")
     scene = max((canvases.nth(i) for i in range(canvases.count())), key=area)  # not a chart
     pixels = matplotlib.image.imread(io.BytesIO(scene.screenshot(timeout=FIRST_LOAD_MS)))
@@ -224,7 +230,7 @@ def test_a_lessons_steps_load_their_values_and_run(open_tab) -> None:
     for number, step in enumerate(lesson.steps, start=1):
         page.get_by_role("button", name=f"Step {number}: {step.title}").click(timeout=UPDATE_MS)
         wait_for_text(page, metrics_tf(fc.simulate(lesson.config(number)).metrics.tf_s))
-        assert "Simulated in" in status(page)
+        wait_for_status(page, "Simulated in")
         page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
         delta = step.values["maneuver.delta"]
         assert value_box(page, "δ [s]").input_value() == f"{delta:g}"

@@ -156,7 +156,8 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
             tab.send_update(tab.find("δ [s]"), {"value": 0.3})
             tab.wait_for(lambda tab=tab: expected_tf in tab.text_containing("tf ="),
                          "the run of δ = 0.3")
-            assert "Simulated in" in status(tab)
+            # (the status follows once the tab's turn on the pool is over)
+            tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "the run's status")
         time_slider = other.find("Time [s]")
         shown = other.value(time_slider)
         other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
