@@ -134,26 +134,23 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
     ghost1, ghost2 = (in_3d(p) for p in beam_points(model, ghost_q, BEAM_POINTS))
 
     links = [SHOULDER, ELBOW]
-    root = "arm"
-    rec.log(root, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    rec.log(f"{root}/beams", rr.LineStrips3D.from_fields(colors=links, radii=0.004),
-            static=True)
-    rec.send_columns(f"{root}/beams", indexes=times, columns=rr.LineStrips3D.columns(
+    rec.log("arm", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log("arm/beams", rr.LineStrips3D.from_fields(colors=links, radii=0.004), static=True)
+    rec.send_columns("arm/beams", indexes=times, columns=rr.LineStrips3D.columns(
         strips=interleave(link1, link2)).partition([2] * T))
-    rec.log(f"{root}/reference", rr.LineStrips3D.from_fields(
-        colors=GHOST, radii=0.002, labels="rigid reference"),
-        static=True)
-    rec.send_columns(f"{root}/reference", indexes=times, columns=rr.LineStrips3D.columns(
+    rec.log("arm/reference", rr.LineStrips3D.from_fields(
+        colors=GHOST, radii=0.002, labels="rigid reference"), static=True)
+    rec.send_columns("arm/reference", indexes=times, columns=rr.LineStrips3D.columns(
         strips=interleave(ghost1, ghost2)).partition([2] * T))
-    rec.log(f"{root}/hubs", rr.Cylinders3D.from_fields(
+    rec.log("arm/hubs", rr.Cylinders3D.from_fields(
         lengths=HUB_THICKNESS, radii=[arm.link1.hub_radius, arm.link2.hub_radius],
         colors=[paler(c, 0.3) for c in links]), static=True)
     hubs = interleave(np.zeros((T, 3)), link1[:, -1])  # shoulder axis, elbow axis
-    rec.send_columns(f"{root}/hubs", indexes=times,
+    rec.send_columns("arm/hubs", indexes=times,
                      columns=rr.Cylinders3D.columns(centers=hubs).partition([2] * T))
-    rec.log(f"{root}/payload", rr.Points3D.from_fields(
+    rec.log("arm/payload", rr.Points3D.from_fields(
         radii=0.015, colors=PAYLOAD, labels="payload"), static=True)
-    rec.send_columns(f"{root}/payload", indexes=times,
+    rec.send_columns("arm/payload", indexes=times,
                      columns=rr.Points3D.columns(positions=link2[:, -1]))
 
 

@@ -15,10 +15,13 @@ saturates. It passes when:
 - the server's memory (with its simulation workers) is flat after the first minute: it grows
   by at most 10% over the rest.
 
-The Chromium tabs hide their 3D canvas (bench_explorer.HIDE_3D): with software WebGL one frame
-takes ~200 ms of a page's main thread, and what is measured here is the server. For the same
-reason the class (this process, its clients and the tabs) runs at a lower CPU priority than the
-server: in a classroom it runs on the students' machines, not on the server's cores.
+The Chromium tabs draw no 3D scene: they hide their canvases (bench_explorer.HIDE_3D) and run
+without WebGL (SOAK_CHROMIUM_ARGS). With software WebGL one frame takes ~200 ms of a page's main
+thread, and a hidden scene is still drawn, by Chromium's GPU process, which (run as root) raises
+itself above everything else: it took a whole core of two, and the tabs' own pages starved.
+What is measured here is the server. For the same reason the class (this process, its clients
+and the tabs) runs at a lower CPU priority than the server: in a classroom it runs on the
+students' machines, not on the server's cores.
 
     make soak       (or .venv/bin/python bench/soak.py [--clients 30] [--tabs 2] [--minutes 10])
 
@@ -59,6 +62,7 @@ MEMORY_GROWTH_LIMIT = 0.10
 WARM_UP_S = 60.0  # memory is judged after this
 CHANGE_EVERY, SCRUB_EVERY, DOWNLOAD_EVERY = 5, 30, 60  # [s], for each member of the class
 CLASS_NICENESS = 10  # the clients' and tabs' CPU priority below the server's (see main)
+SOAK_CHROMIUM_ARGS = [*CHROMIUM_ARGS, "--disable-webgl"]  # no 3D drawing at all (see above)
 RESULTS = Path(__file__).with_name("soak.json")
 
 
@@ -191,7 +195,7 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float,
     if not all(ready):
         raise RuntimeError(f"{ready.count(False)} of {clients} clients never showed a result")
     async with async_playwright() as pw:
-        browser = await pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        browser = await pw.chromium.launch(executable_path=CHROMIUM, args=SOAK_CHROMIUM_ARGS)
         for _ in range(tabs):
             context = await browser.new_context(viewport={"width": 1280, "height": 800})
             tab = SoakTab(await context.new_page(), texts)
