@@ -310,12 +310,19 @@ def fmt(value: float | None, unit: str) -> str:
     return f"{value:.1e}" + ("" if unit == "1" else f" {unit}")
 
 
+def fmt_ratio(ratio: float | None) -> str:
+    """"1154×", "1.76×": whole numbers from 100 on, three significant digits below."""
+    if ratio is None:
+        return "—"
+    return f"{ratio:.0f}×" if ratio >= 100 else f"{ratio:.3g}×"
+
+
 def fmt_target(row: Row) -> str:
     parts = []
     if row.target is not None:
         parts.append("≤ " + fmt(row.target, row.unit))
     if row.ratio_target is not None:
-        parts.append(f"≥ {row.ratio_target:g}×")
+        parts.append(f"≥ {row.ratio_target:.3g}×")
     return ", ".join(parts) or "—"
 
 
@@ -335,7 +342,7 @@ def table(rows: list[Row]) -> str:
             status += f" ({r.veto})"
         lines.append([r.case, fmt(r.median, r.unit), spread, str(len(r.samples)),
                       fmt_target(r), fmt(r.baseline_s, "s"),
-                      "—" if r.ratio is None else f"{r.ratio:.0f}×",
+                      fmt_ratio(r.ratio),
                       status + (f"  ({r.note})" if r.note else "")])
     widths = [max(len(x[i]) for x in [head, *lines]) for i in range(len(head) - 1)]
 

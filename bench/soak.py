@@ -15,13 +15,16 @@ saturates. It passes when:
 - the server's memory (with its simulation workers) is flat after the first minute: it grows
   by at most 10% over the rest.
 
-The Chromium tabs draw no 3D scene: they hide their canvases (bench_explorer.HIDE_3D) and run
-without WebGL (SOAK_CHROMIUM_ARGS). With software WebGL one frame takes ~200 ms of a page's main
-thread, and a hidden scene is still drawn, by Chromium's GPU process, which (run as root) raises
-itself above everything else: it took a whole core of two, and the tabs' own pages starved.
-What is measured here is the server. For the same reason the class (this process, its clients
-and the tabs) runs at a lower CPU priority than the server: in a classroom it runs on the
-students' machines, not on the server's cores.
+The Chromium tabs draw no 3D scene: they hide their canvases (bench_explorer.HIDE_3D) and their
+animation frames come once a second (SLOW_FRAMES_JS). With software WebGL a frame takes ~200 ms
+of a page's main thread, and a hidden scene is still drawn each animation frame, by Chromium's
+GPU process: one playing tab took 1.8 cores of the two (0.5 with frames once a second). What is
+measured here is the server. For the same reason the class (this process, its clients and the
+tabs) runs at a lower CPU priority than the server: in a classroom it runs on the students'
+machines, not on the server's cores. Chromium, run as root, raises its own processes' priority
+(its GPU process above the server's, its pages to the server's), which starved the tabs' pages
+behind the GPU process: every second the soak sets each of its threads back to the class's
+(`keep_class_priority`).
 
     make soak       (or .venv/bin/python bench/soak.py [--clients 30] [--tabs 2] [--minutes 10])
 
@@ -62,7 +65,10 @@ MEMORY_GROWTH_LIMIT = 0.10
 WARM_UP_S = 60.0  # memory is judged after this
 CHANGE_EVERY, SCRUB_EVERY, DOWNLOAD_EVERY = 5, 30, 60  # [s], for each member of the class
 CLASS_NICENESS = 10  # the clients' and tabs' CPU priority below the server's (see main)
-SOAK_CHROMIUM_ARGS = [*CHROMIUM_ARGS, "--disable-webgl"]  # no 3D drawing at all (see above)
+# The page's animation frames once a second (the hidden scene's drawing; see above). The GUI
+# does not wait for them: viser applies what the server sends as it arrives.
+SLOW_FRAMES_JS = ("window.requestAnimationFrame = "
+                  "callback => setTimeout(() => callback(performance.now()), 1000);")
 RESULTS = Path(__file__).with_name("soak.json")
 
 
@@ -104,15 +110,17 @@ class SoakClient(Client):
         await self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
 
     async def scrub(self) -> None:
-        """Move the time slider near the start (which pauses playback), then press Play. (Not
-        to the value it shows: a slider moved to where it is does not report a change.)"""
-        to = 0.0 if self.time_shown != 0.0 else 0.001
+        """Move the time slider near the start (which pauses playback), then press Play. (Never
+        to where it is, even if playback has just moved it: a slider moved to where it is does
+        not report a change. Playback shows whole milliseconds; this goes between them.)"""
+        to = 0.0015 if self.time_shown == 0.0005 else 0.0005
         await self.send({"type": "GuiUpdateMessage", "uuid": self.time_id,
                          "updates": {"value": to}})
         for label in ("Play", "Pause"):
             if not await self.wait_for(lambda label=label: self.play_label == label,
                                        UPDATE_TIMEOUT_S):
-                self.errors.append(f"the play button did not turn to {label!r}")
+                self.errors.append(f"the play button did not turn to {label!r} "
+                                   f"(the slider sent to {to:g} s)")
                 return
             if label == "Play":
                 await self.click(self.pause_id)
@@ -139,13 +147,17 @@ class SoakTab(Tab):
     async def open(self, url: str, hide_3d: bool = True) -> None:
         """Open the explorer and leave it playing."""
         await self.page.add_init_script(HIDE_3D_JS)
+        await self.page.add_init_script(SLOW_FRAMES_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[PRESET_DELTA], FIRST_LOAD_MS)
 
     async def scrub(self) -> None:
         """Move the time slider to the start (which pauses playback), then press Play."""
-        # The slider's key, as a student's arrow keys would (playback keeps rewriting its box).
-        await self.row("Time [s]").get_by_role("slider").press("Home", timeout=UPDATE_MS)
+        # The slider's keys, as a student's arrow keys would (playback keeps rewriting its box):
+        # two, so that one moves it even if playback had just put it at the start.
+        slider = self.row("Time [s]").get_by_role("slider")
+        for key in ("Home", "ArrowRight"):
+            await slider.press(key, timeout=UPDATE_MS)
         play = self.page.get_by_role("button", name="Play")
         await play.dispatch_event("click", timeout=UPDATE_MS)
 
@@ -177,7 +189,8 @@ async def act(member: SoakClient | SoakTab, index: int, k: int, change_every: in
             if taken is not None:
                 latencies.append(taken)
     except Exception as exc:  # a timeout in a tab is a failure of the run, not of the soak
-        errors.append(f"{type(member).__name__} {index}, {action}: {first_line(exc)}")
+        errors.append(f"{type(member).__name__} {index}, {action} at {k - index} s: "
+                      f"{first_line(exc)}")
 
 
 async def soak(server: Server, clients: int, tabs: int, seconds: float,
@@ -195,7 +208,8 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float,
     if not all(ready):
         raise RuntimeError(f"{ready.count(False)} of {clients} clients never showed a result")
     async with async_playwright() as pw:
-        browser = await pw.chromium.launch(executable_path=CHROMIUM, args=SOAK_CHROMIUM_ARGS)
+        browser = await pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        priority = asyncio.create_task(keep_class_priority())
         for _ in range(tabs):
             context = await browser.new_context(viewport={"width": 1280, "height": 800})
             tab = SoakTab(await context.new_page(), texts)
@@ -214,6 +228,7 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float,
         elapsed = time.monotonic() - started
         frame_rates = [(m.frames - f0) / elapsed for m, f0 in zip(members, frames_before,
                                                                     strict=True)]
+        priority.cancel()
         await browser.close()
     for client in members[:clients]:
         await client.close()
@@ -222,6 +237,41 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float,
     downloads = sum(m.downloads for m in members)
     return {"latencies": latencies, "errors": errors, "memory_mb": memory,
             "frame_rates": frame_rates, "downloads": downloads, "seconds": elapsed}
+
+
+def class_chromium_threads() -> list[int]:
+    """The threads of every Chromium process this process started (through Playwright's
+    driver): Linux's priorities are per thread, and Chromium sets them per thread."""
+    parents, names = {}, {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:  # a process that just ended
+            continue
+        pid = int(stat.parent.name)
+        names[pid] = text[text.index("(") + 1:text.rindex(")")]
+        parents[pid] = int(text[text.rindex(")") + 2:].split()[1])
+    threads = []
+    for pid, name in names.items():
+        ancestor = parents.get(pid)
+        while ancestor not in (None, 0, 1, os.getpid()):
+            ancestor = parents.get(ancestor)
+        if ancestor == os.getpid() and name.startswith("chrom"):
+            threads += [int(task.name) for task in Path(f"/proc/{pid}/task").glob("[0-9]*")]
+    return threads
+
+
+async def keep_class_priority() -> None:
+    """Every second, Chromium's threads back to the class's priority (see the module's text);
+    until cancelled."""
+    while True:
+        for thread in class_chromium_threads():
+            try:
+                if os.getpriority(os.PRIO_PROCESS, thread) < CLASS_NICENESS:
+                    os.setpriority(os.PRIO_PROCESS, thread, CLASS_NICENESS)
+            except OSError:  # a thread that just ended
+                continue
+        await asyncio.sleep(1.0)
 
 
 def main() -> int:
