@@ -48,7 +48,7 @@ BEAM_POINTS = 32  # points along each drawn beam
 ARM_RATE_HZ = 250.0
 HUB_THICKNESS = 0.02  # drawn height of the hub cylinders [m]
 FLUSH_TIMEOUT_S = 10.0
-MERGE_TIMEOUT_S = 60.0  # `rerun rrd merge` of a comparison (5 paper runs: about 0.1 s)
+MERGE_TIMEOUT_S = 60.0  # `rerun rrd merge` of a comparison (far longer than it takes)
 
 
 @dataclass(frozen=True)

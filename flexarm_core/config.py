@@ -176,7 +176,7 @@ class ControllerGains:
                             "rate, zero-order hold (0: continuous control)")
     delay_samples: int = _int(1, 0, MAX_DELAY_SAMPLES, "sample periods between sampling the "
                               "sensors and applying the torque (used only when sampling)")
-    sensor_noise: SensorNoise = field(default_factory=lambda: SensorNoise())
+    sensor_noise: SensorNoise = field(default_factory=SensorNoise)
 
 
 @dataclass(frozen=True)

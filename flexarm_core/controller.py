@@ -70,6 +70,16 @@ def control_input(gains: ControllerGains, ref: Reference) -> np.ndarray:
     return np.stack([w1, w2], axis=-1)
 
 
+def noise_torque(gains: ControllerGains, noise: np.ndarray) -> np.ndarray:
+    """(..., 2) what sensor noise (..., 5) adds to the commanded torques: the feedback of
+    the measured (true + noise) angles, rates and root moment (Eqs. 9 and 21), a known input."""
+    if not control_law(gains).feedback:
+        return np.zeros((*noise.shape[:-1], 2))
+    return -np.stack([gains.g11 * noise[..., 0] + gains.g12 * noise[..., 2]
+                      + gains.g13 * noise[..., 4],
+                      gains.g21 * noise[..., 1] + gains.g22 * noise[..., 3]], axis=-1)
+
+
 def held_reference(target: np.ndarray, t: np.ndarray) -> Reference:
     """Eq. 9's reference: the target, at rest, with u_ref = R_ref = 0."""
     zeros = np.zeros((*t.shape, 2))

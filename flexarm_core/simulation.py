@@ -7,6 +7,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from .controller import (
     feedback_matrices,
     followed_reference,
     liapunov,
+    noise_torque,
 )
 from .integrator import GAUSS_C, arm_trajectory
 from .minimum_time import minimum_time_plan
@@ -196,19 +198,30 @@ def _flushed(values: np.ndarray) -> np.ndarray:
     return np.where(np.abs(values) < NEGLIGIBLE, 0.0, values)
 
 
+def _trajectory(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
+                q_dot0: np.ndarray, w_stages: np.ndarray, stiffness: np.ndarray,
+                damping: np.ndarray, **loop: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """arm_trajectory of the model with these stiffness and damping matrices (and the
+    real loop's arguments, `loop`), every input flushed (NEGLIGIBLE): q, q' and the sampled
+    commanded torques; SimulationError if the integrator fails or a sampled loop diverges."""
+    q, q_dot, u_samples, failed = arm_trajectory(
+        h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
+        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
+        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
+        stiffness=_flushed(stiffness), damping=_flushed(damping),
+        input_matrix=_flushed(model.input_matrix), **loop)
+    _check_failed(failed, h, loop.get("sample_steps", 0) > 0)
+    return q, q_dot, u_samples
+
+
 def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
               q_dot0: np.ndarray, w_stages: np.ndarray, Gq: np.ndarray,
               Gv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
     q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
     B = _flushed(model.input_matrix)
-    q, q_dot, _, failed = arm_trajectory(
-        h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
-        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
-        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
-        stiffness=_flushed(model.K + B @ Gq), damping=_flushed(model.damping + B @ Gv),
-        input_matrix=B)
-    _check_failed(failed, h)
+    q, q_dot, _ = _trajectory(model, h, n_steps, stride, q0, q_dot0, w_stages,
+                              model.K + B @ Gq, model.damping + B @ Gv)
     return q, q_dot
 
 
@@ -239,17 +252,11 @@ def integrate_real(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.
     (w_samples (n_samples, 2) is w at the samples) and holds clip(u_{j - delay}) over the
     period. Returns q and q' every `stride` steps and the commanded torques of the samples;
     SimulationError if the integrator fails or the sampled loop diverges."""
-    B = _flushed(model.input_matrix)
-    q, q_dot, u_samples, failed = arm_trajectory(
-        h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
-        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
-        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
-        stiffness=_flushed(model.K), damping=_flushed(model.damping), input_matrix=B,
-        Gq=_flushed(Gq), Gv=_flushed(Gv), torque_limit=np.asarray(torque_limit, dtype=float),
-        sample_steps=sample_steps, delay=delay,
-        w_samples=None if w_samples is None else _flushed(w_samples))
-    _check_failed(failed, h, sample_steps > 0)
-    return q, q_dot, u_samples
+    return _trajectory(model, h, n_steps, stride, q0, q_dot0, w_stages, model.K,
+                       model.damping, Gq=_flushed(Gq), Gv=_flushed(Gv),
+                       torque_limit=np.asarray(torque_limit, dtype=float),
+                       sample_steps=sample_steps, delay=delay,
+                       w_samples=None if w_samples is None else _flushed(w_samples))
 
 
 def open_loop_response(model: ArmModel, q0: np.ndarray, q_dot0: np.ndarray, duration: float,
@@ -288,9 +295,8 @@ def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
                      shaper: Shaper | None, h: float, n_steps: int) -> tuple[Reference, Reference]:
     """followed_reference for the arm, maneuver and shaper (law: only the controller's kind
     matters), kept read-only for the next runs."""
-    model = arm_model(arm)
-    references = followed_reference(model, law, planned_reference(model, maneuver, shaper), h,
-                                    n_steps)
+    references = followed_reference(arm_model(arm), law, reused_plan(arm, maneuver, shaper),
+                                    h, n_steps)
     for reference in references:
         for array in vars(reference).values():
             array.setflags(write=False)
@@ -308,16 +314,6 @@ def sensor_noise(config: Config, n: int) -> np.ndarray | None:
     return np.random.default_rng(noise.seed).standard_normal((n, 5)) * std
 
 
-def noise_torque(gains: ControllerGains, noise: np.ndarray) -> np.ndarray:
-    """(..., 2) what sensor noise (..., 5) adds to the commanded torques: the feedback of
-    the measured (true + noise) angles, rates and root moment (Eqs. 9 and 21), a known input."""
-    if not control_law(gains).feedback:
-        return np.zeros((*noise.shape[:-1], 2))
-    return -np.stack([gains.g11 * noise[..., 0] + gains.g12 * noise[..., 2]
-                      + gains.g13 * noise[..., 4],
-                      gains.g21 * noise[..., 1] + gains.g22 * noise[..., 3]], axis=-1)
-
-
 def torque_shaping(config: Config) -> np.ndarray:
     """[u1 limit, u2 limit, u1 dead zone, u2 dead zone] [N m] between the commanded and the
     applied torques (0: none). Elbow backlash of width b read by the motor-side encoder, with
@@ -327,11 +323,6 @@ def torque_shaping(config: Config) -> np.ndarray:
     backlash = math.radians(config.arm.elbow_backlash_deg)
     dead = gains.g21 * backlash / 2 if control_law(gains).feedback else 0.0
     return np.array([*gains.torque_limit, 0.0, dead], dtype=float)
-
-
-def is_ideal(config: Config) -> bool:
-    """The paper's continuous, linear loop (the fast path): no limits, dead zone or sampling."""
-    return not np.any(torque_shaping(config)) and config.controller.sample_rate == 0
 
 
 def simulate(config: Config) -> SimResult:
@@ -356,25 +347,24 @@ def simulate(config: Config) -> SimResult:
     p = budget.sample_steps
     # Sensor noise: one draw per integrator step (continuous) or per control sample.
     noise = sensor_noise(config, budget.n_control_samples if p else n_steps + 1)
-    real = RealLoop(noise=noise, sample_steps=p, limit=torque_shaping(config))
+    real = RealLoop(limit=torque_shaping(config), noise=noise)
+    q_dot0 = np.zeros_like(q0)
     if p:  # the digital controller: u held over each period
-        w_samples = control_input(gains, steps)[:n_steps:p]
+        w_samples = control_input(gains, steps[:n_steps:p])
         if noise is not None:
             w_samples = w_samples + noise_torque(gains, noise)
         q, q_dot, real.u_samples = integrate_real(
-            model, h, n_steps, stride, q0, np.zeros_like(q0), np.zeros((1, 2, 2)), Gq, Gv,
-            real.limit, p, gains.delay_samples, w_samples)
-        return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv, real,
-                               budget)
-    w_stages = control_input(gains, stages)
-    if noise is not None:
-        w_stages = w_stages + noise_torque(gains, noise[:-1])[:, None, :]
-    if is_ideal(config):
-        q, q_dot = integrate(model, h, n_steps, stride, q0, np.zeros_like(q0), w_stages, Gq,
-                             Gv)
-    else:  # motors that saturate, backlash: the nonlinearity in the right-hand side
-        q, q_dot, _ = integrate_real(model, h, n_steps, stride, q0, np.zeros_like(q0),
-                                     w_stages, Gq, Gv, real.limit)
+            model, h, n_steps, stride, q0, q_dot0, np.zeros((1, 2, 2)), Gq, Gv, real.limit, p,
+            gains.delay_samples, w_samples)
+    else:
+        w_stages = control_input(gains, stages)
+        if noise is not None:
+            w_stages = w_stages + noise_torque(gains, noise[:-1])[:, None, :]
+        if np.any(real.limit):  # motors that saturate, backlash: in the right-hand side
+            q, q_dot, _ = integrate_real(model, h, n_steps, stride, q0, q_dot0, w_stages, Gq,
+                                         Gv, real.limit)
+        else:  # the paper's continuous, linear loop: the fast path
+            q, q_dot = integrate(model, h, n_steps, stride, q0, q_dot0, w_stages, Gq, Gv)
     return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv, real, budget)
 
 
@@ -383,10 +373,8 @@ class RealLoop:
     """What a run of the real arm's loop adds to the result: sensor noise, the motors'
     limits and a digital controller's commanded samples."""
 
+    limit: np.ndarray  # (4,) see torque_shaping
     noise: np.ndarray | None = None  # (steps + 1 or samples, 5), see sensor_noise
-    sample_steps: int = 0  # integrator steps per control sample (0: continuous)
-    limit: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(4))  # see
-    #   torque_shaping
     u_samples: np.ndarray | None = None  # (samples, 2) commanded torques when sampling
 
 
@@ -402,20 +390,17 @@ def _clipped(u: np.ndarray, shaping: np.ndarray) -> np.ndarray:
 
 def assemble_result(config: Config, model: ArmModel, plan: ReferencePlan, q: np.ndarray,
                     q_dot: np.ndarray, ref: Reference, Gq: np.ndarray,
-                    Gv: np.ndarray, real: RealLoop | None = None,
-                    budget: RunBudget | None = None) -> SimResult:
+                    Gv: np.ndarray, real: RealLoop, budget: RunBudget) -> SimResult:
     """Derived series (torques, root moments, U, tip deflections) and metrics of a run."""
     gains = config.controller
-    real = real or RealLoop()
-    stride = budget.stride if budget is not None else 1
-    k_out = stride * np.arange(len(q))  # the integrator step of every output sample
+    k_out = budget.stride * np.arange(len(q))  # the integrator step of every output sample
     enc = model.encoder_row
     theta = np.stack([q[:, 0], q @ enc], axis=1)
     theta_dot = np.stack([q_dot[:, 0], q_dot @ enc], axis=1)
     root_moment = q @ model.root_moment_row
     noise = None
-    if real.sample_steps:
-        p, u = real.sample_steps, real.u_samples
+    if budget.sample_steps:
+        p, u = budget.sample_steps, real.u_samples
         j = np.minimum(k_out // p, len(u) - 1)  # the latest sample at every output time
         held = j - gains.delay_samples
         commanded = np.where((held >= 0)[:, None], u[np.maximum(held, 0)], 0.0)
@@ -444,8 +429,8 @@ def assemble_result(config: Config, model: ArmModel, plan: ReferencePlan, q: np.
         tf=plan.tf, reference_warnings=plan.warnings,
         shaper_hz=None if plan.shaper is None else plan.shaper.hz,
         shaping_s=0.0 if plan.shaper is None else plan.shaper.duration,
-        torque_commanded=commanded if commanded is not torque else None,
-        control_rate_hz=budget.control_rate if budget is not None else 0.0,
+        torque_commanded=commanded,
+        control_rate_hz=budget.control_rate,
         **sensors,
     )
 
