@@ -22,8 +22,7 @@ try:  # Ctrl-C while these load (most of a short command's time) ends quietly, a
 
     from .explorer.server import serve
     from .files import reason, resolve_config, write_csv
-    from .runs import MAX_KEPT, KeptRun
-    from .style import KEPT
+    from .runs import MAX_KEPT
 except KeyboardInterrupt:
     raise SystemExit(EXIT_INTERRUPTED) from None
 
@@ -107,31 +106,34 @@ def record(output: Output, preset: str | None = None, config: Path | None = None
             (at most 5), each its own recording in the file, named by its values, as a
             download of the explorer's kept runs is.
     """
-    from .recording import write_recording  # rerun is imported by the commands that use it
+    from .recording import comparison_bytes, write_recording  # rerun: only where it is used
 
     if not vary:
         simulate_and_write(preset, config, lambda result: write_recording(result, output),
                            f"cannot write {output}")
     else:
         results, labels = compared_runs(resolve_config(preset, config), list(vary))
-        kept = [KeptRun(label, result, color) for label, result, color
-                in zip(labels[1:], results[1:], KEPT, strict=False)]
         try:
-            write_recording(results[0], output, labels[0], kept)
+            output.write_bytes(comparison_bytes(list(zip(results, labels, strict=True))))
         except OSError as exc:
             fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
     print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
 
 
-def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult], list[str]]:
-    """The runs of every combination of the --vary values (at most 1 + MAX_KEPT), and their
-    labels ("shaper = zv, delta = 0.2"); exits as simulate does if one fails."""
+def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
+    """The study of the --vary values on `base`; exits 2 naming a bad path, range or value."""
     from .sweeping import SweepArgumentError, parse_all
 
     try:
-        study = fc.Sweep(base, parse_all(vary))
+        return fc.Sweep(base, parse_all(vary))
     except (SweepArgumentError, fc.ConfigError) as exc:
         fail(EXIT_INVALID, str(exc))
+
+
+def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult], list[str]]:
+    """The runs of every combination of the --vary values (at most 1 + MAX_KEPT), and their
+    labels ("shaper = zv, delta = 0.2"); exits as simulate does if one fails."""
+    study = parsed_sweep(base, vary)
     if len(study) > 1 + MAX_KEPT:
         fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording compares at most "
                            f"{1 + MAX_KEPT}")
@@ -188,7 +190,6 @@ def sweep(
     """
     from .sweeping import (  # matplotlib and tqdm are imported by the command that uses them
         SweepArgumentError,
-        parse_all,
         progress_bar,
         sweep_executor,
         write_sweep,
@@ -197,10 +198,7 @@ def sweep(
     base = resolve_config(preset, config)
     if output.exists() and not output.is_dir():
         fail(EXIT_INVALID, f"--output: {output} is not a directory")
-    try:
-        study = fc.Sweep(base, parse_all(vary))
-    except (SweepArgumentError, fc.ConfigError) as exc:
-        fail(EXIT_INVALID, str(exc))
+    study = parsed_sweep(base, vary)
     interrupted = False
     try:
         with sweep_executor(workers, scheduler) as executor, \

@@ -9,10 +9,7 @@ no pyplot state).
 
 from __future__ import annotations
 
-import io
 import math
-import tempfile
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,14 +141,3 @@ def write_figures(result: fc.SimResult, out_dir: Path, units: str = "si") -> lis
         fig.savefig(path)
         paths.append(path)
     return paths
-
-
-def figures_zip(result: fc.SimResult, units: str = "si") -> bytes:
-    """The PNGs of `write_figures` in one zip file, in memory."""
-    with tempfile.TemporaryDirectory(prefix="flexarm-figures-") as folder:
-        paths = write_figures(result, Path(folder), units)
-        data = io.BytesIO()
-        with zipfile.ZipFile(data, "w", zipfile.ZIP_STORED) as archive:  # PNGs are compressed
-            for path in paths:
-                archive.write(path, path.name)
-    return data.getvalue()

@@ -1,11 +1,14 @@
 """What flexarm reads and writes as files, for the command line and the explorer alike: a
 configuration named by --preset or --config, a settings file a tab sends (read as --config
-reads one), and a run's time series as CSV (`flexarm simulate --csv`, "Download data (.csv)").
+reads one), a run's time series as CSV (`flexarm simulate --csv`, "Download data (.csv)") and
+its figures as a zip ("Download figures (.zip)").
 """
 
 from __future__ import annotations
 
 import io
+import tempfile
+import zipfile
 from pathlib import Path
 from typing import TextIO
 
@@ -88,3 +91,16 @@ def csv_bytes(result: fc.SimResult) -> bytes:
     text = io.StringIO()
     write_csv(result, text)
     return text.getvalue().encode()
+
+
+def figures_zip(result: fc.SimResult, units: str = "si") -> bytes:
+    """The PNGs of `flexarm figures` (figures.write_figures) in one zip file, in memory."""
+    from .figures import write_figures  # lazily: matplotlib, only where figures are drawn
+
+    with tempfile.TemporaryDirectory(prefix="flexarm-figures-") as folder:
+        paths = write_figures(result, Path(folder), units)
+        data = io.BytesIO()
+        with zipfile.ZipFile(data, "w", zipfile.ZIP_STORED) as archive:  # PNGs are compressed
+            for path in paths:
+                archive.write(path, path.name)
+    return data.getvalue()

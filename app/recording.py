@@ -278,14 +278,15 @@ def recording_bytes(result: fc.SimResult, label: str | None = None,
                     kept: Sequence[KeptRun] = ()) -> bytes:
     """A complete .rrd of a run (footer included), in memory; with runs kept beside it, the
     comparison of them all (`comparison_bytes`). Every recording stream made is released."""
-    if kept:
-        return comparison_bytes([(result, label), *((run.result, run.label) for run in kept)])
-    return _recording(result, label)
+    return comparison_bytes([(result, label), *((run.result, run.label) for run in kept)])
 
 
 def comparison_bytes(runs: Sequence[tuple[fc.SimResult, str | None]]) -> bytes:
     """One .rrd of several (run, label) pairs, each its own recording in the order given,
-    named by its label and its place ("(2 of 3)"), all under one default layout."""
+    named by its label and its place ("(2 of 3)"), all under one default layout (of one
+    pair: its recording alone, without a place)."""
+    if len(runs) == 1:
+        return _recording(*runs[0])
     with tempfile.TemporaryDirectory(prefix="flexarm-comparison-") as folder:
         parts = []
         for i, (result, label) in enumerate(runs):
@@ -322,6 +323,5 @@ def _encoded(result: fc.SimResult, label: str | None,
     return data
 
 
-def write_recording(result: fc.SimResult, path: Path, label: str | None = None,
-                    kept: Sequence[KeptRun] = ()) -> None:
-    Path(path).write_bytes(recording_bytes(result, label, kept))
+def write_recording(result: fc.SimResult, path: Path) -> None:
+    Path(path).write_bytes(recording_bytes(result))

@@ -39,11 +39,15 @@ def result_bytes(result: fc.SimResult) -> int:
     return sum(value.nbytes for value in vars(result).values() if isinstance(value, np.ndarray))
 
 
+def one_line_text(text: str) -> str:
+    """Text on one line (runs of whitespace, line breaks too, become one space), printable
+    characters only: as a label or a preset file's name or description holds it."""
+    return "".join(ch for ch in " ".join(text.split()) if ch.isprintable())
+
+
 def clean_label(text: str) -> str:
-    """A label as typed, on one line: runs of whitespace (newlines too) become one space,
-    characters that do not print are dropped, and it is cut to MAX_LABEL_CHARS."""
-    printable = "".join(ch for ch in " ".join(text.split()) if ch.isprintable())
-    return printable[:MAX_LABEL_CHARS].strip()
+    """A label as typed, on one line (`one_line_text`), cut to MAX_LABEL_CHARS."""
+    return one_line_text(text)[:MAX_LABEL_CHARS].strip()
 
 
 def file_safe(label: str) -> str:

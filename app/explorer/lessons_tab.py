@@ -13,8 +13,9 @@ import viser
 import flexarm_core as fc
 
 from ..lessons import Lesson, LessonError, lessons
+from .controls import NO_CHOICE
 
-NO_LESSON = "—"  # the dropdown's entry before a lesson is chosen
+NO_LESSON = NO_CHOICE  # the dropdown's entry before a lesson is chosen
 
 
 def lesson_label(lesson: Lesson) -> str:

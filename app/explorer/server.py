@@ -22,7 +22,7 @@ import viser
 import flexarm_core as fc
 
 from ..exits import EXIT_INVALID, fail
-from ..files import resolve_config
+from ..files import figures_zip, resolve_config
 from ..pool import SimulationPool
 from ..ports import MAX_PORT, link_host, network_names, resolve_host
 from .inbound import guard_server, log_connection_failures_in_one_line
@@ -186,8 +186,7 @@ def serve(
             spawn, connect, or off.
         rerun_url: Rerun gRPC address for --rerun connect.
     """
-    from ..figures import figures_zip  # lazily: matplotlib and rerun are not needed by the
-    from ..rerun_viewer import RerunOutput  # rest of the app
+    from ..rerun_viewer import RerunOutput  # lazily: rerun is not needed by the rest of the app
 
     if not 1 <= port <= MAX_PORT:
         fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {port}")

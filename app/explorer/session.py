@@ -40,7 +40,7 @@ from flexarm_core.config import MAX_CONFIG_BYTES
 from flexarm_core.simulation import arm_model
 from flexarm_core.sweeps import OK, Outcome
 
-from ..files import config_from_bytes, csv_bytes, shown_source, too_large
+from ..files import config_from_bytes, csv_bytes, figures_zip, shown_source, too_large
 from ..pool import RunTimeLimitError, WorkerLostError
 from ..runs import (
     MAX_KEPT,
@@ -49,6 +49,7 @@ from ..runs import (
     clean_label,
     download_name,
     file_safe,
+    one_line_text,
     result_bytes,
 )
 from .charts import show_sweep
@@ -113,12 +114,6 @@ def choice_label(config: fc.Config, source: str, taken: list[str]) -> str:
             else unique_label(f"{config.name} ({source})", taken))
 
 
-def one_line_text(text: str) -> str:
-    """Text as a preset file's name or description holds it: on one line (runs of whitespace,
-    line breaks too, become one space), printable characters only."""
-    return "".join(ch for ch in " ".join(text.split()) if ch.isprintable())
-
-
 def settings_file(config: fc.Config) -> tuple[str, bytes]:
     """A configuration as a preset file: its name ("my-arm.toml", by the configuration's
     name) and content, which reads back as the same configuration (checked)."""
@@ -161,7 +156,7 @@ class Session:
         each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
         it stopped at rather than every intermediate run. Runs are `simulate(config)` (default
         fc.simulate) on the executor's threads, and the figures to download
-        `draw_figures(result)` (default figures.figures_zip, in this process)."""
+        `draw_figures(result)` (default files.figures_zip, in this process)."""
         self.client = client
         self.executor = executor
         self.playback = playback
@@ -648,8 +643,6 @@ class Session:
         result = self.result
         if result is None:
             return
-        from ..figures import figures_zip  # lazily: matplotlib is only needed here
-
         draw = self.draw_figures or figures_zip
         try:
             self._send(download_name(result.config.name, self._file_label(result), ".zip"),
