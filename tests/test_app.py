@@ -656,7 +656,8 @@ def test_the_real_arm_tab_switches_and_warns(new_session) -> None:
     labels = [line.get("label") for line in torques.series]  # series 0 is the time axis
     commanded = np.asarray(torques.data[labels.index("u1 commanded")])
     applied = np.asarray(torques.data[labels.index("shoulder torque u1")])
-    assert np.nanmax(np.abs(commanded)) > 0.6 > 0.5 + 1e-9 >= np.nanmax(np.abs(applied))
+    assert np.nanmax(np.abs(commanded)) > 0.6
+    assert np.nanmax(np.abs(applied)) <= 0.5 + 1e-9
     session.controls.params["controller.sample_rate"].value = 100.0
     wait_idle(session)
     assert "controller.sample_rate" in shown_status(session) and session.result is result
@@ -960,6 +961,7 @@ def test_the_figures_download_holds_what_flexarm_figures_draws(new_session, monk
     assert name == "flexarm-paper.zip"
     assert run_flexarm(["figures", "--preset", "paper", "-o", str(tmp_path)]).returncode == 0
     with zipfile.ZipFile(io.BytesIO(content)) as archive:
+        assert len(archive.namelist()) == 7  # Figs. 4-9 and U(t)
         assert sorted(archive.namelist()) == sorted(p.name for p in tmp_path.glob("*.png"))
         assert all(archive.read(n)[:8] == b"\x89PNG\r\n\x1a\n" for n in archive.namelist())
 

@@ -106,11 +106,8 @@ def test_page_loads_draws_the_arm_and_downloads_the_run(open_tab, tmp_path) -> N
     blue = np.count_nonzero((rgb[..., 2] > rgb[..., 0] + 80) & (rgb[..., 2] > 150))
     assert distinct > 50, f"the 3D view looks blank ({distinct} colours)"
     assert blue > 30, "link 1 (blue) is not drawn in the 3D view"
-    with page.expect_download(timeout=UPDATE_MS) as download:
-        page.get_by_role("button", name="Download recording (.rrd)").click(timeout=UPDATE_MS)
-    assert download.value.suggested_filename == "flexarm-paper.rrd"
-    path = tmp_path / "run.rrd"
-    download.value.save_as(path)
+    path = downloaded(page, "Download recording (.rrd)", tmp_path)
+    assert path.name == "flexarm-paper.rrd"
     assert path.read_bytes()[:4] == b"RRF2" and path.stat().st_size > 100_000
 
 

@@ -117,8 +117,5 @@ def test_name_and_description_are_short_text(path: str, value: object) -> None:
 def test_any_name_or_description_the_configuration_takes_survives_its_file(text) -> None:
     """Line breaks, quotes, backslashes and control characters included."""
     for path in ("name", "description"):
-        try:
-            config = fc.replace_path(PAPER, path, text)
-        except fc.ConfigError:
-            continue
+        config = fc.replace_path(PAPER, path, text)
         assert fc.config_from_toml(fc.config_to_toml(config), "a preset file") == config

@@ -344,9 +344,10 @@ def test_the_uncompiled_integrator_runs_the_real_arm_the_same():
     import sys
 
     code = f"""
-import json, warnings
+import json, sys, warnings
 warnings.simplefilter("ignore")
 import flexarm_core as fc
+assert sys.modules["flexarm_core.integrator"].__file__.endswith("integrator.py")  # uncompiled
 paper = fc.load_preset("paper")
 runs = [fc.simulate(fc.replace_paths(paper, {{k: tuple(v) if isinstance(v, list) else v
                                             for k, v in changes.items()}}))
