@@ -15,7 +15,7 @@ from typing import TextIO
 import numpy as np
 
 import flexarm_core as fc
-from flexarm_core.config import MAX_CONFIG_BYTES
+from flexarm_core.config import config_text
 
 from .exits import EXIT_INVALID, fail
 
@@ -49,11 +49,6 @@ def reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
 
-def too_large() -> str:
-    """Why a file over MAX_CONFIG_BYTES is not read, in the loader's words."""
-    return f"larger than {MAX_CONFIG_BYTES:,} bytes (a preset is 1 KB)"
-
-
 def shown_source(name: str) -> str:
     """A file name sent by a tab as messages quote it: printable, at most MAX_SOURCE_CHARS."""
     printable = "".join(ch for ch in name if ch.isprintable()).strip()
@@ -65,13 +60,7 @@ def config_from_bytes(content: bytes, source: str) -> fc.Config:
     """A configuration file's content (a settings file a tab sent), checked as
     `flexarm simulate --config` checks a file: at most MAX_CONFIG_BYTES of UTF-8 TOML, every
     value in its range. Raises ConfigError naming the field, or the file as `source`."""
-    if len(content) > MAX_CONFIG_BYTES:
-        raise fc.ConfigError(source, too_large())
-    try:
-        text = content.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise fc.ConfigError(source, f"not UTF-8 text (at byte {exc.start})") from exc
-    return fc.config_from_toml(text, source)
+    return fc.config_from_toml(config_text(content, source), source)
 
 
 def result_table(result: fc.SimResult) -> np.ndarray:

@@ -420,6 +420,7 @@ def config_to_toml(config: Config) -> str:
 
 
 MAX_CONFIG_BYTES = 1_000_000  # the largest configuration file read; a preset is about 1 KB
+TOO_LARGE = f"larger than {MAX_CONFIG_BYTES:,} bytes (a preset is 1 KB)"  # why one is not read
 
 
 def load_config(path: str | Path) -> Config:
@@ -439,9 +440,14 @@ def _read_config_text(path: str | Path, source: str) -> str:
     with open(path, "rb", opener=_open_nonblocking) as file:
         if not stat.S_ISREG(os.fstat(file.fileno()).st_mode):
             raise ConfigError(source, "not a regular file (a FIFO or a device)")
-        data = file.read(MAX_CONFIG_BYTES + 1)
+        return config_text(file.read(MAX_CONFIG_BYTES + 1), source)
+
+
+def config_text(data: bytes, source: str) -> str:
+    """A configuration file's bytes as text: at most MAX_CONFIG_BYTES of UTF-8, or
+    ConfigError naming `source`."""
     if len(data) > MAX_CONFIG_BYTES:
-        raise ConfigError(source, f"larger than {MAX_CONFIG_BYTES:,} bytes (a preset is 1 KB)")
+        raise ConfigError(source, TOO_LARGE)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:

@@ -36,11 +36,11 @@ import numpy as np
 import viser
 
 import flexarm_core as fc
-from flexarm_core.config import MAX_CONFIG_BYTES
+from flexarm_core.config import MAX_CONFIG_BYTES, TOO_LARGE
 from flexarm_core.simulation import arm_model
 from flexarm_core.sweeps import OK, Outcome
 
-from ..files import config_from_bytes, csv_bytes, figures_zip, shown_source, too_large
+from ..files import config_from_bytes, csv_bytes, figures_zip, shown_source
 from ..pool import RunTimeLimitError, WorkerLostError
 from ..runs import (
     MAX_KEPT,
@@ -604,7 +604,7 @@ class Session:
     def refuse_upload(self, filename: str, oversized: bool) -> None:
         """An upload inbound.UploadGate refused (on viser's event loop): said in the status
         line at the next tick of the playback clock."""
-        why = too_large() if oversized else "the upload sent other than it declared"
+        why = TOO_LARGE if oversized else "the upload sent other than it declared"
         self.notice = ("error", f"Settings not loaded: {shown_source(filename)}: {why}.")
         self.status_stale = True
 
