@@ -76,6 +76,23 @@ def decode(frame: bytes) -> list[dict[str, Any]]:
     return msgspec.msgpack.decode(inner)["messages"]
 
 
+class PlaybackFrames:
+    """The playback frames a tab is sent, counted from its messages: each moves the time
+    slider (websocket frames also carry results, downloads and status lines)."""
+
+    def __init__(self) -> None:
+        self.slider: str | None = None  # the time slider's uuid, once the tab has it
+        self.count = 0
+
+    def see(self, message: dict[str, Any]) -> None:
+        kind = message["type"]
+        if kind == "GuiSliderMessage" and message["props"].get("label") == "Time [s]":
+            self.slider = message["uuid"]
+        elif (kind == "GuiUpdateMessage" and message["uuid"] == self.slider
+              and "value" in message["updates"]):
+            self.count += 1
+
+
 class Client:
     """One tab's worth of protocol: knows the δ input, the Pause button and the shown tf."""
 
@@ -88,7 +105,7 @@ class Client:
         self.shown_tf: str | None = None  # the tf text of the metrics panel
         self.changed = asyncio.Event()
         self.errors: list[str] = []
-        self.frames = 0
+        self.playback = PlaybackFrames()
 
     async def connect(self) -> None:
         self.ws = await websockets.connect(self.url, max_size=None,
@@ -102,14 +119,19 @@ class Client:
     async def read(self) -> None:
         try:
             async for frame in self.ws:
-                self.frames += 1
                 for message in decode(frame):
                     self.handle(message)
         except websockets.ConnectionClosed as exc:
             if exc.rcvd is None or exc.rcvd.code != 1000:
                 self.errors.append(f"connection closed: {first_line(exc)}")
 
+    @property
+    def frames(self) -> int:
+        """Playback frames received so far (PlaybackFrames)."""
+        return self.playback.count
+
     def handle(self, message: dict[str, Any]) -> None:
+        self.playback.see(message)
         kind = message["type"]
         label = message.get("props", {}).get("label")
         if kind in ("GuiSliderMessage", "GuiNumberMessage") and label == "δ [s]":

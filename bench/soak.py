@@ -4,14 +4,16 @@
 headless Chromium tabs, while playing back, each do one thing a second at most: change δ every
 5 s (a student trying values and watching the result), scrub the time slider every 30 s (which
 pauses playback; they press Play again) and download the recording every 60 s, each member at
-its own offset so the class's actions are spread evenly. `--every 1` makes every member change
+its own offset so the class's actions are spread evenly (a scrub or a download takes the place
+of that second's change: 90 changes a member in ten minutes). `--every 1` makes every member change
 δ each second: 32 runs a second, more than two cores can make, which shows where the server
 saturates. It passes when:
 
 - nothing fails: every change shows its tf, every download arrives whole, no run fails, no
   page error, no connection closes;
 - the median update (a new δ to its tf on screen) is at most 500 ms;
-- playback reaches every client at 20 frames a second or more;
+- playback reaches every client at 20 frames a second or more (bench_sessions.PlaybackFrames:
+  the time slider's moves it is sent);
 - the server's memory (with its simulation workers) is flat after the first minute: it grows
   by at most 10% over the rest.
 
@@ -57,7 +59,15 @@ from bench_explorer import (
     once_a_second,
     tf_texts,
 )
-from bench_sessions import CONNECT_TIMEOUT_S, PRESET_DELTA, UPDATE_TIMEOUT_S, Client, server_rss_mb
+from bench_sessions import (
+    CONNECT_TIMEOUT_S,
+    PRESET_DELTA,
+    UPDATE_TIMEOUT_S,
+    Client,
+    PlaybackFrames,
+    decode,
+    server_rss_mb,
+)
 
 TARGET_MEDIAN_S = 0.500
 TARGET_FRAMES_PER_S = 20.0
@@ -77,7 +87,6 @@ class SoakClient(Client):
 
     def __init__(self, url: str, texts: dict[float, str]) -> None:
         super().__init__(url, texts)
-        self.time_id: str | None = None
         self.time_shown = 0.0  # the time slider's value, as playback moves it
         self.download_id: str | None = None
         self.transfers: dict[str, list[int]] = {}  # uuid -> [bytes expected, bytes received]
@@ -87,9 +96,7 @@ class SoakClient(Client):
     def handle(self, message: dict[str, Any]) -> None:
         super().handle(message)
         kind, label = message["type"], message.get("props", {}).get("label")
-        if kind == "GuiSliderMessage" and label == "Time [s]":
-            self.time_id = message["uuid"]
-        elif kind == "GuiUpdateMessage" and message["uuid"] == self.time_id:
+        if kind == "GuiUpdateMessage" and message["uuid"] == self.playback.slider:
             self.time_shown = message["updates"].get("value", self.time_shown)
         elif kind == "GuiButtonMessage" and label == "Download recording (.rrd)":
             self.download_id = message["uuid"]
@@ -114,7 +121,7 @@ class SoakClient(Client):
         to where it is, even if playback has just moved it: a slider moved to where it is does
         not report a change. Playback shows whole milliseconds; this goes between them.)"""
         to = 0.0015 if self.time_shown == 0.0005 else 0.0005
-        await self.send({"type": "GuiUpdateMessage", "uuid": self.time_id,
+        await self.send({"type": "GuiUpdateMessage", "uuid": self.playback.slider,
                          "updates": {"value": to}})
         for label in ("Play", "Pause"):
             if not await self.wait_for(lambda label=label: self.play_label == label,
@@ -137,12 +144,19 @@ class SoakTab(Tab):
 
     def __init__(self, page: Any, texts: dict[float, str]) -> None:
         super().__init__(page, texts)
-        self.frames = 0
+        self.playback = PlaybackFrames()
         self.downloads = 0
         page.on("websocket", lambda ws: ws.on("framereceived", self._frame))
 
-    def _frame(self, _: object) -> None:
-        self.frames += 1
+    @property
+    def frames(self) -> int:
+        """Playback frames the page has been sent (PlaybackFrames)."""
+        return self.playback.count
+
+    def _frame(self, payload: str | bytes) -> None:
+        if isinstance(payload, bytes):
+            for message in decode(payload):
+                self.playback.see(message)
 
     async def open(self, url: str, hide_3d: bool = True) -> None:
         """Open the explorer and leave it playing."""
@@ -290,7 +304,8 @@ def main() -> int:
         m = asyncio.run(soak(server, args.clients, args.tabs, args.minutes * 60, args.every))
     memory = m["memory_mb"]
     after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s
-    growth = (max(memory[int(WARM_UP_S / 5):] or memory) - after_warm_up) / after_warm_up
+    peak = max(memory[int(WARM_UP_S / 5):] or memory)
+    growth = (peak - after_warm_up) / after_warm_up
     median = statistics.median(m["latencies"]) if m["latencies"] else float("inf")
     slowest_frames = min(m["frame_rates"])
     checks = {
@@ -310,7 +325,8 @@ def main() -> int:
         "downloads": m["downloads"], "errors": len(m["errors"]),
         "slowest_frames_per_s": slowest_frames,
         "median_frames_per_s": statistics.median(m["frame_rates"]),
-        "rss_mb_after_warm_up": after_warm_up, "rss_mb_end": memory[-1],
+        "rss_mb_after_warm_up": after_warm_up, "rss_mb_peak_after_warm_up": peak,
+        "rss_mb_end": memory[-1],
         "rss_growth_after_warm_up": growth, "checks": checks,
         "first_errors": m["errors"][:20], "rss_mb": memory,
     }
@@ -322,7 +338,8 @@ def main() -> int:
           f"{m['downloads']} downloads; {len(m['errors'])} errors; playback "
           f"{slowest_frames:.1f} frames/s in the slowest tab (median "
           f"{figures['median_frames_per_s']:.1f}); server RSS {after_warm_up:.0f} MB after "
-          f"{WARM_UP_S:g} s, {memory[-1]:.0f} MB at the end ({growth:+.1%})")
+          f"{WARM_UP_S:g} s, at most {peak:.0f} MB after it ({growth:+.1%}), "
+          f"{memory[-1]:.0f} MB at the end")
     for name, ok in checks.items():
         print(f"  {'pass' if ok else 'FAIL'}  {name}")
     for error in m["errors"][:10]:
