@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import viser
 from cli_run import run_flexarm
+from waiting import wait_until
 
 import flexarm_core as fc
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
@@ -151,13 +152,6 @@ def wait_idle(session: Session) -> None:
     deadline = time.monotonic() + WAIT_S
     while session.running or (session.result is None and session.run_error is None):
         assert time.monotonic() < deadline, "the session did not finish its run"
-        time.sleep(0.01)
-
-
-def wait_until(condition: Callable[[], bool], what: str) -> None:
-    deadline = time.monotonic() + WAIT_S
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
         time.sleep(0.01)
 
 

@@ -19,12 +19,13 @@ import numpy as np
 import pytest
 from cli_run import run_flexarm
 from processes import children, cpu_ticks
+from serving import serve_flexarm
 from viser_client import ViserTab
+from waiting import wait_until
 
 import flexarm_core as fc
 from app import cli, files
 from app.exits import one_line
-from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 from flexarm_core.config import PRESETS, dict_to_toml
 
 JSON_KEYS = {"tf_s", "link1_frequencies_hz", "link2_frequencies_hz", "reference_final_deg",
@@ -437,11 +438,11 @@ def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)  # a process group of its own, as a terminal's foreground job
     try:
-        deadline = time.monotonic() + TIMEOUT_S
         # 6 s of the workers' CPU time: past their start (about 1 s each), runs are under way.
-        while sum(cpu_ticks(pid) for pid in children(process.pid)) < 600:
-            assert process.poll() is None and time.monotonic() < deadline
-            time.sleep(0.05)
+        wait_until(lambda: process.poll() is not None
+                   or sum(cpu_ticks(pid) for pid in children(process.pid)) >= 600,
+                   "6 s of the workers' CPU time", TIMEOUT_S)
+        assert process.poll() is None
         os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the workers too
         out, err = process.communicate(timeout=TIMEOUT_S)
     finally:
@@ -486,16 +487,9 @@ def test_serve_starts_every_tab_from_its_config_file(tmp_path: Path) -> None:
     path = tmp_path / "my-arm.toml"
     path.write_text(fc.config_to_toml(mine))
     tf = f"tf = {fc.simulate(mine).metrics.tf_s:.4f} s"
-    port, log = free_port(), tmp_path / "serve.log"
-    with log.open("w") as out:
-        process = subprocess.Popen([FLEXARM, "serve", "--port", str(port), "--rerun", "off",
-                                    "--config", str(path)], stdin=subprocess.DEVNULL,
-                                   stdout=out, stderr=subprocess.STDOUT)
-    try:
-        wait_for_port(port, process, 60.0, "flexarm serve")
-        wait_for_output(log.read_text, SERVING, process, 60.0, "flexarm serve")  # guarded
+    with serve_flexarm("--config", str(path), log=tmp_path / "serve.log") as served:
         for _ in range(2):  # every tab
-            with ViserTab(f"http://127.0.0.1:{port}") as tab:
+            with ViserTab(served.url) as tab:
                 tab.wait_for(lambda tab=tab: tf in tab.text_containing("tf ="), "its run")
                 preset = tab.find("Preset")
                 props = tab.inputs()[preset]["props"]
@@ -505,6 +499,4 @@ def test_serve_starts_every_tab_from_its_config_file(tmp_path: Path) -> None:
                 tab.wait_for(lambda tab=tab: tf not in tab.text_containing("tf ="), "δ = 0.1")
                 tab.send_update(tab.find("Reset to preset"), {"value": True})
                 tab.wait_for(lambda tab=tab: tf in tab.text_containing("tf ="), "the reset")
-    finally:
-        stop_process(process)
-    assert "Traceback" not in log.read_text()
+    assert "Traceback" not in served.output()

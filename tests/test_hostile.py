@@ -17,13 +17,10 @@ import re
 import signal
 import socket
 import subprocess
-import sys
 import threading
-import time
 import uuid
 from collections.abc import Coroutine, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -31,7 +28,9 @@ from typing import Any
 import pytest
 import viser
 from processes import cpu_ticks
+from serving import FLEXARM, START_S, Served, serve_flexarm
 from viser_client import ViserTab
+from waiting import WAIT_S, wait_until
 from websockets.exceptions import ConnectionClosed
 
 import flexarm_core as fc
@@ -40,10 +39,8 @@ from app.explorer.inbound import MAX_BURST, MAX_MESSAGE_BYTES, UPLOAD_PART_BYTES
 from app.explorer.playback import PlaybackClock
 from app.explorer.server import Tabs, startup_message
 from app.explorer.session import Session
-from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
+from app.ports import free_port, stop_process
 
-START_S = 60.0
-WAIT_S = 30.0
 LABEL_PATHS = {p.label: p.path for p in PARAMS}
 BAD_VALUES = (math.nan, math.inf, -math.inf, "abc", [1, 2], {"a": 1}, None)
 MEMORY_TOLERANCE = 0.10  # "back to baseline": within 10%
@@ -53,45 +50,11 @@ EACH_MESSAGE_SHOWN = ("δ [s]", "Modes link 1", "EI1 [N·m²]", "Controller", "S
                       "Deflection ×", "Loop", "Play", "Preset")
 
 
-@dataclass
-class Served:
-    url: str
-    pid: int
-    log: Path
-
-    def status(self) -> dict[str, int]:
-        """Threads and VmRSS [kB] of the server process."""
-        fields = dict(line.split(":", 1) for line in
-                      Path(f"/proc/{self.pid}/status").read_text().splitlines())
-        return {"threads": int(fields["Threads"]), "rss_kb": int(fields["VmRSS"].split()[0])}
-
-    def output(self) -> str:
-        return self.log.read_text()
-
-
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
     """`flexarm serve --rerun off` on a free loopback port, its output in a file."""
-    port = free_port()
-    log = tmp_path_factory.mktemp("hostile") / "serve.log"
-    flexarm = Path(sys.executable).with_name("flexarm")
-    with log.open("w") as out:
-        process = subprocess.Popen(
-            [str(flexarm), "serve", "--port", str(port), "--rerun", "off"],
-            stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-    try:
-        wait_for_port(port, process, START_S, "flexarm serve")
-        wait_for_output(log.read_text, SERVING, process, START_S, "flexarm serve")  # guarded
-        yield Served(f"http://127.0.0.1:{port}", process.pid, log)
-    finally:
-        stop_process(process)
-
-
-def wait_until(condition: Any, what: str, timeout_s: float = WAIT_S) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
+    with serve_flexarm(log=tmp_path_factory.mktemp("hostile") / "serve.log") as served:
+        yield served
 
 
 def status(tab: ViserTab) -> str:
@@ -441,8 +404,7 @@ def test_serve_refuses_where_it_cannot_listen_at_once() -> None:
         ("--host", "256.1.1.1"): "flexarm: error: --host: '256.1.1.1' is not a valid IP "
                                  "address",
     }
-    flexarm = Path(sys.executable).with_name("flexarm")
-    started = {args: subprocess.Popen([str(flexarm), "serve", "--rerun", "off", *args],
+    started = {args: subprocess.Popen([str(FLEXARM), "serve", "--rerun", "off", *args],
                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       stdin=subprocess.DEVNULL, text=True)
                for args in refused}  # side by side: each takes seconds to import

@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 from processes import cpu_ticks
+from waiting import wait_until
 
 import flexarm_core as fc
 from app.pool import HEAVY_STEP_COORDINATES, RunTimeLimitError, SimulationPool, WorkerLostError
@@ -32,13 +32,6 @@ def worker_pids(pool: SimulationPool) -> list[int]:
     return [worker.process.pid for worker in pool.members]
 
 
-def wait_until(condition, what: str) -> None:
-    deadline = time.monotonic() + WAIT_S
-    while not condition():
-        assert time.monotonic() < deadline, what
-        time.sleep(0.01)
-
-
 def test_the_long_run_is_heavy_and_the_paper_run_light() -> None:
     assert fc.run_budget(PAPER).step_coordinates < HEAVY_STEP_COORDINATES
     assert fc.run_budget(LONG).step_coordinates > HEAVY_STEP_COORDINATES
@@ -50,7 +43,7 @@ def test_a_worker_killed_mid_run_fails_that_run_and_is_replaced(pool) -> None:
     with ThreadPoolExecutor(max_workers=1) as caller:
         before = cpu_ticks(pid)
         run = caller.submit(pool, LONG)
-        wait_until(lambda: cpu_ticks(pid) >= before + 5 or run.done(), "the run never started")
+        wait_until(lambda: cpu_ticks(pid) >= before + 5 or run.done(), "the run to start", WAIT_S)
         assert not run.done()
         os.kill(pid, signal.SIGKILL)  # as the out-of-memory killer would
         with pytest.raises(WorkerLostError, match="has been replaced"):
@@ -62,7 +55,7 @@ def test_a_worker_killed_mid_run_fails_that_run_and_is_replaced(pool) -> None:
 def test_a_worker_that_died_while_idle_costs_no_run(pool) -> None:
     (worker,) = pool.members
     os.kill(worker.process.pid, signal.SIGKILL)
-    wait_until(lambda: not worker.process.is_alive(), "the worker did not die")
+    wait_until(lambda: not worker.process.is_alive(), "the worker to die", WAIT_S)
     assert pool(PAPER).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)
     assert worker not in pool.members and len(pool.members) == 1
 
@@ -99,9 +92,9 @@ def test_heavy_runs_leave_a_worker_to_light_ones() -> None:
     try:
         with ThreadPoolExecutor(max_workers=3) as callers:
             heavy = [callers.submit(pool, LONG)]
-            wait_until(lambda: pool.heavy_running == 1, "the first heavy run did not start")
+            wait_until(lambda: pool.heavy_running == 1, "the first heavy run to start", WAIT_S)
             heavy.append(callers.submit(pool, LONG))
-            wait_until(lambda: len(pool.waiting) == 1, "the second heavy run did not queue")
+            wait_until(lambda: len(pool.waiting) == 1, "the second heavy run to queue", WAIT_S)
             light = callers.submit(pool, PAPER)  # the second worker is free for it
             assert light.result(timeout=WAIT_S).metrics.tf_s == pytest.approx(PAPER_TF_S,
                                                                                abs=1e-4)

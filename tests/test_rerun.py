@@ -16,10 +16,10 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader, StoreEntry
+from serving import serve_flexarm
 
 import flexarm_core as fc
 from app.cli import main
-from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 from app.recording import BEAM_POINTS, recording_bytes, write_recording
 from app.rerun_viewer import RerunOutput
 from app.runs import KeptRun
@@ -393,33 +393,25 @@ def test_a_shared_explorer_links_each_browser_to_the_viewer_at_its_own_address(
     browser that opened the explorer at 127.0.0.2 (standing in for the instructor's address on
     the classroom network; tests send traffic to loopback only) gets a viewer link at
     127.0.0.2 that loads and reads its data there. The startup message lists the viewer."""
-    port = free_port()
-    log = tmp_path / "serve.log"
-    with log.open("w") as out:
-        process = subprocess.Popen(
-            [str(Path(sys.executable).with_name("flexarm")), "serve", "--host", "0.0.0.0",
-             "--port", str(port), "--rerun", "web"],
-            stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-    page = browser.new_page()
-    try:
-        wait_for_port(port, process, 60.0, "flexarm serve")
-        wait_for_output(log.read_text, SERVING, process, 60.0, "flexarm serve")
-        page.goto(f"http://127.0.0.2:{port}", timeout=PAGE_TIMEOUT_MS)
-        link = page.get_by_role("link", name="Open the Rerun viewer (every run is a recording)")
-        href = link.get_attribute("href", timeout=PAGE_TIMEOUT_MS)
-        assert href is not None and href.startswith("http://127.0.0.2:")
-        web_port = int(href.split(":")[2].split("/")[0])
-        data = unquote(href.partition("?url=")[2])
-        assert data.startswith("rerun+http://127.0.0.2:")
-        grpc_port = int(data.split(":")[2].split("/")[0])
-        for listening in (web_port, grpc_port):
-            assert listening_addresses(listening) == {"00000000"}  # 0.0.0.0
-        with page.expect_request(lambda r: "MessageProxyService/ReadMessages" in r.url,
-                                 timeout=PAGE_TIMEOUT_MS) as proxy_request:
-            response = page.goto(href, timeout=PAGE_TIMEOUT_MS)
-        assert response is not None and response.status == 200
-        assert proxy_request.value.url.startswith(f"http://127.0.0.2:{grpc_port}/")
-        assert f":{web_port}/?url=" in log.read_text()  # printed for the class
-    finally:
-        page.close()
-        stop_process(process)
+    with serve_flexarm(host="0.0.0.0", rerun="web", log=tmp_path / "serve.log") as served:
+        page = browser.new_page()
+        try:
+            page.goto(f"http://127.0.0.2:{served.port}", timeout=PAGE_TIMEOUT_MS)
+            link = page.get_by_role("link",
+                                    name="Open the Rerun viewer (every run is a recording)")
+            href = link.get_attribute("href", timeout=PAGE_TIMEOUT_MS)
+            assert href is not None and href.startswith("http://127.0.0.2:")
+            web_port = int(href.split(":")[2].split("/")[0])
+            data = unquote(href.partition("?url=")[2])
+            assert data.startswith("rerun+http://127.0.0.2:")
+            grpc_port = int(data.split(":")[2].split("/")[0])
+            for listening in (web_port, grpc_port):
+                assert listening_addresses(listening) == {"00000000"}  # 0.0.0.0
+            with page.expect_request(lambda r: "MessageProxyService/ReadMessages" in r.url,
+                                     timeout=PAGE_TIMEOUT_MS) as proxy_request:
+                response = page.goto(href, timeout=PAGE_TIMEOUT_MS)
+            assert response is not None and response.status == 200
+            assert proxy_request.value.url.startswith(f"http://127.0.0.2:{grpc_port}/")
+            assert f":{web_port}/?url=" in served.output()  # printed for the class
+        finally:
+            page.close()

@@ -5,17 +5,13 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pytest
 from processes import children, running
+from serving import serve_flexarm
+from waiting import wait_until
 
-from app.ports import free_port
-
-START_S = 60.0
 STOP_S = 30.0
 
 
@@ -25,35 +21,17 @@ STOP_S = 30.0
 ])
 def test_serve_stops_quietly_and_leaves_no_process(signum: int, to_group: bool,
                                                    tmp_path: Path) -> None:
-    port = free_port()
-    flexarm = Path(sys.executable).with_name("flexarm")
-    log = tmp_path / "serve.log"
-    with log.open("w") as out:
-        process = subprocess.Popen(
-            [str(flexarm), "serve", "--port", str(port), "--rerun", "off"],
-            stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True)  # its own process group, as in a terminal
-    try:
-        deadline = time.monotonic() + START_S
-        while "flexarm explorer: http://" not in log.read_text():  # listening
-            assert process.poll() is None and time.monotonic() < deadline, log.read_text()
-            time.sleep(0.05)
-        workers = children(process.pid)
+    # In its own process group, as in a terminal.
+    with serve_flexarm(log=tmp_path / "serve.log", own_process_group=True) as served:
+        workers = children(served.pid)
         assert workers, "the simulation workers are child processes"
         if to_group:
-            os.killpg(process.pid, signum)
+            os.killpg(served.pid, signum)
         else:
-            process.send_signal(signum)
-        assert process.wait(timeout=STOP_S) == 0
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
-    output = log.read_text()
+            served.process.send_signal(signum)
+        assert served.process.wait(timeout=STOP_S) == 0
+    output = served.output()
     assert "Traceback" not in output and "KeyboardInterrupt" not in output, output
     assert "stopping" in output
     # Workers end with the server; multiprocessing's resource tracker a moment after it.
-    deadline = time.monotonic() + STOP_S
-    while left := [pid for pid in workers if running(pid)]:
-        assert time.monotonic() < deadline, f"processes left behind: {left}"
-        time.sleep(0.05)
+    wait_until(lambda: not any(running(pid) for pid in workers), "the workers to end", STOP_S)

@@ -11,7 +11,6 @@ connected (the server builds its session) once it has sent its first camera pose
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -19,9 +18,8 @@ import msgspec
 import viser
 import websockets.sync.client
 import zstandard
+from waiting import WAIT_S, wait_until
 from websockets.exceptions import ConnectionClosed
-
-WAIT_S = 30.0
 
 CAMERA = {"type": "ViewerCameraMessage", "wxyz": [1.0, 0.0, 0.0, 0.0],
           "position": [0.0, -1.0, 1.0], "fov": 1.0, "near": 0.01, "far": 100.0,
@@ -129,10 +127,7 @@ class ViserTab:
     def wait_for(self, condition: Callable[[], bool], what: str,
                  timeout_s: float = WAIT_S) -> None:
         """Until `condition()` holds; AssertionError naming `what` if the time runs out."""
-        deadline = time.monotonic() + timeout_s
-        while not condition():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
-            time.sleep(0.02)
+        wait_until(condition, what, timeout_s)
 
     def find(self, label: str, inputs_only: bool = True) -> str:
         """The uuid of the control with this label (waits until the server has sent it); of
