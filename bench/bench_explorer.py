@@ -35,12 +35,9 @@ import asyncio
 import contextlib
 import dataclasses
 import json
-import os
 import shutil
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
 from pathlib import Path
@@ -48,9 +45,11 @@ from typing import Any
 
 import flexarm_core as fc
 from app.explorer.controls import SWEEP_COUNTS, SWEEP_PATHS, sweep_span
-from app.ports import SERVING, free_port, stop_process, wait_for_output, wait_for_port
 from flexarm_core.model import build_model
 from flexarm_core.reference import plan_reference
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # see viser_client.py
+from serving import serve_flexarm
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -142,45 +141,6 @@ async def memory_samples(measure: Callable[[], float],
     finally:
         sampler.cancel()
         memory.append(measure())
-
-
-class Server:
-    """`flexarm serve --rerun off` on a free loopback port, for the duration of a `with`."""
-
-    def __init__(self) -> None:
-        self.port = free_port()
-        self.log = tempfile.TemporaryFile(prefix="flexarm-serve-")  # noqa: SIM115 (closed below)
-        flexarm = Path(sys.executable).with_name("flexarm")
-        self.process = subprocess.Popen(
-            [str(flexarm), "serve", "--host", "127.0.0.1", "--port", str(self.port),
-             "--rerun", "off"], stdout=self.log, stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL)
-        try:
-            wait_for_port(self.port, self.process, 60.0, "flexarm serve")
-            # Clients that connect before the server guards its tabs are disconnected.
-            wait_for_output(self.output, SERVING, self.process, 60.0, "flexarm serve")
-        except RuntimeError as exc:
-            log = self.output()[-2000:]
-            self.close()
-            raise RuntimeError(f"{exc}\n{log}") from exc
-
-    def output(self) -> str:
-        """What the server has printed so far (read without moving its file position)."""
-        return os.pread(self.log.fileno(), 1 << 20, 0).decode(errors="replace")
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def close(self) -> None:
-        stop_process(self.process)
-        self.log.close()
-
-    def __enter__(self) -> Server:
-        return self
-
-    def __exit__(self, *_: object) -> None:
-        self.close()
 
 
 class Tab:
@@ -491,8 +451,8 @@ def run(sessions: int = 20, seconds: float = 60.0, changes: int = 15,
     """The explorer rows, as dicts of bench.Row fields: one tab's update latency, a sweep and
     another tab's update latency during sweeps, and with sessions > 0 the concurrent
     sessions."""
-    with Server() as server:
-        m = asyncio.run(measure(server.url, server.process.pid, changes, sessions, seconds,
+    with serve_flexarm() as served:
+        m = asyncio.run(measure(served.url, served.pid, changes, sessions, seconds,
                                 sweep_seconds))
     single = {"case": "explorer: slider change to updated metrics, 1 tab", "unit": "s",
               "samples": m["single"], "target": TARGET_LATENCY_S,

@@ -12,8 +12,8 @@ saturates. It passes when:
 - nothing fails: every change shows its tf, every download arrives whole, no run fails, no
   page error, no connection closes;
 - the median update (a new δ to its tf on screen) is at most 500 ms;
-- playback reaches every client at 20 frames a second or more (bench_sessions.PlaybackFrames:
-  the time slider's moves it is sent);
+- playback reaches every client at 20 frames a second or more (the time slider's moves it is
+  sent);
 - the server's memory (with its simulation workers) is flat after the first minute: it grows
   by at most 10% over the rest.
 
@@ -45,6 +45,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # see viser_client.py
 from bench_explorer import (
     CHROMIUM,
     CHROMIUM_ARGS,
@@ -52,7 +53,6 @@ from bench_explorer import (
     FIRST_LOAD_MS,
     HIDE_3D_JS,
     UPDATE_MS,
-    Server,
     Tab,
     first_line,
     memory_samples,
@@ -60,14 +60,14 @@ from bench_explorer import (
     tf_texts,
 )
 from bench_sessions import (
-    CONNECT_TIMEOUT_S,
     PRESET_DELTA,
+    TIME_SLIDER,
     UPDATE_TIMEOUT_S,
     Client,
-    PlaybackFrames,
-    decode,
     server_rss_mb,
 )
+from serving import Served, serve_flexarm
+from viser_client import decode_frame
 
 TARGET_MEDIAN_S = 0.500
 TARGET_FRAMES_PER_S = 20.0
@@ -85,58 +85,59 @@ RESULTS = Path(__file__).with_name("soak.json")
 class SoakClient(Client):
     """A websocket client that also scrubs, presses Play and downloads recordings."""
 
-    def __init__(self, url: str, texts: dict[float, str]) -> None:
-        super().__init__(url, texts)
-        self.time_shown = 0.0  # the time slider's value, as playback moves it
-        self.download_id: str | None = None
-        self.transfers: dict[str, list[int]] = {}  # uuid -> [bytes expected, bytes received]
-        self.downloads = 0
-        self.play_label = "Pause"  # the play button's label: "Pause" while playing
+    DOWNLOAD = "Download recording (.rrd)"
 
-    def handle(self, message: dict[str, Any]) -> None:
-        super().handle(message)
-        kind, label = message["type"], message.get("props", {}).get("label")
-        if kind == "GuiUpdateMessage" and message["uuid"] == self.playback.slider:
-            self.time_shown = message["updates"].get("value", self.time_shown)
-        elif kind == "GuiButtonMessage" and label == "Download recording (.rrd)":
-            self.download_id = message["uuid"]
-        elif kind == "GuiUpdateMessage" and message["uuid"] == self.pause_id:
-            self.play_label = message["updates"].get("label", self.play_label)
-            self.changed.set()
-        elif kind == "FileTransferStartDownload":
-            self.transfers[message["transfer_uuid"]] = [message["size_bytes"], 0]
-        elif kind == "FileTransferPart" and message["transfer_uuid"] in self.transfers:
-            transfer = self.transfers[message["transfer_uuid"]]
-            transfer[1] += len(message["content"])
-            if transfer[1] >= transfer[0]:
-                del self.transfers[message["transfer_uuid"]]
-                self.downloads += 1
-                self.changed.set()
+    def ready(self) -> bool:
+        return super().ready() and self.tab.uuid_of(self.DOWNLOAD) is not None
 
-    async def click(self, uuid: str | None) -> None:
-        await self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": True}})
+    async def start(self) -> bool:
+        started = await super().start()
+        if started:
+            self.download_id = self.tab.find(self.DOWNLOAD)
+        return started
+
+    @property
+    def downloads(self) -> int:
+        return self.tab.downloads
 
     async def scrub(self) -> None:
         """Move the time slider near the start (which pauses playback), then press Play. (Never
         to where it is, even if playback has just moved it: a slider moved to where it is does
         not report a change. Playback shows whole milliseconds; this goes between them.)"""
-        to = 0.0015 if self.time_shown == 0.0005 else 0.0005
-        await self.send({"type": "GuiUpdateMessage", "uuid": self.playback.slider,
-                         "updates": {"value": to}})
-        for label in ("Play", "Pause"):
-            if not await self.wait_for(lambda label=label: self.play_label == label,
-                                       UPDATE_TIMEOUT_S):
-                self.errors.append(f"the play button did not turn to {label!r} "
-                                   f"(the slider sent to {to:g} s)")
+        to = 0.0015 if self.tab.value(self.time_id) == 0.0005 else 0.0005
+        self.tab.send_update(self.time_id, {"value": to})
+        for label in ("Play", "Pause"):  # the play button's label: "Pause" while playing
+            if not await self.tab.until(
+                    lambda label=label: self.tab.prop(self.pause_id, "label") == label,
+                    UPDATE_TIMEOUT_S):
+                self.timeouts.append(f"the play button did not turn to {label!r} "
+                                     f"(the slider sent to {to:g} s)")
                 return
             if label == "Play":
-                await self.click(self.pause_id)
+                self.click(self.pause_id)
 
     async def download(self) -> None:
-        before = self.downloads
-        await self.click(self.download_id)
-        if not await self.wait_for(lambda: self.downloads > before, UPDATE_TIMEOUT_S):
-            self.errors.append(f"download not complete within {UPDATE_TIMEOUT_S:g} s")
+        before = self.tab.downloads
+        self.click(self.download_id)
+        if not await self.tab.until(lambda: self.tab.downloads > before, UPDATE_TIMEOUT_S):
+            self.timeouts.append(f"download not complete within {UPDATE_TIMEOUT_S:g} s")
+
+
+class PlaybackFrames:
+    """The playback frames a page is sent, counted from its messages: each moves the time
+    slider (websocket frames also carry results, downloads and status lines)."""
+
+    def __init__(self) -> None:
+        self.slider: str | None = None  # the time slider's uuid, once the page has it
+        self.count = 0
+
+    def see(self, message: dict[str, Any]) -> None:
+        kind = message["type"]
+        if kind == "GuiSliderMessage" and message["props"].get("label") == TIME_SLIDER:
+            self.slider = message["uuid"]
+        elif (kind == "GuiUpdateMessage" and message["uuid"] == self.slider
+              and "value" in message["updates"]):
+            self.count += 1
 
 
 class SoakTab(Tab):
@@ -155,7 +156,7 @@ class SoakTab(Tab):
 
     def _frame(self, payload: str | bytes) -> None:
         if isinstance(payload, bytes):
-            for message in decode(payload):
+            for message in decode_frame(payload):
                 self.playback.see(message)
 
     async def open(self, url: str, hide_3d: bool = True) -> None:
@@ -207,18 +208,16 @@ async def act(member: SoakClient | SoakTab, index: int, k: int, change_every: in
                       f"{first_line(exc)}")
 
 
-async def soak(server: Server, clients: int, tabs: int, seconds: float,
+async def soak(served: Served, clients: int, tabs: int, seconds: float,
                change_every: int) -> dict[str, Any]:
     from playwright.async_api import async_playwright
 
     texts = tf_texts()
-    url = f"ws://127.0.0.1:{server.port}"
-    members: list[SoakClient | SoakTab] = [SoakClient(url, texts) for _ in range(clients)]
+    members: list[SoakClient | SoakTab] = [SoakClient(served.url, texts)
+                                           for _ in range(clients)]
     for client in members:
-        await client.connect()
-    ready = await asyncio.gather(*(
-        c.wait_for(lambda c=c: c.shown_tf == texts[PRESET_DELTA] and c.download_id is not None,
-                   CONNECT_TIMEOUT_S) for c in members))
+        client.connect()
+    ready = await asyncio.gather(*(c.start() for c in members))
     if not all(ready):
         raise RuntimeError(f"{ready.count(False)} of {clients} clients never showed a result")
     async with async_playwright() as pw:
@@ -227,13 +226,13 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float,
         for _ in range(tabs):
             context = await browser.new_context(viewport={"width": 1280, "height": 800})
             tab = SoakTab(await context.new_page(), texts)
-            await tab.open(server.url)
+            await tab.open(served.url)
             members.append(tab)
         latencies: list[float] = []
         errors: list[str] = []
         frames_before = [m.frames for m in members]
         started = time.monotonic()
-        async with memory_samples(lambda: server_rss_mb(server.process.pid)) as memory:
+        async with memory_samples(lambda: server_rss_mb(served.pid)) as memory:
             await asyncio.gather(*(
                 once_a_second(seconds, i / len(members),
                               lambda k, i=i, m=m: act(m, i, k, change_every, latencies,
@@ -245,7 +244,7 @@ async def soak(server: Server, clients: int, tabs: int, seconds: float,
         priority.cancel()
         await browser.close()
     for client in members[:clients]:
-        await client.close()
+        client.close()
     for m in members:
         errors.extend(m.errors)
     downloads = sum(m.downloads for m in members)
@@ -296,12 +295,12 @@ def main() -> int:
     parser.add_argument("--every", type=int, default=CHANGE_EVERY,
                         help="seconds between one member's changes of δ")
     args = parser.parse_args()
-    with Server() as server:
+    with serve_flexarm() as served:
         # The class runs on this machine too; in a classroom it runs on the students' own. At a
         # lower CPU priority than the server, it measures the server rather than competing
         # with it for the cores (the Chromium tabs, started later, inherit the priority).
         os.nice(CLASS_NICENESS)
-        m = asyncio.run(soak(server, args.clients, args.tabs, args.minutes * 60, args.every))
+        m = asyncio.run(soak(served, args.clients, args.tabs, args.minutes * 60, args.every))
     memory = m["memory_mb"]
     after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s
     peak = max(memory[int(WARM_UP_S / 5):] or memory)

@@ -1,15 +1,25 @@
-"""A browser tab without a browser: a small client of viser's websocket protocol, for tests and
-benchmarks that play a well-behaved or a hostile tab against `flexarm serve`.
+"""A browser tab without a browser: the one client of viser's websocket protocol, for the tests
+that play a well-behaved or a hostile tab against `flexarm serve` and for the benchmarks that
+play a class of them (bench/bench_sessions.py, bench/soak.py).
+
+It lives here, beside the tests' other helpers, because pytest already puts tests/ on sys.path
+(the tests import it by name, as they import waiting.py and serving.py); the benchmarks are
+scripts in bench/ and put tests/ on their own sys.path to import the same modules. Neither is
+installed with the app: they are how its tests and benchmarks drive it.
 
 The protocol (viser/infra/_infra.py, _messages.py): a client sends each message as a msgpack
 map with its class name under "type" and its fields by name; the server sends frames of
 [8-byte length of the msgpack][8-byte length of the zstd-compressed msgpack][compressed
 msgpack][binary buffers], where the msgpack is {"messages": [...], ...}. A tab counts as
 connected (the server builds its session) once it has sent its first camera pose.
+
+A tab receives on a thread of its own, so a test can block on it (`wait_for`) and asyncio code
+can await it (`until`) while other tabs or a browser go on in the same event loop.
 """
 
 from __future__ import annotations
 
+import asyncio
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -41,25 +51,31 @@ class ViserTab:
 
     `elements` maps each GUI element's uuid to {"type": message type, "value": ..., "props":
     {...}}; `received` counts the messages the server sent, `value_updates` the new values it
-    sent for each control (by uuid), `downloads` the files it sent whole, `acks` its
-    acknowledgements of uploaded parts. Use as a context manager, or call
+    sent for each control (by uuid: the time slider's are the playback frames), `downloads`
+    the files it sent whole, `acks` its acknowledgements of uploaded parts, `close_error` why
+    the connection ended if it did not end normally. Use as a context manager, or call
     `close()`."""
 
-    def __init__(self, url: str, camera: bool = True) -> None:
+    def __init__(self, url: str, camera: bool = True,
+                 on_message: Callable[[dict[str, Any]], None] | None = None) -> None:
         """Connect to a server at http(s)://host:port; send a camera pose (so the server builds
-        the tab's session) unless `camera` is False."""
+        the tab's session) unless `camera` is False. `on_message` sees each message the server
+        sends, on the receiving thread, after the tab has taken it in."""
         ws_url = url.replace("http://", "ws://", 1).replace("https://", "wss://", 1)
         self.ws = websockets.sync.client.connect(
             ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
             open_timeout=WAIT_S)
+        self.on_message = on_message
         self.elements: dict[str, dict[str, Any]] = {}
         self.received = 0
         self.value_updates: dict[str, int] = {}
         self.downloads = 0
         self.acks = 0
         self.transfers: dict[str, list[int]] = {}  # download uuid -> [bytes expected, received]
+        self.close_error: str | None = None
         self.closed = threading.Event()
         self.lock = threading.Lock()
+        self.waiters: list[tuple[asyncio.AbstractEventLoop, asyncio.Event]] = []  # `until`s
         self.thread = threading.Thread(target=self._receive, name="viser-tab", daemon=True)
         self.thread.start()
         if camera:
@@ -85,14 +101,25 @@ class ViserTab:
 
     def _receive(self) -> None:
         try:
-            for frame in self.ws:
+            for frame in self.ws:  # ends quietly when the connection closes normally
                 if isinstance(frame, bytes):
                     for message in decode_frame(frame):
                         self._apply(message)
-        except ConnectionClosed:
-            pass
+                        if self.on_message is not None:
+                            self.on_message(message)
+                    self._wake()
+        except ConnectionClosed as exc:
+            self.close_error = f"connection closed: {exc}"
         finally:
             self.closed.set()
+            self._wake()
+
+    def _wake(self) -> None:
+        """Let every `until` check its condition again."""
+        with self.lock:
+            waiters = list(self.waiters)
+        for loop, changed in waiters:
+            loop.call_soon_threadsafe(changed.set)
 
     def _apply(self, message: dict[str, Any]) -> None:
         kind = message.get("type", "")
@@ -129,21 +156,49 @@ class ViserTab:
         """Until `condition()` holds; AssertionError naming `what` if the time runs out."""
         wait_until(condition, what, timeout_s)
 
+    async def until(self, condition: Callable[[], bool], timeout_s: float = WAIT_S) -> bool:
+        """For asyncio code: True once `condition()` holds, checked now and after each frame
+        the server sends (a condition of this tab's state, then: it is not polled); False if
+        timeout_s pass first."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        changed = asyncio.Event()
+        with self.lock:
+            self.waiters.append((loop, changed))
+        try:
+            while not condition():
+                remaining = deadline - loop.time()
+                if remaining <= 0:
+                    return False
+                try:
+                    await asyncio.wait_for(changed.wait(), remaining)
+                except TimeoutError:
+                    return condition()
+                changed.clear()  # (set after the state changed: the check below sees it)
+            return True
+        finally:
+            with self.lock:
+                self.waiters.remove((loop, changed))
+
+    def uuid_of(self, label: str, inputs_only: bool = True) -> str | None:
+        """The uuid of the control with this label, None if the server has not sent one; of
+        any element with it (an upload button, say: it has no value) unless `inputs_only`."""
+        with self.lock:
+            return next((uuid for uuid, e in self.elements.items()
+                         if (e["input"] or not inputs_only)
+                         and e["props"].get("label") == label), None)
+
     def find(self, label: str, inputs_only: bool = True) -> str:
         """The uuid of the control with this label (waits until the server has sent it); of
-        any element with it (an upload button, say: it has no value) unless `inputs_only`."""
-        found: list[str] = []
+        any element with it unless `inputs_only`."""
+        found: list[str | None] = [None]
 
         def present() -> bool:
-            with self.lock:
-                elements = {uuid: e for uuid, e in self.elements.items()
-                            if e["input"] or not inputs_only}
-                found[:] = [uuid for uuid, e in elements.items()
-                            if e["props"].get("label") == label]
-            return bool(found)
+            found[0] = self.uuid_of(label, inputs_only)
+            return found[0] is not None
 
         self.wait_for(present, f"a control labelled {label!r}")
-        return found[0]
+        return str(found[0])
 
     def inputs(self) -> dict[str, dict[str, Any]]:
         """Every control (an element with a value: inputs and buttons), by uuid (a snapshot)."""
@@ -165,3 +220,8 @@ class ViserTab:
     def value(self, uuid: str) -> Any:
         with self.lock:
             return self.elements[uuid]["value"]
+
+    def prop(self, uuid: str, name: str) -> Any:
+        """One property of an element as the server last sent it (None if it sent none)."""
+        with self.lock:
+            return self.elements[uuid]["props"].get(name)
