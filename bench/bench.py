@@ -1,6 +1,7 @@
 # ruff: noqa: E402  (the thread counts must be set before numpy is imported)
 """`make bench`: timing and accuracy of flexarm_core.simulate() against the speed targets in
-the README.
+the README, and the timings the tests leave to it: a recording's write and the playback
+clock's frame rate.
 
 Prints one table (each case, its median and min-max spread over repeated runs, the
 straightforward baseline measured in the same run, the ratio, the accuracy figures and
@@ -30,11 +31,13 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
 import argparse
 import dataclasses
 import datetime
+import itertools
 import json
 import math
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -71,10 +74,15 @@ TARGET_REFERENCE_S = 0.010
 TARGET_FIRST_RUN_S = 3.0
 TARGET_ANGLE_RAD = 1e-5
 TARGET_DRIFT = 1e-7
+TARGET_RECORDING_S = 1.0  # the paper run's .rrd, written
+TARGET_IDLE_FRAME_S = 0.050  # the playback clock with nothing to draw: 20 frames a second or more
+TARGET_LOADED_FRAME_S = 0.125  # ... with 40 ms to draw a frame: still 8 frames a second or more
 
 BASELINE_RTOL = 1e-8  # the straightforward simulation (bench/baseline.py)
 REFERENCE_RTOL = 1e-11  # the tight-tolerance solution for the accuracy figures
 FREE_MOTION_S = 5.0
+CLOCK_S = 2.0  # how long the playback clock is watched, idle and loaded [s]
+DRAW_S, LOADED_TABS = 0.010, 4  # the loaded clock's tabs and their time to draw a frame [s]
 PLAYBACK_RATE = 300.0  # [Hz] what 30 fps playback needs at the slowest speed, 0.1x
 
 FIRST_RUN_CODE = ("import time; t=time.perf_counter(); import flexarm_core as fc; "
@@ -300,6 +308,84 @@ def case_drift(cfg: fc.Config, label: str, with_baseline: bool) -> list[Row]:
     return rows
 
 
+def case_recording(result: fc.SimResult, simulate_s: float, repeats: int) -> Row:
+    """The run's rerun recording written to a file (app.recording.write_recording), against
+    the simulate() that made the run, timed in this same benchmark."""
+    from app.recording import write_recording
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "paper.rrd"
+        samples, _ = timed(lambda: write_recording(result, path), repeats)
+        size = path.stat().st_size
+    median = float(np.median(samples))
+    return Row("rerun recording of the paper run, written", "s", samples, TARGET_RECORDING_S,
+               baseline_s=simulate_s, ratio=simulate_s / median,
+               note=f"{size / 1e6:.1f} MB; baseline: the run's simulate()")
+
+
+class DrawingTab:
+    """A tab on the playback clock whose frames take `draw_s` to draw; it notes each tick's dt
+    and adds the time it drew to `drawn` under the tick's time (one entry a round)."""
+
+    def __init__(self, draw_s: float, drawn: dict[float, float]) -> None:
+        self.draw_s = draw_s
+        self.drawn = drawn
+        self.periods: list[float] = []
+
+    def tick(self, now: float, dt: float) -> None:
+        start = time.perf_counter()
+        self.periods.append(dt)
+        time.sleep(self.draw_s)
+        self.drawn[now] = self.drawn.get(now, 0.0) + time.perf_counter() - start
+
+    def close(self) -> None:
+        pass
+
+
+def case_playback_clock() -> list[Row]:
+    """The explorer's playback clock (app/explorer/playback.py) for CLOCK_S with one tab that
+    draws nothing, against a bare loop of FRAME_S sleeps timed just before; then for CLOCK_S
+    with LOADED_TABS tabs of DRAW_S a frame: their frame period against the idle one, and the
+    share of each frame's time spent drawing (at most PLAYBACK_SHARE, by design)."""
+    from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
+
+    sleeps = []
+    for _ in range(round(CLOCK_S / FRAME_S)):
+        start = time.perf_counter()
+        time.sleep(FRAME_S)
+        sleeps.append(time.perf_counter() - start)
+    bare = float(np.median(sleeps))
+    clock = PlaybackClock()
+    idle = DrawingTab(0.0, {})
+    clock.add(idle)
+    time.sleep(CLOCK_S)
+    clock.remove(idle)
+    drawn: dict[float, float] = {}
+    loaded = [DrawingTab(DRAW_S, drawn) for _ in range(LOADED_TABS)]
+    for tab in loaded:
+        clock.add(tab)
+    time.sleep(CLOCK_S)
+    for tab in loaded:
+        clock.remove(tab)
+    idle_row = Row("playback clock, 1 tab drawing nothing: frame period", "s",
+                   idle.periods[1:], TARGET_IDLE_FRAME_S, baseline_s=bare,
+                   note=f"{FRAME_S * 1e3:.1f} ms by design (30 frames a second); baseline: a "
+                        "bare time.sleep of that")
+    idle_row.ratio = bare / idle_row.median
+    periods = loaded[-1].periods[1:]  # each after a round that drew all four
+    loaded_row = Row(f"playback clock, {len(loaded)} tabs drawing {DRAW_S * 1e3:g} ms a frame: "
+                     "frame period", "s", periods, TARGET_LOADED_FRAME_S,
+                     baseline_s=idle_row.median,
+                     note="fewer frames, in real time; baseline: the idle clock's period")
+    loaded_row.ratio = idle_row.median / loaded_row.median
+    rounds = sorted(drawn)[1:]  # (the first may have drawn only some of the tabs)
+    shares = [drawn[a] / (b - a) for a, b in itertools.pairwise(rounds)]
+    share_row = Row(f"playback clock, {len(loaded)} tabs drawing {DRAW_S * 1e3:g} ms a frame: "
+                    "share of the time drawing", "1", shares, PLAYBACK_SHARE,
+                    note="the rest is left to the runs and GUI updates")
+    return [idle_row, loaded_row, share_row]
+
+
 # --- output ------------------------------------------------------------------------------
 
 def fmt(value: float | None, unit: str) -> str:
@@ -456,8 +542,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run N concurrent explorer sessions for 60 s (the README's "
                              "case is 20; slow with software WebGL)")
     args = parser.parse_args(argv)
-    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "first": 1} if args.quick
-            else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "first": 5})
+    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "first": 1, "record": 3} if args.quick
+            else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "first": 5, "record": 7})
 
     info = machine_info()
     started = time.perf_counter()
@@ -516,6 +602,10 @@ def main(argv: list[str] | None = None) -> int:
     for cfg, label in ((cfg2, "2 modes"), (cfg4, "4 modes")):
         run_case(rows, f"closed-loop poles, {label}",
                  lambda cfg=cfg, label=label: [case_closed_loop_poles(cfg, label)])
+    if "sim2" in runs:
+        run_case(rows, "recording", lambda: [case_recording(runs["sim2"], sim2_row.median,
+                                                            reps["record"])])
+    run_case(rows, "playback clock", case_playback_clock)
     import bench_sweeps
 
     run_case(rows, "sweeps", lambda: [Row(**d) for d in bench_sweeps.run(args.quick)])

@@ -25,8 +25,8 @@ from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data,
 from app.explorer.compare import comparison_markdown
 from app.explorer.controls import NO_CHOICE, PARAMS, metrics_markdown
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
-from app.explorer.playback import PLAYBACK_SHARE, PlaybackClock
-from app.explorer.session import Session
+from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
+from app.explorer.session import SETTLED_S, Session
 from app.files import CSV_COLUMNS
 from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
@@ -338,22 +338,36 @@ def test_a_dragging_session_does_not_hold_the_pool(new_session, monkeypatch) -> 
         wait_idle(session)
 
 
-def test_only_a_settled_result_is_passed_on(executor, playback) -> None:
+class HandClock:
+    """Stands in for the PlaybackClock: the test ticks its sessions itself, at the times it
+    chooses."""
+
+    def __init__(self) -> None:
+        self.sessions: list[Session] = []
+
+    def add(self, session: Session) -> None:
+        self.sessions.append(session)
+
+    def remove(self, session: Session) -> None:
+        if session in self.sessions:
+            self.sessions.remove(session)
+
+
+def test_only_a_settled_result_is_passed_on(executor) -> None:
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     passed_on: list[fc.SimResult] = []
-    session = Session(server, "paper", executor, playback, on_result=passed_on.append)
+    session = Session(server, "paper", executor, HandClock(), on_result=passed_on.append)
     try:
         wait_idle(session)
-        for value in np.linspace(0.11, 0.2, 10):  # a drag
+        for value in np.linspace(0.11, 0.2, 10):  # a drag: each result replaced too soon
             session.controls.params["maneuver.delta"].value = float(value)
-            time.sleep(0.05)
-        wait_idle(session)
-        deadline = time.monotonic() + WAIT_S
-        while not passed_on or passed_on[-1] is not session.result:
-            assert time.monotonic() < deadline, "the final result was not passed on"
-            time.sleep(0.05)
+            wait_idle(session)
+            session.tick(session.installed_at + SETTLED_S / 2, FRAME_S)
+        assert not passed_on
+        session.tick(session.installed_at + SETTLED_S, FRAME_S)  # the last one stays
+        assert passed_on and passed_on[-1] is session.result
         assert passed_on[-1].config.maneuver.delta == 0.2
-        assert len(passed_on) <= 2  # perhaps the first result, then the one the drag ended on
+        assert len(passed_on) == 1  # the one the drag ended on, not those replaced sooner
     finally:
         session.close()
         server.stop()
@@ -387,16 +401,24 @@ def test_closing_a_session_mid_run_drops_its_result(new_session, held_runs,
     assert session not in playback.sessions  # no longer animated
 
 
-def test_playback_advances_loops_and_pauses(new_session) -> None:
+def test_playback_advances_loops_and_pauses(new_session, playback) -> None:
     session = new_session()
     c = session.controls
     c.speed.value = 2.0
     start = session.t_now
-    time.sleep(0.3)
+    wait_until(lambda: session.t_now != start, "playback to move on")
     assert session.t_now != start  # playing by default
-    session.toggle_play()
-    paused_at = session.t_now
-    time.sleep(0.2)
+    frames = FakeSession(0.0)  # ticked after the session in each of the clock's rounds
+    playback.add(frames)
+    try:
+        session.toggle_play()
+        seen = len(frames.ticks)
+        # Once `frames` is ticked again, a round that began before the pause is over.
+        wait_until(lambda: len(frames.ticks) > seen, "the clock's next round")
+        paused_at, seen = session.t_now, len(frames.ticks)
+        wait_until(lambda: len(frames.ticks) >= seen + 3, "three rounds paused")
+    finally:
+        playback.remove(frames)
     assert session.t_now == paused_at and c.play.label == "Play"
     session.toggle_play()
     assert c.play.label == "Pause"
@@ -408,7 +430,7 @@ def test_other_sessions_keep_playing_while_one_runs(new_session, held_runs) -> N
     runner.controls.params["maneuver.delta"].value = 0.2
     assert held_runs.started.wait(WAIT_S)
     before = watcher.t_now
-    time.sleep(0.3)
+    wait_until(lambda: watcher.t_now != before, "the other session's playback to move on")
     assert runner.running and watcher.t_now != before
 
 
@@ -431,28 +453,31 @@ class FakeSession:
 
 
 def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -> None:
+    # How many frames a second it draws, idle and under load, is `make bench`'s to measure
+    # (bench.py, the playback clock rows); here, what holds however slow the machine is.
     clock = PlaybackClock()
     light = FakeSession(0.0)
     clock.add(light)
-    time.sleep(0.5)
-    assert 10 <= len(light.ticks) <= 16  # 30 a second
-    heavy = [FakeSession(0.01) for _ in range(4)]  # a round of ticks now takes 40 ms
+    wait_until(lambda: len(light.ticks) >= 10, "ten frames")
+    assert min(dt for _, dt in list(light.ticks)) >= FRAME_S - 1e-6  # 30 a second at most
+    heavy = [FakeSession(0.01) for _ in range(4)]  # a round of ticks now takes 40 ms or more
     for session in heavy:
         clock.add(session)
-    time.sleep(1.0)
-    ticks = heavy[0].ticks
-    busy = len(ticks) * 4 * 0.01
-    assert busy <= PLAYBACK_SHARE * 1.15  # the rest of the time is left to everything else
-    assert len(ticks) >= 8  # still animating
+    wait_until(lambda: len(heavy[-1].ticks) >= 8, "eight frames under load")  # still animating
+    ticks = list(heavy[-1].ticks)  # each after a round that drew all four (a copy: it goes on)
+    # The rest of the time is left to everything else: a round's 40 ms are PLAYBACK_SHARE of
+    # the time to the next at most.
+    assert min(dt for _, dt in ticks[1:]) >= 4 * 0.01 / PLAYBACK_SHARE - 1e-6
+    assert len(ticks) >= 8
     dts = [dt for _, dt in ticks[1:]]
     assert sum(dts) == pytest.approx(ticks[-1][0] - ticks[0][0], rel=1e-9)  # real time
     broken = FakeSession(0.0, fails=True)
     clock.add(broken)
-    time.sleep(0.2)
+    wait_until(lambda: broken.closed, "the broken session to be closed")
     assert broken.closed and broken not in clock.sessions
     assert "a broken session" in capsys.readouterr().err
     count = len(light.ticks)
-    time.sleep(0.2)
+    wait_until(lambda: len(light.ticks) > count, "the others' next frame")
     assert len(light.ticks) > count  # the others go on
     for session in (light, *heavy):
         clock.remove(session)

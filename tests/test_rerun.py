@@ -7,7 +7,6 @@ import dataclasses
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from urllib.parse import unquote
@@ -277,13 +276,6 @@ def test_recording_is_complete_and_verified(rrd: Path, tmp_path: Path) -> None:
     bad = subprocess.run([str(RERUN), "rrd", "verify", str(truncated)], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode != 0  # the check can fail
-
-
-def test_paper_recording_is_written_well_under_a_second(result: fc.SimResult,
-                                                        tmp_path: Path) -> None:
-    start = time.perf_counter()
-    write_recording(result, tmp_path / "paper.rrd")
-    assert time.perf_counter() - start < 1.0
 
 
 def test_record_command(tmp_path: Path) -> None:
