@@ -86,6 +86,7 @@ class SoakClient(Client):
     """A websocket client that also scrubs, presses Play and downloads recordings."""
 
     DOWNLOAD = "Download recording (.rrd)"
+    download_id = ""  # the download button's uuid, from start()
 
     def ready(self) -> bool:
         return super().ready() and self.tab.uuid_of(self.DOWNLOAD) is not None
