@@ -266,6 +266,19 @@ def potential_energy(model: ArmModel, q: np.ndarray) -> np.ndarray:
     return 0.5 * quadratic_form(q, model.K)
 
 
+def vibration_energy(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
+    """The links' vibration energy [J]: their strain energy 1/2 q^T K q plus the kinetic energy
+    1/2 q'^T M(q) q' of the modal rates alone (the joint rates set to zero); batched over
+    leading axes. Unlike U it weighs nothing by the controller's gains, so it compares any two
+    runs. With the joint rates zero only M's modal block is left, M0 + cos(theta2) C there (S0
+    acts on the joints), and C's is alpha beta^T + beta alpha^T: three small products."""
+    q, q_dot = np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
+    modal, rates = q[..., 2:], q_dot[..., 2:]
+    coupling = 2.0 * (rates @ model.alpha[2:]) * (rates @ model.beta[2:])  # rates^T C rates
+    kinetic = quadratic_form(rates, model.M0[2:, 2:]) + np.cos(q[..., 1]) * coupling
+    return 0.5 * (kinetic + quadratic_form(modal, model.K[2:, 2:]))
+
+
 def shoulder_momentum(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     """Angular momentum about the shoulder, dT/dtheta1' [kg m^2/s]."""
     return np.einsum("...j,...j->...", mass_matrix(model, q)[..., 0, :], q_dot)

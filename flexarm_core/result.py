@@ -11,7 +11,7 @@ import numpy as np
 
 from .config import Config
 from .controller import liapunov_warnings
-from .model import ArmModel, accelerations
+from .model import ArmModel, accelerations, vibration_energy
 
 SETTLE_BAND_DEG = 0.1  # settling: both joint angles within this of the target, for good
 
@@ -25,7 +25,12 @@ def metric_field(label: str, unit: str, fmt: str, none: str = "not settled") -> 
 @dataclass(frozen=True)
 class Metrics:
     """Scalar summaries of a run. Pairs are [shoulder/link 1, elbow/link 2]; each field's
-    metadata holds its label, unit and format (`describe_metric`)."""
+    metadata holds its label, unit and format (`describe_metric`).
+
+    Two kinds of run compare fairly on different errors: a controller that follows the
+    planned reference on max_tracking_error_deg, one that holds the target from t = 0
+    (`control_law(...).holds_target`) on max_target_error_after_tf_deg. The vibration
+    energies (model.vibration_energy) weigh nothing by the gains, unlike max_liapunov."""
 
     tf_s: float = metric_field("maneuver time tf", "s", ".4f")  # reference maneuver duration
     shaper_hz: float | None = metric_field(  # damped frequency it cancels
@@ -43,9 +48,15 @@ class Metrics:
     peak_torque_nm: list[float] = metric_field("peak torques", "N m", ".4f")  # max |u|
     max_tracking_error_deg: list[float] = metric_field(  # max |theta - theta_ref|
         "max tracking errors", "deg", ".4f")
+    max_target_error_after_tf_deg: list[float] = metric_field(  # max |theta - target|, t >= tf
+        "max errors from the target after tf", "deg", ".4f")
     max_tip_deflection_m: list[float] = metric_field("max tip deflections", "m", ".3e")
     residual_tip_deflection_m: list[float] = metric_field(  # max |tip deflection|, last 1 s
         "residual tip deflections (last 1 s)", "m", ".3e")
+    vibration_energy_after_tf_j: float = metric_field(  # max of model.vibration_energy, t >= tf
+        "max vibration energy after tf", "J", ".4e")
+    residual_vibration_energy_j: float = metric_field(  # its max in the last 1 s
+        "residual vibration energy (last 1 s)", "J", ".4e")
     max_liapunov: float = metric_field("max U", "J", ".4e")
     final_liapunov: float = metric_field("final U", "J", ".4e")
     saturation_time_s: list[float] = metric_field(  # time with |commanded u| over the limit
@@ -225,15 +236,19 @@ def compute_metrics(r: SimResult) -> Metrics:
     cfg = r.config
     target = np.radians(cfg.maneuver.target_deg)
     err = np.abs(r.theta - target)
-    outside = np.flatnonzero(np.any(err > math.radians(SETTLE_BAND_DEG), axis=1))
+    band = math.radians(SETTLE_BAND_DEG)
+    outside = np.flatnonzero((err[:, 0] > band) | (err[:, 1] > band))  # either joint
     if len(outside) == 0:
         settling: float | None = 0.0
     elif outside[-1] == len(r.t) - 1:
         settling = None
     else:
         settling = float(r.t[outside[-1] + 1])
-    last_second = r.t >= r.t[-1] - 1.0
-    peak = np.max(np.abs(r.torque), axis=0)
+    after_tf = int(np.searchsorted(r.t, min(r.tf, r.t[-1])))  # the first sample at t >= tf
+    last_second = int(np.searchsorted(r.t, r.t[-1] - 1.0))  # the first of the last 1 s
+    first = min(after_tf, last_second)  # the vibration energy at these samples only
+    energy = vibration_energy(r.model, r.q[first:], r.q_dot[first:])
+    peak = _max_abs(r.torque)
     warnings = list(r.reference_warnings)
     for i, (p, limit) in enumerate(zip(peak, cfg.maneuver.eta_ddot_max, strict=True)):
         if p > 2.0 * limit:
@@ -254,15 +269,24 @@ def compute_metrics(r: SimResult) -> Metrics:
         final_deg=np.degrees(r.theta[-1]).tolist(),
         settling_time_s=settling,
         peak_torque_nm=peak.tolist(),
-        max_tracking_error_deg=np.degrees(np.max(np.abs(r.theta - r.theta_ref), axis=0)).tolist(),
-        max_tip_deflection_m=np.max(np.abs(r.tip_deflection), axis=0).tolist(),
-        residual_tip_deflection_m=np.max(np.abs(r.tip_deflection[last_second]), axis=0).tolist(),
+        max_tracking_error_deg=np.degrees(_max_abs(r.theta - r.theta_ref)).tolist(),
+        max_target_error_after_tf_deg=np.degrees(_max_abs(err[after_tf:])).tolist(),
+        max_tip_deflection_m=_max_abs(r.tip_deflection).tolist(),
+        residual_tip_deflection_m=_max_abs(r.tip_deflection[last_second:]).tolist(),
+        vibration_energy_after_tf_j=float(np.max(energy[after_tf - first:])),
+        residual_vibration_energy_j=float(np.max(energy[last_second - first:])),
         max_liapunov=float(np.max(r.liapunov)),
         final_liapunov=float(r.liapunov[-1]),
         saturation_time_s=saturation_time(r).tolist(),
         control_rate_hz=float(r.control_rate_hz) if r.control_rate_hz else None,
         warnings=warnings,
     )
+
+
+def _max_abs(values: np.ndarray) -> np.ndarray:
+    """The largest |value| of each column of values (T, k), column by column: for a narrow
+    array numpy does that many times faster than one reduction over axis 0."""
+    return np.array([np.abs(values[:, j]).max() for j in range(values.shape[1])])
 
 
 def saturation_time(r: SimResult) -> np.ndarray:
