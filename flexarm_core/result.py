@@ -213,22 +213,41 @@ class SimResult:
 
     def series(self) -> dict[str, Series]:
         """Every time series of the run by name (SERIES, then the modal coordinates a1..,
-        b1.. [sqrt(kg) m]): the table the CSV, the recordings and the charts are made from."""
+        b1.. [sqrt(kg) m]): the table the CSV, the recordings and the charts are made from.
+        The table is built once per result; each call returns a new dict of it, and its
+        values are read-only views of the result's arrays."""
+        return dict(self._series)
+
+    @cached_property
+    def _series(self) -> dict[str, Series]:
         table = []
         real = [row for row in REAL_ARM
                 if getattr(self, row[1]) is not getattr(self, REAL_ARM_SERIES[row[1]])]
         for info, array, column in (*SERIES, *real):
             values = getattr(self, array)
-            table.append(Series(**vars(info), values=values if column is None
-                                else values[:, column]))
+            table.append(Series(**vars(info), values=_read_only(
+                values if column is None else values[:, column])))
         for joint, letter, index in ((0, "a", self.model.link1_slice),
                                      (1, "b", self.model.link2_slice)):
             for k, values in enumerate(self.q[:, index].T):
                 name = f"{letter}{k + 1}"
                 table.append(Series(name, f"modal/link{joint + 1}/{name}",
                                     f"link {joint + 1} mode {k + 1} {name}", "√kg m", joint,
-                                    False, values))
+                                    False, _read_only(values)))
         return {s.name: s for s in table}
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The fields alone: what is derived when first asked for (the series table,
+        root_moment_true) is not pickled, so a result sent from a worker process is no bigger
+        for having been read there."""
+        return {f.name: self.__dict__[f.name] for f in fields(self)}
+
+
+def _read_only(values: np.ndarray) -> np.ndarray:
+    """A view of values that cannot be written through."""
+    view = values.view()
+    view.setflags(write=False)
+    return view
 
 
 def compute_metrics(r: SimResult) -> Metrics:

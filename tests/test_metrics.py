@@ -1,10 +1,12 @@
 """The measures that compare runs of any controller (the error from the held target after tf,
-the links' vibration energy), in every output that lists the metrics."""
+the links' vibration energy), in every output that lists the metrics; the series table built
+once per result."""
 
 from __future__ import annotations
 
 import csv
 import json
+import pickle
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -190,3 +192,27 @@ def test_every_output_of_the_metrics_has_the_comparison_measures(tmp_path: Path)
     for name, label in labels.items():
         assert text_numbers(table, label) == pytest.approx(
             np.atleast_1d(expected[name]), rel=1e-3), name
+
+
+# The series table --------------------------------------------------------------------------
+
+
+def test_the_series_are_built_once_and_cannot_be_changed_through_them() -> None:
+    r = fc.simulate(PAPER)
+    size = len(pickle.dumps(r))
+    first = r.series()
+    assert r.series()["theta1"] is first["theta1"]  # the same table, not built again
+    first.pop("theta1")
+    first["extra"] = first["u1"]
+    assert "theta1" in r.series() and "extra" not in r.series()
+    for s in r.series().values():
+        assert not s.values.flags.writeable, s.name
+        with pytest.raises(ValueError):
+            s.values[0] = 1.0
+    assert r.theta.flags.writeable  # the result's own arrays stay as they were
+    np.testing.assert_array_equal(r.series()["theta2"].values, r.theta[:, 1])
+    assert len(pickle.dumps(r)) == size  # the table (and the true root moment) stay behind
+    copy = pickle.loads(pickle.dumps(r))
+    assert set(copy.series()) == set(r.series())
+    np.testing.assert_array_equal(copy.series()["root_moment_true"].values,
+                                  r.series()["root_moment_true"].values)
