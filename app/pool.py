@@ -44,9 +44,9 @@ class RunTimeLimitError(RuntimeError):
 
 
 def serve_simulations(connection: Connection, preset: str) -> None:
-    """A worker process: simulate each Config received, or call each (function, args) received
-    (SimulationPool.run), and send back (True, the result) or (False, the exception), until the
-    pool closes the connection."""
+    """A worker process: call each (function, args) received (fc.simulate from
+    SimulationPool.__call__, or whatever SimulationPool.run is given) and send back (True, the
+    result) or (False, the exception), until the pool closes the connection."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the parent to handle
     fc.simulate(fc.load_preset(preset))  # load the compiled kernels before the first real run
     connection.send(None)  # ready
@@ -56,11 +56,8 @@ def serve_simulations(connection: Connection, preset: str) -> None:
         except EOFError:
             return
         try:
-            if isinstance(job, fc.Config):
-                reply: tuple[bool, object] = (True, fc.simulate(job))
-            else:
-                function, args = job
-                reply = (True, function(*args))
+            function, args = job
+            reply: tuple[bool, object] = (True, function(*args))
         except Exception as exc:
             reply = (False, exc)
         try:
@@ -76,9 +73,9 @@ class Worker:
 
 
 class SimulationPool:
-    """fc.simulate(config) in `workers` processes (default: one per core), each warmed up on
-    a preset; a call blocks the calling thread until the result is back. `time_limit` [s]
-    stops a run that takes longer (None: no limit)."""
+    """fc.simulate(config, budget) in `workers` processes (default: one per core), each
+    warmed up on a preset; a call blocks the calling thread until the result is back.
+    `time_limit` [s] stops a run that takes longer (None: no limit)."""
 
     def __init__(self, preset: str, workers: int | None = None,
                  time_limit: float | None = None) -> None:
@@ -186,11 +183,14 @@ class SimulationPool:
 
     # Runs -----------------------------------------------------------------------------
 
-    def __call__(self, config: fc.Config) -> fc.SimResult:
+    def __call__(self, config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
         """Simulate config in a worker; raises what fc.simulate raises (its ConfigError for a
-        run over budget before any worker is taken), WorkerLostError or RunTimeLimitError."""
-        heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
-        return typing.cast(fc.SimResult, self._run(config, heavy))
+        run over budget before any worker is taken), WorkerLostError or RunTimeLimitError.
+        `budget`, fc.run_budget(config) if already computed, tells a heavy run and goes with
+        the config to the worker's fc.simulate (which refuses another config's budget)."""
+        budget = fc.run_budget(config) if budget is None else budget
+        heavy = budget.step_coordinates > HEAVY_STEP_COORDINATES
+        return typing.cast(fc.SimResult, self._run((fc.simulate, (config, budget)), heavy))
 
     def run(self, function: typing.Callable[..., T], *args: object) -> T:
         """function(*args) in a worker, as a light run (function: a module's, args picklable):

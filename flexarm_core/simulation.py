@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -65,6 +65,7 @@ class SimulationError(RuntimeError):
 class RunBudget:
     """What a run will cost, known before it starts (see the limits in config.py)."""
 
+    config: Config = field(repr=False)  # the configuration of the run costed
     tf: float  # the reference maneuver's duration (its upper bound, see run_budget) [s]
     duration: float  # simulated time tf + settle [s]
     step: float  # integrator step h [s]
@@ -129,7 +130,7 @@ def run_budget(config: Config, model: ArmModel | None = None,
             "the run (simulation.settle)"))
     control_rate = config.controller.sample_rate
     h, n_steps, stride = time_grid(model, duration, rate, control_rate)
-    budget = RunBudget(tf, duration, h, n_steps, stride, model.n_coords,
+    budget = RunBudget(config, tf, duration, h, n_steps, stride, model.n_coords,
                        sample_steps(h, control_rate))
     if budget.step_coordinates > MAX_STEP_COORDINATES and control_rate and (
             time_grid(model, duration, rate)[1] * model.n_coords <= MAX_STEP_COORDINATES):
@@ -325,16 +326,25 @@ def torque_shaping(config: Config) -> np.ndarray:
     return np.array([*gains.torque_limit, 0.0, dead], dtype=float)
 
 
-def simulate(config: Config) -> SimResult:
+def simulate(config: Config, budget: RunBudget | None = None) -> SimResult:
     """Run the configured maneuver. Raises ConfigError (a run over budget: run_budget),
     UnreachableTargetError (the reference ends elsewhere) or SimulationError (integrator
     failure, or a sampled loop that diverges); the config itself is validated on
-    construction."""
+    construction.
+
+    `budget` is run_budget(config) when that is computed already (to queue the run, say):
+    it is used as it is if its tf is the planned reference's, which it always is but for a
+    minimum-time reference costed without its plan. That budget's tf is only an upper bound
+    (run_budget), so the run is costed again here, with the plan. ValueError for the budget
+    of another configuration."""
+    if budget is not None and budget.config != config:
+        raise ValueError("simulate: the budget given is that of another configuration")
     model = arm_model(config.arm)
     gains = config.controller
     shaper = input_shaper(model, config.maneuver, gains)
     plan = reused_plan(config.arm, config.maneuver, shaper)
-    budget = run_budget(config, model, plan)
+    if budget is None or budget.tf != plan.tf:
+        budget = run_budget(config, model, plan)
     h, n_steps, stride = budget.step, budget.n_steps, budget.stride
     if n_steps <= REUSED_STEPS:
         steps, stages = reused_reference(config.arm, config.maneuver,

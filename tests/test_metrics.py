@@ -1,6 +1,6 @@
 """The measures that compare runs of any controller (the error from the held target after tf,
 the links' vibration energy), in every output that lists the metrics; the series table built
-once per result."""
+once per result; a run's budget computed once."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from cli_run import run_flexarm
 from rerun.chunk import RrdReader
 
 import flexarm_core as fc
+from flexarm_core import simulation
 from flexarm_core.model import build_model, mass_matrix, vibration_energy
 from flexarm_core.result import SETTLE_BAND_DEG
 
@@ -216,3 +217,35 @@ def test_the_series_are_built_once_and_cannot_be_changed_through_them() -> None:
     assert set(copy.series()) == set(r.series())
     np.testing.assert_array_equal(copy.series()["root_moment_true"].values,
                                   r.series()["root_moment_true"].values)
+
+
+# The budget, computed once -----------------------------------------------------------------
+
+
+def test_a_given_budget_is_used_and_not_computed_again(monkeypatch) -> None:
+    config = fc.replace_path(PAPER, "maneuver.delta", 0.15)
+    budget = fc.run_budget(config)
+    expected = fc.simulate(config)
+
+    def refused(*args, **kwargs):
+        raise AssertionError("run_budget called again")
+
+    monkeypatch.setattr(simulation, "run_budget", refused)
+    result = fc.simulate(config, budget)
+    np.testing.assert_array_equal(result.q, expected.q)
+
+
+def test_a_minimum_time_runs_upper_bound_budget_is_replaced_by_the_exact_one() -> None:
+    config = fc.replace_path(PAPER, "maneuver.reference", "minimum-time")
+    bound = fc.run_budget(config)  # without the plan: at the joint reference's tf
+    result = fc.simulate(config, bound)
+    assert result.tf < bound.tf
+    assert result.t[-1] == pytest.approx(result.tf + config.simulation.settle,
+                                         abs=1 / config.simulation.sample_rate)
+    np.testing.assert_array_equal(result.q, fc.simulate(config).q)
+
+
+def test_the_budget_of_another_configuration_is_refused() -> None:
+    other = fc.run_budget(fc.replace_path(PAPER, "simulation.settle", 1.0))
+    with pytest.raises(ValueError, match="another configuration"):
+        fc.simulate(PAPER, other)

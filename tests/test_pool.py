@@ -104,3 +104,17 @@ def test_heavy_runs_leave_a_worker_to_light_ones() -> None:
                                                                                  abs=1e-4)
     finally:
         pool.close()
+
+
+def test_a_given_budget_is_not_computed_again_and_goes_to_the_worker(pool, monkeypatch) -> None:
+    """pool(config, budget) does not cost the run again here, and the worker's simulate gets
+    the budget (it refuses another configuration's)."""
+    budget, other = fc.run_budget(PAPER), fc.run_budget(LONG)
+
+    def refused(*args, **kwargs):
+        raise AssertionError("run_budget called again")
+
+    monkeypatch.setattr(fc, "run_budget", refused)
+    assert pool(PAPER, budget).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)
+    with pytest.raises(ValueError, match="another configuration"):
+        pool(PAPER, other)
