@@ -103,7 +103,7 @@ def joint_torque(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
 
 
 def liapunov(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
-    """The Liapunov function U(t) (Eq. 19; not a figure of the paper)."""
+    """The Liapunov function U(t) (Eqs. 7 and 11; not a figure of the paper)."""
     ax.plot(r.t, r.liapunov, color=style.hex_color(style.LIAPUNOV), label="U")
     mark_maneuver_end(ax, r.tf)
     ax.set(xlabel="time [s]", ylabel="U [J]")

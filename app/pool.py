@@ -1,4 +1,7 @@
-"""Simulations in worker processes, for every part of flexarm that runs many of them.
+"""Simulations in worker processes for the explorer (`flexarm serve`): every tab's runs, its
+comparisons and its sweeps, and other work it sends off (SimulationPool.run). The sweep command
+and flexarm_core.sweep run on flexarm_core.sweeps' executors instead (a process pool or a Dask
+cluster), and the other commands simulate in their own process.
 
 Much of a run is Python and numpy that holds the GIL, so threads alone would run simulations
 one at a time; a pool of processes, one per core, runs them side by side. Each worker is a

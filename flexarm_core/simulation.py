@@ -244,10 +244,11 @@ def _check_failed(failed: int, h: float, sampled: bool = False) -> None:
 
 def integrate_real(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
                    q_dot0: np.ndarray, w_stages: np.ndarray, Gq: np.ndarray, Gv: np.ndarray,
-                   torque_limit: np.ndarray, sample_steps: int = 0, delay: int = 0,
+                   limits_and_dead_zones: np.ndarray, sample_steps: int = 0, delay: int = 0,
                    w_samples: np.ndarray | None = None,
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The arm under u = clip(w - Gq q - Gv q', +-torque_limit) (a limit of 0: none):
+    """The arm under u = clip(dead zone(w - Gq q - Gv q'), +-limit), with the limits and the
+    dead zones' half-widths in limits_and_dead_zones (torque_limits_and_dead_zones; 0: none):
     continuously (w at the Gauss stages, w_stages (n_steps, 2, 2)), or with sample_steps > 0
     by a digital controller that computes u_j from the state every sample_steps steps
     (w_samples (n_samples, 2) is w at the samples) and holds clip(u_{j - delay}) over the
@@ -255,7 +256,7 @@ def integrate_real(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.
     SimulationError if the integrator fails or the sampled loop diverges."""
     return _trajectory(model, h, n_steps, stride, q0, q_dot0, w_stages, model.K,
                        model.damping, Gq=_flushed(Gq), Gv=_flushed(Gv),
-                       torque_limit=np.asarray(torque_limit, dtype=float),
+                       torque_limit=np.asarray(limits_and_dead_zones, dtype=float),
                        sample_steps=sample_steps, delay=delay,
                        w_samples=None if w_samples is None else _flushed(w_samples))
 
@@ -315,9 +316,10 @@ def sensor_noise(config: Config, n: int) -> np.ndarray | None:
     return np.random.default_rng(noise.seed).standard_normal((n, 5)) * std
 
 
-def torque_shaping(config: Config) -> np.ndarray:
+def torque_limits_and_dead_zones(config: Config) -> np.ndarray:
     """[u1 limit, u2 limit, u1 dead zone, u2 dead zone] [N m] between the commanded and the
-    applied torques (0: none). Elbow backlash of width b read by the motor-side encoder, with
+    applied torques (0: none): the motors' saturation, and the dead zone of the elbow's
+    backlash (half-widths). Elbow backlash of width b read by the motor-side encoder, with
     a massless motor, is a dead zone of half-width g21 b/2 in the elbow's torque (docs/model.md,
     "The real arm"); without feedback it moves nothing."""
     gains = config.controller
@@ -357,22 +359,22 @@ def simulate(config: Config, budget: RunBudget | None = None) -> SimResult:
     p = budget.sample_steps
     # Sensor noise: one draw per integrator step (continuous) or per control sample.
     noise = sensor_noise(config, budget.n_control_samples if p else n_steps + 1)
-    real = RealLoop(limit=torque_shaping(config), noise=noise)
+    real = RealLoop(limits_and_dead_zones=torque_limits_and_dead_zones(config), noise=noise)
     q_dot0 = np.zeros_like(q0)
     if p:  # the digital controller: u held over each period
         w_samples = control_input(gains, steps[:n_steps:p])
         if noise is not None:
             w_samples = w_samples + noise_torque(gains, noise)
         q, q_dot, real.u_samples = integrate_real(
-            model, h, n_steps, stride, q0, q_dot0, np.zeros((1, 2, 2)), Gq, Gv, real.limit, p,
-            gains.delay_samples, w_samples)
+            model, h, n_steps, stride, q0, q_dot0, np.zeros((1, 2, 2)), Gq, Gv,
+            real.limits_and_dead_zones, p, gains.delay_samples, w_samples)
     else:
         w_stages = control_input(gains, stages)
         if noise is not None:
             w_stages = w_stages + noise_torque(gains, noise[:-1])[:, None, :]
-        if np.any(real.limit):  # motors that saturate, backlash: in the right-hand side
+        if np.any(real.limits_and_dead_zones):  # saturation, backlash: in the right-hand side
             q, q_dot, _ = integrate_real(model, h, n_steps, stride, q0, q_dot0, w_stages, Gq,
-                                         Gv, real.limit)
+                                         Gv, real.limits_and_dead_zones)
         else:  # the paper's continuous, linear loop: the fast path
             q, q_dot = integrate(model, h, n_steps, stride, q0, q_dot0, w_stages, Gq, Gv)
     return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv, real, budget)
@@ -383,17 +385,17 @@ class RealLoop:
     """What a run of the real arm's loop adds to the result: sensor noise, the motors'
     limits and a digital controller's commanded samples."""
 
-    limit: np.ndarray  # (4,) see torque_shaping
+    limits_and_dead_zones: np.ndarray  # (4,) see torque_limits_and_dead_zones
     noise: np.ndarray | None = None  # (steps + 1 or samples, 5), see sensor_noise
     u_samples: np.ndarray | None = None  # (samples, 2) commanded torques when sampling
 
 
-def _clipped(u: np.ndarray, shaping: np.ndarray) -> np.ndarray:
+def _clipped(u: np.ndarray, limits_and_dead_zones: np.ndarray) -> np.ndarray:
     """The applied torques from the commanded ones (..., 2): through the dead zones, then
-    clipped to the limits (torque_shaping); u itself if there are none."""
-    if not np.any(shaping):
+    clipped to the limits (torque_limits_and_dead_zones); u itself if there are none."""
+    if not np.any(limits_and_dead_zones):
         return u
-    limit, dead = shaping[:2], shaping[2:]
+    limit, dead = limits_and_dead_zones[:2], limits_and_dead_zones[2:]
     u = np.sign(u) * np.maximum(np.abs(u) - dead, 0.0)
     return np.where(limit > 0, np.clip(u, -limit, limit), u)
 
@@ -421,7 +423,7 @@ def assemble_result(config: Config, model: ArmModel, plan: ReferencePlan, q: np.
         if real.noise is not None:
             noise = real.noise[k_out]
             commanded = commanded + noise_torque(gains, noise)
-    torque = _clipped(commanded, real.limit)
+    torque = _clipped(commanded, real.limits_and_dead_zones)
     U, dissipation = liapunov(model, gains, q, q_dot, ref.theta, ref.theta_dot)
     sensors = {}
     if noise is not None:
