@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from typing import NoReturn
 
+from flexarm_core.config import one_line
+
 EXIT_INVALID = 2  # invalid input: the message names the field and its allowed range
 EXIT_UNREACHABLE = 3  # the reference maneuver cannot reach the target
 EXIT_FAILED = 4  # the simulation failed
@@ -14,13 +16,7 @@ MAX_MESSAGE_CHARS = 1000  # a message quoting a huge input value is cut here
 
 
 def fail(status: int, message: str) -> NoReturn:
-    """Print `flexarm: error: message` on stderr as one line and exit with `status`."""
-    print(f"flexarm: error: {one_line(message)}", file=sys.stderr)
+    """Print `flexarm: error: message` on stderr as one line (`one_line`, at most
+    MAX_MESSAGE_CHARS: a file name may hold a newline) and exit with `status`."""
+    print(f"flexarm: error: {one_line(message, MAX_MESSAGE_CHARS)}", file=sys.stderr)
     raise SystemExit(status)
-
-
-def one_line(text: str) -> str:
-    """text with line breaks and other unprintable characters escaped (a file name may hold
-    a newline) and cut to MAX_MESSAGE_CHARS."""
-    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-    return text if len(text) <= MAX_MESSAGE_CHARS else text[:MAX_MESSAGE_CHARS] + "…"

@@ -1,7 +1,7 @@
 """What flexarm reads and writes as files, for the command line and the explorer alike: a
 configuration named by --preset or --config, a settings file a tab sends (read as --config
-reads one), a run's time series as CSV (`flexarm simulate --csv`, "Download data (.csv)") and
-its figures as a zip ("Download figures (.zip)").
+reads one), a run's time series as CSV (`flexarm simulate --csv`, "Download data (.csv)"), its
+recording ("Download recording (.rrd)") and its figures as a zip ("Download figures (.zip)").
 """
 
 from __future__ import annotations
@@ -9,15 +9,17 @@ from __future__ import annotations
 import io
 import tempfile
 import zipfile
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
 import flexarm_core as fc
-from flexarm_core.config import config_text
+from flexarm_core.config import config_text, one_line
 
 from .exits import EXIT_INVALID, fail
+from .runs import KeptRun
 
 # The series of a result (SimResult.series) that the CSV holds, after the time t.
 CSV_SERIES = ("theta1", "theta2", "theta1_ref", "theta2_ref", "theta1_dot", "theta2_dot", "u1",
@@ -50,10 +52,9 @@ def reason(exc: OSError) -> str:
 
 
 def shown_source(name: str) -> str:
-    """A file name sent by a tab as messages quote it: printable, at most MAX_SOURCE_CHARS."""
-    printable = "".join(ch for ch in name if ch.isprintable()).strip()
-    short = printable[:MAX_SOURCE_CHARS]
-    return (short + "…" if len(printable) > MAX_SOURCE_CHARS else short) or "the file"
+    """A file name sent by a tab as messages quote it (`one_line`, at most MAX_SOURCE_CHARS),
+    or "the file" for none."""
+    return one_line(name, MAX_SOURCE_CHARS) or "the file"
 
 
 def config_from_bytes(content: bytes, source: str) -> fc.Config:
@@ -80,6 +81,14 @@ def csv_bytes(result: fc.SimResult) -> bytes:
     text = io.StringIO()
     write_csv(result, text)
     return text.getvalue().encode()
+
+
+def recording_file(result: fc.SimResult, label: str | None = None,
+                   kept: Sequence[KeptRun] = ()) -> bytes:
+    """The .rrd of a run and the runs kept beside it (recording.recording_bytes)."""
+    from .recording import recording_bytes  # lazily: rerun, only where recordings are made
+
+    return recording_bytes(result, label, kept)
 
 
 def figures_zip(result: fc.SimResult, units: str = "si") -> bytes:

@@ -31,6 +31,7 @@ from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnProcess
 
 import flexarm_core as fc
+from flexarm_core.sweeps import Outcome, run_point
 
 T = typing.TypeVar("T")
 HEAVY_STEP_COORDINATES = 300_000  # a run over this budget is heavy (the paper preset: 38,700)
@@ -194,6 +195,16 @@ class SimulationPool:
         budget = fc.run_budget(config) if budget is None else budget
         heavy = budget.step_coordinates > HEAVY_STEP_COORDINATES
         return typing.cast(fc.SimResult, self._run((fc.simulate, (config, budget)), heavy))
+
+    def measure(self, config: fc.Config) -> Outcome:
+        """flexarm_core.sweeps.run_point(config) in a worker: a sweep's run, its metrics only
+        (no arrays come back), heavy or light by its budget as a run is; raises what __call__
+        raises but the run's own errors, which are its outcome."""
+        try:
+            heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
+        except fc.ConfigError as exc:
+            return Outcome(type(exc).__name__, str(exc))
+        return typing.cast(Outcome, self._run((run_point, (config,)), heavy))
 
     def run(self, function: typing.Callable[..., T], *args: object) -> T:
         """function(*args) in a worker, as a light run (function: a module's, args picklable):

@@ -37,7 +37,8 @@ import flexarm_core as fc
 from flexarm_core.model import beam_points
 from flexarm_core.result import metric_rows
 
-from .runs import KeptRun, markdown_text
+from .labels import markdown_text
+from .runs import KeptRun
 from .style import ELBOW, GHOST, PAYLOAD, PEAK, SHOULDER, Color, paler, series_color
 
 APP_ID = "flexarm"

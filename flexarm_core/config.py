@@ -225,6 +225,14 @@ def _check_number(path: str, value: Any, meta: Mapping[str, Any]) -> None:
         raise ConfigError(path, f"must be in {allowed_text(meta)}, got {_shown(value)}")
 
 
+def one_line(text: str, max_chars: int | None = None) -> str:
+    """Text on one line, as flexarm shows what it was given (a label, a file name, a value in a
+    message): runs of whitespace, line breaks among them, become one space, other unprintable
+    characters are dropped, and beyond `max_chars` it is cut short with "…"."""
+    line = "".join(ch for ch in " ".join(text.split()) if ch.isprintable())
+    return line if max_chars is None or len(line) <= max_chars else line[:max_chars - 1] + "…"
+
+
 def _shown(value: Any) -> str:
     """A refused value as a message quotes it: a long one cut short, a huge integer by size."""
     if isinstance(value, int) and abs(value) >= 1e300:
@@ -233,7 +241,7 @@ def _shown(value: Any) -> str:
         text = repr(value)
     except (ValueError, RecursionError):  # an integer of over 4300 digits or deep nesting in it
         return f"a {type(value).__name__} too large to show"
-    return text if len(text) <= 40 else text[:40] + "…"
+    return one_line(text, 41)
 
 
 def _check_field(path: str, value: Any, meta: Mapping[str, Any]) -> None:

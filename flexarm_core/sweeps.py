@@ -27,7 +27,7 @@ import numpy as np
 
 from .config import Config, ConfigError, replace_paths
 from .reference import UnreachableTargetError
-from .result import Metrics
+from .result import Metrics, SimResult
 from .simulation import SimulationError, simulate
 
 OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that stopped it
@@ -47,7 +47,8 @@ class Outcome:
     metrics: Metrics | None = None
 
 
-def run_point(config: Config) -> Outcome:
+def run_point(config: Config,
+              simulate: Callable[[Config], SimResult] = simulate) -> Outcome:
     """Simulate one configuration of a sweep (in a worker) and keep only its metrics."""
     try:
         return Outcome(OK, metrics=simulate(config).metrics)

@@ -22,24 +22,16 @@ from waiting import wait_until
 
 import flexarm_core as fc
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
-from app.explorer.compare import comparison_markdown
-from app.explorer.controls import NO_CHOICE, PARAMS, metrics_markdown
+from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
+from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
 from app.explorer.session import SETTLED_S, Session
 from app.files import CSV_COLUMNS
+from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
-from app.runs import (
-    MAX_KEPT,
-    MAX_LABEL_CHARS,
-    KeptRun,
-    clean_label,
-    download_name,
-    file_safe,
-    max_error,
-    residual_vibration_energy,
-)
+from app.runs import MAX_KEPT, KeptRun
 from flexarm_core.config import allowed_text, field_metadata
 
 WAIT_S = 30.0
@@ -62,9 +54,9 @@ def simulations(monkeypatch: pytest.MonkeyPatch) -> list[fc.Config]:
     seen: list[fc.Config] = []
     real = fc.simulate
 
-    def counting(config: fc.Config) -> fc.SimResult:
+    def counting(config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
         seen.append(config)
-        return real(config)
+        return real(config, budget)
 
     monkeypatch.setattr(fc, "simulate", counting)
     return seen
@@ -83,13 +75,13 @@ class RunLog:
 def run_log(monkeypatch: pytest.MonkeyPatch) -> RunLog:
     log, real = RunLog(), fc.simulate
 
-    def logged(config: fc.Config) -> fc.SimResult:
+    def logged(config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
         with log.lock:
             log.configs.append(config)
             log.active += 1
             log.most_at_once = max(log.most_at_once, log.active)
         try:
-            return real(config)
+            return real(config, budget)
         finally:
             with log.lock:
                 log.active -= 1
@@ -108,10 +100,10 @@ class HeldRuns:
     def hold(self) -> None:
         real = fc.simulate
 
-        def held(config: fc.Config) -> fc.SimResult:
+        def held(config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
             self.started.set()
             self.release.wait(WAIT_S)
-            return real(config)
+            return real(config, budget)
 
         self.monkeypatch.setattr(fc, "simulate", held)
 
@@ -282,7 +274,7 @@ def test_an_unexpected_failure_is_shown_and_the_session_goes_on(new_session,
     session = new_session()
     good = session.result
 
-    def broken(config: fc.Config) -> fc.SimResult:
+    def broken(config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
         raise ZeroDivisionError("float division by zero")
 
     monkeypatch.setattr(fc, "simulate", broken)
@@ -316,11 +308,12 @@ def test_a_dragging_session_does_not_hold_the_pool(new_session, monkeypatch) -> 
     values = itertools.cycle(np.linspace(0.11, 0.4, 30))
     real = fc.simulate
 
-    def simulate_while_dragging(config: fc.Config) -> fc.SimResult:
+    def simulate_while_dragging(config: fc.Config,
+                                budget: fc.RunBudget | None = None) -> fc.SimResult:
         if dragging.is_set():  # each run of a dragged slider ends with a newer value waiting
             for session in draggers:
                 session.controls.params["maneuver.delta"].value = float(next(values))
-        return real(config)
+        return real(config, budget)
 
     monkeypatch.setattr(fc, "simulate", simulate_while_dragging)
     try:
@@ -405,22 +398,22 @@ def test_playback_advances_loops_and_pauses(new_session, playback) -> None:
     session = new_session()
     c = session.controls
     c.speed.value = 2.0
-    start = session.t_now
-    wait_until(lambda: session.t_now != start, "playback to move on")
-    assert session.t_now != start  # playing by default
+    start = session.player.t_now
+    wait_until(lambda: session.player.t_now != start, "playback to move on")
+    assert session.player.t_now != start  # playing by default
     frames = FakeSession(0.0)  # ticked after the session in each of the clock's rounds
     playback.add(frames)
     try:
-        session.toggle_play()
+        session.player.toggle_play()
         seen = len(frames.ticks)
         # Once `frames` is ticked again, a round that began before the pause is over.
         wait_until(lambda: len(frames.ticks) > seen, "the clock's next round")
-        paused_at, seen = session.t_now, len(frames.ticks)
+        paused_at, seen = session.player.t_now, len(frames.ticks)
         wait_until(lambda: len(frames.ticks) >= seen + 3, "three rounds paused")
     finally:
         playback.remove(frames)
-    assert session.t_now == paused_at and c.play.label == "Play"
-    session.toggle_play()
+    assert session.player.t_now == paused_at and c.play.label == "Play"
+    session.player.toggle_play()
     assert c.play.label == "Pause"
 
 
@@ -429,9 +422,9 @@ def test_other_sessions_keep_playing_while_one_runs(new_session, held_runs) -> N
     held_runs.hold()
     runner.controls.params["maneuver.delta"].value = 0.2
     assert held_runs.started.wait(WAIT_S)
-    before = watcher.t_now
-    wait_until(lambda: watcher.t_now != before, "the other session's playback to move on")
-    assert runner.running and watcher.t_now != before
+    before = watcher.player.t_now
+    wait_until(lambda: watcher.player.t_now != before, "the other session's playback to move on")
+    assert runner.running and watcher.player.t_now != before
 
 
 class FakeSession:
@@ -595,7 +588,7 @@ def test_a_tab_keeps_at_most_four_runs_removed_one_by_one_or_all(new_session) ->
 
 def test_a_run_too_long_to_keep_is_refused(new_session, monkeypatch) -> None:
     session = new_session()
-    monkeypatch.setattr("app.explorer.session.MAX_KEPT_BYTES", 100_000)
+    monkeypatch.setattr("app.explorer.compare.MAX_KEPT_BYTES", 100_000)
     click(session.controls.compare.keep)
     assert session.kept == () and "too long to keep (1 MB of samples" in shown_status(session)
 
@@ -620,10 +613,10 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
     assert "replacing “δ = 0.12” to keep at most 4" in shown_status(session)
     assert session.result.config.controller.kind == "tracking"  # the current run stays
     session.controls.compare.show_arms.value = True  # each kept run's arm, on the clock
-    wait_until(lambda: len(session.arm.kept) == MAX_KEPT, "the kept runs' arms drawn")
-    assert [mesh.color for mesh in session.arm.kept] == [k.color for k in session.kept]
+    wait_until(lambda: len(session.player.arm.kept) == MAX_KEPT, "the kept runs' arms drawn")
+    assert [mesh.color for mesh in session.player.arm.kept] == [k.color for k in session.kept]
     session.controls.compare.show_arms.value = False
-    wait_until(lambda: not session.arm.kept, "the kept runs' arms gone")
+    wait_until(lambda: not session.player.arm.kept, "the kept runs' arms gone")
 
 
 def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log) -> None:
@@ -697,7 +690,9 @@ def test_the_comparison_says_what_each_measure_compares() -> None:
     assert error[0] < held.metrics.max_tracking_error_deg[0] / 1.5  # not the 45° still to go
     assert max_error(runs["tracking"])[1] == "vs the reference"
     # The feedback damps the modes; open loop leaves them ringing.
-    tracking, open_loop = (residual_vibration_energy(runs[k]) for k in ("tracking", "open-loop"))
+    tracking, open_loop = ((runs[k].metrics.vibration_energy_after_tf_j,
+                            runs[k].metrics.residual_vibration_energy_j)
+                           for k in ("tracking", "open-loop"))
     assert 0 < tracking[1] < open_loop[1] / 100
     kept = [KeptRun(kind, r, (0, 0, 0)) for kind, r in runs.items() if kind != "tracking"]
     table = comparison_markdown("tracking", runs["tracking"], kept)
@@ -788,8 +783,8 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
     held_runs.release.set()
     wait_idle(session)
     assert len(run_log.configs) == runs + 1 + 3  # the run in progress, then the new sweep
-    assert session.sweep_result is not None
-    assert session.sweep_result.paths == ("controller.g13",)
+    assert session.sweep.result is not None
+    assert session.sweep.result.paths == ("controller.g13",)
     held_runs.release.clear()
     held_runs.started.clear()
     click(sweep.run)
@@ -919,7 +914,7 @@ def test_settings_are_not_downloaded_with_a_name_or_value_the_config_refuses(
 
 def upload(session: Session, name: str, content: bytes) -> None:
     """As a tab's upload of a file to "Upload settings" (past inbound.UploadGate)."""
-    session.load_upload(viser.UploadedFile(name, content))
+    session.presets.load_upload(viser.UploadedFile(name, content))
     wait_idle(session)
 
 

@@ -261,7 +261,7 @@ def test_a_session_refuses_a_preset_that_is_not_shipped() -> None:
     with ThreadPoolExecutor(max_workers=1) as executor:
         session = Session(server, "paper", executor, PlaybackClock())
         try:
-            session.load_preset("../../etc/x")
+            session.presets.load_preset("../../etc/x")
             shown = html.unescape(session.controls.status.content)
             assert "preset: unknown preset '../../etc/x'; available: " in shown
             assert session.config == fc.load_preset("paper")

@@ -146,7 +146,7 @@ def _at(t: np.ndarray, times: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.interp(t, times, values, right=np.nan)
 
 
-def time_grid(result: fc.SimResult, kept: Sequence[KeptRun]) -> np.ndarray:
+def chart_times(result: fc.SimResult, kept: Sequence[KeptRun]) -> np.ndarray:
     """The time charts' shared x: PLOT_POINTS times over the longest of the runs."""
     end = max(float(r.t[-1]) for r in (result, *(k.result for k in kept)))
     return np.linspace(0.0, end, PLOT_POINTS)
@@ -238,7 +238,7 @@ class Plots:
     def show(self, result: fc.SimResult, kept: Sequence[KeptRun], t_now: float) -> None:
         """Draw the current run and the kept runs, marked at t_now."""
         with self.lock:
-            self.result, self.t = result, time_grid(result, kept)
+            self.result, self.t = result, chart_times(result, kept)
             self.curves = chart_curves(result, kept, self.t)
             self.phase_curves = [phase_curves(result, kept, c.joint) for c in PHASE_CHARTS]
             for handle, chart, curves in zip(self.handles, CHARTS, self.curves, strict=True):
@@ -289,6 +289,27 @@ def time_series(lines: list[viser.uplot.Series]) -> list[viser.uplot.Series]:
     """A time chart's uPlot series: t, the lines, the marker."""
     return [viser.uplot.Series(label="t [s]"), *lines,
             viser.uplot.Series(label="now", stroke=MARKER, width=1, scale="marker")]
+
+
+@dataclass
+class ResultsPanel:
+    """The results panel (left): the metrics, the comparison of the kept runs, the charts."""
+
+    metrics: viser.GuiMarkdownHandle
+    comparison: viser.GuiMarkdownHandle
+    plots: Plots
+
+
+def add_results_panel(gui: viser.GuiApi) -> ResultsPanel:
+    """The results panel, docked left, with the control panel docked right: the 3D view fills
+    the space between them."""
+    results = gui.add_panel()
+    with results.add_tab("Results", viser.Icon.CHART_LINE):
+        panel = ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), add_plots(gui))
+    results.dock_left()
+    results.set_width(440)
+    gui.main_panel.dock_right()
+    return panel
 
 
 def add_plots(gui: viser.GuiApi) -> Plots:

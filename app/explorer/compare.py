@@ -1,37 +1,48 @@
-"""Comparing runs: a run's default label (what differs from its preset), the runs a tab keeps,
-and the table of their metrics side by side, with the measures that compare honestly.
-
-Two metrics mislead across runs, so the table says what they are:
-
-- "max tracking error" is measured against the reference the controller follows; the
-  nontracking controller (Eq. 9) follows no maneuver but holds the target from t = 0, so its
-  error is measured against that target once the maneuver time tf has passed;
-- U weighs the arm's energy by a2 = 1 - g13, so max U compares runs with the same g13 only. The
-  vibration energy (the modes' strain and kinetic energy) after tf compares any two.
-"""
+"""Comparing runs: the "Compare runs" folder of a tab (`KeptRunsPanel`), the runs it keeps
+beside the current one, the comparisons that run every choice of one value in one click, and a
+run's default label (what it changes from its preset)."""
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Sequence
-from functools import cache
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cache, partial
+
+import viser
 
 import flexarm_core as fc
-from flexarm_core.result import describe_metric
+from flexarm_core.config import REFERENCE_KINDS
 
-from ..runs import (
-    MAX_LABEL_CHARS,
-    KeptRun,
-    markdown_text,
-    max_error,
-    residual_vibration_energy,
-)
+from ..labels import MAX_LABEL_CHARS, clean_label, unique_label
+from ..runs import MAX_KEPT, MAX_KEPT_BYTES, KeptRun, result_bytes
 from ..style import KEPT, Color
-from .controls import PARAMS
+from .controls import NO_CHOICE, PARAMS
+from .run_queue import Batch, RunQueue, describe_failure
 
 PRESET_LABEL = "{} preset"  # the label of a run that differs from its preset in nothing
 PARAM_NAMES = {p.path: re.sub(r"\s*\[.*\]$", "", p.label) for p in PARAMS}  # "δ [s]" -> "δ"
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Runs of every choice of one value, made in one click and kept: "Compare controllers"."""
+
+    name: str  # what is compared, as the button and the status line say it: "controllers"
+    path: str  # the configuration value the runs differ in
+    labels: dict[str, str]  # each choice, in the order run, -> its kept run's label
+
+
+COMPARISONS = (
+    Comparison("controllers", "controller.kind",
+               {kind: kind for kind in ("open-loop", "nontracking", "tracking")}),
+    Comparison("references", "maneuver.reference",
+               {kind: f"{kind} reference" for kind in REFERENCE_KINDS}),
+    Comparison("shapers", "maneuver.shaper",
+               {"none": "no shaper", "zv": "ZV shaper", "zvd": "ZVD shaper"}),
+)
 
 
 def describe_changes(config: fc.Config, preset: fc.Config) -> str:
@@ -74,67 +85,171 @@ def plain_number(value: float) -> str:
     return f"{value:.12g}" if math.isfinite(value) else str(value)
 
 
-def unique_label(label: str, taken: Sequence[str]) -> str:
-    """The label, or with " 2", " 3", ... appended if a kept run has it already."""
-    candidate, n = label, 1
-    while candidate in taken:
-        n += 1
-        suffix = f" {n}"
-        candidate = label[:MAX_LABEL_CHARS - len(suffix)] + suffix
-    return candidate
-
-
 def free_color(kept: Sequence[KeptRun]) -> Color:
     """The first kept-run colour no kept run has (a run keeps its colour until removed)."""
     used = {k.color for k in kept}
     return next(c for c in KEPT if c not in used)
 
 
-def _pair(values: Sequence[float], scale: float, fmt: str) -> str:
-    return " / ".join(format(v * scale, fmt) for v in values)
+def too_long_to_keep(result: fc.SimResult) -> str:
+    return f"too long to keep ({result_bytes(result) / 1e6:.0f} MB of samples)"
 
 
-def _column(result: fc.SimResult) -> list[str]:
-    """One run's cells, in the order of ROWS."""
-    m, cfg = result.metrics, result.config
-    error, against = max_error(result)
-    return [
-        cfg.controller.kind,
-        f"{m.tf_s:.4f}",
-        describe_metric("settling_time_s", m.settling_time_s).removesuffix(" s"),
-        _pair(m.peak_torque_nm, 1.0, ".3f"),
-        _pair(m.max_tip_deflection_m, 1e3, ".2f"),
-        _pair(m.residual_tip_deflection_m, 1e3, ".3f"),
-        f"{_pair(error, 1.0, '.3f')} {against}",
-        _pair(residual_vibration_energy(result), 1.0, ".2e"),
-        f"{m.max_liapunov:.3e} (g13 = {cfg.controller.g13:g})",
-    ]
+@dataclass
+class CompareControls:
+    """Keeping runs to compare (the "Compare runs" folder)."""
+
+    label: viser.GuiTextHandle  # the current run's label, which a kept run keeps
+    keep: viser.GuiButtonHandle
+    compare: tuple[viser.GuiButtonHandle, ...]  # one per COMPARISONS
+    show_arms: viser.GuiCheckboxHandle
+    kept: viser.GuiDropdownHandle  # the kept runs by label
+    remove: viser.GuiButtonHandle
+    clear: viser.GuiButtonHandle
 
 
-ROWS = ("controller", "tf [s]", "settling time [s]", "peak torque u1 / u2 [N·m]",
-        "max tip deflection 1 / 2 [mm]", "residual tip deflection 1 / 2 [mm] (last 1 s)",
-        "max error θ1 / θ2 [deg]", "vibration energy [J]: max after tf / in the last 1 s",
-        "max U [J] (weights depend on g13)")
-CAPTION = (
-    "*Max error* is measured against the reference the controller follows; nontracking "
-    "follows none and holds the target from t = 0, so its error is measured against the "
-    "target after tf. *Max U* weighs the arm's energy by a2 = 1 − g13 (and means nothing "
-    "open-loop): compare it only between runs with the same g13. *Vibration energy* compares "
-    "any runs: the strain + kinetic energy of the links' modes, ½ qᵀ K q + ½ q̇ᵀ M q̇ of the "
-    "modal coordinates (joint rates held at zero), at its largest after tf (what the maneuver "
-    "leaves) and in the last second (what is left of it).")
+def add_compare_controls(gui: viser.GuiApi) -> CompareControls:
+    with gui.add_folder("Compare runs"):
+        label = gui.add_text("Run label", "", hint="What the current run is called when kept "
+                             f"and downloaded (at most {MAX_LABEL_CHARS} characters).")
+        keep = gui.add_button("Keep this run", icon=viser.Icon.PIN,
+                              hint="Pin the current run under its label, drawn in every "
+                                   f"chart in its own colour ({MAX_KEPT} at most).")
+        compare = tuple(
+            gui.add_button(f"Compare {c.name}", icon=viser.Icon.ARROWS_SPLIT,
+                           hint=f"Run {', '.join(c.labels)} ({c.path}) on this arm and "
+                                f"maneuver, and keep the {len(c.labels)} runs.")
+            for c in COMPARISONS)
+        show_arms = gui.add_checkbox("Show kept arms", False,
+                                     hint="Draw each kept run's arm too, in its colour, on the "
+                                          "same playback clock.")
+        kept = gui.add_dropdown("Kept run", (NO_CHOICE,), disabled=True)
+        remove = gui.add_button("Remove", icon=viser.Icon.TRASH, disabled=True)
+        clear = gui.add_button("Clear kept runs", icon=viser.Icon.CLEAR_ALL, disabled=True)
+    return CompareControls(label, keep, compare, show_arms, kept, remove, clear)
 
 
-def comparison_markdown(label: str, result: fc.SimResult, kept: Sequence[KeptRun]) -> str:
-    """The metrics of the current run and the kept runs side by side, one column each; empty
-    with nothing kept."""
-    if not kept:
-        return ""
-    names = [f"current: {markdown_text(label)}", *(markdown_text(k.label) for k in kept)]
-    columns = [_column(result), *(_column(k.result) for k in kept)]
-    lines = ["**Compared runs**", "", "| | " + " | ".join(names) + " |",
-             "|---" * (len(names) + 1) + "|"]
-    for i, row in enumerate(ROWS):
-        lines.append(f"| {row} | " + " | ".join(column[i] for column in columns) + " |")
-    return "\n".join([*lines, "", CAPTION])
+class KeptRunsPanel:
+    """The "Compare runs" folder of one tab and the runs it keeps (at most MAX_KEPT), drawn
+    beside the current run in every view.
 
+    It reaches the tab through `runs` (a comparison's runs are a group of the tab's RunQueue,
+    made by `simulate`), `current()` (the configuration in the controls and the run on
+    screen), `redraw()` (the kept runs changed) and `tell(kind, text)` (the status line, see
+    Session.tell)."""
+
+    def __init__(self, gui: viser.GuiApi, runs: RunQueue,
+                 simulate: Callable[[fc.Config], fc.SimResult],
+                 current: Callable[[], tuple[fc.Config, fc.SimResult | None]],
+                 redraw: Callable[[], None], tell: Callable[[str | None, str], None]) -> None:
+        self.runs, self.simulate, self.current = runs, simulate, current
+        self.redraw, self.tell = redraw, tell
+        self.kept: tuple[KeptRun, ...] = ()  # oldest first
+        self.lock = threading.Lock()
+        self.controls = c = add_compare_controls(gui)
+        c.keep.on_click(lambda _: self.keep())
+        for button, comparison in zip(c.compare, COMPARISONS, strict=True):
+            button.on_click(lambda _, comparison=comparison: self.compare(comparison))
+        c.remove.on_click(lambda _: self.remove(c.kept.value))
+        c.clear.on_click(lambda _: self.clear())
+
+    def label(self) -> str:
+        """The current run's label: as typed (cleaned), or what it changes from its preset."""
+        typed = clean_label(self.controls.label.value)
+        if typed:
+            return typed
+        _, result = self.current()
+        return default_label(result.config) if result is not None else ""
+
+    def new_run(self, result: fc.SimResult) -> None:
+        """A new run on screen: its default label in the label box."""
+        self.controls.label.value = default_label(result.config)
+
+    def show(self) -> None:
+        """The kept runs' controls as the kept runs are (within the tab's update)."""
+        c = self.controls
+        labels = tuple(k.label for k in self.kept) or (NO_CHOICE,)
+        if c.kept.options != labels:
+            c.kept.options = labels
+        for handle in (c.kept, c.remove, c.clear):
+            handle.disabled = not self.kept
+
+    def keep(self) -> None:
+        """Keep the current run under its label (made unique), if fewer than MAX_KEPT are."""
+        _, result = self.current()
+        if result is None:
+            return
+        if result_bytes(result) > MAX_KEPT_BYTES:
+            self.tell("error", f"This run is too long to keep ({result_bytes(result) / 1e6:.0f} "
+                               f"MB of samples; a kept run may take {MAX_KEPT_BYTES / 1e6:.0f} "
+                               "MB): shorten simulation.settle or use fewer modes.")
+            return
+        with self.lock:
+            same = [k.label for k in self.kept if k.result is result]
+            full = len(self.kept) >= MAX_KEPT
+            if not same and not full:
+                label = unique_label(self.label(), [k.label for k in self.kept])
+                self.kept += (KeptRun(label, result, free_color(self.kept)),)
+        if same:
+            self.tell("error", f"This run is kept already, as “{same[0]}”.")
+        elif full:
+            self.tell("error", f"Already {MAX_KEPT} kept runs, as many as a tab keeps: remove "
+                               "one (Compare runs) to keep this one.")
+        else:
+            self.redraw()
+            self.tell("ok", f"Kept “{label}” ({len(self.kept)} of {MAX_KEPT}).")
+
+    def remove(self, label: str) -> None:
+        with self.lock:
+            before = len(self.kept)
+            self.kept = tuple(k for k in self.kept if k.label != label)
+            removed = len(self.kept) < before
+        if removed:
+            self.redraw()
+            self.tell("ok", f"Removed “{label}”.")
+
+    def clear(self) -> None:
+        with self.lock:
+            count, self.kept = len(self.kept), ()
+        self.redraw()
+        self.tell("ok", f"Cleared {count} kept run{'s' if count != 1 else ''}.")
+
+    def compare(self, comparison: Comparison) -> None:
+        """Run every choice of the comparison's value on the current arm and maneuver, as a
+        group, and keep the runs under their labels once all have run (`_compared`)."""
+        config, _ = self.current()
+        configs = [fc.replace_path(config, comparison.path, choice)
+                   for choice in comparison.labels]
+        outcomes: dict[int, fc.SimResult | Exception] = {}
+        self.tell(None, "")  # what a button did before is old news
+        self.runs.add("compare", Batch(configs, self.simulate,
+                                       partial(self._compared, comparison, outcomes)))
+
+    def _compared(self, comparison: Comparison, outcomes: dict[int, fc.SimResult | Exception],
+                  batch: Batch[fc.SimResult], index: int,
+                  outcome: fc.SimResult | Exception) -> None:
+        outcomes[index] = outcome
+        if not batch.done or not self.runs.retire("compare", batch):
+            return  # more to come, or asked for again since, or the tab has gone
+        runs = [(label, outcomes[i]) for i, label in enumerate(comparison.labels.values())]
+        ran = [(label, r) for label, r in runs
+               if isinstance(r, fc.SimResult) and result_bytes(r) <= MAX_KEPT_BYTES]
+        labels = [label for label, _ in ran]
+        with self.lock:
+            stay = [k for k in self.kept if k.label not in labels]
+            replaced = [k for k in self.kept if k.label in labels]
+            if len(stay) + len(ran) > MAX_KEPT:
+                cut = len(stay) + len(ran) - MAX_KEPT
+                replaced, stay = replaced + stay[:cut], stay[cut:]
+            for label, result in ran:
+                stay.append(KeptRun(label, result, free_color(stay)))
+            self.kept = tuple(stay)
+        self.redraw()
+        failed = [f"{label}: " + (describe_failure(r) if isinstance(r, Exception)
+                                  else too_long_to_keep(r))
+                  for label, r in runs if label not in labels]
+        text = f"Compared {comparison.name}: kept {', '.join(labels) or 'none'}"
+        if replaced:
+            text += (f", replacing {', '.join(f'“{k.label}”' for k in replaced)} to keep at "
+                     f"most {MAX_KEPT}")
+        self.tell("error" if failed else "ok", ". ".join([text, *failed]) + ".")

@@ -12,8 +12,6 @@ import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from functools import partial
-from html import escape
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Protocol
 
@@ -22,13 +20,14 @@ import viser
 import flexarm_core as fc
 
 from ..exits import EXIT_INVALID, fail
-from ..files import figures_zip, resolve_config
+from ..files import resolve_config
 from ..pool import SimulationPool
 from ..ports import MAX_PORT, link_host, network_names, resolve_host
 from .inbound import guard_server, log_connection_failures_in_one_line
 from .playback import PlaybackClock
+from .preset_panel import choice_label
 from .scene import set_initial_view
-from .session import Session, choice_label
+from .session import Session
 
 if TYPE_CHECKING:
     from ..rerun_viewer import RerunOutput
@@ -224,14 +223,10 @@ def serve(
     def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, choice, executor, playback,
                           None if rerun == "off" else stream, simulations, start,
-                          partial(simulations.run, figures_zip))
+                          simulations.run, simulations.measure)
         viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
         if viewer is not None:
-            link = session.controls.rerun_link
-            link.content = (f'<a href="{escape(viewer)}" target="_blank" rel="noopener" '
-                            'style="padding: 0 0.75em">Open the Rerun viewer (every run is a '
-                            "recording)</a>")
-            link.visible = True
+            session.downloads.link_viewer(viewer)
         return session
 
     tabs = Tabs(new_session)

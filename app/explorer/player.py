@@ -1,0 +1,121 @@
+"""A tab's playback of its runs: the Playback and View folders, and the arm in the 3D view
+animated on the explorer's playback clock (playback.py), with a marker on the charts."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
+
+import numpy as np
+import viser
+
+import flexarm_core as fc
+
+from ..runs import KeptRun
+from .charts import Plots
+from .scene import ArmScene, view_from_above
+
+MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
+
+
+class Player:
+    """The playback of one tab: the time on screen (`t_now`, over the longest of the runs
+    shown), play and pause, the speed, the deflection magnification and the rigid ghost. It
+    reaches the tab through `shown()` (the run on screen) and `updating()`."""
+
+    def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi,
+                 shown: Callable[[], fc.SimResult | None],
+                 updating: Callable[[], AbstractContextManager[None]]) -> None:
+        self.shown, self.updating = shown, updating
+        self.playing = True
+        self.t_now = 0.0  # the time on screen [s]
+        self.end = 0.0  # the playback range: the longest of the runs shown [s]
+        self.redraw = False  # something on screen has changed since the last frame
+        self.last_marker = 0.0  # when the chart marker last moved (perf_counter) [s]
+        with gui.add_folder("Playback"):
+            self.play = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
+            self.speed = gui.add_slider("Speed [×]", 0.1, 2.0, 0.05, 0.5,
+                                        marks=((0.1, "0.1"), (1.0, "1"), (2.0, "2")))
+            self.time = gui.add_slider("Time [s]", 0.0, 1.0, 0.001, 0.0)
+            self.loop = gui.add_checkbox("Loop", True)
+        with gui.add_folder("View"):
+            self.magnification = gui.add_slider(
+                "Deflection ×", 1, 100, 1, 20, marks=((1, "×1"), (50, "×50"), (100, "×100")),
+                hint="Magnification of the beam deflections in the 3D view (real deflections "
+                     "are millimetres).")
+            self.ghost = gui.add_checkbox("Rigid ghost", True,
+                                          hint="Translucent rigid arm following the reference.")
+            self.top_down = gui.add_button("Top-down view", icon=viser.Icon.ARROW_DOWN)
+        self.arm = ArmScene(scene)
+        self.play.on_click(lambda _: self.toggle_play())
+        self.time.on_update(self._on_time)
+        for handle in (self.magnification, self.ghost):
+            handle.on_update(lambda _: self.request_redraw())
+        self.top_down.on_click(self._on_top_down)
+
+    def show(self, runs: Sequence[fc.SimResult]) -> None:
+        """New runs on screen, the current one first (within the tab's update): the range
+        over the longest of them, and the view fitted to the current arm."""
+        self.end = max(float(r.t[-1]) for r in runs)
+        self.t_now = min(self.t_now, self.end)
+        self.time.max = self.end
+        self.arm.fit(runs[0].config.arm)
+        self.request_redraw()
+
+    def request_redraw(self) -> None:
+        self.redraw = True
+
+    def toggle_play(self) -> None:
+        if not self.playing and self.shown() is not None and self.t_now >= self.end:
+            self.t_now = 0.0
+        self.set_playing(not self.playing)
+
+    def set_playing(self, playing: bool) -> None:
+        self.playing = playing
+        self.play.label, self.play.icon = (("Pause", viser.Icon.PLAYER_PAUSE) if playing
+                                           else ("Play", viser.Icon.PLAYER_PLAY))
+        self.request_redraw()
+
+    def _on_time(self, event: viser.GuiEvent) -> None:
+        if event.client is None:  # set by the animation itself
+            return
+        self.t_now = float(self.time.value)
+        if self.playing:
+            self.set_playing(False)  # scrubbing pauses
+        self.request_redraw()
+
+    def _on_top_down(self, event: viser.GuiEvent) -> None:
+        result = self.shown()
+        if event.client is not None and result is not None:
+            view_from_above(event.client.camera, result.config.arm)
+
+    def _advance(self, result: fc.SimResult, dt: float) -> None:
+        end = self.end or float(result.t[-1])
+        t = self.t_now + dt * self.speed.value
+        if t > end:
+            if self.loop.value:
+                t = 0.0
+            else:
+                t = end
+                self.set_playing(False)
+        self.t_now = t
+        self.redraw = True
+
+    def tick(self, result: fc.SimResult, kept: Sequence[KeptRun], plots: Plots, now: float,
+             dt: float) -> None:
+        """One step of the playback clock, dt seconds after the last (at `now`,
+        perf_counter): advance, and draw the run and the kept arms if anything changed."""
+        if self.playing:
+            self._advance(result, dt)
+        if not self.redraw:
+            return
+        self.redraw = False
+        index = min(int(np.searchsorted(result.t, self.t_now)), len(result.t) - 1)
+        magnification = self.magnification.value
+        with self.updating():
+            self.arm.draw(result, index, magnification, self.ghost.value)
+            self.arm.draw_kept(kept, self.t_now, magnification)
+            self.time.value = round(self.t_now, 3)
+            if not self.playing or now - self.last_marker >= MARKER_S:
+                plots.mark(self.t_now)
+                self.last_marker = now

@@ -1,0 +1,151 @@
+"""The text of the results: the status line, the metrics of the run on screen, the comparison
+table of the kept runs and the arm's modal frequencies. Every figure comes from the run's
+Metrics (flexarm_core), formatted here.
+
+Two metrics mislead across runs, so the comparison table says what they are:
+
+- "max tracking error" is measured against the reference the controller follows; the
+  nontracking controller (Eq. 9) follows no maneuver but holds the target from t = 0, so its
+  error is measured against that target once the maneuver time tf has passed;
+- U weighs the arm's energy by a2 = 1 - g13, so max U compares runs with the same g13 only. The
+  vibration energy (the modes' strain and kinetic energy) after tf compares any two.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from html import escape
+
+import flexarm_core as fc
+from flexarm_core.controller import control_law
+from flexarm_core.modes import BeamModes
+from flexarm_core.result import describe_metric
+
+from ..labels import markdown_text
+from ..runs import KeptRun
+
+STATUS_COLORS = {"ok": "#2b8a3e", "running": "#1c7ed6", "warning": "#e67700", "error": "#c92a2a"}
+
+
+def status_html(kind: str, text: str) -> str:
+    """The status line: kind is "ok", "running", "warning" (a run, of an arm that is not the
+    paper's ideal one) or "error"."""
+    return (f'<div class="flexarm-status flexarm-status-{kind}" style="padding: 0 0.75em; '
+            f'color: {STATUS_COLORS[kind]}; font-size: 0.85em; overflow-wrap: anywhere">'
+            f"{escape(text)}</div>")
+
+
+def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
+    """Clamped modal frequencies of both links, from `link_modes(arm)`."""
+    def hz(modes: BeamModes) -> str:
+        return ", ".join(f"{f:.3g}" for f in modes.omega / (2 * math.pi))
+
+    return f"Modal frequencies: link 1 **{hz(modes1)} Hz**; link 2 **{hz(modes2)} Hz**"
+
+
+def real_arm_warning(config: fc.Config) -> str | None:
+    """What the status line says when a switch that makes runs incomparable with the ideal
+    arm's is on (saturation, noise, sampling, backlash), so nobody compares unaware."""
+    c, noise = config.controller, config.controller.sensor_noise
+    on = [name for name, active in (
+        ("torque limits", any(c.torque_limit)),
+        ("sensor noise", any((noise.encoder_deg, noise.rate_deg_s, noise.root_moment_nm))),
+        (f"sampling at {c.sample_rate:g} Hz", c.sample_rate > 0),
+        ("elbow backlash", config.arm.elbow_backlash_deg > 0),
+        ("damping", any(config.arm.damping_ratio))) if active]
+    return None if not on else f"Real arm: {', '.join(on)} on (not the paper's ideal arm)."
+
+
+def max_error(result: fc.SimResult) -> tuple[list[float], str]:
+    """The largest joint-angle errors [deg] the tables show, and what they are measured
+    against: the reference followed, or for a controller that holds the target, that target
+    once tf has passed."""
+    m = result.metrics
+    if control_law(result.config.controller).holds_target:
+        return m.max_target_error_after_tf_deg, "vs the held target, t ≥ tf"
+    return m.max_tracking_error_deg, "vs the reference"
+
+
+def metrics_markdown(result: fc.SimResult,
+                     others: dict[str, float | None] | None = None) -> str:
+    """The metrics panel: a table of the run's summaries and its warnings; `others`, the tf of
+    other reference kinds on the same arm and maneuver (fc.reference_times), beside tf."""
+    m, gains = result.metrics, result.config.controller
+    settle = describe_metric("settling_time_s", m.settling_time_s)
+    peak = [f"{p:.3f} ({p / limit:.0%} of the {limit:.3g} peak)"
+            for p, limit in zip(m.peak_torque_nm, result.config.maneuver.eta_ddot_max,
+                                strict=True)]
+    (track, against), tip, residual = (max_error(result), m.max_tip_deflection_m,
+                                       m.residual_tip_deflection_m)
+    rows = [
+        "| | shoulder / link 1 | elbow / link 2 |",
+        "|---|---|---|",
+        f"| peak torque [N·m] | {peak[0]} | {peak[1]} |",
+        f"| max error {against} [deg] | {track[0]:.3f} | {track[1]:.3f} |",
+        f"| max tip deflection [mm] | {tip[0] * 1e3:.2f} | {tip[1] * 1e3:.2f} |",
+        f"| residual tip deflection [mm] | {residual[0] * 1e3:.3f} | {residual[1] * 1e3:.3f} |",
+    ]
+    after_tf, last_second = m.vibration_energy_after_tf_j, m.residual_vibration_energy_j
+    shaping = ("" if m.shaper_hz is None else
+               f" ({result.config.maneuver.shaper.upper()} shaper at {m.shaper_hz:.4g} Hz: "
+               f"+{m.shaping_s:.4f} s)")
+    if others:
+        shaping += " (" + ", ".join(
+            f"{kind}: {'cannot reach the target' if tf is None else f'{tf:.4f} s'}"
+            for kind, tf in others.items()) + ")"
+    header = (f"**tf = {m.tf_s:.4f} s**{shaping} · settling time {settle} · vibration energy "
+              f"after tf ≤ {after_tf:.2e} J, in the last 1 s ≤ {last_second:.2e} J · max U "
+              f"{m.max_liapunov:.3e} J (weighted by a2 = 1 − g13 = {1 - gains.g13:g}: compare "
+              "it only at equal g13)")
+    warnings = [f"⚠️ {w}" for w in m.warnings] or ["No warnings."]
+    return "\n\n".join([header, "\n".join(rows), *warnings])
+
+
+def _pair(values: Sequence[float], scale: float, fmt: str) -> str:
+    return " / ".join(format(v * scale, fmt) for v in values)
+
+
+def _column(result: fc.SimResult) -> list[str]:
+    """One run's cells, in the order of ROWS."""
+    m, cfg = result.metrics, result.config
+    error, against = max_error(result)
+    return [
+        cfg.controller.kind,
+        f"{m.tf_s:.4f}",
+        describe_metric("settling_time_s", m.settling_time_s).removesuffix(" s"),
+        _pair(m.peak_torque_nm, 1.0, ".3f"),
+        _pair(m.max_tip_deflection_m, 1e3, ".2f"),
+        _pair(m.residual_tip_deflection_m, 1e3, ".3f"),
+        f"{_pair(error, 1.0, '.3f')} {against}",
+        _pair((m.vibration_energy_after_tf_j, m.residual_vibration_energy_j), 1.0, ".2e"),
+        f"{m.max_liapunov:.3e} (g13 = {cfg.controller.g13:g})",
+    ]
+
+
+ROWS = ("controller", "tf [s]", "settling time [s]", "peak torque u1 / u2 [N·m]",
+        "max tip deflection 1 / 2 [mm]", "residual tip deflection 1 / 2 [mm] (last 1 s)",
+        "max error θ1 / θ2 [deg]", "vibration energy [J]: max after tf / in the last 1 s",
+        "max U [J] (weights depend on g13)")
+CAPTION = (
+    "*Max error* is measured against the reference the controller follows; nontracking "
+    "follows none and holds the target from t = 0, so its error is measured against the "
+    "target after tf. *Max U* weighs the arm's energy by a2 = 1 − g13 (and means nothing "
+    "open-loop): compare it only between runs with the same g13. *Vibration energy* compares "
+    "any runs: the strain + kinetic energy of the links' modes, ½ qᵀ K q + ½ q̇ᵀ M q̇ of the "
+    "modal coordinates (joint rates held at zero), at its largest after tf (what the maneuver "
+    "leaves) and in the last second (what is left of it).")
+
+
+def comparison_markdown(label: str, result: fc.SimResult, kept: Sequence[KeptRun]) -> str:
+    """The metrics of the current run and the kept runs side by side, one column each; empty
+    with nothing kept."""
+    if not kept:
+        return ""
+    names = [f"current: {markdown_text(label)}", *(markdown_text(k.label) for k in kept)]
+    columns = [_column(result), *(_column(k.result) for k in kept)]
+    lines = ["**Compared runs**", "", "| | " + " | ".join(names) + " |",
+             "|---" * (len(names) + 1) + "|"]
+    for i, row in enumerate(ROWS):
+        lines.append(f"| {row} | " + " | ".join(column[i] for column in columns) + " |")
+    return "\n".join([*lines, "", CAPTION])
