@@ -20,9 +20,7 @@ try:  # Ctrl-C while these load (most of a short command's time) ends quietly, a
     import flexarm_core as fc
     from flexarm_core.result import metric_rows
 
-    from .explorer.server import serve
     from .files import reason, resolve_config, write_csv
-    from .runs import MAX_KEPT
 except KeyboardInterrupt:
     raise SystemExit(EXIT_INTERRUPTED) from None
 
@@ -133,6 +131,8 @@ def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
 def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult], list[str]]:
     """The runs of every combination of the --vary values (at most 1 + MAX_KEPT), and their
     labels ("shaper = zv, delta = 0.2"); exits as simulate does if one fails."""
+    from .runs import MAX_KEPT  # the explorer's kept runs, which a recording compares
+
     study = parsed_sweep(base, vary)
     if len(study) > 1 + MAX_KEPT:
         fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording compares at most "
@@ -225,6 +225,33 @@ def sweep(
         print(path)
     if interrupted:
         raise SystemExit(EXIT_INTERRUPTED)
+
+
+def serve(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    preset: str | None = None,
+    config: Path | None = None,
+    rerun: Literal["web", "spawn", "connect", "off"] = "web",
+    rerun_url: str | None = None,
+) -> None:
+    """Start the explorer and serve it until Ctrl-C.
+
+    Args:
+        host: address to bind; 0.0.0.0 shares the explorer with the local network (it has no
+            authentication: see SECURITY.md).
+        port: port to listen on.
+        preset: preset every new tab starts from (a name in assets/presets/; default paper).
+        config: a TOML configuration every new tab starts from instead (listed in the preset
+            dropdown by its name; "Reset to preset" returns to it).
+        rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
+            spawn, connect, or off.
+        rerun_url: Rerun gRPC address for --rerun connect.
+    """
+    from .explorer import server  # viser: imported by the one command that uses it
+
+    server.serve(host=host, port=port, preset=preset, config=config, rerun=rerun,
+                 rerun_url=rerun_url)
 
 
 def lesson(
