@@ -47,12 +47,9 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from itertools import pairwise
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.integrate import OdeSolution, solve_ivp
-from scipy.interpolate import PPoly
-from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
 
 from .config import Maneuver
 from .model import ArmModel
@@ -63,6 +60,10 @@ from .reference import (
     move_time,
     plan_reference,
 )
+
+if TYPE_CHECKING:  # scipy's integrators, optimisers and PPoly: imported where they are used
+    from scipy.integrate import OdeSolution
+    from scipy.interpolate import PPoly
 
 TARGET_TOLERANCE_DEG = 0.01  # the maneuver must end this close to the target [deg]
 REST_TOLERANCE_DEG_S = 0.01  # and this close to rest [deg/s]
@@ -237,6 +238,8 @@ def _trajectory(arm: RigidArm, theta0: tuple[float, float], breaks: list[float],
                 cubics: list[tuple[Cubic, Cubic]]) -> OdeSolution:
     """[theta, theta'] on [0, tf] from rest at theta0: DOP853 from breakpoint to breakpoint
     (the torques are smooth in between), joined into one dense output."""
+    from scipy.integrate import OdeSolution, solve_ivp
+
     y = np.array([theta0[0], theta0[1], 0.0, 0.0])
     ts, interpolants = [breaks[0]], []
     for a, b, (c1, c2) in zip(breaks[:-1], breaks[1:], cubics, strict=True):
@@ -494,6 +497,8 @@ def _optimised(problem: _Problem, structure: _Structure, guess: np.ndarray) -> n
     to rest at the target, the ordering constraints kept. With three switches the terminal
     conditions fix p locally, so it stops once they hold; with four it returns the feasible
     iterate of smallest tf. None if no iterate reaches the target."""
+    from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
+
     shooting = _Shooting(problem, structure, guess[0] / 2)
     A, b = structure.ordering(problem.delta)
     n = len(guess)
@@ -530,6 +535,8 @@ def _refined(problem: _Problem, structure: _Structure, p: np.ndarray) -> Minimum
     """The maneuver of the optimiser's p, refined by Newton steps on the terminal conditions of
     the DOP853 trajectory (with the RK4 shooting's Jacobian at p), each kept in the ordering;
     the caller checks where it ends."""
+    from scipy.interpolate import PPoly
+
     shooting = _Shooting(problem, structure, p[0] / 2)
     J = shooting.jacobian(p)
     for i in range(NEWTON_STEPS + 1):

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 # Gauss-Legendre nodes on [0, 1] for the modal integrals (Eqs. 17, 19); 48 nodes integrate
 # the products of up to six modes to machine precision.
@@ -45,6 +44,7 @@ def eigenvalues(mu: float, j: float, n: int) -> np.ndarray:
     """The first n roots lambda of the frequency equation: sign changes on a fine grid
     (scaled by cosh so it stays well conditioned), each refined by Brent's method. The grid
     is bounded; ModeSearchError if the roots are not within it or the equation overflows."""
+    from scipy.optimize import brentq  # scipy.optimize: imported where it is used
 
     def g(lam: np.ndarray | float) -> np.ndarray | float:
         return frequency_equation(lam, mu, j) / np.cosh(lam)

@@ -23,15 +23,16 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from itertools import pairwise
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-from scipy.interpolate import PPoly
-from scipy.optimize import brentq
 
 from .config import MAX_DURATION_S, ConfigError, Maneuver
 from .integrator import GAUSS_C, rigid_reference_trajectory
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
+
+if TYPE_CHECKING:  # scipy's PPoly and brentq: imported by the functions that use them
+    from scipy.interpolate import PPoly
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
 # A smoothing time below this is planned as plain bang-bang (delta = 0): it is four decades
@@ -95,6 +96,8 @@ class Profile:
 
 def smoothed_bang_bang(tf: float, delta: float) -> Profile:
     """The five segments of Eq. 4 (with Eq. 5's switch times) for a unit peak; tf >= 4 delta."""
+    from scipy.interpolate import PPoly
+
     if tf < 4 * delta * (1 - 1e-12):
         raise ValueError(f"tf = {tf:g} s is shorter than 4 delta = {4 * delta:g} s")
     t1, t2, t3 = tf / 2 - delta, tf / 2 + delta, tf - delta  # Eq. 5
@@ -248,6 +251,8 @@ def shaped_plan(plan: ReferencePlan, shaper: Shaper | None) -> ReferencePlan:
 def shaped_profile(profile: Profile, shaper: Shaper) -> Profile:
     """The profile's acceleration convolved with the shaper's impulses, sum_i A_i a(t - t_i),
     and its integrals: piecewise cubics again, on the union of the shifted breakpoints."""
+    from scipy.interpolate import PPoly
+
     shifted = [(t_i, A) for t_i, A in zip(shaper.times, shaper.amplitudes, strict=True)]
     breaks = np.unique(np.concatenate([profile.accel.x + t_i for t_i, _ in shifted]))
     breaks = breaks[np.concatenate([[True], np.diff(breaks) > 1e-12 * breaks[-1]])]
@@ -320,6 +325,8 @@ def _unshaped_plan(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
         if not tf <= MAX_DURATION_S:
             raise _too_long(tf)
     else:
+        from scipy.optimize import brentq
+
         if peak_ratio(MAX_DURATION_S) > 1.0:
             raise _too_long(None)
         tf = brentq(lambda t: peak_ratio(t) - 1.0, 4 * delta, MAX_DURATION_S, xtol=1e-12,

@@ -14,14 +14,13 @@ from __future__ import annotations
 
 import csv
 import itertools
-import multiprocessing
 import os
 import signal
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +28,9 @@ from .config import Config, ConfigError, replace_paths
 from .reference import UnreachableTargetError
 from .result import Metrics, SimResult
 from .simulation import SimulationError, simulate
+
+if TYPE_CHECKING:  # the process pool (multiprocessing): imported by local_executor
+    from concurrent.futures import ProcessPoolExecutor
 
 OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that stopped it
 # Runs per task, at most: a task's own cost (pickling, a Dask scheduler's round trip: about as
@@ -214,6 +216,9 @@ def ignore_interrupts() -> None:
 
 def local_executor(workers: int | None = None) -> ProcessPoolExecutor:
     """A process pool with one worker per core (spawned: safe from a threaded program)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
                                mp_context=multiprocessing.get_context("spawn"),
                                initializer=ignore_interrupts)
