@@ -1,0 +1,51 @@
+"""A short command imports only what it uses: `flexarm simulate` loads neither the explorer
+(viser) nor the figures (matplotlib) nor the recordings (rerun), and `import flexarm_core`
+loads none of scipy's integrators, optimisers or interpolators until a function needs them."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from app import cli
+from app.explorer import server
+
+ROOT = Path(__file__).resolve().parent.parent
+# A fresh interpreter runs the code, then prints the top-level names of every module it
+# imported as one JSON line after whatever the code printed.
+REPORT_MODULES = ("\nimport json, sys\n"
+                  "print(json.dumps(sorted({name.partition('.')[0] for name in sys.modules}"
+                  " | set(sys.modules))))\n")
+
+
+def modules_after(code: str) -> tuple[list[str], set[str]]:
+    """(the lines `code` printed, the modules imported once it ran) in a fresh interpreter."""
+    done = subprocess.run([sys.executable, "-c", code + REPORT_MODULES], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    *printed, modules = done.stdout.splitlines()
+    return printed, set(json.loads(modules))
+
+
+def test_simulate_imports_no_explorer_figures_or_recordings() -> None:
+    printed, modules = modules_after(
+        "from app import cli\ncli.main(['simulate', '--preset', 'paper', '--json'])")
+    metrics = json.loads(printed[0])  # the command ran to its output
+    assert 0.5 < metrics["tf_s"] < 3.0 and metrics["reference_tf_s"]["minimum-time"] > 0
+    assert "tyro" in modules and "scipy.linalg" in modules  # the report sees imports
+    assert sorted(modules & {"viser", "matplotlib", "rerun", "rerun_bindings", "rerun_cli"}) == []
+
+
+def test_importing_the_physics_loads_no_integrator_optimiser_or_interpolator() -> None:
+    _, modules = modules_after("import flexarm_core")
+    assert "scipy.linalg" in modules  # the model's eigenproblem, needed by every run
+    assert sorted(modules & {"scipy.integrate", "scipy.optimize", "scipy.interpolate"}) == []
+
+
+def test_the_serve_command_takes_the_explorers_options() -> None:
+    """cli.serve imports the explorer only when it runs, so it declares the options itself:
+    they are the explorer's, which it passes on by name."""
+    assert inspect.signature(cli.serve) == inspect.signature(server.serve)
