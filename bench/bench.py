@@ -77,6 +77,7 @@ TARGET_DRIFT = 1e-7
 TARGET_RECORDING_S = 1.0  # the paper run's .rrd, written
 TARGET_IDLE_FRAME_S = 0.050  # the playback clock with nothing to draw: 20 frames a second or more
 TARGET_LOADED_FRAME_S = 0.125  # ... with 40 ms to draw a frame: still 8 frames a second or more
+TARGET_CLI_SHARE = 1.5  # `flexarm simulate --json` takes <= this x the numpy + scipy import
 
 BASELINE_RTOL = 1e-8  # the straightforward simulation (bench/baseline.py)
 REFERENCE_RTOL = 1e-11  # the tight-tolerance solution for the accuracy figures
@@ -87,6 +88,8 @@ PLAYBACK_RATE = 300.0  # [Hz] what 30 fps playback needs at the slowest speed, 0
 
 FIRST_RUN_CODE = ("import time; t=time.perf_counter(); import flexarm_core as fc; "
                   "fc.simulate(fc.load_preset('paper')); print(time.perf_counter()-t)")
+CLI_ARGS = ["simulate", "--preset", "paper", "--json"]
+IMPORT_CODE = "import numpy, scipy.linalg"  # what any run of flexarm needs at the least
 SIMULATE_CODE = ("import time, flexarm_core as fc; c=fc.load_preset('paper'); "
                  "t=time.perf_counter(); fc.simulate(c); print(time.perf_counter()-t)")
 
@@ -209,6 +212,36 @@ def case_first_run(repeats: int) -> Row:
     return Row("first run in a fresh process", "s", [s for s, _ in runs], TARGET_FIRST_RUN_S,
                note=f"imports + simulate; whole process {np.median([w for _, w in runs]):.2f} s",
                extra={"process_wall_s": [w for _, w in runs]})
+
+
+def process_seconds(command: list[str], env: dict[str, str]) -> float:
+    """Wall seconds of a process from its start to its exit."""
+    start = time.perf_counter()
+    subprocess.run(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, check=True)
+    return time.perf_counter() - start
+
+
+def case_cli(repeats: int) -> Row:
+    """The installed console script, `flexarm simulate --preset paper --json`, as a whole
+    process against `python -c "import numpy, scipy.linalg"` alone, the two run in turn after
+    one untimed run of each. Bytecode is written and read as by an installed flexarm
+    (PYTHONDONTWRITEBYTECODE is dropped)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    flexarm = [str(Path(sys.executable).with_name("flexarm")), *CLI_ARGS]
+    imports = [sys.executable, "-c", IMPORT_CODE]
+    process_seconds(flexarm, env)
+    process_seconds(imports, env)
+    runs = [(process_seconds(flexarm, env), process_seconds(imports, env))
+            for _ in range(repeats)]
+    command_s, import_s = [c for c, _ in runs], [i for _, i in runs]
+    row = Row(f"`flexarm {' '.join(CLI_ARGS)}`, whole process", "s", command_s, None,
+              ratio_target=1 / TARGET_CLI_SHARE, extra={"import_samples": import_s})
+    row.baseline_s = float(np.median(import_s))
+    row.ratio = row.baseline_s / row.median
+    row.note = (f"{row.median / row.baseline_s:.2f}× `python -c \"{IMPORT_CODE}\"` run in "
+                f"turn with it (target ≤ {TARGET_CLI_SHARE:g}×); ratio: the import's time over "
+                "the command's")
+    return row
 
 
 def case_uncompiled(compiled_s: float) -> Row:
@@ -542,8 +575,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="also run N concurrent explorer sessions for 60 s (the README's "
                              "case is 20; slow with software WebGL)")
     args = parser.parse_args(argv)
-    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "first": 1, "record": 3} if args.quick
-            else {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "first": 5, "record": 7})
+    reps = ({"sim2": 5, "sim4": 3, "ref": 11, "base": 1, "first": 1, "record": 3, "cli": 3}
+            if args.quick else
+            {"sim2": 21, "sim4": 11, "ref": 51, "base": 3, "first": 5, "record": 7, "cli": 11})
 
     info = machine_info()
     started = time.perf_counter()
@@ -595,6 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     if "sim2" in runs:
         run_case(rows, "simulate(), uncompiled", lambda: [case_uncompiled(sim2_row.median)])
     run_case(rows, "first run", lambda: [case_first_run(reps["first"])])
+    run_case(rows, "flexarm simulate, whole process", lambda: [case_cli(reps["cli"])])
     if "sim2" in runs:
         run_case(rows, f"accuracy, baseline rtol {REFERENCE_RTOL:g}", accuracy_case)
     run_case(rows, "free motion, 2 modes", lambda: case_drift(cfg2, "2 modes", True))
