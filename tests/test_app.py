@@ -141,10 +141,9 @@ def new_session(executor: ThreadPoolExecutor,
 
 def wait_idle(session: Session) -> None:
     """Until no run is queued or in progress (bounded)."""
-    deadline = time.monotonic() + WAIT_S
-    while session.running or (session.result is None and session.run_error is None):
-        assert time.monotonic() < deadline, "the session did not finish its run"
-        time.sleep(0.01)
+    wait_until(lambda: not session.running and (session.result is not None
+                                                or session.run_error is not None),
+               "the session to finish its run")
 
 
 def status_text(session: Session) -> str:
@@ -320,10 +319,8 @@ def test_a_dragging_session_does_not_hold_the_pool(new_session, monkeypatch) -> 
         for session in draggers:
             session.controls.params["maneuver.delta"].value = float(next(values))
         third.controls.params["maneuver.delta"].value = 0.2
-        deadline = time.monotonic() + 10.0
-        while third.result.config.maneuver.delta != 0.2:
-            assert time.monotonic() < deadline, "a waiting session never got a worker"
-            time.sleep(0.01)
+        wait_until(lambda: third.result.config.maneuver.delta == 0.2,
+                   "a waiting session to get a worker", timeout_s=10.0)
         assert all(session.running for session in draggers)  # still dragging meanwhile
     finally:
         dragging.clear()

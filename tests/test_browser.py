@@ -198,6 +198,33 @@ def test_a_sweep_fills_its_progress_bar_and_draws_its_charts(open_tab) -> None:
     page.get_by_role("button", name="Use this value").wait_for(timeout=UPDATE_MS)
 
 
+def drawn_extent(page, title: str) -> tuple[float, float]:
+    """How much of a chart its curves span, read from the screen: (the share of the canvas's
+    columns, the share of its rows) holding coloured pixels (the grid and axes are grey)."""
+    canvas = page.locator(".uplot", has_text=title).locator("canvas").first
+    pixels = matplotlib.image.imread(io.BytesIO(canvas.screenshot(timeout=UPDATE_MS)))
+    rgb = (pixels[..., :3] * 255).astype(int)
+    coloured = rgb.max(axis=-1) - rgb.min(axis=-1) > 60
+    return float(np.mean(coloured.any(axis=0))), float(np.mean(coloured.any(axis=1)))
+
+
+def test_the_charts_show_their_data_on_its_range_after_every_comparison(open_tab) -> None:
+    """The browser's chart keeps the ranges it was first drawn with unless told: each chart is
+    given its data's. The joint angles go from 0 to 45 and 30 deg over the runs: their curves
+    span most of the chart's width and height, after the page loads and after each Compare."""
+    page = open_tab()
+
+    def check(after: str) -> None:
+        columns, rows = drawn_extent(page, "Joint angles [deg]")
+        assert columns > 0.6 and rows > 0.4, f"the joint angles squashed after {after}: " \
+                                              f"{columns:.0%} of the width, {rows:.0%} high"
+
+    check("the page loaded")
+    for name in ("controllers", "references", "shapers"):
+        page.get_by_role("button", name=f"Compare {name}").click(timeout=UPDATE_MS)
+        wait_for_text(page, f"Compared {name}: kept")
+        check(f"Compare {name}")
+
 
 def choose(page, label: str, option: str) -> None:
     """Pick an option of the dropdown with this label."""

@@ -244,15 +244,12 @@ class Plots:
             for handle, chart, curves in zip(self.handles, CHARTS, self.curves, strict=True):
                 _replace(handle, time_series(chart_lines(chart, kept)),
                          with_marker(self.t, curves, t_now))
+                _fix_ranges(handle, (0.0, float(self.t[-1])), nice_range(curves), marker=True)
             for handle, chart, curves in zip(self.phases, PHASE_CHARTS, self.phase_curves,
                                              strict=True):
                 _replace(handle, phase_lines(chart, kept),
                          phase_data(curves, self._now(chart.joint, t_now)))
-                x_range, y_range = (nice_range([c[i] for c in curves]) for i in (0, 1))
-                scales = {"x": viser.uplot.Scale(time=False, range=x_range),
-                          "y": viser.uplot.Scale(range=y_range)}
-                if handle.scales != scales:  # (new scales rebuild the chart in the browser)
-                    handle.scales = scales
+                _fix_ranges(handle, *(nice_range([c[i] for c in curves]) for i in (0, 1)))
 
     def mark(self, t_now: float) -> None:
         """Move the marker to the playback time t_now."""
@@ -271,6 +268,20 @@ class Plots:
             return None
         return (math.degrees(np.interp(t_now, r.t, r.theta[:, joint])),
                 math.degrees(np.interp(t_now, r.t, r.theta_dot[:, joint])))
+
+
+def _fix_ranges(handle: viser.GuiUplotHandle, x_range: tuple[float, float],
+                y_range: tuple[float, float], marker: bool = False) -> None:
+    """Fix a chart's axes to these ranges (and the marker's scale to [0, 1]). The browser's
+    chart does not rescale itself when its data change (it keeps the ranges of the data it was
+    first drawn with: zeros, or another run's), so every chart gets the ranges of its data;
+    new ranges rebuild it in the browser, which nice_range's rounding keeps seldom."""
+    scales = {"x": viser.uplot.Scale(time=False, range=x_range),
+              "y": viser.uplot.Scale(range=y_range)}
+    if marker:
+        scales["marker"] = viser.uplot.Scale(auto=False, range=(0.0, 1.0))
+    if handle.scales != scales:
+        handle.scales = scales
 
 
 def _replace(handle: viser.GuiUplotHandle, series: list[viser.uplot.Series],
@@ -401,5 +412,7 @@ def show_sweep(handles: list[viser.GuiUplotHandle], result: fc.SweepResult,
         data = (with_marker(x[order], curves, current) if len(x) else
                 tuple(np.zeros(0) for _ in series))
         _replace(handle, series, data)
+        if len(x):
+            _fix_ranges(handle, nice_range([x]), nice_range(curves), marker=True)
         handle.title = f"{title} against {path}"
         handle.visible = True
