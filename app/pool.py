@@ -11,10 +11,12 @@ process of its own with a pipe to it, so one can be lost or stopped alone:
   run it was doing (WorkerLostError); it is replaced and the next run goes ahead;
 - a run that takes longer than the pool's time limit is stopped (RunTimeLimitError): its
   worker is ended and replaced;
-- runs get workers in the order they were asked for, except that a heavy run (one whose budget
-  is over HEAVY_STEP_COORDINATES) never takes the last free worker, so however many heavy runs
-  are waiting, a light one (most take tens of milliseconds) gets a worker at once or after a
-  light run ahead of it.
+- each tab calls through a `Lane` of its own: waiting runs get workers lane by lane, the lane
+  served least recently first, so tabs take turns however many runs each asks for; a lane
+  closed (its tab has gone) drops its runs still waiting at once (LaneClosedError);
+- a heavy run (one whose budget is over HEAVY_STEP_COORDINATES) never takes the last free
+  worker, so however many heavy runs are waiting, a light one (most take tens of
+  milliseconds) gets a worker at once or after a light run ahead of it.
 """
 
 from __future__ import annotations
@@ -25,7 +27,6 @@ import signal
 import sys
 import threading
 import typing
-from collections import deque
 from dataclasses import dataclass
 from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnProcess
@@ -45,6 +46,10 @@ class WorkerLostError(RuntimeError):
 
 class RunTimeLimitError(RuntimeError):
     """A simulation ran longer than the pool's time limit and was stopped."""
+
+
+class LaneClosedError(RuntimeError):
+    """A run was still waiting for a worker when its lane closed (its tab has gone)."""
 
 
 def serve_simulations(connection: Connection, preset: str) -> None:
@@ -76,6 +81,15 @@ class Worker:
     connection: Connection
 
 
+@dataclass(eq=False)
+class Waiter:
+    """A run waiting for a worker."""
+
+    lane: Lane
+    heavy: bool
+    arrival: int  # the pool's count of runs asked for, when this one was
+
+
 class SimulationPool:
     """fc.simulate(config, budget) in `workers` processes (default: one per core), each
     warmed up on a preset; a call blocks the calling thread until the result is back.
@@ -92,8 +106,10 @@ class SimulationPool:
         self.members: list[Worker] = []  # every live worker, idle or busy
         self.idle: list[Worker] = []
         self.heavy_running = 0
-        self.waiting: deque[tuple[object, bool]] = deque()  # (ticket, heavy), arrival order
+        self.waiting: list[Waiter] = []
+        self.asked = self.granted = 0  # runs asked for and given a worker, so far
         self.closed = False
+        self.lane = Lane(self)  # for calls of the pool itself
         starting = [self._start() for _ in range(self.workers)]
         for worker in starting:
             self._wait_ready(worker)
@@ -148,31 +164,38 @@ class SimulationPool:
 
     # Scheduling -----------------------------------------------------------------------
 
-    def _granted(self, ticket: object) -> bool:
+    def _granted(self, waiter: Waiter) -> bool:
         """Whether this waiting run gets a worker now: the idle workers go to the waiting runs
-        in arrival order, skipping heavy runs while max_heavy of them are in progress."""
+        lane by lane, the lane served least recently first (then in arrival order), skipping
+        heavy runs while max_heavy of them are in progress."""
         free, heavy_free = len(self.idle), self.max_heavy - self.heavy_running
-        for waiter, heavy in self.waiting:
+        for other in sorted(self.waiting, key=lambda w: (w.lane.served, w.arrival)):
             if free == 0:
                 return False
-            if heavy and heavy_free == 0:
+            if other.heavy and heavy_free == 0:
                 continue
-            if waiter is ticket:
+            if other is waiter:
                 return True
-            free, heavy_free = free - 1, heavy_free - heavy
+            free, heavy_free = free - 1, heavy_free - other.heavy
         return False
 
-    def _acquire(self, heavy: bool) -> Worker:
-        ticket = object()
+    def _acquire(self, heavy: bool, lane: Lane) -> Worker:
         with self.changed:
-            self.waiting.append((ticket, heavy))
+            self.asked += 1
+            waiter = Waiter(lane, heavy, self.asked)
+            self.waiting.append(waiter)
             try:
-                while not (self.closed or self._granted(ticket)):
+                while not (self.closed or lane.closed or self._granted(waiter)):
                     self.changed.wait()
             finally:
-                self.waiting.remove((ticket, heavy))
+                self.waiting.remove(waiter)
             if self.closed:
                 raise RuntimeError("the simulation pool has been closed")
+            if lane.closed:
+                self.changed.notify_all()  # its place in the queue is free for the others
+                raise LaneClosedError("the tab that asked for this run has gone")
+            self.granted += 1
+            lane.served = self.granted
             self.heavy_running += heavy
             return self.idle.pop()
 
@@ -188,35 +211,26 @@ class SimulationPool:
     # Runs -----------------------------------------------------------------------------
 
     def __call__(self, config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
-        """Simulate config in a worker; raises what fc.simulate raises (its ConfigError for a
-        run over budget before any worker is taken), WorkerLostError or RunTimeLimitError.
-        `budget`, fc.run_budget(config) if already computed, tells a heavy run and goes with
-        the config to the worker's fc.simulate (which refuses another config's budget)."""
-        budget = fc.run_budget(config) if budget is None else budget
-        heavy = budget.step_coordinates > HEAVY_STEP_COORDINATES
-        return typing.cast(fc.SimResult, self._run((fc.simulate, (config, budget)), heavy))
+        """Lane.__call__, in the pool's own lane."""
+        return self.lane(config, budget)
 
     def measure(self, config: fc.Config) -> Outcome:
-        """flexarm_core.sweeps.run_point(config) in a worker: a sweep's run, its metrics only
-        (no arrays come back), heavy or light by its budget as a run is; raises what __call__
-        raises but the run's own errors, which are its outcome."""
-        try:
-            heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
-        except fc.ConfigError as exc:
-            return Outcome(type(exc).__name__, str(exc))
-        return typing.cast(Outcome, self._run((run_point, (config,)), heavy))
+        """Lane.measure, in the pool's own lane."""
+        return self.lane.measure(config)
 
     def run(self, function: typing.Callable[..., T], *args: object) -> T:
-        """function(*args) in a worker, as a light run (function: a module's, args picklable):
-        off the calling process, under the same time limit; raises what it raises,
-        WorkerLostError or RunTimeLimitError."""
-        return typing.cast(T, self._run((function, args), heavy=False))
+        """Lane.run, in the pool's own lane."""
+        return self.lane.run(function, *args)
 
-    def _run(self, job: object, heavy: bool) -> object:
-        worker = self._acquire(heavy)
+    def new_lane(self) -> Lane:
+        """A lane of its own, for one tab."""
+        return Lane(self)
+
+    def _run(self, job: object, heavy: bool, lane: Lane) -> object:
+        worker = self._acquire(heavy, lane)
         while not worker.process.is_alive():  # died while idle: that costs no run
             self._release(worker, heavy, healthy=False)
-            worker = self._acquire(heavy)
+            worker = self._acquire(heavy, lane)
         healthy = False
         try:
             worker.connection.send(job)
@@ -248,3 +262,47 @@ class SimulationPool:
             worker.connection.close()
         for worker in members:
             worker.process.join(timeout=5.0)
+
+
+class Lane:
+    """One tab's calls into a SimulationPool: waiting runs get workers lane by lane, the lane
+    served least recently first; `close` makes the lane's calls still waiting for a worker fail
+    at once (LaneClosedError), and its later ones too. A call blocks the calling thread until
+    its result is back."""
+
+    def __init__(self, pool: SimulationPool) -> None:
+        self.pool = pool
+        self.served = 0  # the pool's count of runs given a worker, at this lane's last
+        self.closed = False
+
+    def __call__(self, config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
+        """Simulate config in a worker; raises what fc.simulate raises (its ConfigError for a
+        run over budget before any worker is taken), WorkerLostError, RunTimeLimitError or
+        LaneClosedError. `budget`, fc.run_budget(config) if already computed, tells a heavy
+        run and goes with the config to the worker's fc.simulate (which refuses another
+        config's)."""
+        budget = fc.run_budget(config) if budget is None else budget
+        heavy = budget.step_coordinates > HEAVY_STEP_COORDINATES
+        return typing.cast(fc.SimResult,
+                           self.pool._run((fc.simulate, (config, budget)), heavy, self))
+
+    def measure(self, config: fc.Config) -> Outcome:
+        """flexarm_core.sweeps.run_point(config) in a worker: a sweep's run, its metrics only
+        (no arrays come back), heavy or light by its budget as a run is; raises what __call__
+        raises but the run's own errors, which are its outcome."""
+        try:
+            heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
+        except fc.ConfigError as exc:
+            return Outcome(type(exc).__name__, str(exc))
+        return typing.cast(Outcome, self.pool._run((run_point, (config,)), heavy, self))
+
+    def run(self, function: typing.Callable[..., T], *args: object) -> T:
+        """function(*args) in a worker, as a light run (function: a module's, args picklable):
+        off the calling process, under the same time limit; raises what it raises,
+        WorkerLostError, RunTimeLimitError or LaneClosedError."""
+        return typing.cast(T, self.pool._run((function, args), False, self))
+
+    def close(self) -> None:
+        with self.pool.changed:
+            self.closed = True
+            self.pool.changed.notify_all()

@@ -37,10 +37,15 @@ class Served:
         return self.log.read_text(errors="replace")
 
     def status(self) -> dict[str, int]:
-        """Threads and VmRSS [kB] of the server process (Linux /proc)."""
+        """Threads, VmRSS and its peak VmHWM [kB] of the server process (Linux /proc)."""
         fields = dict(line.split(":", 1) for line in
                       Path(f"/proc/{self.pid}/status").read_text().splitlines())
-        return {"threads": int(fields["Threads"]), "rss_kb": int(fields["VmRSS"].split()[0])}
+        return {"threads": int(fields["Threads"]), "rss_kb": int(fields["VmRSS"].split()[0]),
+                "peak_kb": int(fields["VmHWM"].split()[0])}
+
+    def reset_peak(self) -> None:
+        """Start VmHWM afresh from VmRSS now (Linux: 5 to /proc/<pid>/clear_refs)."""
+        Path(f"/proc/{self.pid}/clear_refs").write_text("5")
 
 
 @contextlib.contextmanager

@@ -24,9 +24,10 @@ import flexarm_core as fc
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
+from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
-from app.explorer.session import SETTLED_S, Session
+from app.explorer.session import CHECK_S, SETTLED_S, Session
 from app.files import CSV_COLUMNS
 from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
@@ -341,6 +342,46 @@ class HandClock:
     def remove(self, session: Session) -> None:
         if session in self.sessions:
             self.sessions.remove(session)
+
+
+class HeldConnection:
+    """Stands in for a tab's connection: as much unread as the test says; closes recorded."""
+
+    def __init__(self) -> None:
+        self.waiting = 0
+        self.closed: list[str] = []
+
+    def unread(self) -> int:
+        return self.waiting
+
+    def close(self, reason: str) -> None:
+        self.closed.append(reason)
+
+
+def test_a_tab_that_reads_nothing_it_is_sent_gets_one_download_then_is_closed(
+        executor, monkeypatch) -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    connection = HeldConnection()
+    session = Session(server, "paper", executor, HandClock(), connection=connection)
+    try:
+        wait_idle(session)
+        files = sent_files(session, monkeypatch)
+        click(session.controls.data)
+        wait_idle(session)
+        assert len(files) == 1
+        connection.waiting = len(files[0][1])  # none of it read yet
+        click(session.controls.data)
+        wait_idle(session)
+        assert len(files) == 1 and "the last download is still on its way" in shown_status(
+            session)
+        session.tick(CHECK_S, FRAME_S)
+        assert not connection.closed  # the file itself may wait to be read
+        connection.waiting += MAX_UNREAD_BYTES + 1  # and more besides: the tab reads nothing
+        session.tick(2 * CHECK_S, FRAME_S)
+        assert connection.closed and "not read" in connection.closed[0]
+    finally:
+        session.close()
+        server.stop()
 
 
 def test_only_a_settled_result_is_passed_on(executor) -> None:
@@ -968,6 +1009,7 @@ def test_the_figures_download_holds_what_flexarm_figures_draws(new_session, monk
     session = new_session()
     files = sent_files(session, monkeypatch)
     click(session.controls.figures)
+    wait_idle(session)  # made between the tab's runs, then sent
     (name, content), = files
     assert name == "flexarm-paper.zip"
     assert run_flexarm(["figures", "--preset", "paper", "-o", str(tmp_path)]).returncode == 0
@@ -981,8 +1023,10 @@ def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_
     session = new_session()
     files = sent_files(session, monkeypatch)
     click(session.controls.data)
+    wait_idle(session)  # made between the tab's runs, then sent
     set_delta(session, 0.2)
     click(session.controls.data)
+    wait_idle(session)
     (paper_name, _), (name, content) = files
     assert (paper_name, name) == ("flexarm-paper.csv", "flexarm-paper-delta0.2.csv")
     path = tmp_path / "cli.csv"

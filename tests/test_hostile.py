@@ -460,3 +460,36 @@ def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
         assert not set(workers) & set(simulation_workers(served))  # replaced
     with open_tab(served):  # a new tab works too
         pass
+
+
+def test_tabs_that_never_read_their_downloads_hold_one_each_and_free_it(served: Served) -> None:
+    """Tabs that ask for download after download and read none of them: the server makes one
+    for each, keeps only what it has not sent of it, refuses the others until it has left
+    (once the tab reads again, its status says so), and frees it all when the tabs go. The
+    server's peak memory over all of it stays within 100 MB of where it began."""
+    with open_tab(served):
+        pass
+    wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
+    tabs = [open_tab(served) for _ in range(4)]
+    try:
+        buttons = [tab.find("Download recording (.rrd)") for tab in tabs]
+        baseline = served.status()
+        served.reset_peak()
+        for tab in tabs:
+            tab.stop_reading()
+        for _ in range(20):
+            for tab, button in zip(tabs, buttons, strict=True):
+                tab.send_update(button, {"value": True})
+        for tab in tabs:
+            tab.reading.set()  # reads again: one recording, and the others refused
+            tab.wait_for(lambda tab=tab: tab.downloads >= 1 and "Not downloaded: the last "
+                         "download is still on its way" in status(tab), "the refusals")
+    finally:
+        for tab in tabs:
+            tab.close()
+    wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
+    after = served.status()
+    print(f"4 tabs x 20 downloads, unread: {baseline} -> {after}")
+    grown = after["peak_kb"] - baseline["rss_kb"]
+    assert grown < 100_000, f"the server grew by {grown / 1e3:.0f} MB at its peak"
+    assert after["rss_kb"] <= baseline["rss_kb"] * (1 + MEMORY_TOLERANCE), (baseline, after)

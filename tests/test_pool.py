@@ -5,15 +5,23 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import pytest
 from processes import cpu_ticks
 from waiting import wait_until
 
 import flexarm_core as fc
-from app.pool import HEAVY_STEP_COORDINATES, RunTimeLimitError, SimulationPool, WorkerLostError
+from app.pool import (
+    HEAVY_STEP_COORDINATES,
+    LaneClosedError,
+    RunTimeLimitError,
+    SimulationPool,
+    WorkerLostError,
+)
 
 WAIT_S = 60.0
 PAPER = fc.load_preset("paper")
@@ -118,3 +126,50 @@ def test_a_given_budget_is_not_computed_again_and_goes_to_the_worker(pool, monke
     assert pool(PAPER, budget).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)
     with pytest.raises(ValueError, match="another configuration"):
         pool(PAPER, other)
+
+
+def wait_for_file(path: str) -> str:
+    """In a worker: hold it until the test creates `path`."""
+    while not os.path.exists(path):
+        time.sleep(0.01)
+    return path
+
+
+def test_a_closed_lane_drops_its_waiting_run_at_once(pool, tmp_path) -> None:
+    """A tab that leaves while its run waits for a worker costs nobody that run."""
+    gate = str(tmp_path / "go")
+    busy, gone = pool.new_lane(), pool.new_lane()
+    with ThreadPoolExecutor(max_workers=2) as callers:
+        holding = callers.submit(busy.run, wait_for_file, gate)
+        wait_until(lambda: not pool.idle, "the worker to be taken", WAIT_S)
+        waiting = callers.submit(gone, PAPER)
+        wait_until(lambda: len(pool.waiting) == 1, "the run to wait", WAIT_S)
+        gone.close()
+        with pytest.raises(LaneClosedError):
+            waiting.result(timeout=WAIT_S)
+        assert not holding.done() and not pool.waiting  # dropped while the worker was busy
+        with pytest.raises(LaneClosedError):
+            gone(PAPER)  # and so is any later one
+        Path(gate).touch()
+        assert holding.result(timeout=WAIT_S) == gate
+
+
+def test_lanes_take_turns_however_many_runs_each_asks_for(pool, tmp_path) -> None:
+    """Three runs of one lane wait before one of another: the other goes second, not last."""
+    gate = str(tmp_path / "go")
+    holder, many, one = pool.new_lane(), pool.new_lane(), pool.new_lane()
+    with ThreadPoolExecutor(max_workers=5) as callers:
+        holding = callers.submit(holder.run, wait_for_file, gate)
+        wait_until(lambda: not pool.idle, "the worker to be taken", WAIT_S)
+        first = pool.granted
+        runs = []
+        for k in range(3):
+            runs.append(callers.submit(many.run, os.getpid))
+            wait_until(lambda k=k: len(pool.waiting) == k + 1, "the run to wait", WAIT_S)
+        last = callers.submit(one.run, os.getpid)
+        wait_until(lambda: len(pool.waiting) == 4, "the other lane's run to wait", WAIT_S)
+        Path(gate).touch()
+        for run in (holding, *runs, last):
+            run.result(timeout=WAIT_S)
+    assert one.served == first + 2  # after one of the three, not after all of them
+    assert many.served == first + 4

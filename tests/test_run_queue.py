@@ -175,7 +175,7 @@ def test_closing_drops_what_has_not_started(executor) -> None:
 def test_failures_are_the_tabs_to_show_and_the_queue_goes_on(executor) -> None:
     runs, seen = FakeRuns(), []
 
-    def ran(batch: Batch[str], index: int, outcome: str | Exception) -> None:
+    def ran(batch: Batch[fc.Config, str], index: int, outcome: str | Exception) -> None:
         seen.append(outcome)
         if index == 0:
             raise KeyError("a fault in showing the first")

@@ -57,14 +57,20 @@ class ViserTab:
     `close()`."""
 
     def __init__(self, url: str, camera: bool = True,
-                 on_message: Callable[[dict[str, Any]], None] | None = None) -> None:
+                 on_message: Callable[[dict[str, Any]], None] | None = None,
+                 origin: str | None = None, source: str | None = None) -> None:
         """Connect to a server at http(s)://host:port; send a camera pose (so the server builds
         the tab's session) unless `camera` is False. `on_message` sees each message the server
-        sends, on the receiving thread, after the tab has taken it in."""
+        sends, on the receiving thread, after the tab has taken it in. `origin` is the Origin
+        header a browser sends (the page's origin; none by default, as a script sends), and
+        `source` the address to connect from (another loopback address, say: 127.0.0.2)."""
         ws_url = url.replace("http://", "ws://", 1).replace("https://", "wss://", 1)
         self.ws = websockets.sync.client.connect(
             ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
-            open_timeout=WAIT_S)
+            open_timeout=WAIT_S, origin=origin,  # type: ignore[arg-type]
+            **({} if source is None else {"source_address": (source, 0)}))
+        self.reading = threading.Event()  # cleared: the tab stops reading (`stop_reading`)
+        self.reading.set()
         self.on_message = on_message
         self.elements: dict[str, dict[str, Any]] = {}
         self.received = 0
@@ -88,6 +94,7 @@ class ViserTab:
         self.close()
 
     def close(self) -> None:
+        self.reading.set()  # (a tab that stopped reading leaves all the same)
         self.ws.close()
         self.thread.join(WAIT_S)
 
@@ -99,9 +106,15 @@ class ViserTab:
         """A GuiUpdateMessage, what a browser sends when a control changes."""
         self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": updates})
 
+    def stop_reading(self) -> None:
+        """From the next frame on, read nothing the server sends (as a stalled or hostile tab
+        does: the server's writes to it back up); sending still works."""
+        self.reading.clear()
+
     def _receive(self) -> None:
         try:
             for frame in self.ws:  # ends quietly when the connection closes normally
+                self.reading.wait()
                 if isinstance(frame, bytes):
                     for message in decode_frame(frame):
                         self._apply(message)

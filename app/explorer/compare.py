@@ -226,7 +226,7 @@ class KeptRunsPanel:
                                        partial(self._compared, comparison, outcomes)))
 
     def _compared(self, comparison: Comparison, outcomes: dict[int, fc.SimResult | Exception],
-                  batch: Batch[fc.SimResult], index: int,
+                  batch: Batch[fc.Config, fc.SimResult], index: int,
                   outcome: fc.SimResult | Exception) -> None:
         outcomes[index] = outcome
         if not batch.done or not self.runs.retire("compare", batch):

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable, Sequence
+from functools import partial
 from html import escape
+from typing import Any
 
 import viser
 
@@ -16,23 +18,27 @@ from ..files import csv_bytes, figures_zip, recording_file
 from ..labels import download_name
 from ..runs import KeptRun
 from .compare import PRESET_LABEL
-from .run_queue import describe_failure
+from .outbound import MAX_UNREAD_BYTES, SENT_BYTES, Connection
+from .run_queue import Batch, RunQueue, describe_failure
 
 
 class Downloads:
-    """The download buttons of one tab. It reaches the tab through `current()` (the run on
-    screen, its label and the kept runs) and `tell(kind, text)`. Files are made by
-    `make(function, *args)`: in the server, in a worker process (a recording or the figures
-    take a second of rerun's or matplotlib's time and memory, which the server's other tabs
-    are then spared); by default, here."""
+    """The download buttons of one tab. A file is made as a job of the tab's `runs` (so it
+    takes turns with the tab's own runs), by `make(function, *args)` (the server's: in a worker
+    process, sparing its other tabs a second of rerun's or matplotlib's time and memory), then
+    sent; one at a time, the next only once the last has left for the tab (`connection`'s
+    unread bytes: outbound.py). It reaches the tab through `current()` (the run on screen, its
+    label and the kept runs) and `tell(kind, text)`."""
 
     def __init__(self, gui: viser.GuiApi, client: viser.ClientHandle | viser.ViserServer,
+                 runs: RunQueue, make: Callable[..., bytes],
                  current: Callable[[], tuple[fc.SimResult | None, str, Sequence[KeptRun]]],
                  tell: Callable[[str | None, str], None],
-                 make: Callable[..., bytes] | None = None) -> None:
-        self.client, self.current, self.tell = client, current, tell
-        self.make = make or (lambda function, *args: function(*args))
-        self.sending = False  # a file is being made for the tab
+                 connection: Connection | None = None) -> None:
+        self.client, self.runs, self.make = client, runs, make
+        self.current, self.tell, self.connection = current, tell, connection
+        self.busy = False  # a file is being made or sent for the tab
+        self.sent = 0  # the size of the last file sent [bytes]
         self.lock = threading.Lock()
         self.recording = gui.add_button(
             "Download recording (.rrd)", icon=viser.Icon.DOWNLOAD,
@@ -54,30 +60,58 @@ class Downloads:
         self.figures.on_click(lambda _: self.download(".zip", "The figures were not drawn",
                                                       figures_zip))
 
+    def unread(self) -> int:
+        """What the tab has yet to read of what it was sent [bytes]."""
+        return 0 if self.connection is None else self.connection.unread()
+
     def download(self, suffix: str, failed: str, content: Callable[..., bytes],
                  with_kept: bool = False) -> None:
-        """Send the tab a file of the run on screen, `content(result)` (or with its label and
-        the kept runs, `content(result, label, kept)`), named by the run's preset and label
-        (none for the preset itself). Clicks while one is being made are ignored (each costs
-        the server the file); a failure is said in the status line."""
+        """Make a file of the run on screen, `content(result)` (or with its label and the kept
+        runs, `content(result, label, kept)`), and send it to the tab, named by the run's
+        preset and label (none for the preset itself); not while the last is being made or
+        sent (each costs the server the file). A failure is said in the status line."""
         result, label, kept = self.current()
         if result is None:
             return
         if label == PRESET_LABEL.format(result.config.name):
             label = None
         with self.lock:
-            if self.sending:
-                return
-            self.sending = True
+            left = 0 if self.busy else self.unread()
+            refused = self.busy or left > SENT_BYTES
+            self.busy = self.busy or not refused
+        if refused:
+            on_its_way = f" ({left / 1e6:.1f} MB of it still to reach this tab)" if left else ""
+            self.tell("error", f"Not downloaded: the last download is still on its way"
+                               f"{on_its_way}; try again once it has arrived.")
+            return
+        name = download_name(result.config.name, label, suffix)
+        args = (result, label, tuple(kept)) if with_kept else (result,)
+        self.runs.add("download", Batch([args], lambda args: self.make(content, *args),
+                                        partial(self._made, name, failed)))
+
+    def _made(self, name: str, failed: str, batch: Batch[Any, bytes], index: int,
+              data: bytes | Exception) -> None:
         try:
-            data = self.make(content, result, label, tuple(kept)) if with_kept else self.make(
-                content, result)
-            self.client.send_file_download(download_name(result.config.name, label, suffix),
-                                           data, save_immediately=True)
-        except Exception as exc:  # a worker lost or stopped: this download only
-            self.tell("error", f"{failed}: {describe_failure(exc)}")
+            if not self.runs.retire("download", batch):
+                return  # the tab has gone
+            if isinstance(data, Exception):  # a worker lost or stopped: this download only
+                self.tell("error", f"{failed}: {describe_failure(data)}")
+                return
+            self.client.send_file_download(name, data, save_immediately=True)
+            self.sent = len(data)
         finally:
-            self.sending = False
+            self.busy = False
+
+    def check_connection(self) -> None:
+        """Close the tab's connection if it holds more than MAX_UNREAD_BYTES beyond the last
+        file sent: the tab is not reading what it is sent (outbound.py)."""
+        if self.connection is None:
+            return
+        left = self.unread()
+        if left > MAX_UNREAD_BYTES + self.sent:
+            self.connection.close(f"{left / 1e6:.0f} MB sent and not read")
+        elif left <= SENT_BYTES:
+            self.sent = 0
 
     def link_viewer(self, address: str) -> None:
         """Show the link to the rerun viewer at this address."""

@@ -21,14 +21,15 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
-from typing import Any, Generic, TypeVar
+from typing import Any, Generic, Protocol, TypeVar
 
 import flexarm_core as fc
+from flexarm_core.sweeps import Outcome, run_point
 
 from ..pool import RunTimeLimitError, WorkerLostError
 
 T = TypeVar("T")
-Simulate = Callable[[fc.Config, fc.RunBudget | None], fc.SimResult]
+I = TypeVar("I")
 
 
 def describe_failure(exc: Exception) -> str:
@@ -43,26 +44,57 @@ def describe_failure(exc: Exception) -> str:
 
 
 @dataclass(eq=False)
-class Batch(Generic[T]):
-    """Runs asked for together: each configuration made by `run(config)`, one at a time, and
-    `ran(batch, index, what it returned or the exception it raised)` called after each."""
+class Batch(Generic[I, T]):
+    """Jobs asked for together (configurations to run, a file to make): each item made by
+    `run(item)`, one at a time, and `ran(batch, index, what it returned or the exception it
+    raised)` called after each."""
 
-    configs: Sequence[fc.Config]
-    run: Callable[[fc.Config], T]
-    ran: Callable[[Batch[T], int, T | Exception], None]
+    items: Sequence[I]
+    run: Callable[[I], T]
+    ran: Callable[[Batch[I, T], int, T | Exception], None]
     started: int = 0
     finished: int = 0
 
     @property
     def done(self) -> bool:
-        return self.finished == len(self.configs)
+        return self.finished == len(self.items)
 
-    def take(self) -> tuple[int, fc.Config] | None:
-        """The next run to make (its index and configuration), or None."""
-        if self.started == len(self.configs):
+    def take(self) -> tuple[int, I] | None:
+        """The next job to do (its index and item), or None."""
+        if self.started == len(self.items):
             return None
         self.started += 1
-        return self.started - 1, self.configs[self.started - 1]
+        return self.started - 1, self.items[self.started - 1]
+
+
+class Runner(Protocol):
+    """What makes a tab's runs and other jobs: pool.Lane, or InProcess."""
+
+    def __call__(self, config: fc.Config,
+                 budget: fc.RunBudget | None = None) -> fc.SimResult: ...
+
+    def measure(self, config: fc.Config) -> Outcome: ...
+
+    def run(self, function: Callable[..., T], *args: Any) -> T: ...
+
+    def close(self) -> None: ...
+
+
+class InProcess:
+    """Runs and other jobs made in this process (tests; the server's are a pool.Lane's, with
+    the same calls)."""
+
+    def __call__(self, config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
+        return fc.simulate(config, budget)
+
+    def measure(self, config: fc.Config) -> Outcome:
+        return run_point(config, self)
+
+    def run(self, function: Callable[..., T], *args: Any) -> T:
+        return function(*args)
+
+    def close(self) -> None:
+        pass
 
 
 class RunQueue:
@@ -73,7 +105,8 @@ class RunQueue:
     changed, and `fault(exception)` if a group's `ran` raised (the queue goes on). Groups are
     taken in the order of `kinds` (a comparison before a sweep's next run, say)."""
 
-    def __init__(self, executor: Executor, simulate: Simulate,
+    def __init__(self, executor: Executor,
+                 simulate: Callable[[fc.Config, fc.RunBudget | None], fc.SimResult],
                  done: Callable[[fc.SimResult | Exception, float], None],
                  changed: Callable[[], None], fault: Callable[[Exception], None],
                  kinds: Sequence[str] = ()) -> None:
@@ -82,7 +115,7 @@ class RunQueue:
         self.kinds = tuple(kinds)
         self.lock = threading.Lock()
         self.pending: tuple[fc.Config, fc.RunBudget | None] | None = None  # not yet started
-        self.batches: dict[str, Batch[Any]] = {}  # kind -> its group of runs
+        self.batches: dict[str, Batch[Any, Any]] = {}  # kind -> its group of runs
         self.running = False  # a task of this queue is on the executor
         self.closed = False
 
@@ -93,14 +126,14 @@ class RunQueue:
             self.pending = (config, budget)
         self._start()
 
-    def add(self, kind: str, batch: Batch[Any]) -> None:
+    def add(self, kind: str, batch: Batch[Any, Any]) -> None:
         """Make the runs of a group of this kind, in place of what is left of the last one."""
         assert kind in self.kinds, kind
         with self.lock:
             self.batches[kind] = batch
         self._start()
 
-    def retire(self, kind: str, batch: Batch[Any]) -> bool:
+    def retire(self, kind: str, batch: Batch[Any, Any]) -> bool:
         """Once a group's last run is in: whether it is still the tab's group of its kind (not
         replaced by a newer one, nor the tab closed); it is then no longer kept."""
         with self.lock:
@@ -109,14 +142,14 @@ class RunQueue:
                 del self.batches[kind]
         return current
 
-    def is_current(self, kind: str, batch: Batch[Any]) -> bool:
+    def is_current(self, kind: str, batch: Batch[Any, Any]) -> bool:
         with self.lock:
             return self.batches.get(kind) is batch and not self.closed
 
     def progress(self) -> list[tuple[str, int, int]]:
         """(kind, runs done, runs in all) of each group in progress."""
         with self.lock:
-            return [(kind, b.finished, len(b.configs)) for kind, b in self.batches.items()]
+            return [(kind, b.finished, len(b.items)) for kind, b in self.batches.items()]
 
     def close(self) -> None:
         """Drop every run not yet started; the one in progress, if any, is the last."""
@@ -133,7 +166,7 @@ class RunQueue:
         self.changed()
         self.executor.submit(self._run_next)
 
-    def _next_in_batch(self) -> tuple[Batch[Any], int, fc.Config] | None:
+    def _next_in_batch(self) -> tuple[Batch[Any, Any], int, Any] | None:
         """The next run of a group, in the order of `kinds` (under self.lock)."""
         for kind in self.kinds:
             batch = self.batches.get(kind)
@@ -160,9 +193,9 @@ class RunQueue:
                 outcome = exc
             self.done(outcome, time.perf_counter() - start)
         elif job is not None:
-            batch, index, config = job
+            batch, index, item = job
             try:
-                made = batch.run(config)
+                made = batch.run(item)
             except Exception as exc:  # a row of the group, not a failure of the tab
                 made = exc
             batch.finished += 1

@@ -24,6 +24,7 @@ from ..files import resolve_config
 from ..pool import SimulationPool
 from ..ports import MAX_PORT, link_host, network_names, resolve_host
 from .inbound import guard_server, log_connection_failures_in_one_line
+from .outbound import Connection
 from .playback import PlaybackClock
 from .preset_panel import choice_label
 from .scene import set_initial_view
@@ -222,8 +223,8 @@ def serve(
 
     def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, choice, executor, playback,
-                          None if rerun == "off" else stream, simulations, start,
-                          simulations.run, simulations.measure)
+                          None if rerun == "off" else stream, simulations.new_lane(), start,
+                          Connection(server, client.client_id))
         viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
         if viewer is not None:
             session.downloads.link_viewer(viewer)

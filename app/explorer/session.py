@@ -33,7 +33,6 @@ import viser
 
 import flexarm_core as fc
 from flexarm_core.simulation import arm_model
-from flexarm_core.sweeps import Outcome, run_point
 
 from ..runs import KeptRun
 from .charts import Plots, add_results_panel
@@ -42,6 +41,7 @@ from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, wide
 from .downloads import Downloads
 from .inbound import screen_values
 from .lessons_tab import LessonsTab
+from .outbound import Connection
 from .playback import PlaybackClock
 from .player import Player
 from .preset_panel import PresetPanel, SettingsControls
@@ -52,10 +52,11 @@ from .results_text import (
     real_arm_warning,
     status_html,
 )
-from .run_queue import RunQueue, describe_failure
+from .run_queue import InProcess, Runner, RunQueue, describe_failure
 from .sweep_tab import SweepControls, SweepTab
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
+CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
 
 
 @lru_cache(maxsize=32)
@@ -102,20 +103,17 @@ class Session:
     def __init__(self, client: viser.ClientHandle | viser.ViserServer, preset: str,
                  executor: Executor, playback: PlaybackClock,
                  on_result: Callable[[fc.SimResult], None] | None = None,
-                 simulate: Callable[[fc.Config, fc.RunBudget | None], fc.SimResult]
-                 | None = None,
-                 config: fc.Config | None = None,
-                 make_file: Callable[..., bytes] | None = None,
-                 measure: Callable[[fc.Config], Outcome] | None = None) -> None:
+                 runner: Runner | None = None, config: fc.Config | None = None,
+                 connection: Connection | None = None) -> None:
         """The tab starts from the shipped preset `preset` or, if `config` is given, from that
         (listed in the preset dropdown as `preset`, before the shipped ones). `on_result` gets
         each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
-        it stopped at rather than every intermediate run. Runs are `simulate(config, budget)`
-        on the executor's threads (default fc.simulate, in this process), a sweep's runs
-        `measure(config)` (default flexarm_core.sweeps.run_point of `simulate`), and the
-        files to download `make_file(function, *args)` (default: function(*args), here)."""
+        it stopped at rather than every intermediate run. Runs, a sweep's runs and the files
+        to download are made by `runner` on the executor's threads (the server's: the tab's
+        pool.Lane, closed with the tab; by default, in this process); `connection` (the
+        server's) tells what the tab has yet to read and closes it."""
         self.client, self.playback, self.on_result = client, playback, on_result
-        self.simulate, self.measure = simulate, measure
+        self.runner = runner or InProcess()
         self.lock = threading.Lock()
         self.closed = False
         self.config = config or fc.load_preset(preset)  # the configuration the controls show
@@ -131,11 +129,12 @@ class Session:
         self.status_stale = False
         self.syncing = False  # the controls are being set from self.config
         self.installed_at = 0.0  # when self.result was installed
+        self.checked_at = 0.0  # when the tab's connection was last checked
         self.passed_on: fc.SimResult | None = None  # the last result given to on_result
         self.arm_shown: fc.ArmParams | None = None  # the arm whose frequencies are shown
         self.view_lock = threading.Lock()  # one redraw of the runs at a time
-        self.runs = RunQueue(executor, self._simulate, self._ran, self.show_status,
-                             self._fault, kinds=("compare", "sweep"))
+        self.runs = RunQueue(executor, self.runner, self._ran, self.show_status, self._fault,
+                             kinds=("download", "compare", "sweep"))
         gui = client.gui
         screen_values(gui, self.screen, self.refuse)  # before any control exists
         gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
@@ -147,14 +146,14 @@ class Session:
                                    self.tell, self._refused_upload, self.updating_tab)
         values = add_param_tabs(gui, self.config)
         self.param_paths = {id(h): path for path, h in values.params.items()}
-        self.sweep = SweepTab(gui, values.tabs, self.runs, measure or self._measure,
+        self.sweep = SweepTab(gui, values.tabs, self.runs, self.runner.measure,
                               self._state, self._set_value, self.tell, self.updating_tab)
-        self.kept_runs = KeptRunsPanel(gui, self.runs, self._simulate, self._state,
+        self.kept_runs = KeptRunsPanel(gui, self.runs, self.runner, self._state,
                                        self.show_runs, self.tell)
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
-        self.downloads = Downloads(gui, client, lambda: (self.result, self.kept_runs.label(),
-                                                         self.kept_runs.kept),
-                                   self.tell, make_file)
+        self.downloads = Downloads(gui, client, self.runs, self.runner.run,
+                                   lambda: (self.result, self.kept_runs.label(),
+                                            self.kept_runs.kept), self.tell, connection)
         self.results = add_results_panel(gui)
         self.lessons = LessonsTab(gui, values.tabs, self.show_config, self.updating_tab)
         p, d = self.player, self.downloads
@@ -170,12 +169,6 @@ class Session:
         playback.add(self)
 
     # The parts' view of the tab ---------------------------------------------------------
-
-    def _simulate(self, config: fc.Config, budget: fc.RunBudget | None = None) -> fc.SimResult:
-        return (self.simulate or fc.simulate)(config, budget)
-
-    def _measure(self, config: fc.Config) -> Outcome:
-        return run_point(config, self._simulate)
 
     def _state(self) -> tuple[fc.Config, fc.SimResult | None]:
         return self.config, self.result
@@ -363,13 +356,16 @@ class Session:
 
     def tick(self, now: float, dt: float) -> None:
         """One step of the playback clock, dt seconds after the last: say what is stale in the
-        status line, play, and pass on a result that has settled."""
+        status line, check the connection, play, and pass on a result that has settled."""
         if self.status_stale and not self.closed:
             self.status_stale = False
             self.show_status()
         result = self.result
         if result is None or self.closed:
             return
+        if now - self.checked_at >= CHECK_S:
+            self.checked_at = now
+            self.downloads.check_connection()
         arms: Sequence[KeptRun] = (self.kept_runs.kept
                                    if self.kept_runs.controls.show_arms.value else ())
         self.player.tick(result, arms, self.results.plots, now, dt)
@@ -379,7 +375,9 @@ class Session:
             self.on_result(result)
 
     def close(self) -> None:
-        """The tab is gone: stop animating and drop any run not yet started."""
+        """The tab is gone: stop animating and drop any run not yet started (the runner's
+        waiting ones too)."""
         self.closed = True
         self.runs.close()
+        self.runner.close()
         self.playback.remove(self)

@@ -110,7 +110,7 @@ class SweepTab:
         self.tell(None, "")  # what a button did before is old news
         self.runs.add("sweep", Batch(study.configs, self.measure, partial(self._ran, study)))
 
-    def _ran(self, study: fc.Sweep, batch: Batch[Outcome], index: int,
+    def _ran(self, study: fc.Sweep, batch: Batch[fc.Config, Outcome], index: int,
              outcome: Outcome | Exception) -> None:
         study.outcomes[index] = (outcome if isinstance(outcome, Outcome)  # a lost worker, say
                                  else Outcome(type(outcome).__name__, str(outcome)))
@@ -119,7 +119,7 @@ class SweepTab:
         c = self.controls
         with self.updating():
             if c.progress is not None:
-                c.progress.value = 100.0 * batch.finished / len(batch.configs)
+                c.progress.value = 100.0 * batch.finished / len(batch.items)
         if not batch.done or not self.runs.retire("sweep", batch):
             return
         self.result = result = study.result()

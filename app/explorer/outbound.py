@@ -1,0 +1,66 @@
+"""What the server has sent a tab that the tab has not read yet, and keeping it bounded.
+
+viser keeps every message for a tab in a buffer of the tab's own until its websocket has
+written it, and writes only as fast as the tab reads. Most messages replace an older one of the
+same kind in that buffer (a control's value, the arm's pose, a chart's data), but the parts of
+a downloaded file do not: a tab that stops reading (stalled, or hostile) would keep every file
+it asked for in the server's memory. So a tab's downloads go one at a time, the next only once
+the last has left (`unread_bytes` small again: downloads.py), and a connection holding more
+than MAX_UNREAD_BYTES beyond the file it is being sent is closed (`close_connection`), which
+frees its buffers.
+
+Like inbound.py, this reads viser 1.1's private state (`_client_state_from_id`,
+`_live_connections`); tests/test_hostile.py fails if an upgrade moves it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import viser
+from viser import _messages
+
+MAX_UNREAD_BYTES = 16 * 1024 * 1024  # beyond the file being sent, a tab is closed
+SENT_BYTES = 256 * 1024  # a download has left once no more than this is unread
+
+
+def unread_bytes(server: viser.ViserServer, client_id: int) -> int:
+    """What is waiting to reach a tab [bytes]: the file parts in its buffer and whatever its
+    websocket has written but the tab not read (0 for a tab that has gone)."""
+    websock = server._websock_server
+    state = websock._client_state_from_id.get(client_id)
+    socket = websock._live_connections.get(client_id)
+    if state is None or socket is None:
+        return 0
+    buffer = state.message_buffer
+    with buffer.buffer_lock:
+        messages = list(buffer.message_from_id.values())
+    parts = sum(len(m.content) for m in messages if isinstance(m, _messages.FileTransferPart))
+    transport = getattr(socket, "transport", None)
+    written = transport.get_write_buffer_size() if transport is not None else 0
+    return parts + written
+
+
+def close_connection(server: viser.ViserServer, client_id: int, reason: str) -> None:
+    """Close a tab's connection (from any thread): viser then drops its buffers, and the tab's
+    session is closed as for any tab that leaves."""
+    websock = server._websock_server
+    socket = websock._live_connections.get(client_id)
+    loop = websock._background_event_loop
+    if socket is None or loop is None:
+        return
+    print(f"flexarm explorer: closed tab {client_id}: {reason}", flush=True)
+    asyncio.run_coroutine_threadsafe(socket.close(1008, reason[:120]), loop)
+
+
+class Connection:
+    """One tab's connection, as its session sees it: `unread()` and `close(reason)`."""
+
+    def __init__(self, server: viser.ViserServer, client_id: int) -> None:
+        self.server, self.client_id = server, client_id
+
+    def unread(self) -> int:
+        return unread_bytes(self.server, self.client_id)
+
+    def close(self, reason: str) -> None:
+        close_connection(self.server, self.client_id, reason)
