@@ -234,6 +234,8 @@ def serve(
     config: Path | None = None,
     rerun: Literal["web", "spawn", "connect", "off"] = "web",
     rerun_url: str | None = None,
+    tabs_per_address: int = 8,
+    allow_origin: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
 ) -> None:
     """Start the explorer and serve it until Ctrl-C.
 
@@ -247,11 +249,17 @@ def serve(
         rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
             spawn, connect, or off.
         rerun_url: Rerun gRPC address for --rerun connect.
+        tabs_per_address: tabs served to one address at once (a student's browser; raise it
+            behind a reverse proxy, where every tab comes from the proxy's address).
+        allow_origin: also accept tabs of pages at this origin (repeatable), e.g. the
+            https://class.example.org of a proxy in front of the explorer; by default only
+            pages of the explorer's own address may open a tab.
     """
     from .explorer import server  # viser: imported by the one command that uses it
 
     server.serve(host=host, port=port, preset=preset, config=config, rerun=rerun,
-                 rerun_url=rerun_url)
+                 rerun_url=rerun_url, tabs_per_address=tabs_per_address,
+                 allow_origin=allow_origin)
 
 
 def lesson(

@@ -62,12 +62,18 @@ def server_rss_mb(pid: int) -> float:
     return total
 
 
+def student_address(k: int) -> str:
+    """The k-th student's address: one loopback address each (127.0.0.2, ...), as students
+    reach the explorer from their own machines."""
+    return f"127.0.{(k + 2) // 256}.{(k + 2) % 256}"
+
+
 class Client:
     """One student's tab in the benchmark: a ViserTab that changes δ and times how long its tf
     takes to arrive, and the errors it saw (a failed run, a timeout, an abnormal close)."""
 
-    def __init__(self, url: str, texts: dict[float, str]) -> None:
-        self.url = url
+    def __init__(self, url: str, texts: dict[float, str], source: str | None = None) -> None:
+        self.url, self.source = url, source  # source: the student's own (loopback) address
         self.texts = texts
         self.tab: ViserTab | None = None
         self.reported: list[str] = []  # failures the server showed in this tab
@@ -75,7 +81,7 @@ class Client:
         self.delta_id = self.pause_id = self.time_id = ""  # the controls' uuids, from start()
 
     def connect(self) -> None:
-        self.tab = ViserTab(self.url, on_message=self._watch)
+        self.tab = ViserTab(self.url, on_message=self._watch, source=self.source)
 
     def _watch(self, message: dict[str, Any]) -> None:
         """(On the tab's receiving thread.) Any failure the server shows, even briefly."""
@@ -134,7 +140,7 @@ class Client:
 async def measure(url: str, server_pid: int, sessions: int, seconds: float,
                   paused: bool) -> dict[str, Any]:
     texts = tf_texts()
-    clients = [Client(url, texts) for _ in range(sessions)]
+    clients = [Client(url, texts, student_address(k)) for k in range(sessions)]
     for client in clients:
         client.connect()
     ready = await asyncio.gather(*(c.start() for c in clients))

@@ -65,6 +65,7 @@ from bench_sessions import (
     UPDATE_TIMEOUT_S,
     Client,
     server_rss_mb,
+    student_address,
 )
 from serving import Served, serve_flexarm
 from viser_client import decode_frame
@@ -214,8 +215,8 @@ async def soak(served: Served, clients: int, tabs: int, seconds: float,
     from playwright.async_api import async_playwright
 
     texts = tf_texts()
-    members: list[SoakClient | SoakTab] = [SoakClient(served.url, texts)
-                                           for _ in range(clients)]
+    members: list[SoakClient | SoakTab] = [SoakClient(served.url, texts, student_address(k))
+                                           for k in range(clients)]
     for client in members:
         client.connect()
     ready = await asyncio.gather(*(c.start() for c in members))

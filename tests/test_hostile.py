@@ -10,6 +10,7 @@ process's VmRSS and Threads in /proc/<pid>/status."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import html
 import math
 import os
@@ -18,6 +19,7 @@ import signal
 import socket
 import subprocess
 import threading
+import time
 import uuid
 from collections.abc import Coroutine, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -29,7 +31,7 @@ import pytest
 import viser
 from processes import cpu_ticks
 from serving import FLEXARM, START_S, Served, serve_flexarm
-from viser_client import ViserTab
+from viser_client import CAMERA, ViserTab
 from waiting import WAIT_S, wait_until
 from websockets.exceptions import ConnectionClosed
 
@@ -124,6 +126,23 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
         time_slider = other.find("Time [s]")
         shown = other.value(time_slider)
         other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
+
+
+def test_integers_too_big_to_send_back_are_refused_and_the_tab_goes_on(served: Served) -> None:
+    """viser sends an integer control's value back as a 64-bit integer: a whole number beyond
+    that (or beyond a double's exact integers) is refused with the field's message, not taken
+    (which would close the tab when the value could not be sent back)."""
+    with open_tab(served) as tab:
+        for label in ("Modes link 1", "Delay [samples]", "Noise seed"):
+            uuid_ = tab.find(label)
+            for value in (1e30, 2**63, -(2**63), 2.0**60):
+                tab.send_update(uuid_, {"value": value})
+                expected = config_message(LABEL_PATHS[label], value)
+                tab.wait_for(lambda expected=expected: expected in status(tab),
+                             f"{label} refusing {value!r}")
+        assert tab.close_error is None and not tab.closed.is_set()
+        tab.send_update(tab.find("δ [s]"), {"value": 0.3})
+        tab.wait_for(lambda: tf_text(0.3) in tab.text_containing("tf ="), "the run of δ = 0.3")
 
 
 def test_properties_a_browser_never_sends_are_ignored(served: Served) -> None:
@@ -493,3 +512,94 @@ def test_tabs_that_never_read_their_downloads_hold_one_each_and_free_it(served: 
     grown = after["peak_kb"] - baseline["rss_kb"]
     assert grown < 100_000, f"the server grew by {grown / 1e3:.0f} MB at its peak"
     assert after["rss_kb"] <= baseline["rss_kb"] * (1 + MEMORY_TOLERANCE), (baseline, after)
+
+
+@pytest.mark.parametrize("origin", ["http://evil.example", "null", "file://",
+                                    "http://127.0.0.1:1"])
+def test_a_page_of_another_origin_cannot_open_a_tab(served: Served, origin: str) -> None:
+    """A web page elsewhere (in the instructor's own browser, say) that opens the explorer's
+    websocket is closed before it gets a session; the explorer's own page is let in."""
+    log_from = len(served.output())
+    tab = ViserTab(served.url, camera=False, origin=origin)
+    try:
+        with contextlib.suppress(ConnectionClosed):  # (it may be closed already)
+            tab.send(CAMERA)  # asks for a session
+        tab.wait_for(tab.closed.is_set, "the cross-origin tab to be closed")
+        assert "a page of another origin" in served.output()[log_from:]
+        assert not tab.elements  # no session: no controls were sent
+    finally:
+        tab.close()
+    with ViserTab(served.url, origin=served.url) as own:  # the explorer's own page
+        own.wait_for(lambda: "Simulated in" in status(own), "the first run")
+
+
+def test_tabs_over_the_limit_of_an_address_are_told_and_others_served(tmp_path) -> None:
+    with serve_flexarm("--tabs-per-address", "2", log=tmp_path / "serve.log") as served:
+        first = [ViserTab(served.url, source="127.0.0.3") for _ in range(2)]
+        try:
+            for tab in first:
+                tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "a first run")
+            with ViserTab(served.url, source="127.0.0.3") as third:
+                third.wait_for(lambda: bool(third.text_containing("This tab has no session")),
+                               "the refused tab's message")
+                assert "127.0.0.3" in third.text_containing("This tab has no session")
+                assert not third.inputs()  # no controls: nothing to run
+            with ViserTab(served.url, source="127.0.0.4") as elsewhere:
+                elsewhere.wait_for(lambda: "Simulated in" in status(elsewhere),
+                                   "another address's run")
+            extra = [ViserTab(served.url, camera=False, source="127.0.0.3") for _ in range(3)]
+            try:  # beyond twice the limit a connection is closed at once
+                extra[-1].wait_for(extra[-1].closed.is_set, "the connection to be closed")
+                assert "127.0.0.3 has 4 tabs open already" in served.output()
+            finally:
+                for tab in extra:
+                    tab.close()
+        finally:
+            for tab in first:
+                tab.close()
+
+
+def test_floods_from_the_tabs_of_one_address_leave_others_their_share(served: Served) -> None:
+    """Five tabs of one address change δ 150 times a second each (within one tab's limit,
+    over the address's): they are closed, one by one, while the address sends too much, and a
+    tab of another address keeps seeing its changes' results within a second."""
+    victim = ViserTab(served.url, source="127.0.0.6")
+    flooders = [ViserTab(served.url, source="127.0.0.5") for _ in range(5)]
+    try:
+        victim.wait_for(lambda: "Simulated in" in status(victim), "the victim's first run")
+        sliders = [tab.find("δ [s]") for tab in flooders]
+        stop = threading.Event()
+
+        def flood(tab: ViserTab, slider: str) -> None:
+            k = 0
+            while not stop.is_set() and not tab.closed.is_set():
+                k += 1
+                try:
+                    tab.send_update(slider, {"value": 0.1 + 0.001 * (k % 100)})
+                except ConnectionClosed:
+                    return
+                stop.wait(1 / 150)
+
+        threads = [threading.Thread(target=flood, args=pair, daemon=True)
+                   for pair in zip(flooders, sliders, strict=True)]
+        for thread in threads:
+            thread.start()
+        wait_until(lambda: any(tab.closed.is_set() for tab in flooders), "a flood closed")
+        latencies = []  # while the others flood on
+        delta = victim.find("δ [s]")
+        for value in (0.15, 0.2, 0.25, 0.3, 0.35):
+            expected, started = tf_text(value), time.monotonic()
+            victim.send_update(delta, {"value": value})
+            victim.wait_for(lambda expected=expected: expected in victim.text_containing("tf ="),
+                            f"the victim's run of δ = {value}")
+            latencies.append(time.monotonic() - started)
+        stop.set()
+        for thread in threads:
+            thread.join(WAIT_S)
+        print(f"victim latencies under the flood: {[f'{t:.3f}' for t in latencies]}")
+        assert sorted(latencies)[len(latencies) // 2] < 1.0
+        assert "the tabs of 127.0.0.5 sent more than" in served.output()
+        assert not victim.closed.is_set()
+    finally:
+        for tab in (victim, *flooders):
+            tab.close()

@@ -46,6 +46,9 @@ def test_importing_the_physics_loads_no_integrator_optimiser_or_interpolator() -
 
 
 def test_the_serve_command_takes_the_explorers_options() -> None:
-    """cli.serve imports the explorer only when it runs, so it declares the options itself:
-    they are the explorer's, which it passes on by name."""
-    assert inspect.signature(cli.serve) == inspect.signature(server.serve)
+    """cli.serve imports the explorer only when it runs, so it declares the options itself
+    (with their help): they are the explorer's, with its defaults, passed on by name."""
+    def options(function: object) -> list[tuple[str, object]]:
+        return [(p.name, p.default) for p in inspect.signature(function).parameters.values()]
+
+    assert options(cli.serve) == options(server.serve)

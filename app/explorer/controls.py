@@ -109,6 +109,7 @@ SWEEP_PATHS = ("maneuver.delta", *(f"controller.g{ij}" for ij in (11, 12, 13, 21
                "maneuver.target_deg[1]")  # the values the Sweep tab varies
 SWEEP_COUNTS = (2, 50)  # runs in one sweep of the Sweep tab, at least and at most
 NO_CHOICE = "—"  # the one option of a dropdown with nothing to choose yet
+MAX_EXACT_INTEGER = 2**53  # an integer control takes whole numbers up to this (a double's)
 
 def sweep_span(path: str) -> tuple[float, float]:
     """The range a sweep of this path starts with: its slider's span."""
@@ -159,8 +160,9 @@ def show_value(handle: viser.GuiInputHandle, value: Any) -> None:
 
 def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> bool:
     """Whether a control can take a value a tab sent: a button a click (true), a checkbox true
-    or false, a dropdown one of its options, a number box or a slider a finite number (an
-    integer for an integer slider; within the slider's span if `within_span`), a text box
+    or false, a dropdown one of its options, a number box or a slider a finite number (a whole
+    number up to MAX_EXACT_INTEGER for an integer control, which viser sends back as a 64-bit
+    integer; within the slider's span if `within_span`), a text box
     text (of at most MAX_LABEL_CHARS characters if `within_span`). A progress bar takes nothing
     from a tab, nor an upload button (its file comes as an upload, see inbound.UploadGate)."""
     if isinstance(handle, viser.GuiButtonHandle):
@@ -173,7 +175,8 @@ def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
         return isinstance(value, str) and value in handle.options
     if not isinstance(handle, viser.GuiNumberHandle | viser.GuiSliderHandle):
         return False  # the explorer has no other kind of input
-    if not is_finite_number(value) or (isinstance(handle.value, int) and value != int(value)):
+    if not is_finite_number(value) or (isinstance(handle.value, int) and not (
+            abs(value) <= MAX_EXACT_INTEGER and value == int(value))):
         return False
     if within_span and isinstance(handle, viser.GuiSliderHandle):
         return handle.min <= value <= handle.max

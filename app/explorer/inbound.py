@@ -12,7 +12,12 @@ sends only camera poses, new control values and the file of its one upload butto
   (the one property viser's browser client sends), and of an upload only messages whose
   fields have their types; everything else, share-link requests among it, is dropped unread.
   A connection that sends more than MAX_MESSAGES_PER_S (a browser sends tens a second) is
-  closed: a flood would take the server's time from every other tab.
+  closed, and so is one of an address whose tabs together send more than
+  ADDRESS_MESSAGES_PER_S: a flood would take the server's time from every other tab.
+- a websocket opened by a web page of another origin than the explorer's own (the Host the
+  tab reached it at) or one allowed (`serve --allow-origin`) is closed before it is read (any
+  site the instructor visits could otherwise open tabs through the instructor's browser), and
+  so is one from an address with twice `serve --tabs-per-address` connections already.
 - `screen_values` asks the owner of a set of controls whether each new value is one the
   control can take, before viser casts or stores it; a refused value never reaches viser.
 - `UploadGate` lets an upload reach viser only for one upload button of a tab, only with a
@@ -32,8 +37,9 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from typing import Any, Literal
+from urllib.parse import urlsplit
 
 import msgspec
 import viser
@@ -49,6 +55,11 @@ MAX_UPLOAD_PARTS = 64  # parts of one uploaded file at most (a browser sends one
 # a click per click: a connection over this rate, on average or in a burst, is closed.
 MAX_MESSAGES_PER_S = 200
 MAX_BURST = 400
+# The tabs of one address together (a student's, or a flood from several): over this, the tab
+# that sent the message is closed. A class behind one address (a proxy) stays far below it.
+ADDRESS_MESSAGES_PER_S = 400
+ADDRESS_BURST = 800
+TABS_PER_ADDRESS = 8  # tabs with a session from one address (serve --tabs-per-address)
 CLOSE_POLICY_VIOLATION = 1008  # the websocket close codes
 CLOSE_MESSAGE_TOO_BIG = 1009
 CAMERA_VECTORS = {"wxyz": 4, "position": 3, "look_at": 3, "up_direction": 3}
@@ -58,61 +69,108 @@ Accepts = Callable[[viser.GuiInputHandle, Any], bool]
 Refused = Callable[[viser.GuiInputHandle, Any], None]
 
 
-def guard_server(server: viser.ViserServer) -> None:
+def guard_server(server: viser.ViserServer, allowed_origins: Sequence[str] = (),
+                 tabs_per_address: int = TABS_PER_ADDRESS) -> None:
     """From now on, let only camera poses and control values from tabs reach viser's handlers
-    (see the module's docstring). Tabs connected before are disconnected (browsers reconnect)."""
+    (see the module's docstring), only from pages of the explorer's own origin (the Host a tab
+    reached it at) or of `allowed_origins` (behind a proxy, say), and at most
+    2 x `tabs_per_address` connections from one address (server.Tabs gives sessions to at most
+    `tabs_per_address`). Tabs connected before are disconnected (browsers reconnect)."""
     websock = server._websock_server
-    flooding: set[int] = set()  # connections being closed for sending too much
+    closing: set[int] = set()  # connections refused, or being closed for sending too much
+    per_address: dict[str, MessageRate] = {}  # the messages of every tab of an address
 
-    async def not_flooding(client_id: int) -> bool:
-        return client_id not in flooding
+    async def admitted(client_id: int) -> bool:
+        return client_id not in closing
 
     # The server's own GUI and scene (with no upload button: uploads are for a tab's own).
-    _admit_only_tab_messages(websock, not_flooding, uploads=False)
+    _admit_only_tab_messages(websock, admitted, uploads=False)
+
+    async def close(client_id: int, socket: ServerConnection, why: str) -> None:
+        if client_id not in closing:
+            closing.add(client_id)
+            print(f"flexarm explorer: closed tab {client_id}: {why}", flush=True)
+            await socket.close(CLOSE_POLICY_VIOLATION, why[:120])
 
     async def guard_connection(connection: WebsockClientConnection) -> None:
         """Runs as a tab connects, before its first message is read."""
-        socket = websock._live_connections[connection.client_id]
+        client_id = connection.client_id
+        socket = websock._live_connections[client_id]
         socket.protocol.max_message_size = MAX_UPLOAD_MESSAGE_BYTES
         socket.recv = _small_unless_upload_part(socket)  # type: ignore[method-assign]
-        rate = MessageRate()
+        rate, address = MessageRate(), client_address(socket)
+        shared = per_address.setdefault(address, MessageRate(ADDRESS_MESSAGES_PER_S,
+                                                             ADDRESS_BURST, latches=False))
+        headers = socket.request.headers if socket.request is not None else {}
+        origin = headers.get("Origin")
+        tabs = sum(client_address(s) == address for s in websock._live_connections.values())
 
         async def within_rate(client_id: int) -> bool:
-            if rate.allows():
+            if rate.allows() and shared.allows():
                 return True
-            if client_id not in flooding:
-                flooding.add(client_id)
-                print(f"flexarm explorer: closed tab {client_id}: more than "
-                      f"{MAX_MESSAGES_PER_S} messages a second", flush=True)
-                await socket.close(CLOSE_POLICY_VIOLATION, "too many messages")
+            await close(client_id, socket, (
+                f"more than {MAX_MESSAGES_PER_S} messages a second" if rate.exceeded else
+                f"the tabs of {address} sent more than {ADDRESS_MESSAGES_PER_S} messages a "
+                "second"))
             return False
 
         _admit_only_tab_messages(connection, within_rate, uploads=True)
+        if not same_origin(origin, headers.get("Host"), allowed_origins):
+            await close(client_id, socket, f"a page of another origin ({origin!r}) opened it")
+        elif tabs > 2 * tabs_per_address:
+            await close(client_id, socket, f"{address} has {tabs - 1} tabs open already")
 
     async def forget(connection: WebsockClientConnection) -> None:
-        flooding.discard(connection.client_id)
+        closing.discard(connection.client_id)
+        live = {client_address(s) for s in websock._live_connections.values()}
+        for address in set(per_address) - live:
+            del per_address[address]
 
     websock.on_client_connect(guard_connection)
     websock.on_client_disconnect(forget)
     websock.disconnect_all_clients()
 
 
-class MessageRate:
-    """A tab's messages against MAX_MESSAGES_PER_S on average and MAX_BURST at once (a token
-    bucket); once over, always over."""
+def client_address(socket: ServerConnection) -> str:
+    """The address a connection comes from ("127.0.0.1", "::1")."""
+    address = socket.remote_address
+    return str(address[0]) if address else "unknown"
 
-    def __init__(self) -> None:
-        self.allowance = float(MAX_BURST)  # messages it may send now
+
+def same_origin(origin: str | None, host: str | None, allowed: Sequence[str] = ()) -> bool:
+    """Whether a websocket may open: sent without an Origin (not from a web page: a script, a
+    test's client), or from a page of the explorer's own origin (its Origin names the Host the
+    request was sent to) or of one of `allowed` (exact origins, "https://flexarm.example.org").
+    A page elsewhere (another site, a file: or sandboxed page, whose Origin is "null") is
+    refused: it could open tabs in a visitor's browser and use the explorer through it."""
+    if origin is None or origin in allowed:
+        return True
+    parts = urlsplit(origin)
+    return (parts.scheme in ("http", "https") and host is not None
+            and parts.netloc.lower() == host.lower())
+
+
+class MessageRate:
+    """Messages against a rate on average and a burst at once (a token bucket): by default a
+    tab's, MAX_MESSAGES_PER_S and MAX_BURST. If it `latches`, once over, always over."""
+
+    def __init__(self, per_s: float = MAX_MESSAGES_PER_S, burst: float = MAX_BURST,
+                 latches: bool = True) -> None:
+        self.per_s, self.burst, self.latches = per_s, burst, latches
+        self.allowance = float(burst)  # messages it may send now
         self.last = time.monotonic()
         self.exceeded = False
 
     def allows(self) -> bool:
-        """Count one more message: is the tab still within the rate?"""
+        """Count one more message: is it within the rate?"""
         now = time.monotonic()
-        self.allowance = min(MAX_BURST, self.allowance + (now - self.last) * MAX_MESSAGES_PER_S)
+        self.allowance = min(self.burst, self.allowance + (now - self.last) * self.per_s)
         self.last = now
-        self.allowance -= 1
-        self.exceeded = self.exceeded or self.allowance < 0
+        if self.exceeded and self.latches:
+            return False
+        self.exceeded = self.allowance < 1.0
+        if not self.exceeded:
+            self.allowance -= 1
         return not self.exceeded
 
 

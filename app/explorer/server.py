@@ -5,6 +5,7 @@ it is checked in inbound.py; SECURITY.md says what the server exposes."""
 from __future__ import annotations
 
 import ipaddress
+import re
 import signal
 import sys
 import threading
@@ -12,6 +13,7 @@ import time
 import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Protocol
 
@@ -23,7 +25,12 @@ from ..exits import EXIT_INVALID, fail
 from ..files import resolve_config
 from ..pool import SimulationPool
 from ..ports import MAX_PORT, link_host, network_names, resolve_host
-from .inbound import guard_server, log_connection_failures_in_one_line
+from .inbound import (
+    TABS_PER_ADDRESS,
+    client_address,
+    guard_server,
+    log_connection_failures_in_one_line,
+)
 from .outbound import Connection
 from .playback import PlaybackClock
 from .preset_panel import choice_label
@@ -94,18 +101,22 @@ class Closable(Protocol):
 
 
 class Tabs:
-    """The session of each connected tab, race-free.
+    """The session of each connected tab, race-free, and at most `limit` from one address.
 
     viser reports a tab's connection and then its disconnection on its event loop, but the
     session, which takes a while to build, is built on its thread pool, so a tab may close while
     its session is being built. A tab is entered as it connects (`opened`, on the event loop,
     so always before `closed`); a session whose tab has left by the time it is built is closed
-    at once instead of kept, and a tab that left before its session was begun gets none.
-    Each change prints one line with the number of sessions open."""
+    at once instead of kept, and a tab that left before its session was begun gets none. A tab
+    from an address (`address_of(client)`) that has `limit` sessions already gets none either,
+    only a message saying so. Each change prints one line with the number of sessions open."""
 
-    def __init__(self, new_session: Callable[[viser.ClientHandle], Closable]) -> None:
-        self.new_session = new_session
+    def __init__(self, new_session: Callable[[viser.ClientHandle], Closable],
+                 address_of: Callable[[viser.ClientHandle], str] = lambda _: "",
+                 limit: int = TABS_PER_ADDRESS) -> None:
+        self.new_session, self.address_of, self.limit = new_session, address_of, limit
         self.sessions: dict[int, Closable | None] = {}  # client id -> session, None: being built
+        self.addresses: dict[int, str] = {}  # client id -> address, of the tabs given one
         self.lock = threading.Lock()
 
     def open_count(self) -> int:
@@ -119,9 +130,18 @@ class Tabs:
 
     def build(self, client: viser.ClientHandle) -> None:
         """On viser's thread pool, after `opened`."""
+        address = self.address_of(client)
         with self.lock:
             if client.client_id not in self.sessions:
                 return  # the tab has left already
+            crowded = sum(a == address for a in self.addresses.values()) >= self.limit
+            if not crowded:
+                self.addresses[client.client_id] = address
+        if crowded:
+            client.gui.add_markdown(TOO_MANY_TABS.format(count=self.limit, address=address))
+            print(f"flexarm explorer: tab {client.client_id} refused: {address} has "
+                  f"{self.limit} tabs open", flush=True)
+            return
         session = self.new_session(client)
         with self.lock:
             kept = client.client_id in self.sessions
@@ -135,6 +155,7 @@ class Tabs:
         """On viser's event loop, as the tab disconnects."""
         with self.lock:
             session = self.sessions.pop(client.client_id, None)
+            self.addresses.pop(client.client_id, None)
             if session is not None:
                 self._report(client, "closed")
         if session is not None:
@@ -143,6 +164,7 @@ class Tabs:
     def close_all(self) -> None:
         with self.lock:
             sessions, self.sessions = list(self.sessions.values()), {}
+            self.addresses.clear()
         for session in sessions:
             if session is not None:
                 session.close()
@@ -150,6 +172,22 @@ class Tabs:
     def _report(self, client: viser.ClientHandle, what: str) -> None:
         print(f"flexarm explorer: tab {client.client_id} {what} ({self.open_count()} open)",
               flush=True)
+
+
+TOO_MANY_TABS = ("**This tab has no session:** {count} tabs of the explorer are open from this "
+                 "address ({address}) already, as many as it serves to one address. Close one "
+                 "of them and reload this page.")
+
+
+def tab_address(server: viser.ViserServer, client: viser.ClientHandle) -> str:
+    """The address a tab's connection comes from ("" if it has gone). (viser keeps the
+    connection private.)"""
+    socket = server._websock_server._live_connections.get(client.client_id)
+    return client_address(socket) if socket is not None else ""
+
+
+ORIGIN = re.compile(r"https?://[A-Za-z0-9.\-\[\]:]+")  # scheme://host[:port], nothing more
+MAX_TABS_PER_ADDRESS = 1000
 
 
 def starting_point(preset: str | None, config: Path | None) -> tuple[str, fc.Config | None]:
@@ -172,24 +210,22 @@ def serve(
     config: Path | None = None,
     rerun: Literal["web", "spawn", "connect", "off"] = "web",
     rerun_url: str | None = None,
+    tabs_per_address: int = TABS_PER_ADDRESS,
+    allow_origin: tuple[str, ...] = (),
 ) -> None:
-    """Start the explorer and serve it until Ctrl-C.
-
-    Args:
-        host: address to bind; 0.0.0.0 shares the explorer with the local network (it has no
-            authentication: see SECURITY.md).
-        port: port to listen on.
-        preset: preset every new tab starts from (a name in assets/presets/; default paper).
-        config: a TOML configuration every new tab starts from instead (listed in the preset
-            dropdown by its name; "Reset to preset" returns to it).
-        rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
-            spawn, connect, or off.
-        rerun_url: Rerun gRPC address for --rerun connect.
-    """
+    """Start the explorer and serve it until Ctrl-C (the options: app.cli.serve, the command
+    `flexarm serve`)."""
     from ..rerun_viewer import RerunOutput  # lazily: rerun is not needed by the rest of the app
 
     if not 1 <= port <= MAX_PORT:
         fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {port}")
+    if not 1 <= tabs_per_address <= MAX_TABS_PER_ADDRESS:
+        fail(EXIT_INVALID, f"--tabs-per-address: must be an integer in "
+                           f"[1, {MAX_TABS_PER_ADDRESS}], got {tabs_per_address}")
+    for origin in allow_origin:
+        if not ORIGIN.fullmatch(origin):
+            fail(EXIT_INVALID, f"--allow-origin: must be an origin such as "
+                               f"https://flexarm.example.org[:port], got {origin!r}")
     try:
         address = resolve_host(host)
     except ValueError as exc:
@@ -230,11 +266,11 @@ def serve(
             session.downloads.link_viewer(viewer)
         return session
 
-    tabs = Tabs(new_session)
+    tabs = Tabs(new_session, partial(tab_address, server), tabs_per_address)
     server.on_client_connect(tabs.opened)  # first: the other runs after it
     server.on_client_connect(tabs.build)
     server.on_client_disconnect(tabs.closed)
-    guard_server(server)  # (disconnects any tab that came before it)
+    guard_server(server, allow_origin, tabs_per_address)  # (disconnects tabs before it)
 
     # (viser takes the next free port if this one is taken)
     print(startup_message(host, address, server.get_port(), rerun_output), flush=True)
