@@ -1039,3 +1039,14 @@ def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_
     theta1 = CSV_COLUMNS.split(",").index("theta1")
     np.testing.assert_allclose(table[:, theta1], session.result.theta[:, 0], rtol=1e-9,
                                atol=1e-12)
+
+
+def test_loading_presets_faster_than_a_person_does_is_refused(new_session, simulations) -> None:
+    """Each load sets every control in the tab: a tab that loads presets as fast as it can
+    (a script, or a stuck key) is told so after a burst, instead of taking the server's time."""
+    session = new_session()
+    for _ in range(20):
+        session.presets.load_preset("de-luca-siciliano-1991")
+    wait_idle(session)
+    assert "Not loaded: a tab loads at most 4 presets" in shown_status(session)
+    assert len(simulations) <= 1 + 10  # the first run, then at most the burst's loads

@@ -603,3 +603,41 @@ def test_floods_from_the_tabs_of_one_address_leave_others_their_share(served: Se
     finally:
         for tab in (victim, *flooders):
             tab.close()
+
+
+def test_closed_tabs_free_their_results(served: Served) -> None:
+    """Rounds of tabs each holding a run of 200,000 samples (as many as a run may have), then
+    leaving: most of what they held is freed once they have gone (one tab's run may stay until
+    the next tab comes), and round after round the memory does not grow."""
+    big = fc.replace_paths(fc.load_preset("paper"), {"name": "big", "simulation.settle": 18.0,
+                                                     "simulation.sample_rate": 10_000.0})
+    assert fc.run_budget(big).n_samples >= 190_000
+    content = fc.config_to_toml(big).encode()
+    with open_tab(served):
+        pass
+    wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
+    baseline, left = served.status()["rss_kb"], []
+    for _ in range(3):
+        tabs = [open_tab(served) for _ in range(4)]
+        try:
+            for tab in tabs:
+                button = tab.find("Upload settings", inputs_only=False)
+                send_part(tab, button, start_upload(tab, button, "big.toml", len(content), 1),
+                          0, content)
+            for tab in tabs:  # the big run on screen: its 19 s on the time slider
+                slider = tab.find("Time [s]")
+                tab.wait_for(lambda tab=tab, slider=slider: tab.prop(slider, "max") > 19.0,
+                             "the big run")
+            holding = served.status()["rss_kb"]
+        finally:
+            for tab in tabs:
+                tab.close()
+        wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
+        assert holding - baseline > 150_000  # they did hold their runs (55 MB each)
+        freed = baseline + 0.4 * (holding - baseline)
+        wait_until(lambda freed=freed: served.status()["rss_kb"] <= freed,
+                   f"the memory of the tabs that left freed ({holding} kB held)")
+        left.append(served.status()["rss_kb"])
+    print(f"4 tabs holding 200k samples, 3 times: {baseline} kB -> {left}")
+    one_run = (holding - baseline) / 4
+    assert left[-1] <= left[0] + one_run  # not another round's worth each round

@@ -4,6 +4,9 @@ it is checked in inbound.py; SECURITY.md says what the server exposes."""
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import gc
 import ipaddress
 import re
 import signal
@@ -100,6 +103,45 @@ class Closable(Protocol):
     def close(self) -> None: ...
 
 
+class Collector:
+    """Frees what closed tabs held, soon after they close. A tab's session is part of reference
+    cycles (its parts call back into it, its controls' callbacks hold it), which Python frees
+    only in a full collection, and those are rare in a long-running server: a session holding
+    a long run would keep its memory for hours. `soon()` asks for a full collection, made on a
+    thread of its own at most once every COLLECT_S (a few tens of milliseconds each), and the
+    C library then gives the memory freed back to the system (glibc's malloc keeps it
+    otherwise, which would let one class's long runs raise the server's memory for good)."""
+
+    def __init__(self) -> None:
+        self.asked = threading.Event()
+        self.trim = release_free_memory()
+        threading.Thread(target=self._run, name="collect", daemon=True).start()
+
+    def soon(self) -> None:
+        self.asked.set()
+
+    def _run(self) -> None:
+        while True:
+            self.asked.wait()
+            self.asked.clear()
+            gc.collect()
+            self.trim()
+            time.sleep(COLLECT_S)
+
+
+COLLECT_S = 1.0
+
+
+def release_free_memory() -> Callable[[], object]:
+    """glibc's malloc_trim(0), which returns the heap's free memory to the system; a no-op
+    where the C library has none (macOS, musl)."""
+    try:
+        trim = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    return lambda: trim(0)
+
+
 class Tabs:
     """The session of each connected tab, race-free, and at most `limit` from one address.
 
@@ -109,7 +151,8 @@ class Tabs:
     so always before `closed`); a session whose tab has left by the time it is built is closed
     at once instead of kept, and a tab that left before its session was begun gets none. A tab
     from an address (`address_of(client)`) that has `limit` sessions already gets none either,
-    only a message saying so. Each change prints one line with the number of sessions open."""
+    only a message saying so. A closed session's memory is freed soon after (`Collector`).
+    Each change prints one line with the number of sessions open."""
 
     def __init__(self, new_session: Callable[[viser.ClientHandle], Closable],
                  address_of: Callable[[viser.ClientHandle], str] = lambda _: "",
@@ -118,6 +161,7 @@ class Tabs:
         self.sessions: dict[int, Closable | None] = {}  # client id -> session, None: being built
         self.addresses: dict[int, str] = {}  # client id -> address, of the tabs given one
         self.lock = threading.Lock()
+        self.collector = Collector()
 
     def open_count(self) -> int:
         """How many sessions are built and open."""
@@ -160,6 +204,7 @@ class Tabs:
                 self._report(client, "closed")
         if session is not None:
             session.close()
+            self.collector.soon()
 
     def close_all(self) -> None:
         with self.lock:

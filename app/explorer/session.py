@@ -39,7 +39,7 @@ from .charts import Plots, add_results_panel
 from .compare import CompareControls, KeptRunsPanel
 from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, widen_to
 from .downloads import Downloads
-from .inbound import screen_values
+from .inbound import MessageRate, screen_values
 from .lessons_tab import LessonsTab
 from .outbound import Connection
 from .playback import PlaybackClock
@@ -57,6 +57,7 @@ from .sweep_tab import SweepControls, SweepTab
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
+LOADS_PER_S = 4  # presets, settings files and lesson steps a tab loads a second, at most
 
 
 @lru_cache(maxsize=32)
@@ -133,6 +134,7 @@ class Session:
         self.passed_on: fc.SimResult | None = None  # the last result given to on_result
         self.arm_shown: fc.ArmParams | None = None  # the arm whose frequencies are shown
         self.view_lock = threading.Lock()  # one redraw of the runs at a time
+        self.loads = MessageRate(LOADS_PER_S, 2 * LOADS_PER_S, latches=False)
         self.runs = RunQueue(executor, self.runner, self._ran, self.show_status, self._fault,
                              kinds=("download", "compare", "sweep"))
         gui = client.gui
@@ -225,7 +227,12 @@ class Session:
 
     def show_config(self, choice: str | None, config: fc.Config) -> None:
         """Every value from a configuration into the controls (and the preset dropdown set to
-        `choice`, if given, without loading it again), then one run."""
+        `choice`, if given, without loading it again), then one run; at most LOADS_PER_S a
+        second (each sets every control in the tab)."""
+        if not self.loads.allows():
+            self.tell("error", f"Not loaded: a tab loads at most {LOADS_PER_S} presets, "
+                               "settings files or lesson steps a second.")
+            return
         with self.lock:
             self.config, self.held_back = config, {}
         self.syncing = True
