@@ -234,6 +234,7 @@ def serve(
     config: Path | None = None,
     rerun: Literal["web", "spawn", "connect", "off"] = "web",
     rerun_url: str | None = None,
+    rerun_port: int | None = None,
     tabs_per_address: int = 8,
     allow_origin: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
 ) -> None:
@@ -249,6 +250,8 @@ def serve(
         rerun: also stream each run that stays on screen to Rerun: web (link in the GUI),
             spawn, connect, or off.
         rerun_url: Rerun gRPC address for --rerun connect.
+        rerun_port: the web viewer's port for --rerun web (its data take the port after it),
+            for a classroom firewall to let through; free ones by default.
         tabs_per_address: tabs served to one address at once (a student's browser; raise it
             behind a reverse proxy, where every tab comes from the proxy's address).
         allow_origin: also accept tabs of pages at this origin (repeatable), e.g. the
@@ -258,7 +261,7 @@ def serve(
     from .explorer import server  # viser: imported by the one command that uses it
 
     server.serve(host=host, port=port, preset=preset, config=config, rerun=rerun,
-                 rerun_url=rerun_url, tabs_per_address=tabs_per_address,
+                 rerun_url=rerun_url, rerun_port=rerun_port, tabs_per_address=tabs_per_address,
                  allow_origin=allow_origin)
 
 

@@ -51,25 +51,47 @@ def network_names(address: str) -> list[str]:
     return [*names, socket.gethostname()]
 
 
-def free_port() -> int:
-    """A TCP port free on the loopback interface right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on this address right now (loopback by default)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family) as s:
+        s.bind((host, 0))
         return s.getsockname()[1]
 
 
-def wait_for_port(port: int, process: subprocess.Popen, timeout_s: float, name: str) -> None:
-    """Until something listens on 127.0.0.1:port; RuntimeError if `process` (called `name`)
-    exits first or the time runs out."""
+def reachable_address(bind: str) -> str:
+    """Where this machine reaches a server bound to `bind`: that address, or loopback for
+    every interface (0.0.0.0, ::)."""
+    if ipaddress.ip_address(bind).is_unspecified:
+        return "::1" if ":" in bind else "127.0.0.1"
+    return bind
+
+
+def wait_for_port(port: int, process: subprocess.Popen, timeout_s: float, name: str,
+                  host: str = "127.0.0.1") -> None:
+    """Until something listens on host:port (loopback by default); RuntimeError if `process`
+    (called `name`) exits first or the time runs out."""
     deadline = time.monotonic() + timeout_s
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
     while time.monotonic() < deadline:
         if process.poll() is not None:
             raise RuntimeError(f"{name} exited with status {process.returncode} on start")
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
+        with socket.socket(family) as s:
+            if s.connect_ex((host, port)) == 0:
                 return
         time.sleep(0.05)
-    raise RuntimeError(f"{name} did not listen on 127.0.0.1:{port} within {timeout_s:g} s")
+    raise RuntimeError(f"{name} did not listen on {host}:{port} within {timeout_s:g} s")
+
+
+def port_is_free(host: str, port: int) -> bool:
+    """Whether a server could listen on host:port now."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family) as s:
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
 
 
 SERVING = "flexarm explorer: http"  # what `flexarm serve` prints once its tabs are guarded

@@ -4,7 +4,6 @@ a running viewer, or nowhere), and the processes and checks that takes."""
 from __future__ import annotations
 
 import atexit
-import ipaddress
 import os
 import socket
 import subprocess
@@ -16,7 +15,7 @@ import rerun_cli
 
 import flexarm_core as fc
 
-from .ports import free_port, stop_process, wait_for_port
+from .ports import free_port, port_is_free, reachable_address, stop_process, wait_for_port
 from .recording import FLUSH_TIMEOUT_S, log_result, new_recording, release_recordings
 
 RERUN_MODES = ("web", "spawn", "connect", "off")
@@ -30,17 +29,17 @@ SERVER_MEMORY_LIMIT = "256MiB"
 LOOPBACK = "127.0.0.1"
 
 
-def start_rerun(*args: str, bind: str = LOOPBACK,
+def start_rerun(*args: str, bind: str = LOOPBACK, port: int | None = None,
                 detach: bool = False) -> tuple[subprocess.Popen, int]:
-    """Start the bundled `rerun` binary with its gRPC server on a free port of `bind`; returns
-    the process once the server listens, and the server's port."""
-    port = free_port()
+    """Start the bundled `rerun` binary with its gRPC server on `port` of `bind` (a free one
+    if None); returns the process once the server listens, and the server's port."""
+    port = port or free_port(reachable_address(bind))
     process = subprocess.Popen(
         [str(RERUN_BINARY), "--bind", bind, "--port", str(port), *args],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         env={**os.environ, "RERUN_APP_ONLY": "true"}, start_new_session=detach)
     try:
-        wait_for_port(port, process, SERVER_START_TIMEOUT_S, "rerun")
+        wait_for_port(port, process, SERVER_START_TIMEOUT_S, "rerun", reachable_address(bind))
     except RuntimeError:
         process.kill()
         process.wait()
@@ -75,7 +74,9 @@ class RerunOutput:
     """
 
     def __init__(self, mode: str, connect_url: str | None = None,
-                 bind: str = LOOPBACK) -> None:
+                 bind: str = LOOPBACK, port: int | None = None) -> None:
+        """`port`, for "web": the web viewer's (its data, the gRPC server, on port + 1); free
+        ones if None. ValueError if a port is taken."""
         if mode not in RERUN_MODES:
             raise ValueError(f"rerun mode must be one of {', '.join(RERUN_MODES)}, got {mode!r}")
         self.mode = mode
@@ -83,21 +84,25 @@ class RerunOutput:
         self.grpc_url: str | None = None
         self._server: subprocess.Popen | None = None
         self._ports: tuple[int, int] | None = None  # "web": (gRPC, web viewer)
-        # The explorer streams to the server on loopback if it listens there too.
-        local = LOOPBACK if ipaddress.ip_address(bind).is_unspecified else bind
+        # The explorer streams to the server where this machine reaches it.
+        local = reachable_address(bind)
         if mode == "web":
-            web_port = free_port()
-            self._server, port = start_rerun(
+            web_port = port or free_port(local)
+            data_port = web_port + 1 if port else None
+            for taken in (p for p in (port, data_port) if p and not port_is_free(local, p)):
+                raise ValueError(f"port {taken} is in use on {local} (the web viewer takes "
+                                 "--rerun-port and its data the port after it)")
+            self._server, grpc_port = start_rerun(
                 "--serve-web", "--web-viewer-port", str(web_port),
-                "--server-memory-limit", SERVER_MEMORY_LIMIT, bind=bind)
+                "--server-memory-limit", SERVER_MEMORY_LIMIT, bind=bind, port=data_port)
             atexit.register(self.close)
             try:
-                wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S, "rerun")
+                wait_for_port(web_port, self._server, SERVER_START_TIMEOUT_S, "rerun", local)
             except RuntimeError:
                 self.close()
                 raise
-            self._ports = (port, web_port)
-            self.grpc_url = grpc_url(local, port)
+            self._ports = (grpc_port, web_port)
+            self.grpc_url = grpc_url(local, grpc_port)
             self.viewer_url = self.viewer_link(local)
         elif mode == "spawn":
             if sys.platform == "linux" and not (os.environ.get("DISPLAY")

@@ -76,4 +76,5 @@ def serve_flexarm(*options: str, host: str = "127.0.0.1", rerun: str = "off",
         if found is None:
             raise RuntimeError(f"flexarm serve printed no port:\n{log.read_text()[-2000:]}")
         port = int(found.group(1))
-        yield Served(f"http://127.0.0.1:{port}", port, process, log)
+        reached = "127.0.0.1" if host in ("0.0.0.0", "") else host  # where this machine is
+        yield Served(f"http://{reached}:{port}", port, process, log)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import html
+import io
 import math
 import os
 import re
@@ -28,6 +29,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import pytest
+import segno
 import viser
 from processes import cpu_ticks
 from serving import FLEXARM, START_S, Served, serve_flexarm
@@ -38,6 +40,7 @@ from websockets.exceptions import ConnectionClosed
 import flexarm_core as fc
 from app.explorer.controls import PARAMS
 from app.explorer.inbound import MAX_BURST, MAX_MESSAGE_BYTES, UPLOAD_PART_BYTES
+from app.explorer.join import class_address_message
 from app.explorer.playback import PlaybackClock
 from app.explorer.server import Tabs, startup_message
 from app.explorer.session import Session
@@ -641,3 +644,24 @@ def test_closed_tabs_free_their_results(served: Served) -> None:
     print(f"4 tabs holding 200k samples, 3 times: {baseline} kB -> {left}")
     one_run = (holding - baseline) / 4
     assert left[-1] <= left[0] + one_run  # not another round's worth each round
+
+
+def test_a_shared_explorer_gives_students_its_address_as_a_qr_code(tmp_path) -> None:
+    """`serve` prints the address students open as a QR code after its startup message, and
+    any tab shows the same, large, to project."""
+    message = class_address_message("http://192.0.2.10:8080")  # TEST-NET: never reached
+    expected = io.StringIO()
+    segno.make("http://192.0.2.10:8080", error="m").terminal(out=expected, compact=True)
+    assert expected.getvalue().rstrip("\n") in message
+    with serve_flexarm(host="0.0.0.0", log=tmp_path / "serve.log") as served:
+        first = re.search(r"flexarm explorer: (http://\S+)", served.output())
+        assert first is not None and "Students open " + first[1] in served.output()
+        with open_tab(served) as tab:
+            tab.send_update(tab.find("Class address (QR)"), {"value": True})
+            tab.wait_for(lambda: "<svg" in tab.text_containing(first[1]), "the QR code")
+
+
+def test_a_loopback_explorer_shows_no_class_address(served: Served) -> None:
+    assert "Students open" not in served.output()
+    with open_tab(served) as tab:
+        assert tab.uuid_of("Class address (QR)") is None

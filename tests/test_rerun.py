@@ -15,10 +15,12 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader, StoreEntry
-from serving import serve_flexarm
+from serving import FLEXARM, serve_flexarm
+from viser_client import ViserTab
 
 import flexarm_core as fc
 from app.cli import main
+from app.ports import free_port, port_is_free
 from app.recording import BEAM_POINTS, recording_bytes, write_recording
 from app.rerun_viewer import RerunOutput
 from app.runs import KeptRun
@@ -407,3 +409,46 @@ def test_a_shared_explorer_links_each_browser_to_the_viewer_at_its_own_address(
             assert f":{web_port}/?url=" in served.output()  # printed for the class
         finally:
             page.close()
+
+
+def free_pair(host: str) -> int:
+    """A port P free on `host` with P + 1 free too (the web viewer's and its data's)."""
+    for _ in range(100):
+        port = free_port(host)
+        if port < 65535 and port_is_free(host, port + 1):
+            return port
+    raise RuntimeError(f"no two free ports in a row on {host}")
+
+
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="needs Linux /proc/net/tcp")
+def test_an_explorer_on_one_address_starts_its_viewer_there_on_the_port_given(
+        tmp_path: Path) -> None:
+    """`serve --host 127.0.0.2 --rerun web --rerun-port P` (127.0.0.2 stands in for the
+    instructor's classroom address): the explorer, the web viewer (P) and its data (P + 1)
+    listen on that address alone, the viewer link says so, and a tab there runs."""
+    port = free_pair("127.0.0.2")
+    with serve_flexarm("--rerun-port", str(port), host="127.0.0.2", rerun="web",
+                       log=tmp_path / "serve.log") as served:
+        assert served.url.startswith("http://127.0.0.2:")
+        link = f"rerun viewer: http://127.0.0.2:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.2%3A" \
+               f"{port + 1}%2Fproxy"
+        assert link in served.output()
+        at_127_0_0_2 = "0200007F"  # /proc/net/tcp's hex, little-endian
+        for listening in (served.port, port, port + 1):
+            assert listening_addresses(listening) == {at_127_0_0_2}
+        with ViserTab(served.url) as tab:
+            tab.wait_for(lambda: "Simulated in" in (tab.text_containing("flexarm-status")
+                                                    or ""), "the first run")
+
+
+def test_a_rerun_port_in_use_is_refused_in_one_line(tmp_path: Path) -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        done = subprocess.run([str(FLEXARM), "serve", "--rerun-port", str(port), "--port",
+                               str(free_port())], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip() == (f"flexarm: error: --rerun-port: port {port} is in use on "
+                                   "127.0.0.1 (the web viewer takes --rerun-port and its data "
+                                   "the port after it)")

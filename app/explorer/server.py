@@ -34,6 +34,7 @@ from .inbound import (
     guard_server,
     log_connection_failures_in_one_line,
 )
+from .join import add_class_address, class_address_message
 from .outbound import Connection
 from .playback import PlaybackClock
 from .preset_panel import choice_label
@@ -255,6 +256,7 @@ def serve(
     config: Path | None = None,
     rerun: Literal["web", "spawn", "connect", "off"] = "web",
     rerun_url: str | None = None,
+    rerun_port: int | None = None,
     tabs_per_address: int = TABS_PER_ADDRESS,
     allow_origin: tuple[str, ...] = (),
 ) -> None:
@@ -264,6 +266,11 @@ def serve(
 
     if not 1 <= port <= MAX_PORT:
         fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {port}")
+    if rerun_port is not None and rerun != "web":
+        fail(EXIT_INVALID, "--rerun-port: only with --rerun web (the web viewer's port)")
+    if rerun_port is not None and not 1 <= rerun_port < MAX_PORT:
+        fail(EXIT_INVALID, f"--rerun-port: must be in [1, {MAX_PORT - 1}] (its data take the "
+                           f"port after it), got {rerun_port}")
     if not 1 <= tabs_per_address <= MAX_TABS_PER_ADDRESS:
         fail(EXIT_INVALID, f"--tabs-per-address: must be an integer in "
                            f"[1, {MAX_TABS_PER_ADDRESS}], got {tabs_per_address}")
@@ -280,10 +287,11 @@ def serve(
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
     simulations = SimulationPool(preset or "paper", time_limit=RUN_TIME_LIMIT_S)
     try:
-        rerun_output = RerunOutput(rerun, rerun_url, bind=address)
+        rerun_output = RerunOutput(rerun, rerun_url, bind=address, port=rerun_port)
     except (ValueError, RuntimeError) as exc:
-        fail(EXIT_INVALID, f"--rerun {rerun}: {exc}")
+        fail(EXIT_INVALID, f"{'--rerun-port' if rerun_port else f'--rerun {rerun}'}: {exc}")
     first_host = host_names(address)[0]
+    shared = not ipaddress.ip_address(address).is_loopback  # students open it
     log_connection_failures_in_one_line()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     server.gui.configure_theme(control_width="large", show_share_button=False)
@@ -309,6 +317,8 @@ def serve(
         viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
         if viewer is not None:
             session.downloads.link_viewer(viewer)
+        if shared:
+            add_class_address(client.gui, url(first_host, server.get_port()))
         return session
 
     tabs = Tabs(new_session, partial(tab_address, server), tabs_per_address)
@@ -319,6 +329,8 @@ def serve(
 
     # (viser takes the next free port if this one is taken)
     print(startup_message(host, address, server.get_port(), rerun_output), flush=True)
+    if shared:
+        print(class_address_message(url(first_host, server.get_port())), flush=True)
     signal.signal(signal.SIGTERM, stop_on_signal)  # `kill` stops as cleanly as Ctrl-C
     try:
         while True:
