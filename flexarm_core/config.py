@@ -217,12 +217,12 @@ def allowed_text(meta: Mapping[str, Any]) -> str:
 def _check_number(path: str, value: Any, meta: Mapping[str, Any]) -> None:
     lo, hi, lo_open, hi_open = meta["range"]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(path, f"must be a number in {allowed_text(meta)}, got {_shown(value)}")
+        raise ConfigError(path, f"must be a number in {allowed_text(meta)}, got {shown(value)}")
     number = float(value) if abs(value) < 1e300 else math.inf  # an int may have 400 digits
     ok = math.isfinite(number) and (lo < number if lo_open else lo <= number) and (
         number < hi if hi_open else number <= hi)
     if not ok:
-        raise ConfigError(path, f"must be in {allowed_text(meta)}, got {_shown(value)}")
+        raise ConfigError(path, f"must be in {allowed_text(meta)}, got {shown(value)}")
 
 
 def one_line(text: str, max_chars: int | None = None) -> str:
@@ -233,7 +233,7 @@ def one_line(text: str, max_chars: int | None = None) -> str:
     return line if max_chars is None or len(line) <= max_chars else line[:max_chars - 1] + "…"
 
 
-def _shown(value: Any) -> str:
+def shown(value: Any) -> str:
     """A refused value as a message quotes it: a long one cut short, a huge integer by size."""
     if isinstance(value, int) and abs(value) >= 1e300:
         return "an integer beyond 1e300"
@@ -248,24 +248,35 @@ def _check_field(path: str, value: Any, meta: Mapping[str, Any]) -> None:
     """One field's value against its metadata; ConfigError naming the field and its range."""
     if "choices" in meta:
         if value not in meta["choices"]:
-            raise ConfigError(path, f"must be {allowed_text(meta)}; got {_shown(value)}")
-    elif "int_range" in meta:
-        lo, hi = meta["int_range"]
-        if (not isinstance(value, tuple) or len(value) != 2 or not all(
-                isinstance(v, int) and not isinstance(v, bool) and lo <= v <= hi
-                for v in value)):
-            raise ConfigError(path, f"must be two integers in [{lo}, {hi}], got {_shown(value)}")
+            raise ConfigError(path, f"must be {allowed_text(meta)}; got {shown(value)}")
+    elif "int_range" in meta or meta.get("pair"):
+        if not isinstance(value, tuple) or len(value) != 2:
+            pair = ("two integers in [{}, {}]".format(*meta["int_range"]) if "int_range" in meta
+                    else "a pair of numbers")
+            raise ConfigError(path, f"must be {pair}, got {shown(value)}")
+        for i, v in enumerate(value):
+            _check_field(f"{path}[{i}]", v, element_metadata(meta))
     elif "int" in meta:
         lo, hi = meta["int"]
         if not (isinstance(value, int) and not isinstance(value, bool) and lo <= value <= hi):
-            raise ConfigError(path, f"must be {allowed_text(meta)}, got {_shown(value)}")
-    elif meta.get("pair"):
-        if not isinstance(value, tuple) or len(value) != 2:
-            raise ConfigError(path, f"must be a pair of numbers, got {_shown(value)}")
-        for i, v in enumerate(value):
-            _check_number(f"{path}[{i}]", v, meta)
+            raise ConfigError(path, f"must be {allowed_text(meta)}, got {shown(value)}")
     elif "range" in meta:
         _check_number(path, value, meta)
+
+
+def element_metadata(meta: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The metadata of one element of a pair: a pair of integers' "int_range" is its "int"
+    (any other field's metadata is its own)."""
+    element = {key: v for key, v in meta.items() if key not in ("pair", "int_range")}
+    return element | {"int": meta["int_range"]} if "int_range" in meta else element
+
+
+def check_value(path: str, value: Any) -> None:
+    """Refuse a value outside the range of the field at `path` (an element of a pair too,
+    "arm.n_modes[0]") with a ConfigError naming the field and its range. The rules between
+    fields (a link's hub radius under its length) need a whole configuration: replace_path."""
+    meta = field_metadata(path)
+    _check_field(path, value, element_metadata(meta) if path.endswith("]") else meta)
 
 
 def validate(config: Config) -> None:
@@ -276,7 +287,7 @@ def validate(config: Config) -> None:
         text = getattr(config, path)
         if not isinstance(text, str) or len(text) > limit:
             raise ConfigError(path, f"must be text of at most {limit} characters, got "
-                                    f"{_shown(text)}")
+                                    f"{shown(text)}")
     for name in ("link1", "link2"):
         link = getattr(config.arm, name)
         if link.beam_length < MIN_BEAM_LENGTH:

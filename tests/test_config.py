@@ -3,6 +3,7 @@ field, the TOML form of a configuration, and what a configuration file may be.""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -119,3 +120,41 @@ def test_any_name_or_description_the_configuration_takes_survives_its_file(text)
     for path in ("name", "description"):
         config = fc.replace_path(PAPER, path, text)
         assert fc.config_from_toml(fc.config_to_toml(config), "a preset file") == config
+
+
+# Every integer field: a pair of them (arm.n_modes) by each element, then the scalars.
+INTEGER_FIELDS = [(f"{path}[{i}]" if "int_range" in meta else path,
+                   meta.get("int_range") or meta["int"])
+                  for path, _, meta in fc.iter_fields(PAPER) if {"int", "int_range"} & set(meta)
+                  for i in ((0, 1) if "int_range" in meta else (0,))]
+# What an integer field refuses beside the integers out of its range: whole-number floats
+# (beyond 64 bits too), integers beyond 64 bits, and whatever is not an integer.
+NOT_INTEGERS = [1e30, -1e30, 2.0, np.float64(1e30), float("inf"), float("nan"), 2**63, 2**64,
+                -(2**63) - 1, 10**400, 10**5000, True, "3", None]
+
+
+def test_the_integer_fields_are_the_mode_counts_the_delay_and_the_seed() -> None:
+    assert [path for path, _ in INTEGER_FIELDS] == [
+        "arm.n_modes[0]", "arm.n_modes[1]", "controller.delay_samples",
+        "controller.sensor_noise.seed"]
+
+
+@pytest.mark.parametrize(("path", "bounds"), INTEGER_FIELDS, ids=[p for p, _ in INTEGER_FIELDS])
+def test_an_integer_field_refuses_all_but_an_integer_in_its_range(path: str,
+                                                                  bounds: tuple[int, int]) -> None:
+    lo, hi = bounds
+    field, _, index = path.partition("[")
+    for value in [*NOT_INTEGERS, lo - 1, hi + 1]:
+        attempts = [lambda value=value: fc.replace_path(PAPER, path, value)]
+        if index:  # the pair given whole names the element too
+            pair = list(fc.get_path(PAPER, field))
+            pair[int(index[0])] = value
+            attempts.append(lambda pair=pair: fc.replace_path(PAPER, field, pair))
+        for attempt in attempts:
+            with pytest.raises(fc.ConfigError) as refused:
+                attempt()
+            assert refused.value.field == path, repr(value)[:40]
+            assert f"must be an integer in [{lo}, {hi}], got " in str(refused.value)
+            assert len(str(refused.value)) < 200  # a huge value is quoted cut short
+    for value in (lo, hi):  # and takes its ends
+        assert fc.get_path(fc.replace_path(PAPER, path, value), path) == value
