@@ -18,6 +18,7 @@ try:  # Ctrl-C while these load (most of a short command's time) ends quietly, a
     import tyro
 
     import flexarm_core as fc
+    from flexarm_core.config import shown
     from flexarm_core.result import metric_rows
 
     from .files import reason, resolve_config, write_csv
@@ -169,7 +170,7 @@ def sweep(
     vary: Annotated[list[str], tyro.conf.UseAppendAction],
     preset: str | None = None,
     config: Path | None = None,
-    workers: int | None = None,
+    workers: Annotated[str | None, tyro.conf.arg(metavar="N")] = None,
     scheduler: str | None = None,
     quiet: bool = False,
 ) -> None:
@@ -183,7 +184,7 @@ def sweep(
             --vary controller.g13=-0.5,-0.25,0.
         preset: name of a preset in assets/presets/.
         config: path of a TOML configuration.
-        workers: local worker processes (default: one per core).
+        workers: local worker processes, 1 to 1024 (default: one per core).
         scheduler: run on this Dask distributed cluster instead, e.g. tcp://HOST:8786
             (needs pip install 'flexarm[cluster]').
         quiet: no progress bar (there is none either when stderr is not a terminal).
@@ -275,7 +276,7 @@ def lesson(
         action: list (each lesson's number and title) or show (lesson N's text).
         number: the lesson to show, e.g. 1.
     """
-    from .lessons import LessonError, find_lesson, lessons
+    from .lessons import LessonError, lessons
 
     try:
         shipped = lessons()
@@ -284,14 +285,16 @@ def lesson(
     numbers = ", ".join(str(item.number) for item in shipped)
     if action == "list":
         if number is not None:
-            fail(EXIT_INVALID, f"lesson list takes no lesson number, got {number!r}")
+            fail(EXIT_INVALID, f"lesson list takes no lesson number, got {shown(number)}")
         for item in shipped:
             print(f"{item.number}. {item.title}")
         return
-    found = find_lesson(int(number)) if number is not None and number.isdecimal() else None
+    # N as written, never read as an int (int() refuses a text of over 4300 digits): "01" is 1
+    found = next((item for item in shipped
+                  if number is not None and number.lstrip("0") == str(item.number)), None)
     if found is None:
         fail(EXIT_INVALID, f"lesson show N: N must be one of {numbers}"
-                           + ("" if number is None else f", got {number!r}"))
+                           + ("" if number is None else f", got {shown(number)}"))
     print(found.markdown, end="" if found.markdown.endswith("\n") else "\n")
 
 

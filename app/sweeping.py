@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from concurrent.futures import Executor
 from contextlib import contextmanager
 from pathlib import Path
@@ -18,13 +18,14 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import flexarm_core as fc
-from flexarm_core.config import field_metadata
+from flexarm_core.config import allowed_text, check_value, element_metadata, field_metadata, shown
 from flexarm_core.sweeps import OK, local_executor
 
 from . import style
 
 MAX_COUNT = 10_000  # values in one START:STOP:COUNT range
 MAX_RUNS = 100_000  # runs in one sweep
+MAX_WORKERS = 1024  # local worker processes
 CONNECT_TIMEOUT_S = 10.0  # to reach a Dask scheduler
 
 
@@ -32,21 +33,41 @@ class SweepArgumentError(ValueError):
     """A --vary, --workers or --scheduler argument that cannot be used (exit 2)."""
 
 
-def parse_number(text: str, path: str, integer: bool) -> float | int:
+def parse_count(text: str, what: str, lo: int, hi: int) -> int:
+    """The whole number `text` writes, in [lo, hi]; SweepArgumentError "{what} must be in [lo,
+    hi], ..." otherwise (text of over 4300 digits too, which int() refuses to read)."""
     try:
-        value = int(text) if integer else float(text)
+        value = int(text)
     except ValueError:
-        kind = "an integer" if integer else "a number"
-        raise SweepArgumentError(f"--vary {path}: {text!r} is not {kind}") from None
-    if not integer and not math.isfinite(value):
-        raise SweepArgumentError(f"--vary {path}: {text!r} is not a finite number")
+        value = None
+    if value is None or not lo <= value <= hi:
+        raise SweepArgumentError(f"{what} must be in [{lo}, {hi}] (a whole number), got "
+                                 f"{shown(text)}")
+    return value
+
+
+def parse_number(text: str, path: str, meta: Mapping[str, Any]) -> float | int:
+    """A value of --vary PATH as written: an integer for an integer field, a number for any
+    other, within the field's range (so a range between two of them cannot overflow)."""
+    integer = "int" in meta
+    try:
+        value = int(text) if integer else float(text)  # int() refuses over 4300 digits
+    except ValueError:
+        raise SweepArgumentError(f"--vary {path}: {shown(text)} is not "
+                                 f"{'' if integer else 'a number in '}{allowed_text(meta)}"
+                                 ) from None
+    try:
+        check_value(path, value)
+    except fc.ConfigError as exc:
+        raise SweepArgumentError(f"--vary {exc}") from None
     return value
 
 
 def parse_vary(argument: str) -> tuple[str, list[Any]]:
     """"maneuver.delta=0:0.3:7" (COUNT values from START to STOP) or "controller.kind=
-    tracking,open-loop" (a list) -> (path, values). Values are parsed, never evaluated, and
-    checked against the field's range when the sweep is made."""
+    tracking,open-loop" (a list) -> (path, values). Values are parsed, never evaluated; a
+    number (START and STOP of a range) is checked against its field's range here, a choice and
+    the rules between fields when the sweep is made."""
     path, equals, spec = argument.partition("=")
     path, spec = path.strip(), spec.strip()
     if not equals or not path or not spec:
@@ -64,21 +85,19 @@ def parse_vary(argument: str) -> tuple[str, list[Any]]:
     if "choices" in meta:
         values: list[Any] = [v.strip() for v in spec.split(",")]
         return path, values
-    integer = "int_range" in meta or "int" in meta  # n_modes[i], delay_samples, a seed
+    meta = element_metadata(meta)  # of the value varied: n_modes[i] is an integer ("int")
     if ":" in spec:
         parts = spec.split(":")
         if len(parts) != 3:
-            raise SweepArgumentError(f"--vary {path}: a range is START:STOP:COUNT, got {spec!r}")
-        start, stop = (parse_number(p, path, integer) for p in parts[:2])
-        count = parse_number(parts[2], f"{path} COUNT", integer=True)
-        if not 1 <= count <= MAX_COUNT:
-            raise SweepArgumentError(f"--vary {path}: COUNT must be in [1, {MAX_COUNT}], "
-                                     f"got {count}")
-        grid = np.linspace(start, stop, int(count))
-        values = (sorted({int(v) for v in np.rint(grid)}) if integer
+            raise SweepArgumentError(f"--vary {path}: a range is START:STOP:COUNT, got "
+                                     f"{shown(spec)}")
+        start, stop = (parse_number(p, path, meta) for p in parts[:2])
+        count = parse_count(parts[2], f"--vary {path}: COUNT", 1, MAX_COUNT)
+        grid = np.linspace(start, stop, count)
+        values = (sorted({int(v) for v in np.rint(grid)}) if "int" in meta
                   else [float(f"{v:.12g}") for v in grid])  # 0.025, not 0.024999999999999998
         return path, values
-    values = [parse_number(v.strip(), path, integer) for v in spec.split(",")]
+    values = [parse_number(v.strip(), path, meta) for v in spec.split(",")]
     if len(values) > MAX_COUNT:
         raise SweepArgumentError(f"--vary {path}: at most {MAX_COUNT} values")
     return path, values
@@ -98,13 +117,13 @@ def parse_all(arguments: list[str]) -> dict[str, list[Any]]:
 
 
 @contextmanager
-def sweep_executor(workers: int | None, scheduler: str | None) -> Iterator[Executor]:
-    """A local process pool of `workers` (default one per core), or the executor of the Dask
-    cluster whose scheduler is at `scheduler` (needs `pip install flexarm[cluster]`)."""
+def sweep_executor(workers: str | None, scheduler: str | None) -> Iterator[Executor]:
+    """A local process pool of `workers` (as the command line writes it; default one per core),
+    or the executor of the Dask cluster whose scheduler is at `scheduler` (needs `pip install
+    flexarm[cluster]`)."""
     if scheduler is None:
-        if workers is not None and not 1 <= workers <= 1024:
-            raise SweepArgumentError(f"--workers must be in [1, 1024], got {workers}")
-        executor = local_executor(workers)
+        count = None if workers is None else parse_count(workers, "--workers", 1, MAX_WORKERS)
+        executor = local_executor(count)
         try:
             yield executor
         finally:

@@ -431,6 +431,40 @@ def test_a_bad_sweep_path_or_range_exits_2_naming_it(vary: str, needle: str,
     assert not (tmp_path / "sweep.csv").exists()  # refused before any run
 
 
+TOO_MANY_DIGITS = "9" * 5000  # int() refuses to read more than 4300 digits
+
+
+@pytest.mark.filterwarnings("error")  # numpy's overflow warnings would be lines on stderr
+@pytest.mark.parametrize(("args", "needle"), [
+    (["--vary", f"arm.n_modes[0]=1:{HUGE}:3"], "--vary arm.n_modes[0]: must be an integer in "
+                                               "[1, 6], got an integer beyond 1e300"),
+    (["--vary", f"controller.delay_samples=1:{HUGE}:3"],
+     "--vary controller.delay_samples: must be an integer in [0, 100]"),
+    (["--vary", f"controller.delay_samples={TOO_MANY_DIGITS}"],
+     "is not an integer in [0, 100]"),
+    (["--vary", f"controller.sensor_noise.seed=0:{2**64}:3"],
+     "--vary controller.sensor_noise.seed: must be an integer in [0, 4294967295]"),
+    (["--vary", "controller.sensor_noise.seed=1e30"], "is not an integer in [0, 4294967295]"),
+    (["--vary", f"maneuver.delta=0:1:{TOO_MANY_DIGITS}"], "COUNT must be in [1, 10000]"),
+    (["--vary", f"maneuver.delta=0:1:{HUGE}"], "COUNT must be in [1, 10000]"),
+    (["--vary", "maneuver.delta=-1.7e308:1.7e308:3"],  # STOP - START overflows
+     "--vary maneuver.delta: must be in [0, 10] s, got -1.7e+308"),
+    (["--vary", "maneuver.delta=0.1", "--workers", TOO_MANY_DIGITS], "--workers must be in "
+                                                                     "[1, 1024]"),
+    (["--vary", "maneuver.delta=0.1", "--workers", HUGE], "--workers must be in [1, 1024]"),
+    (["--vary", "maneuver.delta=0.1", "--workers", "two"], "--workers must be in [1, 1024]"),
+], ids=["400-digit mode count", "400-digit delay", "5000-digit delay", "seed beyond 64 bits",
+        "1e30 seed", "5000-digit COUNT", "400-digit COUNT", "overflowing range",
+        "5000-digit workers", "400-digit workers", "workers in words"])
+def test_a_huge_number_in_a_sweep_exits_2_naming_the_option_and_range(args: list[str],
+                                                                     needle: str,
+                                                                     tmp_path: Path) -> None:
+    line = refusal(run_flexarm(["sweep", "--preset", "paper", *args, "-o", str(tmp_path)]))
+    assert needle in line
+    assert len(line) < 200  # the value is quoted cut short
+    assert not (tmp_path / "sweep.csv").exists()  # refused before any run
+
+
 def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
     process = subprocess.Popen(
         [FLEXARM, "sweep", "--preset", "paper", "--vary", "maneuver.delta=0:0.3:2000",

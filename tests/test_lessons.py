@@ -208,3 +208,18 @@ def test_flexarm_lesson_refuses_a_bad_number_in_one_line(args: list[str]) -> Non
     status, out, err = flexarm(args)
     assert status == 2 and out == ""
     assert len(err.splitlines()) == 1 and err.startswith("flexarm: error: lesson "), err
+
+
+@pytest.mark.parametrize("digits", [400, 5000], ids=["400 digits", "5000 digits"])
+def test_flexarm_lesson_refuses_a_huge_number_naming_the_lessons(digits: int) -> None:
+    """int() refuses to read more than 4300 digits; the lesson's number is never read so."""
+    status, out, err = flexarm(["lesson", "show", "9" * digits])
+    assert status == 2 and out == ""
+    numbers = ", ".join(str(lesson.number) for lesson in LESSONS)
+    assert len(err.splitlines()) == 1 and err.startswith(
+        f"flexarm: error: lesson show N: N must be one of {numbers}, got '999"), err
+    assert len(err) < 200  # the number is quoted cut short
+
+
+def test_flexarm_lesson_show_reads_the_number_as_written() -> None:
+    assert flexarm(["lesson", "show", "04"]) == flexarm(["lesson", "show", "4"])
