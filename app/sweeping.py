@@ -7,8 +7,9 @@ from __future__ import annotations
 import json
 import math
 import sys
+import threading
 from collections.abc import Iterator, Mapping
-from concurrent.futures import Executor
+from concurrent.futures import Executor, Future
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from . import style
 MAX_COUNT = 10_000  # values in one START:STOP:COUNT range
 MAX_RUNS = 100_000  # runs in one sweep
 MAX_WORKERS = 1024  # local worker processes
-CONNECT_TIMEOUT_S = 10.0  # to reach a Dask scheduler
+CONNECT_TIMEOUT_S = 10.0  # to reach a Dask scheduler and have its answer
 
 
 class SweepArgumentError(ValueError):
@@ -129,18 +130,39 @@ def sweep_executor(workers: str | None, scheduler: str | None) -> Iterator[Execu
         finally:
             executor.shutdown(wait=True, cancel_futures=True)
         return
-    try:
-        from distributed import Client
-    except ImportError:
-        raise SweepArgumentError("--scheduler needs Dask: pip install 'flexarm[cluster]'") from None
-    try:
-        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise SweepArgumentError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    client = connected_client(scheduler)
     try:
         yield client.get_executor()
     finally:
         client.close()
+
+
+def connected_client(scheduler: str) -> Any:
+    """A Dask client of the scheduler at `scheduler`, connected and answered within
+    CONNECT_TIMEOUT_S, else SweepArgumentError. distributed bounds the TCP connect by its
+    timeout but waits for the scheduler's first reply without one (a port that accepts and
+    never answers would hang the command), so the client is made in a thread waited for here;
+    one that connects too late is left to the process's exit."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SweepArgumentError("--scheduler needs Dask: pip install 'flexarm[cluster]'") from None
+    made: Future[Any] = Future()
+
+    def connect() -> None:
+        try:
+            made.set_result(Client(scheduler, timeout=CONNECT_TIMEOUT_S))
+        except Exception as exc:
+            made.set_exception(exc)
+
+    threading.Thread(target=connect, name="connect to the Dask scheduler", daemon=True).start()
+    try:
+        return made.result(timeout=CONNECT_TIMEOUT_S)
+    except TimeoutError:  # the wait above or distributed's own
+        raise SweepArgumentError(f"--scheduler {scheduler}: no Dask scheduler answered there "
+                                 f"within {CONNECT_TIMEOUT_S:g} s") from None
+    except (OSError, ValueError, ImportError) as exc:  # ImportError: the scheduler refused us
+        raise SweepArgumentError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
 
 
 def write_json(result: fc.SweepResult, path: Path) -> None:

@@ -8,6 +8,7 @@ import math
 import os
 import select
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -463,6 +464,21 @@ def test_a_huge_number_in_a_sweep_exits_2_naming_the_option_and_range(args: list
     assert needle in line
     assert len(line) < 200  # the value is quoted cut short
     assert not (tmp_path / "sweep.csv").exists()  # refused before any run
+
+
+def test_a_scheduler_that_never_answers_exits_2_in_one_line(tmp_path: Path) -> None:
+    pytest.importorskip("distributed")
+    # A listening socket that is never read: the kernel accepts each connection (the TCP
+    # handshake completes) and nothing ever answers.
+    with socket.create_server(("127.0.0.1", 0)) as silent:
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        done = subprocess.run([FLEXARM, "sweep", "--preset", "paper", "--vary",
+                               "maneuver.delta=0.1", "--scheduler", address,
+                               "-o", str(tmp_path)],
+                              capture_output=True, text=True, timeout=TIMEOUT_S)
+    line = refusal(done)
+    assert f"--scheduler {address}: no Dask scheduler answered there within 10 s" in line
+    assert not (tmp_path / "sweep.csv").exists()
 
 
 def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
