@@ -8,6 +8,7 @@ allowed range), 3 the reference maneuver cannot reach the target, 4 the simulati
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Literal, TypeVar
@@ -190,7 +191,9 @@ def sweep(
         quiet: no progress bar (there is none either when stderr is not a terminal).
     """
     from .sweeping import (  # matplotlib and tqdm are imported by the command that uses them
+        STOPPING,
         SweepArgumentError,
+        later_interrupts_ignored,
         progress_bar,
         sweep_executor,
         write_sweep,
@@ -201,29 +204,34 @@ def sweep(
         fail(EXIT_INVALID, f"--output: {output} is not a directory")
     study = parsed_sweep(base, vary)
     interrupted = False
-    try:
-        with sweep_executor(workers, scheduler) as executor, \
-                progress_bar(len(study), quiet) as bar:
-            runs = study.run(executor)
-            try:
-                for _ in runs:
-                    bar.update()
-            except KeyboardInterrupt:  # stop cleanly and keep what finished
-                interrupted = True
-                runs.close()
-    except SweepArgumentError as exc:
-        fail(EXIT_INVALID, str(exc))
-    result = study.result()
-    try:
-        paths = write_sweep(result, output)
-    except OSError as exc:
-        fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
-    status = list(result.status)
-    failed = len(status) - status.count("ok") - status.count("not run")
-    print(f"{base.name}: {status.count('ok')} of {len(status)} runs done, {failed} failed"
-          + (f", {status.count('not run')} not run (stopped)" if interrupted else ""))
-    for path in paths:
-        print(path)
+    with later_interrupts_ignored():  # the first Ctrl-C stops the sweep; what it keeps is written
+        try:
+            with sweep_executor(workers, scheduler) as executor, \
+                    progress_bar(len(study), quiet) as bar:
+                runs = study.run(executor)
+                try:
+                    for _ in runs:
+                        bar.update()
+                except KeyboardInterrupt:
+                    interrupted = True
+                    bar.write(STOPPING, file=sys.stderr)  # above the bar, if there is one
+                finally:
+                    runs.close()  # cancels the runs not started; the pool waits for the rest
+        except KeyboardInterrupt:  # before the runs start or while the pool shuts down
+            interrupted = True
+        except SweepArgumentError as exc:
+            fail(EXIT_INVALID, str(exc))
+        result = study.result()
+        try:
+            paths = write_sweep(result, output)
+        except OSError as exc:
+            fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
+        status = list(result.status)
+        failed = len(status) - status.count("ok") - status.count("not run")
+        print(f"{base.name}: {status.count('ok')} of {len(status)} runs done, {failed} failed"
+              + (f", {status.count('not run')} not run (stopped)" if interrupted else ""))
+        for path in paths:
+            print(path)
     if interrupted:
         raise SystemExit(EXIT_INTERRUPTED)
 

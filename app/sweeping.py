@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
 import threading
 from collections.abc import Iterator, Mapping
@@ -163,6 +164,34 @@ def connected_client(scheduler: str) -> Any:
                                  f"within {CONNECT_TIMEOUT_S:g} s") from None
     except (OSError, ValueError, ImportError) as exc:  # ImportError: the scheduler refused us
         raise SweepArgumentError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+
+
+STOPPING = ("flexarm: stopping: the runs under way finish, then what finished is written "
+            "(Ctrl-C again is ignored)")
+
+
+@contextmanager
+def later_interrupts_ignored() -> Iterator[None]:
+    """Inside, the first Ctrl-C raises KeyboardInterrupt as Python's own handler does, and
+    every later one is ignored until the process exits, so that what the first one starts
+    (stop the sweep, write what finished, print the summary) is not cut short. Without a
+    Ctrl-C the handler is put back on leaving; where Python's is not the handler (Ctrl-C
+    ignored, or not the main thread) nothing changes."""
+    if (signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+            or threading.current_thread() is not threading.main_thread()):
+        yield
+        return
+
+    def first_interrupt(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, first_interrupt)
+    try:
+        yield
+    finally:
+        if signal.getsignal(signal.SIGINT) is first_interrupt:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def write_json(result: fc.SweepResult, path: Path) -> None:

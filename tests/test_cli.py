@@ -1,6 +1,7 @@
 """The `flexarm simulate` command: output formats, exit statuses, and validation of every
 configuration field at the boundary; hostile inputs and outputs and Ctrl-C in a real process."""
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -19,7 +20,7 @@ import matplotlib.image as plt_image
 import numpy as np
 import pytest
 from cli_run import run_flexarm
-from processes import children, cpu_ticks
+from processes import children, cpu_ticks, running
 from serving import serve_flexarm
 from viser_client import ViserTab
 from waiting import wait_until
@@ -27,6 +28,7 @@ from waiting import wait_until
 import flexarm_core as fc
 from app import cli, files
 from app.exits import one_line
+from app.sweeping import STOPPING
 from flexarm_core.config import PRESETS, dict_to_toml
 
 JSON_KEYS = {"tf_s", "link1_frequencies_hz", "link2_frequencies_hz", "reference_final_deg",
@@ -481,27 +483,42 @@ def test_a_scheduler_that_never_answers_exits_2_in_one_line(tmp_path: Path) -> N
     assert not (tmp_path / "sweep.csv").exists()
 
 
-def test_ctrl_c_stops_a_sweep_and_writes_what_finished(tmp_path: Path) -> None:
-    process = subprocess.Popen(
-        [FLEXARM, "sweep", "--preset", "paper", "--vary", "maneuver.delta=0:0.3:2000",
-         "--workers", "2", "-o", str(tmp_path)], stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True)  # a process group of its own, as a terminal's foreground job
+@pytest.mark.parametrize("presses", [1, 3], ids=["once", "three times"])
+def test_ctrl_c_stops_a_sweep_and_writes_what_finished(presses: int, tmp_path: Path) -> None:
+    """The first Ctrl-C promises to write what finished; pressed again while the runs under
+    way finish, Ctrl-C keeps that promise (the summary, the files and status 130)."""
+    stdout, stderr = tmp_path / "stdout.txt", tmp_path / "stderr.txt"
+    with stdout.open("w") as out, stderr.open("w") as err:  # files: no pipe a worker holds open
+        process = subprocess.Popen(
+            [FLEXARM, "sweep", "--preset", "paper", "--vary", "maneuver.delta=0:0.3:2000",
+             "--workers", "2", "-o", str(tmp_path)], stdin=subprocess.DEVNULL,
+            stdout=out, stderr=err, text=True,
+            start_new_session=True)  # a process group of its own, as a terminal's foreground job
     try:
         # 6 s of the workers' CPU time: past their start (about 1 s each), runs are under way.
         wait_until(lambda: process.poll() is not None
                    or sum(cpu_ticks(pid) for pid in children(process.pid)) >= 600,
                    "6 s of the workers' CPU time", TIMEOUT_S)
         assert process.poll() is None
+        workers = children(process.pid)
         os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the workers too
-        out, err = process.communicate(timeout=TIMEOUT_S)
+        wait_until(lambda: process.poll() is not None or STOPPING in stderr.read_text(),
+                   "the promise to write what finished", TIMEOUT_S)
+        for _ in range(presses - 1):
+            os.killpg(process.pid, signal.SIGINT)
+        process.wait(timeout=TIMEOUT_S)
+        wait_until(lambda: not any(running(pid) for pid in workers), "the workers to exit",
+                   TIMEOUT_S)
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
+        with contextlib.suppress(ProcessLookupError):  # the command and any worker it left
+            os.killpg(process.pid, signal.SIGKILL)
+        process.wait()
+    out, err = stdout.read_text(), stderr.read_text()
     assert process.returncode == 130 and "Traceback" not in err, err
+    assert err.splitlines() == [STOPPING]
     status = [row["status"] for row in csv.DictReader((tmp_path / "sweep.csv").open())]
     assert len(status) == 2000 and status.count("ok") > 0 and status.count("not run") > 0
+    assert len(json.loads((tmp_path / "sweep.json").read_text())["columns"]["status"]) == 2000
     assert "not run (stopped)" in out
 
 
