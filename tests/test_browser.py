@@ -153,6 +153,36 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
     assert message not in status(page)
 
 
+def in_view(page, locator) -> bool:
+    """Whether an element is on the screen as it is (not scrolled away, not hidden)."""
+    box = locator.bounding_box(timeout=UPDATE_MS)
+    size = page.viewport_size
+    return (box is not None and locator.is_visible() and box["y"] >= 0 and box["x"] >= 0
+            and box["y"] + box["height"] <= size["height"]
+            and box["x"] + box["width"] <= size["width"])
+
+
+def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_are_old(
+        open_tab) -> None:
+    """A value refused deep in the Real arm tab: the error is shown where it is seen (over the
+    3D view), naming the field, and the results say which run they still show, until a good
+    value runs."""
+    page = open_tab()
+    page.get_by_role("tab", name="Real arm").click(timeout=UPDATE_MS)
+    box = value_box(page, "Elbow limit [N·m]")
+    box.scroll_into_view_if_needed(timeout=UPDATE_MS)
+    type_value(page, "Elbow limit [N·m]", "-1")
+    message = "controller.torque_limit[1]: must be in [0, "
+    notification = page.locator(".mantine-Notification-root", has_text=message)
+    notification.first.wait_for(timeout=UPDATE_MS)
+    assert in_view(page, notification.first)
+    wait_for_text(page, "Showing the last good run: paper preset.")
+    type_value(page, "Elbow limit [N·m]", "0")
+    wait_for_status(page, "Simulated in")
+    notification.first.wait_for(state="detached", timeout=UPDATE_MS)
+    assert "Showing the last good run" not in page.locator("body").inner_text()
+
+
 def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_tab,
                                                                          tmp_path) -> None:
     page = open_tab()

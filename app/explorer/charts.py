@@ -304,8 +304,10 @@ def time_series(lines: list[viser.uplot.Series]) -> list[viser.uplot.Series]:
 
 @dataclass
 class ResultsPanel:
-    """The results panel (left): the metrics, the comparison of the kept runs, the charts."""
+    """The results panel (left): a note while they are stale (status_line.py), the metrics,
+    the comparison of the kept runs, the charts."""
 
+    stale: viser.GuiMarkdownHandle
     metrics: viser.GuiMarkdownHandle
     comparison: viser.GuiMarkdownHandle
     plots: Plots
@@ -316,7 +318,8 @@ def add_results_panel(gui: viser.GuiApi) -> ResultsPanel:
     the space between them."""
     results = gui.add_panel()
     with results.add_tab("Results", viser.Icon.CHART_LINE):
-        panel = ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), add_plots(gui))
+        panel = ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), gui.add_markdown(""),
+                             add_plots(gui))
     results.dock_left()
     results.set_width(440)
     gui.main_panel.dock_right()

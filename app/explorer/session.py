@@ -50,9 +50,9 @@ from .results_text import (
     frequencies_markdown,
     metrics_markdown,
     real_arm_warning,
-    status_html,
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
+from .status_line import StatusLine
 from .sweep_tab import SweepControls, SweepTab
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
@@ -140,7 +140,7 @@ class Session:
         gui = client.gui
         screen_values(gui, self.screen, self.refuse)  # before any control exists
         gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
-        self.status = gui.add_html(status_html("running", "starting…"))
+        self.status_line = StatusLine(gui, client, self.updating_tab)
         self.player = Player(gui, client.scene, lambda: self.result, self.updating_tab)
         self.presets = PresetPanel(gui, client, preset, self.config,
                                    {} if config is None else {preset: config},
@@ -157,10 +157,11 @@ class Session:
                                    lambda: (self.result, self.kept_runs.label(),
                                             self.kept_runs.kept), self.tell, connection)
         self.results = add_results_panel(gui)
+        self.status_line.stale = self.results.stale
         self.lessons = LessonsTab(gui, values.tabs, self.show_config, self.updating_tab)
         p, d = self.player, self.downloads
         self.controls = Controls(
-            self.status, self.presets.preset, self.presets.reset, self.presets.settings,
+            self.status_line.html, self.presets.preset, self.presets.reset, self.presets.settings,
             p.play, p.speed, p.time, p.loop, p.magnification, p.ghost, p.top_down,
             values.params, values.frequencies, d.recording, d.data, d.figures, d.rerun_link,
             self.results.metrics, self.results.plots, self.kept_runs.controls,
@@ -336,8 +337,9 @@ class Session:
             warning = None if self.result is None else real_arm_warning(self.result.config)
             if warning is not None:
                 kind, text = "warning", f"{text} {warning}"
-        with self.updating_tab():
-            self.status.content = status_html(kind, text)
+        stale = self.result is not None and (refused is not None or self.input_error is not None
+                                             or self.run_error is not None)
+        self.status_line.show(kind, text, self.kept_runs.label() if stale else None)
 
     def tell(self, kind: str | None, text: str = "") -> None:
         """Say in the status line what a button did ("ok") or why it did not ("error"); with
