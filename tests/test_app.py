@@ -1050,3 +1050,17 @@ def test_loading_presets_faster_than_a_person_does_is_refused(new_session, simul
     wait_idle(session)
     assert "Not loaded: a tab loads at most 4 presets" in shown_status(session)
     assert len(simulations) <= 1 + 10  # the first run, then at most the burst's loads
+
+
+def test_a_run_that_settles_before_tf_says_what_that_means() -> None:
+    """A ZVD-shaped reference creeps the last tenth of a degree after the arm is in the band:
+    settling (from t = 0 until both joints stay within 0.1 deg) ends before tf, and the
+    results panel says why instead of leaving it a puzzle."""
+    config = fc.replace_paths(fc.load_preset("paper"), {"maneuver.shaper": "zvd",
+                                                        "maneuver.reference": "minimum-time"})
+    result = fc.simulate(config)
+    m = result.metrics
+    assert m.settling_time_s is not None and m.settling_time_s < m.tf_s
+    assert "(before tf: both joints stay within 0.1° of the target" in metrics_markdown(result)
+    plain = fc.simulate(fc.load_preset("paper"))
+    assert "before tf" not in metrics_markdown(plain)

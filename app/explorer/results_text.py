@@ -20,7 +20,7 @@ from html import escape
 import flexarm_core as fc
 from flexarm_core.controller import control_law
 from flexarm_core.modes import BeamModes
-from flexarm_core.result import describe_metric
+from flexarm_core.result import SETTLE_BAND_DEG, describe_metric
 
 from ..labels import markdown_text
 from ..runs import KeptRun
@@ -73,6 +73,9 @@ def metrics_markdown(result: fc.SimResult,
     other reference kinds on the same arm and maneuver (fc.reference_times), beside tf."""
     m, gains = result.metrics, result.config.controller
     settle = describe_metric("settling_time_s", m.settling_time_s)
+    if m.settling_time_s is not None and m.settling_time_s < m.tf_s:
+        settle += (f" (before tf: both joints stay within {SETTLE_BAND_DEG:g}° of the target "
+                   "from then on, while the reference's last motion is smaller than that)")
     peak = [f"{p:.3f} ({p / limit:.0%} of the {limit:.3g} peak)"
             for p, limit in zip(m.peak_torque_nm, result.config.maneuver.eta_ddot_max,
                                 strict=True)]
