@@ -14,6 +14,9 @@ from .controller import liapunov_warnings
 from .model import ArmModel, accelerations, vibration_energy
 
 SETTLE_BAND_DEG = 0.1  # settling: both joint angles within this of the target, for good
+# A digital controller that never settles with a motor saturated this share of the time after
+# tf: held in a limit cycle by its torque limits (without them it would diverge).
+LIMIT_CYCLE_SHARE = 0.2
 
 
 def metric_field(label: str, unit: str, fmt: str, none: str = "not settled") -> Any:
@@ -278,6 +281,16 @@ def compute_metrics(r: SimResult) -> Metrics:
         miss = np.degrees(np.max(np.abs(r.theta[-1] - target)))
         warnings.append(f"the arm has not settled within {SETTLE_BAND_DEG} deg of the target "
                         f"by the end (off by {miss:.3g} deg)")
+        saturated = saturation_time(r, after=r.tf)
+        settle_s = max(float(r.t[-1]) - r.tf, 1e-12)
+        if r.control_rate_hz and np.max(saturated) > LIMIT_CYCLE_SHARE * settle_s:
+            joint = int(np.argmax(saturated))
+            warnings.append(
+                f"a limit cycle: after tf the motor of joint {joint + 1} is saturated "
+                f"{saturated[joint] / settle_s:.0%} of the time, so the digital controller at "
+                f"{r.control_rate_hz:.6g} Hz is too slow for these gains and the torque limits "
+                "hold it in a chatter instead of letting it diverge: sample faster "
+                "(controller.sample_rate) or lower the rate gains (g12, g22)")
     return Metrics(
         tf_s=float(r.tf),
         shaper_hz=r.shaper_hz,
@@ -308,11 +321,11 @@ def _max_abs(values: np.ndarray) -> np.ndarray:
     return np.array([np.abs(values[:, j]).max() for j in range(values.shape[1])])
 
 
-def saturation_time(r: SimResult) -> np.ndarray:
-    """(2,) time each motor spends saturated [s]: output intervals that start with the
-    applied torque at its limit (resolved at the output rate, simulation.sample_rate)."""
+def saturation_time(r: SimResult, after: float = 0.0) -> np.ndarray:
+    """(2,) time each motor spends saturated [s], from `after` on: output intervals that start
+    with the applied torque at its limit (resolved at the output rate, simulation.sample_rate)."""
     limit = np.asarray(r.config.controller.torque_limit, dtype=float)
     if not np.any(limit) or len(r.t) < 2:
         return np.zeros(2)
-    over = (np.abs(r.torque[:-1]) >= limit) & (limit > 0)
+    over = (np.abs(r.torque[:-1]) >= limit) & (limit > 0) & (r.t[:-1, None] >= after)
     return np.diff(r.t) @ over

@@ -378,3 +378,21 @@ def test_a_sweep_varies_the_new_fields():
         result = fc.sweep(PAPER, {"controller.sample_rate": [1000.0, 20000.0]}, executor)
     assert [values for values, _ in result.failed] == [{"controller.sample_rate": 1000.0}]
     assert result.column("control_rate_hz")[1] == pytest.approx(20000.0)
+
+
+def test_a_digital_controller_held_in_a_limit_cycle_by_its_limits_is_called_one() -> None:
+    """At 2 kHz the paper's gains are unstable when sampled (the loop needs more than
+    12 kHz), but torque limits keep the arm from diverging: it chatters, saturated, and never
+    settles. The metrics say so plainly, and the results panel shows the time saturated; at
+    20 kHz the same limits leave a settled run and no such warning."""
+    from app.explorer.results_text import metrics_markdown
+
+    limited = {"controller.torque_limit": (1.2, 0.3)}
+    slow = fc.simulate(fc.replace_paths(PAPER, {**limited, "controller.sample_rate": 2000.0}))
+    assert slow.metrics.settling_time_s is None
+    assert any(w.startswith("a limit cycle: after tf the motor of joint") and "2000 Hz" in w
+               for w in slow.metrics.warnings)
+    assert "| time in torque saturation [s] |" in metrics_markdown(slow)
+    fast = fc.simulate(fc.replace_paths(PAPER, {**limited, "controller.sample_rate": 20000.0}))
+    assert fast.metrics.settling_time_s is not None
+    assert not any("limit cycle" in w for w in fast.metrics.warnings)

@@ -89,6 +89,10 @@ def metrics_markdown(result: fc.SimResult,
         f"| max tip deflection [mm] | {tip[0] * 1e3:.2f} | {tip[1] * 1e3:.2f} |",
         f"| residual tip deflection [mm] | {residual[0] * 1e3:.3f} | {residual[1] * 1e3:.3f} |",
     ]
+    if any(result.config.controller.torque_limit):
+        saturated = m.saturation_time_s
+        rows.append(f"| time in torque saturation [s] | {saturated[0]:.3f} | "
+                    f"{saturated[1]:.3f} |")
     after_tf, last_second = m.vibration_energy_after_tf_j, m.residual_vibration_energy_j
     shaping = ("" if m.shaper_hz is None else
                f" ({result.config.maneuver.shaper.upper()} shaper at {m.shaper_hz:.4g} Hz: "
