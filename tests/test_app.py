@@ -1064,3 +1064,16 @@ def test_a_run_that_settles_before_tf_says_what_that_means() -> None:
     assert "(before tf: both joints stay within 0.1° of the target" in metrics_markdown(result)
     plain = fc.simulate(fc.load_preset("paper"))
     assert "before tf" not in metrics_markdown(plain)
+
+
+def test_a_refused_value_does_not_widen_its_slider(new_session) -> None:
+    session = new_session()
+    delta = session.controls.params["maneuver.delta"]
+    assert (delta.min, delta.max) == (0.0, 0.5)
+    delta.value = -1.0  # outside [0, 10] s: refused
+    wait_idle(session)
+    assert "maneuver.delta: must be in [0, 10] s, got -1.0" in shown_status(session)
+    assert (delta.min, delta.max) == (0.0, 0.5)
+    delta.value = 2.0  # typed beyond the span, within the range: widens
+    wait_idle(session)
+    assert (delta.min, delta.max) == (0.0, 2.0)

@@ -25,26 +25,27 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
 from contextlib import contextmanager
-from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
 import viser
 
 import flexarm_core as fc
+from flexarm_core.config import check_value
 from flexarm_core.simulation import arm_model
 
 from ..runs import KeptRun
-from .charts import Plots, add_results_panel
-from .compare import CompareControls, KeptRunsPanel
+from .charts import add_results_panel
+from .compare import KeptRunsPanel
 from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, widen_to
 from .downloads import Downloads
+from .handles import Controls
 from .inbound import MessageRate, screen_values
 from .lessons_tab import LessonsTab
 from .outbound import Connection
 from .playback import PlaybackClock
 from .player import Player
-from .preset_panel import PresetPanel, SettingsControls
+from .preset_panel import PresetPanel
 from .results_text import (
     comparison_markdown,
     frequencies_markdown,
@@ -53,7 +54,7 @@ from .results_text import (
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
 from .status_line import StatusLine
-from .sweep_tab import SweepControls, SweepTab
+from .sweep_tab import SweepTab
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
@@ -67,35 +68,6 @@ def other_references(config: fc.Config) -> dict[str, float | None] | None:
     if config.maneuver.reference != "minimum-time":
         return None
     return fc.reference_times(config, ("paper", "joint"))
-
-
-@dataclass
-class Controls:
-    """Every GUI handle of one tab, gathered from the parts that own them."""
-
-    status: viser.GuiHtmlHandle
-    preset: viser.GuiDropdownHandle
-    reset: viser.GuiButtonHandle
-    settings: SettingsControls
-    play: viser.GuiButtonHandle
-    speed: viser.GuiSliderHandle
-    time: viser.GuiSliderHandle
-    loop: viser.GuiCheckboxHandle
-    magnification: viser.GuiSliderHandle
-    ghost: viser.GuiCheckboxHandle
-    top_down: viser.GuiButtonHandle
-    params: dict[str, viser.GuiInputHandle]
-    frequencies: viser.GuiMarkdownHandle
-    download: viser.GuiButtonHandle  # the recording (.rrd) of the current and kept runs
-    data: viser.GuiButtonHandle  # the current run's time series as CSV
-    figures: viser.GuiButtonHandle  # the current run's figures as a zip of PNGs
-    rerun_link: viser.GuiHtmlHandle
-    metrics: viser.GuiMarkdownHandle
-    plots: Plots
-    compare: CompareControls
-    comparison: viser.GuiMarkdownHandle  # the metrics of the current and kept runs
-    sweep: SweepControls
-    tabs: viser.GuiTabGroupHandle  # Maneuver, Controller, Arm, Real arm, Sweep, Lessons
 
 
 class Session:
@@ -192,7 +164,12 @@ class Session:
     def on_param(self, path: str, value: Any) -> None:
         if self.syncing:
             return
-        widen_to(self.controls.params[path], value)  # a slider widens to a typed value
+        try:
+            check_value(path, value)
+        except fc.ConfigError:
+            pass  # refused below; the slider keeps its span
+        else:
+            widen_to(self.controls.params[path], value)  # a slider widens to a typed value
         self.apply_changes({path: value})
 
     def screen(self, handle: viser.GuiInputHandle, value: Any) -> bool:
