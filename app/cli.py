@@ -246,6 +246,7 @@ def serve(
     rerun_port: int | None = None,
     tabs_per_address: int = 8,
     allow_origin: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    hide_answers: bool = False,
 ) -> None:
     """Start the explorer and serve it until Ctrl-C.
 
@@ -266,12 +267,14 @@ def serve(
         allow_origin: also accept tabs of pages at this origin (repeatable), e.g. the
             https://class.example.org of a proxy in front of the explorer; by default only
             pages of the explorer's own address may open a tab.
+        hide_answers: the lessons' "What you should see" stays hidden in every tab (by default
+            a student may show it, once the questions are tried).
     """
     from .explorer import server  # viser: imported by the one command that uses it
 
     server.serve(host=host, port=port, preset=preset, config=config, rerun=rerun,
                  rerun_url=rerun_url, rerun_port=rerun_port, tabs_per_address=tabs_per_address,
-                 allow_origin=allow_origin)
+                 allow_origin=allow_origin, hide_answers=hide_answers)
 
 
 def lesson(

@@ -92,6 +92,9 @@ class Expectation:
         return got is not None and abs(got - self.value) <= self.tolerance
 
 
+ANSWER_HEADING = "## What you should see"  # what a lesson's answer section begins with
+
+
 @dataclass(frozen=True)
 class Lesson:
     """A lesson: its steps, the numbers it quotes and its text (Markdown, without the front
@@ -104,6 +107,17 @@ class Lesson:
     expectations: tuple[Expectation, ...]
     markdown: str
     source: str  # the file it was read from
+
+    @property
+    def text(self) -> str:
+        """The lesson without its answer (`answer`)."""
+        return self.markdown.partition(ANSWER_HEADING)[0].rstrip() + "\n"
+
+    @property
+    def answer(self) -> str:
+        """Its "What you should see" section, the answer to its questions ("" if none)."""
+        _, heading, answer = self.markdown.partition(ANSWER_HEADING)
+        return heading + answer if heading else ""
 
     def step(self, number: int) -> Step:
         """Step `number`, counted from 1."""

@@ -854,7 +854,14 @@ def test_every_step_of_every_lesson_loads_and_runs_in_the_explorer(new_session,
                                                                    lesson: Lesson) -> None:
     session = new_session()
     steps = choose_lesson(session, lesson)
-    assert session.lessons.text.content == lesson.markdown
+    tab = session.lessons  # the lesson's text, and its answer only when asked for
+    assert lesson.markdown.startswith(lesson.text.rstrip()) and lesson.answer in lesson.markdown
+    assert (tab.text.content, tab.answer.content) == (lesson.text, lesson.answer)
+    assert "## What you should see" not in tab.text.content and not tab.answer.visible
+    click(tab.reveal)
+    assert tab.answer.visible and tab.answer.content.startswith("## What you should see")
+    click(tab.reveal)
+    assert not tab.answer.visible
     assert [button.label for button in steps] == [
         f"Step {i}: {step.title}" for i, step in enumerate(lesson.steps, start=1)]
     for number, button in enumerate(steps, start=1):
@@ -1077,3 +1084,19 @@ def test_a_refused_value_does_not_widen_its_slider(new_session) -> None:
     delta.value = 2.0  # typed beyond the span, within the range: widens
     wait_idle(session)
     assert (delta.min, delta.max) == (0.0, 2.0)
+
+
+def test_an_instructor_can_keep_the_answers_hidden_for_the_class(executor, playback) -> None:
+    """serve --hide-answers: no tab can show a lesson's "What you should see"."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    session = Session(server, "paper", executor, playback, answers=False)
+    try:
+        wait_idle(session)
+        tab = session.lessons
+        tab.choice.value = lesson_label(lessons()[0])
+        assert tab.text.content == lessons()[0].text and not tab.reveal.visible
+        click(tab.reveal)  # even if a tab sends the click
+        assert not tab.answer.visible
+    finally:
+        session.close()
+        server.stop()

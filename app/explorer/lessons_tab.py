@@ -31,11 +31,14 @@ def step_label(number: int, title: str) -> str:
 class LessonsTab:
     """The Lessons tab of one browser tab. `load(preset, config)` puts a step's configuration
     (made from the lesson's preset) into the controls and runs it; `updating()` wraps the
-    changes to the tab (Session.updating_tab)."""
+    changes to the tab (Session.updating_tab). A lesson's answer ("What you should see") stays
+    hidden until the student asks for it, or for good with `answers` False (serve
+    --hide-answers)."""
 
     def __init__(self, gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
                  load: Callable[[str, fc.Config], None],
-                 updating: Callable[[], AbstractContextManager[None]]) -> None:
+                 updating: Callable[[], AbstractContextManager[None]],
+                 answers: bool = True) -> None:
         self.gui, self.load, self.updating = gui, load, updating
         try:
             self.lessons = {lesson_label(lesson): lesson for lesson in lessons()}
@@ -48,21 +51,37 @@ class LessonsTab:
                 hint="A lab to follow: its text, and a button per step that sets the step's "
                      "values (as a preset does) and runs them.")
             self.text = gui.add_markdown(problem)
+            self.reveal = gui.add_button(SHOW_ANSWER, icon=viser.Icon.EYE, visible=False,
+                                         hint="The answer to the lesson's questions: try them "
+                                              "first.")
+            self.answer = gui.add_markdown("", visible=False)
+        self.answers = answers
         self.steps: list[viser.GuiButtonHandle] = []
         self.lock = threading.Lock()  # one change of lesson at a time
         self.choice.on_update(lambda _: self.show(self.choice.value))
+        self.reveal.on_click(lambda _: self.toggle_answer())
 
     def show(self, label: str) -> None:
         """Show the lesson with this dropdown label (none for NO_LESSON): its text, and its
-        steps' buttons in place of the last lesson's."""
+        steps' buttons in place of the last lesson's; its answer hidden."""
         lesson = self.lessons.get(label)
         with self.lock, self.updating():
             for button in self.steps:
                 button.remove()
             self.steps = []
-            self.text.content = "" if lesson is None else lesson.markdown
+            self.text.content = "" if lesson is None else lesson.text
+            self.answer.content = "" if lesson is None else lesson.answer
+            self.answer.visible = False
+            self.reveal.label = SHOW_ANSWER
+            self.reveal.visible = self.answers and bool(self.answer.content)
             if lesson is not None:
                 self._add_steps(lesson)
+
+    def toggle_answer(self) -> None:
+        with self.updating():
+            shown = not self.answer.visible and self.answers
+            self.answer.visible = shown
+            self.reveal.label = HIDE_ANSWER if shown else SHOW_ANSWER
 
     def _add_steps(self, lesson: Lesson) -> None:
         low, high = self.choice.order, self.text.order  # the buttons go between the two
@@ -77,3 +96,6 @@ class LessonsTab:
                 button.on_click(lambda _, lesson=lesson, number=number:
                                 self.load(lesson.preset, lesson.config(number)))
                 self.steps.append(button)
+
+
+SHOW_ANSWER, HIDE_ANSWER = "Show what you should see", "Hide what you should see"

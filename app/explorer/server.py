@@ -259,6 +259,7 @@ def serve(
     rerun_port: int | None = None,
     tabs_per_address: int = TABS_PER_ADDRESS,
     allow_origin: tuple[str, ...] = (),
+    hide_answers: bool = False,
 ) -> None:
     """Start the explorer and serve it until Ctrl-C (the options: app.cli.serve, the command
     `flexarm serve`)."""
@@ -313,7 +314,7 @@ def serve(
     def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, choice, executor, playback,
                           None if rerun == "off" else stream, simulations.new_lane(), start,
-                          Connection(server, client.client_id))
+                          Connection(server, client.client_id), not hide_answers)
         viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
         if viewer is not None:
             session.downloads.link_viewer(viewer)

@@ -77,14 +77,15 @@ class Session:
                  executor: Executor, playback: PlaybackClock,
                  on_result: Callable[[fc.SimResult], None] | None = None,
                  runner: Runner | None = None, config: fc.Config | None = None,
-                 connection: Connection | None = None) -> None:
+                 connection: Connection | None = None, answers: bool = True) -> None:
         """The tab starts from the shipped preset `preset` or, if `config` is given, from that
         (listed in the preset dropdown as `preset`, before the shipped ones). `on_result` gets
         each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
         it stopped at rather than every intermediate run. Runs, a sweep's runs and the files
         to download are made by `runner` on the executor's threads (the server's: the tab's
         pool.Lane, closed with the tab; by default, in this process); `connection` (the
-        server's) tells what the tab has yet to read and closes it."""
+        server's) tells what the tab has yet to read and closes it. `answers` False hides the
+        lessons' answers for good (serve --hide-answers)."""
         self.client, self.playback, self.on_result = client, playback, on_result
         self.runner = runner or InProcess()
         self.lock = threading.Lock()
@@ -130,7 +131,8 @@ class Session:
                                             self.kept_runs.kept), self.tell, connection)
         self.results = add_results_panel(gui)
         self.status_line.stale = self.results.stale
-        self.lessons = LessonsTab(gui, values.tabs, self.show_config, self.updating_tab)
+        self.lessons = LessonsTab(gui, values.tabs, self.show_config, self.updating_tab,
+                                  answers)
         p, d = self.player, self.downloads
         self.controls = Controls(
             self.status_line.html, self.presets.preset, self.presets.reset, self.presets.settings,
