@@ -1100,3 +1100,16 @@ def test_an_instructor_can_keep_the_answers_hidden_for_the_class(executor, playb
     finally:
         session.close()
         server.stop()
+
+
+def test_runs_of_uploaded_settings_are_named_once(new_session, monkeypatch) -> None:
+    """Settings named "lab week 3": a run of them is labelled by that name, and its files are
+    named by it once, not "lab-week-3-lab-week-3"."""
+    session = new_session()
+    lab = fc.replace_paths(fc.load_preset("paper"), {"name": "lab week 3"})
+    upload(session, "lab.toml", fc.config_to_toml(lab).encode())
+    assert session.controls.compare.label.value == "lab week 3"
+    files = sent_files(session, monkeypatch)
+    click(session.controls.data)
+    wait_idle(session)
+    assert [name for name, _ in files] == ["flexarm-lab-week-3.csv"]

@@ -68,13 +68,13 @@ class Downloads:
                  with_kept: bool = False) -> None:
         """Make a file of the run on screen, `content(result)` (or with its label and the kept
         runs, `content(result, label, kept)`), and send it to the tab, named by the run's
-        preset and label (none for the preset itself); not while the last is being made or
+        name and label (none when the label is only the name); not while the last is being made or
         sent (each costs the server the file). A failure is said in the status line."""
         result, label, kept = self.current()
         if result is None:
             return
-        if label == PRESET_LABEL.format(result.config.name):
-            label = None
+        if label in (PRESET_LABEL.format(result.config.name), result.config.name):
+            label = None  # the run's name says it all ("paper preset", "lab week 3")
         with self.lock:
             left = 0 if self.busy else self.unread()
             refused = self.busy or left > SENT_BYTES
