@@ -226,10 +226,10 @@ def blueprint() -> rrb.Blueprint:
 
 def recording_name(result: fc.SimResult, label: str | None = None,
                    place: tuple[int, int] | None = None) -> str:
-    """"paper 2026-01-05 10:00:00", with a label "paper · δ = 0.2 · 2026-...", and
-    " (2 of 3)" for the second run of a comparison of three."""
+    """"paper 2026-01-05 10:00:00", with a label "paper · δ = 0.2 · 2026-..." (none if it is
+    the name itself), and " (2 of 3)" for the second run of a comparison of three."""
     stamp = f"{datetime.now():%Y-%m-%d %H:%M:%S}"
-    name = f"{result.config.name} {stamp}" if label is None else (
+    name = f"{result.config.name} {stamp}" if label in (None, result.config.name) else (
         f"{result.config.name} · {label} · {stamp}")
     return name if place is None else f"{name} ({place[0]} of {place[1]})"
 
