@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 import viser
 
 import flexarm_core as fc
+from flexarm_core.config import shown
 
 from ..exits import EXIT_INVALID, fail
 from ..files import resolve_config
@@ -266,15 +267,15 @@ def serve(
     from ..rerun_viewer import RerunOutput  # lazily: rerun is not needed by the rest of the app
 
     if not 1 <= port <= MAX_PORT:
-        fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {port}")
+        fail(EXIT_INVALID, f"--port: must be in [1, {MAX_PORT}], got {shown(port)}")
     if rerun_port is not None and rerun != "web":
         fail(EXIT_INVALID, "--rerun-port: only with --rerun web (the web viewer's port)")
     if rerun_port is not None and not 1 <= rerun_port < MAX_PORT:
         fail(EXIT_INVALID, f"--rerun-port: must be in [1, {MAX_PORT - 1}] (its data take the "
-                           f"port after it), got {rerun_port}")
+                           f"port after it), got {shown(rerun_port)}")
     if not 1 <= tabs_per_address <= MAX_TABS_PER_ADDRESS:
         fail(EXIT_INVALID, f"--tabs-per-address: must be an integer in "
-                           f"[1, {MAX_TABS_PER_ADDRESS}], got {tabs_per_address}")
+                           f"[1, {MAX_TABS_PER_ADDRESS}], got {shown(tabs_per_address)}")
     for origin in allow_origin:
         if not ORIGIN.fullmatch(origin):
             fail(EXIT_INVALID, f"--allow-origin: must be an origin such as "
