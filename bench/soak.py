@@ -7,7 +7,10 @@ pauses playback; they press Play again) and download the recording every 60 s, e
 its own offset so the class's actions are spread evenly (a scrub or a download takes the place
 of that second's change: 90 changes a member in ten minutes). `--every 1` makes every member change
 δ each second: 32 runs a second, more than two cores can make, which shows where the server
-saturates. It passes when:
+saturates. Beside the class, the hostile part of one: 3 clients that make the arm as real
+(and costly) as it gets and sweep it, one sweep after another, and one that asks for a
+recording every 5 s and reads nothing (`--sweepers`, `--non-readers`). It passes when, for the
+class:
 
 - nothing fails: every change shows its tf, every download arrives whole, no run fails, no
   page error, no connection closes;
@@ -37,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import statistics
@@ -69,6 +73,7 @@ from bench_sessions import (
 )
 from serving import Served, serve_flexarm
 from viser_client import decode_frame
+from websockets.exceptions import ConnectionClosed
 
 TARGET_MEDIAN_S = 0.500
 TARGET_FRAMES_PER_S = 20.0
@@ -123,6 +128,58 @@ class SoakClient(Client):
         self.click(self.download_id)
         if not await self.tab.until(lambda: self.tab.downloads > before, UPDATE_TIMEOUT_S):
             self.timeouts.append(f"download not complete within {UPDATE_TIMEOUT_S:g} s")
+
+
+REAL_ARM = {"Elbow backlash [deg]": 2.0, "Rate noise [deg/s]": 10.0,  # the costliest runs
+            "Shoulder limit [N·m]": 1.2, "Elbow limit [N·m]": 0.3}
+
+
+class Hostile(SoakClient):
+    """A client besides the class, whose second k is `act(k)`; the server may close it (one
+    that reads nothing is closed by the websocket's keepalive), which ends what it does."""
+
+    async def act(self, k: int) -> None:
+        raise NotImplementedError
+
+    async def misbehave(self, k: int) -> None:
+        if not self.tab.closed.is_set():
+            with contextlib.suppress(ConnectionClosed):
+                await self.act(k)
+
+
+class Sweeper(Hostile):
+    """The costliest student: makes the arm as real as it gets (backlash, rate noise, torque
+    limits) and sweeps it, one 50-run sweep after another. The class's criteria are measured on
+    the others; this one must not spoil them."""
+
+    async def start(self) -> bool:
+        if not await super().start():
+            return False
+        for label, value in REAL_ARM.items():
+            self.tab.send_update(self.tab.find(label), {"value": value})
+        self.tab.send_update(self.tab.find("Number of runs"), {"value": 50})
+        self.run_id = self.tab.find("Run sweep")
+        return True
+
+    async def act(self, k: int) -> None:
+        """A new sweep whenever the last is done (the status line no longer runs one)."""
+        status = self.tab.text_containing("flexarm-status")
+        if "sweep:" not in status:
+            self.click(self.run_id)
+
+
+class NonReader(Hostile):
+    """A tab that asks for a recording every few seconds and reads nothing it is sent."""
+
+    async def start(self) -> bool:
+        if not await super().start():
+            return False
+        self.tab.stop_reading()
+        return True
+
+    async def act(self, k: int) -> None:
+        if k % 5 == 0:
+            self.click(self.download_id)
 
 
 class PlaybackFrames:
@@ -210,18 +267,22 @@ async def act(member: SoakClient | SoakTab, index: int, k: int, change_every: in
                       f"{first_line(exc)}")
 
 
-async def soak(served: Served, clients: int, tabs: int, seconds: float,
-               change_every: int) -> dict[str, Any]:
+async def soak(served: Served, clients: int, tabs: int, seconds: float, change_every: int,
+               sweepers: int = 0, non_readers: int = 0) -> dict[str, Any]:
     from playwright.async_api import async_playwright
 
     texts = tf_texts()
     members: list[SoakClient | SoakTab] = [SoakClient(served.url, texts, student_address(k))
                                            for k in range(clients)]
-    for client in members:
+    hostile: list[Hostile] = [
+        kind(served.url, texts, student_address(clients + k))
+        for k, kind in enumerate((*[Sweeper] * sweepers, *[NonReader] * non_readers))]
+    for client in (*members, *hostile):
         client.connect()
-    ready = await asyncio.gather(*(c.start() for c in members))
+    ready = await asyncio.gather(*(c.start() for c in (*members, *hostile)))
     if not all(ready):
-        raise RuntimeError(f"{ready.count(False)} of {clients} clients never showed a result")
+        raise RuntimeError(f"{ready.count(False)} of {len(ready)} clients never showed a "
+                           "result")
     async with async_playwright() as pw:
         browser = await pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         priority = asyncio.create_task(keep_class_priority())
@@ -239,13 +300,14 @@ async def soak(served: Served, clients: int, tabs: int, seconds: float,
                 once_a_second(seconds, i / len(members),
                               lambda k, i=i, m=m: act(m, i, k, change_every, latencies,
                                                       errors))
-                for i, m in enumerate(members)))
+                for i, m in enumerate(members)), *(
+                once_a_second(seconds, 0.5, h.misbehave) for h in hostile))
         elapsed = time.monotonic() - started
         frame_rates = [(m.frames - f0) / elapsed for m, f0 in zip(members, frames_before,
                                                                     strict=True)]
         priority.cancel()
         await browser.close()
-    for client in members[:clients]:
+    for client in (*members[:clients], *hostile):
         client.close()
     for m in members:
         errors.extend(m.errors)
@@ -296,13 +358,18 @@ def main() -> int:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--every", type=int, default=CHANGE_EVERY,
                         help="seconds between one member's changes of δ")
+    parser.add_argument("--sweepers", type=int, default=3,
+                        help="clients besides the class that sweep the costliest real arm")
+    parser.add_argument("--non-readers", type=int, default=1,
+                        help="clients besides the class that download and read nothing")
     args = parser.parse_args()
     with serve_flexarm() as served:
         # The class runs on this machine too; in a classroom it runs on the students' own. At a
         # lower CPU priority than the server, it measures the server rather than competing
         # with it for the cores (the Chromium tabs, started later, inherit the priority).
         os.nice(CLASS_NICENESS)
-        m = asyncio.run(soak(served, args.clients, args.tabs, args.minutes * 60, args.every))
+        m = asyncio.run(soak(served, args.clients, args.tabs, args.minutes * 60, args.every,
+                             args.sweepers, args.non_readers))
     memory = m["memory_mb"]
     after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s
     peak = max(memory[int(WARM_UP_S / 5):] or memory)
@@ -318,7 +385,8 @@ def main() -> int:
             growth <= MEMORY_GROWTH_LIMIT,
     }
     figures = {
-        "clients": args.clients, "tabs": args.tabs, "seconds": round(m["seconds"]),
+        "clients": args.clients, "tabs": args.tabs, "sweepers": args.sweepers,
+        "non_readers": args.non_readers, "seconds": round(m["seconds"]),
         "change_every_s": args.every,
         "updates": len(m["latencies"]), "median_update_s": median,
         "p95_update_s": (statistics.quantiles(m["latencies"], n=20)[-1]
@@ -333,7 +401,9 @@ def main() -> int:
     }
     RESULTS.write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
     print(f"{args.clients} websocket clients + {args.tabs} Chromium tabs, each changing δ "
-          f"every {args.every} s, for {m['seconds'] / 60:.1f} min: {len(m['latencies'])} "
+          f"every {args.every} s, beside {args.sweepers} sweeping the costliest real arm and "
+          f"{args.non_readers} reading nothing, for {m['seconds'] / 60:.1f} min: "
+          f"{len(m['latencies'])} "
           "updates, median "
           f"{median * 1e3:.0f} ms (95th percentile {figures['p95_update_s'] * 1e3:.0f} ms); "
           f"{m['downloads']} downloads; {len(m['errors'])} errors; playback "
