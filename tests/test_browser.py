@@ -278,7 +278,7 @@ def test_a_lessons_steps_load_their_values_and_run(open_tab) -> None:
     lesson = find_lesson(1)
     assert lesson is not None
     page = open_tab()
-    page.get_by_role("tab", name="Lessons").click(timeout=UPDATE_MS)
+    page.get_by_role("tab", name="Start here").click(timeout=UPDATE_MS)
     choose(page, "Lesson", lesson_label(lesson))
     page.get_by_role("heading", name=lesson.title).wait_for(timeout=UPDATE_MS)  # its text
     for number, step in enumerate(lesson.steps, start=1):
@@ -288,7 +288,7 @@ def test_a_lessons_steps_load_their_values_and_run(open_tab) -> None:
         page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
         delta = step.values["maneuver.delta"]
         assert value_box(page, "δ [s]").input_value() == f"{delta:g}"
-        page.get_by_role("tab", name="Lessons").click(timeout=UPDATE_MS)
+        page.get_by_role("tab", name="Start here").click(timeout=UPDATE_MS)
     choose(page, "Lesson", lesson_label(find_lesson(2)))  # another lesson: its own steps
     page.get_by_role("button", name="Step 1: Open loop: u = u_ref").wait_for(timeout=UPDATE_MS)
     assert page.get_by_role("button", name=f"Step 1: {lesson.steps[0].title}").count() == 0

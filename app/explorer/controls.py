@@ -207,23 +207,24 @@ def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
 
 @dataclass
 class ParamTabs:
-    """The tabs of the configuration's values: Maneuver, Controller, Arm, Real arm (the Sweep
-    and Lessons tabs follow in the same tab group)."""
+    """The tabs of the configuration's values: Maneuver, Controller, Arm, Real arm (in the tab
+    group after "Start here", the lessons, and before the Sweep tab)."""
 
     tabs: viser.GuiTabGroupHandle
     params: dict[str, viser.GuiInputHandle]  # by configuration path
     frequencies: viser.GuiMarkdownHandle  # the arm's modal frequencies, in the Arm tab
 
 
-def add_param_tabs(gui: viser.GuiApi, config: fc.Config) -> ParamTabs:
-    """A control per value of PARAMS, each showing its value in `config`, in its tab."""
+def add_param_tabs(gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
+                   config: fc.Config) -> ParamTabs:
+    """A control per value of PARAMS, each showing its value in `config`, in its tab of
+    `tabs`."""
     params: dict[str, viser.GuiInputHandle] = {}
 
     def add(group: tuple[Param, ...]) -> None:
         for param in group:
             params[param.path] = add_param_input(gui, param, fc.get_path(config, param.path))
 
-    tabs = gui.add_tab_group()
     with tabs.add_tab("Maneuver"):
         add(MANEUVER)
         with gui.add_folder("Advanced", expand_by_default=False):

@@ -1,6 +1,7 @@
-"""The Lessons tab: a lesson of assets/labs/ followed in the explorer. Choosing one shows its
-text and a button per step; a step's button loads that step's configuration into the tab as
-choosing a preset does (the controls show its values, and it runs)."""
+"""The "Start here" tab, the lessons: a lesson of assets/labs/ followed in the explorer, the
+first tab a newcomer sees. Choosing one shows its text and a button per step; a step's button
+loads that step's configuration into the tab as choosing a preset does (the controls show its
+values, and it runs)."""
 
 from __future__ import annotations
 
@@ -29,11 +30,11 @@ def step_label(number: int, title: str) -> str:
 
 
 class LessonsTab:
-    """The Lessons tab of one browser tab. `load(preset, config)` puts a step's configuration
-    (made from the lesson's preset) into the controls and runs it; `updating()` wraps the
-    changes to the tab (Session.updating_tab). A lesson's answer ("What you should see") stays
-    hidden until the student asks for it, or for good with `answers` False (serve
-    --hide-answers)."""
+    """The "Start here" tab of one browser tab, the lessons. `load(preset, config)` puts a
+    step's configuration (made from the lesson's preset) into the controls and runs it;
+    `updating()` wraps the changes to the tab (Session.updating_tab). A lesson's answer ("What
+    you should see") stays hidden until the student asks for it, or for good with `answers`
+    False (serve --hide-answers)."""
 
     def __init__(self, gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
                  load: Callable[[str, fc.Config], None],
@@ -45,7 +46,8 @@ class LessonsTab:
             problem = ""
         except LessonError as exc:  # a broken lesson file: said, and the rest goes on
             self.lessons, problem = {}, f"The lessons cannot be read: {exc}"
-        with tabs.add_tab("Lessons", viser.Icon.SCHOOL) as self.tab:
+        with tabs.add_tab("Start here", viser.Icon.SCHOOL) as self.tab:
+            gui.add_markdown(START_HERE)
             self.choice = gui.add_dropdown(
                 "Lesson", (NO_LESSON, *self.lessons), initial_value=NO_LESSON,
                 hint="A lab to follow: its text, and a button per step that sets the step's "
@@ -99,3 +101,6 @@ class LessonsTab:
 
 
 SHOW_ANSWER, HIDE_ANSWER = "Show what you should see", "Hide what you should see"
+START_HERE = ("**New here?** Choose a lesson: each step sets up a maneuver and runs it, and the "
+              "lesson asks what you see. Or change any value in the *Maneuver*, *Controller* "
+              "or *Arm* tab: every change runs at once, and the results are on the left.")

@@ -119,7 +119,9 @@ class Session:
                                    {} if config is None else {preset: config},
                                    lambda: (self.config, self.input_error), self.show_config,
                                    self.tell, self._refused_upload, self.updating_tab)
-        values = add_param_tabs(gui, self.config)
+        tabs = gui.add_tab_group()
+        self.lessons = LessonsTab(gui, tabs, self.show_config, self.updating_tab, answers)
+        values = add_param_tabs(gui, tabs, self.config)
         self.param_paths = {id(h): path for path, h in values.params.items()}
         self.sweep = SweepTab(gui, values.tabs, self.runs, self.runner.measure,
                               self._state, self._set_value, self.tell, self.updating_tab)
@@ -131,8 +133,6 @@ class Session:
                                             self.kept_runs.kept), self.tell, connection)
         self.results = add_results_panel(gui)
         self.status_line.stale = self.results.stale
-        self.lessons = LessonsTab(gui, values.tabs, self.show_config, self.updating_tab,
-                                  answers)
         p, d = self.player, self.downloads
         self.controls = Controls(
             self.status_line.html, self.presets.preset, self.presets.reset, self.presets.settings,
