@@ -153,6 +153,31 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
     assert message not in status(page)
 
 
+def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
+    """At 1024 x 768, a common projector, the arm is drawn between the results panel and the
+    control panel, not hidden behind them: its links' colours fill part of the gap."""
+    context = browser.new_context(viewport={"width": 1024, "height": 768})
+    try:
+        page = context.new_page()
+        page.goto(server_url, timeout=FIRST_LOAD_MS)
+        wait_for_text(page, PAPER_TF, FIRST_LOAD_MS)
+        page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
+        for close in page.locator(".mantine-Notification-closeButton").all():
+            close.click(timeout=UPDATE_MS)  # (Chromium's note on software WebGL)
+        page.locator(".mantine-Notification-root").first.wait_for(state="detached",
+                                                                   timeout=UPDATE_MS)
+        left = page.locator(".uplot").first.bounding_box(timeout=UPDATE_MS)
+        right = page.get_by_text("Flexible two-link arm").bounding_box(timeout=UPDATE_MS)
+        gap = (int(left["x"] + left["width"]) + 10, int(right["x"]) - 10)
+        assert gap[1] - gap[0] > 250, f"the 3D view is {gap[1] - gap[0]} px wide"
+        pixels = matplotlib.image.imread(io.BytesIO(page.screenshot()))
+        rgb = (pixels[..., :3] * 255).astype(int)[:, gap[0]:gap[1]]
+        coloured = np.count_nonzero(rgb.max(axis=-1) - rgb.min(axis=-1) > 60)
+        assert coloured > 500, f"{coloured} pixels of the arm between the panels"
+    finally:
+        context.close()
+
+
 def in_view(page, locator) -> bool:
     """Whether an element is on the screen as it is (not scrolled away, not hidden)."""
     box = locator.bounding_box(timeout=UPDATE_MS)

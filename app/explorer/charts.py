@@ -33,6 +33,9 @@ from .. import style
 from ..runs import KeptRun
 
 PLOT_POINTS = 400  # samples per curve sent to the browser
+# The results panel's width [px]: with the control panel's 320 px (viser's "medium"), a
+# 1024 px projector keeps a third of its width for the 3D arm between them.
+RESULTS_WIDTH_PX = 360
 PHASE_POINTS = 200  # points per phase portrait curve (the charts resend them with the marker)
 OFF_CHART = -1.0  # marker value below its [0, 1] scale
 MARKER = style.hex_color(style.MARKER)
@@ -321,7 +324,7 @@ def add_results_panel(gui: viser.GuiApi) -> ResultsPanel:
         panel = ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), gui.add_markdown(""),
                              add_plots(gui))
     results.dock_left()
-    results.set_width(440)
+    results.set_width(RESULTS_WIDTH_PX)
     gui.main_panel.dock_right()
     return panel
 

@@ -296,7 +296,7 @@ def serve(
     shared = not ipaddress.ip_address(address).is_loopback  # students open it
     log_connection_failures_in_one_line()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
-    server.gui.configure_theme(control_width="large", show_share_button=False)
+    server.gui.configure_theme(control_width="medium", show_share_button=False)
     set_initial_view(server.initial_camera, (start or fc.load_preset(choice)).arm)
     # A thread per session waiting for its run: the pool decides who runs next.
     executor = ThreadPoolExecutor(max_workers=RUN_THREADS, thread_name_prefix="simulate")
