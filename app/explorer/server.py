@@ -110,7 +110,7 @@ class Collector:
     cycles (its parts call back into it, its controls' callbacks hold it), which Python frees
     only in a full collection, and those are rare in a long-running server: a session holding
     a long run would keep its memory for hours. `soon()` asks for a full collection, made on a
-    thread of its own at most once every COLLECT_S (a few tens of milliseconds each), and the
+    thread of its own, twice, COLLECT_S apart (a few tens of milliseconds each), and the
     C library then gives the memory freed back to the system (glibc's malloc keeps it
     otherwise, which would let one class's long runs raise the server's memory for good)."""
 
@@ -126,9 +126,10 @@ class Collector:
         while True:
             self.asked.wait()
             self.asked.clear()
-            gc.collect()
-            self.trim()
-            time.sleep(COLLECT_S)
+            for _ in range(2):  # and once more: a session viser let go of just after the first
+                gc.collect()
+                self.trim()
+                time.sleep(COLLECT_S)
 
 
 COLLECT_S = 1.0
