@@ -872,6 +872,341 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     return steps_array, stages_array
 
 
+# The rigid arm under smoothed bang-bang torques (flexarm_core.minimum_time) -----------------
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def bang_bang_segments(p: cython.double[::1], k1: cython.Py_ssize_t,
+                       signs: cython.double[::1], delta: cython.double,
+                       u_max: cython.double[::1], steps: cython.double[:, ::1],
+                       points: cython.double[::1], breaks: cython.double[::1],
+                       cubics: cython.double[:, :, ::1]) -> cython.Py_ssize_t:
+    """Both joints' smoothed bang-bang torques [N m] as cubics between breakpoints, from
+    p = [tf, joint 1's k1 switch times, joint 2's switch times] (minimum_time.cubic_steps
+    explains the steps). Writes breaks[0] = 0 < ... < breaks[n] = tf and cubics[seg, joint]
+    (powers 0..3 of s = t - breaks[seg]); returns the number of segments n. Scratch: steps
+    (len(p) + 3, 4), points (2 len(p) + 8)."""
+    tf: cython.double = p[0]
+    n_steps: cython.Py_ssize_t = 0
+    joint: cython.Py_ssize_t
+    first: cython.Py_ssize_t
+    count: cython.Py_ssize_t
+    i: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    level: cython.double
+    for joint in range(2):
+        first = 1 if joint == 0 else 1 + k1
+        count = k1 if joint == 0 else p.shape[0] - 1 - k1
+        level = signs[joint]
+        steps[n_steps, 0] = 0.0  # the rise: start, width, jump, joint
+        steps[n_steps, 1] = delta
+        steps[n_steps, 2] = level
+        steps[n_steps, 3] = joint
+        n_steps += 1
+        for i in range(count):  # a turn at each switch
+            steps[n_steps, 0] = p[first + i] - delta
+            steps[n_steps, 1] = 2.0 * delta
+            steps[n_steps, 2] = -2.0 * level
+            steps[n_steps, 3] = joint
+            level = -level
+            n_steps += 1
+        steps[n_steps, 0] = tf - delta  # the fall
+        steps[n_steps, 1] = delta
+        steps[n_steps, 2] = -level
+        steps[n_steps, 3] = joint
+        n_steps += 1
+    # The breakpoints: 0, tf and every step's start and end, sorted, rounding-level gaps
+    # merged.
+    n_points: cython.Py_ssize_t = 2
+    points[0] = 0.0
+    points[1] = tf
+    x: cython.double
+    for i in range(n_steps):
+        for j in range(2):
+            x = steps[i, 0] + j * steps[i, 1]
+            points[n_points] = min(max(x, 0.0), tf)
+            n_points += 1
+    for i in range(1, n_points):  # insertion sort
+        x = points[i]
+        j = i - 1
+        while j >= 0 and points[j] > x:
+            points[j + 1] = points[j]
+            j -= 1
+        points[j + 1] = x
+    n_breaks: cython.Py_ssize_t = 1
+    breaks[0] = 0.0
+    for i in range(1, n_points):
+        if points[i] - breaks[n_breaks - 1] > 1e-12 * tf:
+            breaks[n_breaks] = points[i]
+            n_breaks += 1
+    breaks[n_breaks - 1] = tf
+    # Each segment's cubic: the sum of the steps, expanded in powers of s.
+    seg: cython.Py_ssize_t
+    a: cython.double
+    middle: cython.double
+    d: cython.double
+    jump: cython.double
+    for seg in range(n_breaks - 1):
+        a = breaks[seg]
+        middle = 0.5 * (a + breaks[seg + 1])
+        for joint in range(2):
+            for j in range(4):
+                cubics[seg, joint, j] = 0.0
+        for i in range(n_steps):
+            joint = cython.cast(cython.Py_ssize_t, steps[i, 3])
+            jump = steps[i, 2] * u_max[joint]
+            if middle >= steps[i, 0] + steps[i, 1]:  # the step is complete
+                cubics[seg, joint, 0] += jump
+            elif middle > steps[i, 0]:  # r((a + s - start) / width), r(x) = 3x^2 - 2x^3
+                d = 1.0 / steps[i, 1]
+                x = (a - steps[i, 0]) * d
+                cubics[seg, joint, 0] += jump * (3.0 * x * x - 2.0 * x * x * x)
+                cubics[seg, joint, 1] += jump * (6.0 * x - 6.0 * x * x) * d
+                cubics[seg, joint, 2] += jump * (3.0 - 6.0 * x) * d * d
+                cubics[seg, joint, 3] += jump * -2.0 * d * d * d
+    return n_breaks - 1
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def rigid_rates(y: cython.double[::1], u1: cython.double, u2: cython.double,
+                arm: cython.double[::1], out: cython.double[::1]) -> cython.void:
+    """y' of the rigid arm of Eq. 1 under torques u: y = [theta1, theta2, theta1', theta2'],
+    arm = [m11, m12, m22, k] (minimum_time.RigidArm)."""
+    c: cython.double = cos(y[1])
+    s: cython.double = sin(y[1])
+    m11: cython.double = arm[0] + 2.0 * arm[3] * c
+    m12: cython.double = arm[1] + arm[3] * c
+    f1: cython.double = u1 + arm[3] * s * (2.0 * y[2] + y[3]) * y[3]  # u - N
+    f2: cython.double = u2 - arm[3] * s * y[2] * y[2]
+    det: cython.double = m11 * arm[2] - m12 * m12
+    out[0] = y[2]
+    out[1] = y[3]
+    out[2] = (arm[2] * f1 - m12 * f2) / det
+    out[3] = (m11 * f2 - m12 * f1) / det
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def cubic_at(cubics: cython.double[:, :, ::1], seg: cython.Py_ssize_t, joint: cython.Py_ssize_t,
+             s: cython.double) -> cython.double:
+    return (cubics[seg, joint, 0] + s * (cubics[seg, joint, 1] + s * (
+        cubics[seg, joint, 2] + s * cubics[seg, joint, 3])))
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def rigid_rk4(y: cython.double[::1], breaks: cython.double[::1],
+              cubics: cython.double[:, :, ::1], first: cython.Py_ssize_t,
+              n_segments: cython.Py_ssize_t, steps_per_segment: cython.Py_ssize_t,
+              max_step: cython.double, arm: cython.double[::1], k: cython.double[:, ::1],
+              stage: cython.double[::1], y_starts: cython.double[:, ::1],
+              t_out: cython.double[::1], y_out: cython.double[:, ::1],
+              acc_end: cython.double[:, ::1]) -> cython.Py_ssize_t:
+    """Classical RK4 of the rigid arm under the torques from y at breaks[first] to tf, in
+    place: steps_per_segment steps per segment, or more where a step would exceed max_step
+    (> 0). With y_starts not empty, y at each segment's start goes to its row. With t_out not
+    empty, every step's start time, [theta, theta'] and theta'' (under the step's own torque)
+    go to t_out, y_out, the last row being tf, and the step's theta'' at its end to acc_end
+    (they differ from the next row's where the torque jumps, delta = 0). Returns the number of
+    steps taken, -1 if y went non-finite. Scratch: k (5, 4), stage (4)."""
+    seg: cython.Py_ssize_t
+    i: cython.Py_ssize_t
+    m: cython.Py_ssize_t
+    n: cython.Py_ssize_t
+    taken: cython.Py_ssize_t = 0
+    store: cython.bint = t_out.shape[0] > 0
+    h: cython.double
+    s: cython.double
+    length: cython.double
+    for seg in range(first, n_segments):
+        if y_starts.shape[0] > 0:
+            for m in range(4):
+                y_starts[seg, m] = y[m]
+        length = breaks[seg + 1] - breaks[seg]
+        n = steps_per_segment
+        if max_step > 0.0 and length > n * max_step:
+            n = cython.cast(cython.Py_ssize_t, length / max_step) + 1
+        h = length / n
+        for i in range(n):
+            s = i * h
+            if store and i > 0:  # the previous step's end, under the same torque
+                for m in range(4):
+                    k[0, m] = k[4, m]
+            else:
+                rigid_rates(y, cubic_at(cubics, seg, 0, s), cubic_at(cubics, seg, 1, s), arm,
+                            k[0])
+            if store:
+                t_out[taken] = breaks[seg] + s
+                for m in range(4):
+                    y_out[taken, m] = y[m]
+                y_out[taken, 4] = k[0, 2]
+                y_out[taken, 5] = k[0, 3]
+            for m in range(4):
+                stage[m] = y[m] + 0.5 * h * k[0, m]
+            rigid_rates(stage, cubic_at(cubics, seg, 0, s + 0.5 * h),
+                        cubic_at(cubics, seg, 1, s + 0.5 * h), arm, k[1])
+            for m in range(4):
+                stage[m] = y[m] + 0.5 * h * k[1, m]
+            rigid_rates(stage, cubic_at(cubics, seg, 0, s + 0.5 * h),
+                        cubic_at(cubics, seg, 1, s + 0.5 * h), arm, k[2])
+            for m in range(4):
+                stage[m] = y[m] + h * k[2, m]
+            rigid_rates(stage, cubic_at(cubics, seg, 0, s + h), cubic_at(cubics, seg, 1, s + h),
+                        arm, k[3])
+            for m in range(4):
+                y[m] += h / 6.0 * (k[0, m] + 2.0 * k[1, m] + 2.0 * k[2, m] + k[3, m])
+            if store:
+                rigid_rates(y, cubic_at(cubics, seg, 0, s + h),
+                            cubic_at(cubics, seg, 1, s + h), arm, k[4])
+                acc_end[taken, 0] = k[4, 2]
+                acc_end[taken, 1] = k[4, 3]
+            taken += 1
+        for m in range(4):
+            if not isfinite(y[m]):
+                return -1
+    if store:  # the end, at tf
+        t_out[taken] = breaks[n_segments]
+        for m in range(4):
+            y_out[taken, m] = y[m]
+        y_out[taken, 4] = k[4, 2]
+        y_out[taken, 5] = k[4, 3]
+    return taken
+
+
+def bang_bang_shot(p: cython.double[::1], k1: cython.Py_ssize_t, signs: cython.double[::1],
+                   delta: cython.double, u_max: cython.double[::1], y0: cython.double[::1],
+                   arm: cython.double[::1], steps_per_segment: cython.Py_ssize_t,
+                   fd_step: cython.double, delta_step: cython.double
+                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The rigid arm's state at tf from y0 under the smoothed bang-bang torques of p (RK4,
+    steps_per_segment steps per segment, so the end is smooth in p); with fd_step > 0 its
+    Jacobian d y(tf) / d p by forward differences of that step (4, len(p)), each perturbed
+    shot taken up where its torques first differ; with delta_step > 0 d y(tf) / d delta
+    likewise (4,). The end is NaN where the shooting went non-finite."""
+    n_p: cython.Py_ssize_t = p.shape[0]
+    size: cython.Py_ssize_t = 2 * n_p + 8  # breakpoints at most (bang_bang_segments)
+    end_array = np.empty(4)
+    end: cython.double[::1] = end_array
+    jacobian_array = np.empty((4, n_p)) if fd_step > 0.0 else None
+    jacobian: cython.double[:, ::1] = jacobian_array if fd_step > 0.0 else np.empty((0, 0))
+    by_delta_array = np.empty(4) if delta_step > 0.0 else None
+    by_delta: cython.double[::1] = by_delta_array if delta_step > 0.0 else np.empty(0)
+    steps: cython.double[:, ::1] = np.empty((n_p + 3, 4))
+    points: cython.double[::1] = np.empty(size)
+    base_breaks: cython.double[::1] = np.empty(size)
+    base_cubics: cython.double[:, :, ::1] = np.empty((size, 2, 4))
+    y_starts: cython.double[:, ::1] = np.empty((size, 4))
+    breaks: cython.double[::1] = np.empty(size)
+    cubics: cython.double[:, :, ::1] = np.empty((size, 2, 4))
+    q: cython.double[::1] = np.empty(n_p)
+    y: cython.double[::1] = np.empty(4)
+    k: cython.double[:, ::1] = np.empty((5, 4))
+    stage: cython.double[::1] = np.empty(4)
+    none: cython.double[::1] = np.empty(0)
+    none2: cython.double[:, ::1] = np.empty((0, 6))
+    no_starts: cython.double[:, ::1] = np.empty((0, 4))
+    column: cython.Py_ssize_t
+    m: cython.Py_ssize_t
+    first: cython.Py_ssize_t
+    n_base: cython.Py_ssize_t
+    n_segments: cython.Py_ssize_t
+    finite: cython.bint = True
+    same: cython.bint
+    with cython.nogil:
+        n_base = bang_bang_segments(p, k1, signs, delta, u_max, steps, points, base_breaks,
+                                    base_cubics)
+        for m in range(4):
+            y[m] = y0[m]
+        if rigid_rk4(y, base_breaks, base_cubics, 0, n_base, steps_per_segment, 0.0, arm, k,
+                     stage, y_starts, none, none2, none2) < 0:
+            finite = False
+        for m in range(4):
+            end[m] = y[m]
+        for column in range(n_p + 1 if finite else 0):  # n_p: delta
+            if (column < n_p and fd_step <= 0.0) or (column == n_p and delta_step <= 0.0):
+                continue
+            for m in range(n_p):
+                q[m] = p[m]
+            if column < n_p:
+                q[column] += fd_step
+            n_segments = bang_bang_segments(q, k1, signs,
+                                            delta + (delta_step if column == n_p else 0.0),
+                                            u_max, steps, points, breaks, cubics)
+            first = 0  # the first segment whose torques differ from p's
+            same = True
+            while same and first < n_segments - 1 and first < n_base - 1:
+                same = breaks[first + 1] == base_breaks[first + 1]
+                for m in range(4):
+                    same = same and (cubics[first, 0, m] == base_cubics[first, 0, m]
+                                     and cubics[first, 1, m] == base_cubics[first, 1, m])
+                if same:
+                    first += 1
+            for m in range(4):
+                y[m] = y_starts[first, m]
+            if rigid_rk4(y, breaks, cubics, first, n_segments, steps_per_segment, 0.0, arm,
+                         k, stage, no_starts, none, none2, none2) < 0:
+                finite = False
+                break
+            for m in range(4):
+                if column < n_p:
+                    jacobian[m, column] = (y[m] - end[m]) / fd_step
+                else:
+                    by_delta[m] = (y[m] - end[m]) / delta_step
+    if not finite:
+        end_array[:] = math.nan
+    return end_array, jacobian_array, by_delta_array
+
+
+def bang_bang_torques(p: cython.double[::1], k1: cython.Py_ssize_t, signs: cython.double[::1],
+                      delta: cython.double,
+                      u_max: cython.double[::1]) -> tuple[np.ndarray, np.ndarray]:
+    """The smoothed bang-bang torques of p [N m]: breaks (n + 1,) from 0 to tf and the
+    cubics (n, 2, 4), powers 0..3 of t - breaks[seg] (bang_bang_segments)."""
+    n_p: cython.Py_ssize_t = p.shape[0]
+    breaks_array = np.empty(2 * n_p + 8)
+    cubics_array = np.empty((2 * n_p + 8, 2, 4))
+    n_segments: cython.Py_ssize_t = bang_bang_segments(
+        p, k1, signs, delta, u_max, np.empty((n_p + 3, 4)), np.empty(2 * n_p + 8),
+        breaks_array, cubics_array)
+    return breaks_array[:n_segments + 1].copy(), cubics_array[:n_segments].copy()
+
+
+def rigid_trajectory(breaks: cython.double[::1], cubics: cython.double[:, :, ::1],
+                     y0: cython.double[::1], arm: cython.double[::1],
+                     steps_per_segment: cython.Py_ssize_t,
+                     max_step: cython.double) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rigid arm from y0 at t = 0 under the torques (breaks, cubics as bang_bang_torques
+    gives them) by RK4 steps of at most max_step, at least steps_per_segment a segment: the
+    step times (n + 1,), [theta, theta', theta''] at them (n + 1, 6) (theta'' under the torque
+    of the step that starts there) and theta'' at each step's end (n, 2); NaN if the
+    integration went non-finite."""
+    n_segments: cython.Py_ssize_t = breaks.shape[0] - 1
+    total: cython.Py_ssize_t = 0
+    seg: cython.Py_ssize_t
+    n: cython.Py_ssize_t
+    length: cython.double
+    for seg in range(n_segments):
+        length = breaks[seg + 1] - breaks[seg]
+        n = steps_per_segment
+        if max_step > 0.0 and length > n * max_step:
+            n = cython.cast(cython.Py_ssize_t, length / max_step) + 1
+        total += n
+    t_array = np.empty(total + 1)
+    y_array = np.empty((total + 1, 6))
+    acc_end_array = np.empty((total, 2))
+    y: cython.double[::1] = np.array(y0, dtype=float)
+    if rigid_rk4(y, breaks, cubics, 0, n_segments, steps_per_segment, max_step, arm,
+                 np.empty((5, 4)), np.empty(4), np.empty((0, 4)), t_array, y_array,
+                 acc_end_array) < 0:
+        y_array[:] = math.nan
+    return t_array, y_array, acc_end_array
+
+
 # Keyword entry points ------------------------------------------------------------------------
 
 

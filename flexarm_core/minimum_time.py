@@ -7,51 +7,67 @@ optimizing switch times deserves attention". This module does it for the rigid a
 
 from rest at theta0 (t = 0) to rest at the target (t = tf), with tf as small as possible.
 
-Switching structure. By Pontryagin's principle the optimal torques are bang-bang. With M
+Switching structures. By Pontryagin's principle the optimal torques are bang-bang. With M
 constant and N = 0 the problem is the paper's linear one: eta = M theta obeys eta'' = u
 (Eqs. 2-3), the axis with the longer bang-bang move sets tf and switches once, at tf/2, and the
 other axis has time to spare. On the real arm the coupling decides how that axis spends it.
 The four terminal conditions theta(tf) = theta_f, theta'(tf) = 0 need at least three switch
-times besides tf, and three is what the optimum of the paper arm typically has: one joint
-switches once and the other twice (+-+ or -+-), often opening with a short bang against its
-own move whose reaction helps the other joint. Both choices of the joint that switches once,
-and both sign patterns of the other, are candidates. If none of them reaches the target, four
-switches (each joint twice, every pair of first signs) are tried. The fastest maneuver found
-that reaches the target wins; like any local optimisation, it is not proven globally fastest.
+times besides tf. A structure is the sign of each joint's first bang and its number of
+switches, here at most MAX_SWITCHES a joint.
 
 Smoothing. As Eq. 4 smooths the paper's profile, each joint's torque rises from 0 over
 [0, delta], turns over [tau - delta, tau + delta] at each switch tau, and falls back to 0 over
-[tf - delta, tf], all with Eq. 4's cubics. The optimiser works on this smoothed profile, so the
-smoothed maneuver itself ends at rest at the target. Written as a sum of cubic steps (rise +1,
-turns -2, +2, ..., fall +1, times the first bang's sign), the torque stays within +-u_max for
-every delta <= tau_1 <= ... <= tau_k <= tf - delta: the steps are then ordered, and an
-alternating sum of ordered steps in [0, 1] with these weights lies in [-1, 1]. Where two
-switches are closer than 2 delta their turns overlap and the torque turns back before it
-reaches its limit.
+[tf - delta, tf], all with Eq. 4's cubics (integrator.bang_bang_segments). The optimiser works
+on this smoothed profile, so the smoothed maneuver itself ends at rest at the target. Written as
+a sum of cubic steps (rise +1, turns -2, +2, ..., fall +1, times the first bang's sign), the
+torque stays within +-u_max for every delta <= tau_1 <= ... <= tau_k <= tf - delta: the steps
+are then ordered, and an alternating sum of ordered steps in [0, 1] with these weights lies in
+[-1, 1]. Where two switches are closer than 2 delta their turns overlap and the torque turns
+back before it reaches its limit; two equal switches cancel, and a first switch at delta leaves
+the first bang a blip. So with smoothing a structure's optimum often sits on these bounds, and
+which structure wins changes with delta.
 
-Optimiser. The unknowns are p = [tf, switch times]. scipy's trust-constr minimises tf subject
-to the shooting terminal conditions and the ordering constraints above, starting from the
-linear problem's switch times (shortened). The shooting integrates Eq. 1 by RK4 with a fixed
-number of steps per profile segment, so the end state is a smooth function of p, and the
-Jacobian comes from forward differences. Newton steps then refine the winner on the same
-terminal conditions integrated by DOP853 (rtol 1e-10) between the profile's breakpoints, and
-that integration's dense output is the maneuver.
+Search. Without smoothing (delta = 0) the three-switch structures (one joint switches once, the
+other twice, both ways round, either first sign of the joint that switches twice) and the four
+with two switches on each joint are solved from the linear problem's switch times, continued
+from a small move (a quarter of the way, where the linear problem holds) to the whole one.
+Each solution is then embedded, unchanged, in the structures one or two switches richer: the
+first bang of a joint split off (a zero-length bang of the other sign in front), a zero-length
+bang added at the end, two equal switches inserted in a bang. At delta = 0 these are the same
+maneuver; with smoothing they differ, and each is continued from delta = 0 to the maneuver's
+delta over a fixed grid of smoothing times (every step from the same neighbours, so a plan
+does not depend on what was planned before), those more than PRUNE slower than the fastest
+dropped at each grid point. The fastest at delta wins. Like any local optimisation, it is not
+proven globally fastest; the joint reference, which meets the same torque limits, bounds it
+(tests/test_minimum_time.py checks that it is never slower, and that tf grows with delta).
+
+Optimiser (one structure at one delta). The unknowns are p = [tf, switch times]. The terminal
+conditions F(p) = [theta(tf) - theta_f, theta'(tf) t_scale] = 0 come from RK4 shooting with a
+fixed number of steps per profile segment (integrator.bang_bang_shot, compiled), so F is smooth
+in p, with its Jacobian by forward differences. Every iterate solves F = 0 (Gauss-Newton onto
+it, the minimum-norm step kept within the ordering) and tf is lowered along that solution set:
+the projected gradient with Barzilai-Borwein steps, an ordering bound added as it is met and
+released when its multiplier says tf falls off it. A structure with as many free unknowns as
+terminal conditions has isolated solutions, and the search stops at once. Newton steps then
+refine the winner on a finer integration of the same maneuver (RK4 steps of at most
+MANEUVER_STEP_S), whose states, interpolated by quintic Hermite polynomials, are the
+maneuver.
 """
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from itertools import pairwise
 from types import ModuleType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .config import Maneuver
+from .integrator import bang_bang_shot, bang_bang_torques, rigid_trajectory
 from .model import ArmModel
 from .reference import (
     MIN_SMOOTHING_S,
@@ -61,26 +77,31 @@ from .reference import (
     plan_reference,
 )
 
-if TYPE_CHECKING:  # scipy's integrators, optimisers and PPoly: imported where they are used
-    from scipy.integrate import OdeSolution
-    from scipy.interpolate import PPoly
-
 TARGET_TOLERANCE_DEG = 0.01  # the maneuver must end this close to the target [deg]
 REST_TOLERANCE_DEG_S = 0.01  # and this close to rest [deg/s]
-GUESS_SCALE = 0.75  # the linear problem's times, shortened, start the optimiser
+MAX_SWITCHES = 3  # per joint
 RK4_STEPS = 8  # fixed RK4 steps per profile segment in the optimiser's shooting
-MAX_ITERATIONS = 60  # trust-constr iterations per structure, at most
-STALL_ITERATIONS, STALL_VIOLATION = 20, 1e-4  # give a structure up this far off [rad] by then
-SOLVED_VIOLATION = 1e-9  # [rad] terminal error (rates times tf/2) at which it has converged
-RTOL, ATOL = 1e-10, 1e-12  # DOP853 tolerances of the maneuver's trajectory
-NEWTON_STEPS = 6  # at most, refining the switch times on the DOP853 trajectory
+FD_STEP = 1e-7  # forward-difference step of the Jacobian, times t_scale [s]
+FEASIBLE = 1e-10  # [rad] terminal error (rates times t_scale) at which F = 0 is solved
+AT_BOUND = 1e-12  # [s] an ordering bound this close is met
+ZERO_LENGTH = 1e-7  # a bang this short, times tf, is none (_reduced)
+NEWTON_ITERATIONS = 20  # Levenberg-Marquardt iterations onto F = 0, at most
+VERTEX_ITERATIONS = 5  # Newton iterations of a continuation step at a vertex, at most
+DESCENT_ITERATIONS = 40  # steps lowering tf, at most
+BACKTRACKS = 4  # shorter steps tried (a quarter each) before a descent gives up
+DESCENT_TOL = 1e-12  # a descent stops where a step would lower tf by less than this, times tf
+HOMOTOPY = (0.25, 0.5, 0.75, 1.0)  # the delta = 0 move, s^2 of the way to the target
+GRID_GROWTH = 1.2  # the continuation's smoothing times: delta_j = tf0 / 4 (1.2^j - 1)
+PRUNE = 0.5  # a candidate this much slower than the fastest is dropped
+MANEUVER_STEP_S = 1e-3  # the maneuver's RK4 steps, at most [s]
+NEWTON_STEPS = 6  # at most, refining the switch times on the maneuver's integration
 NEWTON_TOL = 1e-11  # [rad] terminal error at which the refinement stops
 
 
 class MinimumTimeError(UnreachableTargetError):
-    """No minimum-time maneuver to the target was found: the optimiser did not converge, its
-    maneuver misses the target, or it is slower than the joint reference. `target_deg` is
-    the target [deg], `reason` what failed."""
+    """No minimum-time maneuver to the target was found: the search found none, its maneuver
+    misses the target, or it is slower than the joint reference. `target_deg` is the target
+    [deg], `reason` what failed."""
 
     def __init__(self, target_deg: tuple[float, float], reason: str) -> None:
         want = ", ".join(f"{v:.2f}" for v in target_deg)
@@ -93,11 +114,6 @@ class MinimumTimeError(UnreachableTargetError):
 
     def __reduce__(self) -> tuple[type, tuple]:  # picklable across processes
         return MinimumTimeError, (self.target_deg, self.reason)
-
-
-class _FailedError(Exception):
-    """The shooting left the finite numbers (a wild optimiser step), or the optimiser stalled
-    far from the target."""
 
 
 @dataclass(frozen=True)
@@ -127,8 +143,8 @@ class RigidArm:
     def accelerations(self, theta2: Any, w1: Any, w2: Any, u1: Any, u2: Any,
                       xp: ModuleType = math) -> tuple[Any, Any]:
         """theta'' = M(theta)^-1 (u - N(theta, theta')) (Eq. 1) [rad/s^2] from the elbow angle
-        [rad], the joint rates w [rad/s] and the torques u [N m]: floats with xp = math (the
-        shooting loop), arrays with xp = numpy."""
+        [rad], the joint rates w [rad/s] and the torques u [N m]: floats with xp = math,
+        arrays with xp = numpy."""
         c, s = xp.cos(theta2), xp.sin(theta2)
         m11, m12 = self.m11 + 2 * self.k * c, self.m12 + self.k * c
         f1 = u1 + self.k * s * (2 * w1 + w2) * w2  # u - N
@@ -136,127 +152,10 @@ class RigidArm:
         det = m11 * self.m22 - m12 * m12
         return (self.m22 * f1 - m12 * f2) / det, (m11 * f2 - m12 * f1) / det
 
-
-# The smoothed bang-bang torques ------------------------------------------------------------
-
-Cubic = tuple[float, float, float, float]  # c0 + c1 s + c2 s^2 + c3 s^3, s from a segment start
-
-
-def cubic_steps(tf: float, delta: float, sign: int,
-                switches: tuple[float, ...]) -> list[tuple[float, float, float]]:
-    """One joint's torque / u_max as steps (start, width, jump), the torque being the sum of
-    jump * r((t - start) / width) with r(x) = 3x^2 - 2x^3 on [0, 1], 0 before and 1 after (a
-    unit step for width 0). These are Eq. 4's cubics: the rise 0 -> sign over [0, delta], a
-    turn by -2 sign, +2 sign, ... over [tau - delta, tau + delta] at each switch tau (Eq. 4 at
-    t1: 1 - 2 r((t - t1) / 2 delta)), and the fall to 0 over [tf - delta, tf]."""
-    steps = [(0.0, delta, float(sign))]
-    level = float(sign)
-    for tau in switches:
-        steps.append((tau - delta, 2 * delta, -2 * level))
-        level = -level
-    steps.append((tf - delta, delta, -level))
-    return steps
-
-
-def _segment_cubic(steps: list[tuple[float, float, float]], a: float, b: float,
-                   u_max: float) -> Cubic:
-    """The torque [N m] on the segment [a, b] between breakpoints as a cubic in s = t - a."""
-    c = [0.0, 0.0, 0.0, 0.0]
-    middle = (a + b) / 2
-    for start, width, jump in steps:
-        if middle >= start + width:  # the step is complete
-            c[0] += jump
-        elif middle > start:  # r((a + s - start) / width) expanded in powers of s
-            x, d = (a - start) / width, 1 / width
-            c[0] += jump * (3 * x**2 - 2 * x**3)
-            c[1] += jump * (6 * x - 6 * x**2) * d
-            c[2] += jump * (3 - 6 * x) * d**2
-            c[3] += jump * -2 * d**3
-    return (u_max * c[0], u_max * c[1], u_max * c[2], u_max * c[3])
-
-
-def torque_segments(tf: float, delta: float, u_max: tuple[float, float],
-                    signs: tuple[int, int], switches: tuple[tuple[float, ...], ...]
-                    ) -> tuple[list[float], list[tuple[Cubic, Cubic]]]:
-    """Both joints' smoothed bang-bang torques as cubics between the profile's breakpoints:
-    breaks t_0 = 0 < ... < t_n = tf and, per segment, one cubic per joint (in s = t - t_j)."""
-    steps = [cubic_steps(tf, delta, sign, tau) for sign, tau in zip(signs, switches,
-                                                                     strict=True)]
-    points = sorted({0.0, tf} | {x for joint in steps for start, width, _ in joint
-                                 for x in (start, start + width)})
-    breaks = [points[0]]
-    for x in points[1:]:
-        if x - breaks[-1] > 1e-12 * tf:  # merge the rounding-level gaps
-            breaks.append(x)
-    breaks[-1] = tf
-    cubics = [tuple(_segment_cubic(joint, a, b, u) for joint, u in zip(steps, u_max,
-                                                                      strict=True))
-              for a, b in pairwise(breaks)]
-    return breaks, cubics  # type: ignore[return-value]
-
-
-def _horner(c: Cubic, s: float) -> float:
-    return c[0] + s * (c[1] + s * (c[2] + s * c[3]))
-
-
-# Integrating Eq. 1 under the torques -------------------------------------------------------
-
-State = tuple[float, float, float, float]  # [theta1, theta2, theta1', theta2'] [rad, rad/s]
-
-
-def _shoot(arm: RigidArm, y: State, breaks: list[float], cubics: list[tuple[Cubic, Cubic]],
-           first: int = 0) -> list[State]:
-    """The states at breaks[first:] from state y at breaks[first]: classical RK4 with
-    RK4_STEPS steps per segment (a fixed count, so the states are smooth in the breaks)."""
-    acc = arm.accelerations
-    t1, t2, w1, w2 = y
-    states = [y]
-    for a, b, (c1, c2) in zip(breaks[first:-1], breaks[first + 1:], cubics[first:],
-                              strict=True):
-        h = (b - a) / RK4_STEPS
-        for i in range(RK4_STEPS):
-            u0, um, u1 = ((_horner(c1, s), _horner(c2, s)) for s in (i * h, (i + 0.5) * h,
-                                                                      (i + 1) * h))
-            a1, a2 = acc(t2, w1, w2, *u0)  # stage 1: rates (w1, w2), accelerations (a1, a2)
-            v1, v2 = w1 + h / 2 * a1, w2 + h / 2 * a2
-            b1, b2 = acc(t2 + h / 2 * w2, v1, v2, *um)  # stage 2: (v, b)
-            x1, x2 = w1 + h / 2 * b1, w2 + h / 2 * b2
-            d1, d2 = acc(t2 + h / 2 * v2, x1, x2, *um)  # stage 3: (x, d)
-            z1, z2 = w1 + h * d1, w2 + h * d2
-            e1, e2 = acc(t2 + h * x2, z1, z2, *u1)  # stage 4: (z, e)
-            t1 += h / 6 * (w1 + 2 * v1 + 2 * x1 + z1)
-            t2 += h / 6 * (w2 + 2 * v2 + 2 * x2 + z2)
-            w1 += h / 6 * (a1 + 2 * b1 + 2 * d1 + e1)
-            w2 += h / 6 * (a2 + 2 * b2 + 2 * d2 + e2)
-        states.append((t1, t2, w1, w2))
-    if not all(math.isfinite(v) for v in states[-1]):
-        raise _FailedError
-    return states
-
-
-def _trajectory(arm: RigidArm, theta0: tuple[float, float], breaks: list[float],
-                cubics: list[tuple[Cubic, Cubic]]) -> OdeSolution:
-    """[theta, theta'] on [0, tf] from rest at theta0: DOP853 from breakpoint to breakpoint
-    (the torques are smooth in between), joined into one dense output."""
-    from scipy.integrate import OdeSolution, solve_ivp
-
-    y = np.array([theta0[0], theta0[1], 0.0, 0.0])
-    ts, interpolants = [breaks[0]], []
-    for a, b, (c1, c2) in zip(breaks[:-1], breaks[1:], cubics, strict=True):
-
-        def rate(t: float, y: np.ndarray, a: float = a, c1: Cubic = c1,
-                 c2: Cubic = c2) -> list[float]:
-            u1, u2 = _horner(c1, t - a), _horner(c2, t - a)
-            return [y[2], y[3], *arm.accelerations(y[1], y[2], y[3], u1, u2)]
-
-        sol = solve_ivp(rate, (a, b), y, method="DOP853", rtol=RTOL, atol=ATOL,
-                        dense_output=True)
-        if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
-            raise _FailedError
-        ts.extend(sol.sol.ts[1:])
-        interpolants.extend(sol.sol.interpolants)
-        y = sol.y[:, -1]
-    return OdeSolution(np.array(ts), interpolants)
+    @property
+    def constants(self) -> np.ndarray:
+        """[m11, m12, m22, k], as the compiled kernels take them."""
+        return np.array([self.m11, self.m12, self.m22, self.k])
 
 
 # The maneuver ------------------------------------------------------------------------------
@@ -277,23 +176,49 @@ class MinimumTimeManeuver:
     theta0: np.ndarray  # (2,) initial [theta1, theta2] [rad]
     theta_target: np.ndarray  # (2,) target [rad]
     arm: RigidArm = field(repr=False)
-    torque_profile: PPoly = field(repr=False)  # u(t) on [0, tf] [N m], values (2,)
-    trajectory: OdeSolution = field(repr=False)  # [theta, theta'](t) on [0, tf]
+    breaks: np.ndarray = field(repr=False)  # (n + 1,) the torque's breakpoints, 0 to tf [s]
+    cubics: np.ndarray = field(repr=False)  # (n, 2, 4) each joint's torque between them, in
+    #                                         powers 0..3 of t - breaks[j] [N m]
+    times: np.ndarray = field(repr=False)  # (m + 1,) the integration's steps, 0 to tf [s]
+    states: np.ndarray = field(repr=False)  # (m + 1, 6) [theta, theta', theta''] at them,
+    #                                         theta'' under the torque of the step starting there
+    step_end_accelerations: np.ndarray = field(repr=False)  # (m, 2) theta'' at each step's end
+
+    def torques(self, t: np.ndarray) -> np.ndarray:
+        """u(t) [N m] at times t in [0, tf] (any shape), (..., 2)."""
+        j = np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, len(self.cubics) - 1)
+        s = (t - self.breaks[j])[..., None]
+        c = self.cubics[j]
+        return c[..., 0] + s * (c[..., 1] + s * (c[..., 2] + s * c[..., 3]))
 
     def at(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
                                                   np.ndarray]:
         """(theta [rad], theta' [rad/s], theta'' [rad/s^2], u [N m]) at times t of any shape,
-        each (..., 2). At rest at theta0 before t = 0 and at the target after tf; theta'' is
-        M^-1 (u - N) (Eq. 1)."""
+        each (..., 2). At rest at theta0 before t = 0 and at the target after tf. theta and
+        theta' are the quintic Hermite polynomial through the integration's steps (their
+        [theta, theta', theta'']), theta'' is M^-1 (u - N) (Eq. 1)."""
         t = np.asarray(t, dtype=float)
         tc = np.clip(t, 0.0, self.tf)
-        y = (self.trajectory(tc.ravel()).T.reshape(*t.shape, 4) if t.size
-             else np.zeros((*t.shape, 4)))
+        i = np.clip(np.searchsorted(self.times, tc, side="right") - 1, 0, len(self.times) - 2)
+        h = (self.times[i + 1] - self.times[i])[..., None]
+        s = (tc - self.times[i])[..., None] / h
+        start, end = self.states[i], self.states[i + 1]
+        values = (start[..., :2], h * start[..., 2:4], h * h * start[..., 4:],
+                  end[..., :2], h * end[..., 2:4], h * h * self.step_end_accelerations[i])
+        s2, s3 = s * s, s * s * s
+        basis = (1 - s3 * (10 - 15 * s + 6 * s2), s - s3 * (6 - 8 * s + 3 * s2),
+                 0.5 * (s2 - s3 * (3 - 3 * s + s2)), s3 * (10 - 15 * s + 6 * s2),
+                 -s3 * (4 - 7 * s + 3 * s2), 0.5 * s3 * (1 - 2 * s + s2))
+        slopes = (-s2 * (30 - 60 * s + 30 * s2), 1 - s2 * (18 - 32 * s + 15 * s2),
+                  s - s2 * (4.5 - 6 * s + 2.5 * s2), s2 * (30 - 60 * s + 30 * s2),
+                  -s2 * (12 - 28 * s + 15 * s2), s2 * (1.5 - 4 * s + 2.5 * s2))
+        theta = sum(b * v for b, v in zip(basis, values, strict=True))
+        theta_dot = sum(b * v for b, v in zip(slopes, values, strict=True)) / h
         moving = ((t >= 0.0) & (t <= self.tf))[..., None]
         rest = np.where((t > self.tf)[..., None], self.theta_target, self.theta0)
-        theta = np.where(moving, y[..., :2], rest)
-        theta_dot = np.where(moving, y[..., 2:], 0.0)
-        u = np.where(moving, self.torque_profile(tc), 0.0)
+        theta = np.where(moving, theta, rest)
+        theta_dot = np.where(moving, theta_dot, 0.0)
+        u = np.where(moving, self.torques(tc), 0.0)
         theta_ddot = np.stack(self.arm.accelerations(
             theta[..., 1], theta_dot[..., 0], theta_dot[..., 1], u[..., 0], u[..., 1], xp=np),
             axis=-1)
@@ -311,26 +236,76 @@ def minimum_time_plan(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
 def minimum_time_maneuver(model: ArmModel, maneuver: Maneuver) -> MinimumTimeManeuver:
     """The rigid arm's minimum-time maneuver from maneuver.initial_deg to maneuver.target_deg
     with torque peaks maneuver.eta_ddot_max and smoothing maneuver.delta. Cached: a rigid arm
-    (its Eq. 1 constants) and maneuver are planned once. Raises MinimumTimeError if no
-    maneuver is found that ends at the target at rest and is no slower than the joint
-    reference (so the joint reference's tf bounds it: simulation.run_budget relies on that),
-    ConfigError if there is no move or the maneuver would take longer than a run may
-    simulate."""
+    (its Eq. 1 constants) and maneuver are planned once, and the search's continuation is kept
+    per arm and move for the next smoothing times. Raises MinimumTimeError if no maneuver is
+    found that ends at the target at rest and is no slower than the joint reference (so the
+    joint reference's tf bounds it: simulation.run_budget relies on that), ConfigError if
+    there is no move or the maneuver would take longer than a run may simulate."""
     delta = maneuver.delta if maneuver.delta >= MIN_SMOOTHING_S else 0.0
     joint_tf = plan_reference(model, dataclasses.replace(maneuver, reference="joint")).tf
     return _planned(RigidArm.of(model), tuple(maneuver.initial_deg),
                     tuple(maneuver.target_deg), tuple(maneuver.eta_ddot_max), delta, joint_tf)
 
 
+@lru_cache(maxsize=64)
+def _planned(arm: RigidArm, initial_deg: tuple[float, float], target_deg: tuple[float, float],
+             u_max: tuple[float, float], delta: float, joint_tf: float) -> MinimumTimeManeuver:
+    problem = _Problem.of(arm, initial_deg, target_deg, u_max)
+    candidates = sorted(_candidates_at(problem, delta), key=lambda c: c.p[0])
+    reason = "the search found no maneuver for any switching structure"
+    for candidate in candidates:
+        maneuver = _maneuver(problem, delta, candidate)
+        if maneuver is None:
+            reason = "the refined maneuver diverged"
+            continue
+        end = maneuver.states[-1, :4]
+        miss = np.degrees(np.abs(end - problem.goal))
+        if miss[:2].max() > TARGET_TOLERANCE_DEG or miss[2:].max() > REST_TOLERANCE_DEG_S:
+            reason = (f"it ends {miss[:2].max():.3g} deg from the target, at "
+                      f"{miss[2:].max():.3g} deg/s")
+        elif maneuver.tf > joint_tf * (1 + 1e-9):  # (equal where the joint one is optimal)
+            reason = (f"the fastest maneuver found (tf = {maneuver.tf:.4f} s) is slower than "
+                      f"the joint reference (tf = {joint_tf:.4f} s)")
+            break  # the others found are slower still
+        else:  # the joint reference's tf is within MAX_DURATION_S (plan_reference checks)
+            return maneuver
+    raise MinimumTimeError((float(target_deg[0]), float(target_deg[1])), reason)
+
+
+# Structures and the terminal conditions ----------------------------------------------------
+
+
 @dataclass(frozen=True)
 class _Problem:
-    """One rest-to-rest move of the rigid arm under smoothed bang-bang torques."""
+    """One rest-to-rest move of the rigid arm under smoothed bang-bang torques. t_scale [s]
+    weighs the terminal rates against the angles: half the linear problem's tf."""
 
     arm: RigidArm
     theta0: tuple[float, float]  # [rad]
     target: tuple[float, float]  # [rad]
     u_max: tuple[float, float]  # [N m]
-    delta: float  # [s]
+    t_scale: float  # [s]
+
+    @staticmethod
+    def of(arm: RigidArm, initial_deg: tuple[float, float], target_deg: tuple[float, float],
+           u_max: tuple[float, float]) -> _Problem:
+        theta0 = (math.radians(initial_deg[0]), math.radians(initial_deg[1]))
+        target = (math.radians(target_deg[0]), math.radians(target_deg[1]))
+        d_eta = arm.mass_matrix((theta0[1] + target[1]) / 2) @ np.subtract(target, theta0)
+        tf = max(move_time(abs(d) / u, 0.0) for d, u in zip(d_eta, u_max, strict=True))
+        return _Problem(arm, theta0, target, u_max, tf / 2)
+
+    @property
+    def goal(self) -> np.ndarray:
+        """[theta_f, 0, 0] [rad, rad/s]."""
+        return np.array([*self.target, 0.0, 0.0])
+
+    def part_way(self, s: float) -> _Problem:
+        """The move s^2 of the way to the target (its linear problem's tf is s times this
+        one's)."""
+        target = tuple(a + s * s * (b - a) for a, b in zip(self.theta0, self.target,
+                                                           strict=True))
+        return dataclasses.replace(self, target=target, t_scale=s * self.t_scale)
 
 
 @dataclass(frozen=True)
@@ -347,25 +322,14 @@ class _Structure:
         k = self.counts[0]
         return values[0], (tuple(values[1:1 + k]), tuple(values[1 + k:]))
 
-    def ordering(self, delta: float) -> tuple[np.ndarray, np.ndarray]:
+    def ordering(self, delta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A, b of the linear constraints A p >= b: delta <= tau_1 <= ... <= tau_k <= tf -
-        delta for each joint, under which the torques stay within their peaks."""
-        rows, bounds = [], []
-        first = 1
-        for count in self.counts:
-            for i in range(count + 1):
-                row = np.zeros(1 + sum(self.counts))
-                row[first + i if i < count else 0] += 1.0  # the later of two neighbours ...
-                if i > 0:
-                    row[first + i - 1] -= 1.0  # ... minus the earlier
-                rows.append(row)
-                bounds.append(delta if i in (0, count) else 0.0)
-            first += count
-        return np.array(rows), np.array(bounds)
+        delta for each joint, under which the torques stay within their peaks, and db/d delta
+        (1 for the bounds at delta)."""
+        return _ordering(self.counts, delta)
 
     def ordered(self, p: np.ndarray, delta: float) -> np.ndarray:
-        """p with each joint's switch times clipped into the ordering above (an optimiser
-        meets its constraints only to a tolerance)."""
+        """p with each joint's switch times clipped into the ordering above."""
         q = np.array(p, dtype=float)
         first = 1
         for count in self.counts:
@@ -375,181 +339,458 @@ class _Structure:
             first += count
         return q
 
-
-@lru_cache(maxsize=64)
-def _planned(arm: RigidArm, initial_deg: tuple[float, float], target_deg: tuple[float, float],
-             u_max: tuple[float, float], delta: float, joint_tf: float) -> MinimumTimeManeuver:
-    theta0 = (math.radians(initial_deg[0]), math.radians(initial_deg[1]))
-    target = (math.radians(target_deg[0]), math.radians(target_deg[1]))
-    problem = _Problem(arm, theta0, target, u_max, delta)
-    found = _solutions(problem, four=False) or _solutions(problem, four=True)
-    reason = "the optimiser did not converge for any switching structure"
-    for _, structure, p in sorted(found, key=lambda f: f[0]):
-        try:
-            maneuver = _refined(problem, structure, p)
-        except _FailedError:
-            reason = "the refined maneuver diverged"
-            continue
-        end = maneuver.trajectory(maneuver.tf)
-        miss = np.degrees(np.abs(end - np.array([*target, 0.0, 0.0])))
-        if miss[:2].max() > TARGET_TOLERANCE_DEG or miss[2:].max() > REST_TOLERANCE_DEG_S:
-            reason = (f"it ends {miss[:2].max():.3g} deg from the target, at "
-                      f"{miss[2:].max():.3g} deg/s")
-        elif maneuver.tf > joint_tf * (1 + 1e-9):  # (equal where the joint one is optimal)
-            reason = (f"the fastest maneuver found (tf = {maneuver.tf:.4f} s) is slower than "
-                      f"the joint reference (tf = {joint_tf:.4f} s)")
-            break  # the others found are slower still
-        else:  # the joint reference's tf is within MAX_DURATION_S (plan_reference checks)
-            return maneuver
-    raise MinimumTimeError((float(target_deg[0]), float(target_deg[1])), reason)
+    def richer(self, p: np.ndarray) -> list[tuple[_Structure, np.ndarray]]:
+        """The same maneuver without smoothing (delta = 0) in each structure one or two
+        switches richer (at most MAX_SWITCHES a joint): a joint's first bang split off (a
+        zero-length bang of the other sign in front), a zero-length bang added at its end, or
+        two equal switches in the middle of one of its bangs."""
+        tf, switches = self.unpack(p)
+        found = []
+        for joint in (0, 1):
+            own = switches[joint]
+            flipped = tuple(-sign if j == joint else sign for j, sign in enumerate(self.signs))
+            options = [(flipped, (0.0, *own)), (self.signs, (*own, tf))]
+            for i, (a, b) in enumerate(pairwise((0.0, *own, tf))):
+                options.append((self.signs, (*own[:i], (a + b) / 2, (a + b) / 2, *own[i:])))
+            for signs, new in options:
+                if len(new) <= MAX_SWITCHES:
+                    both = (new, switches[1]) if joint == 0 else (switches[0], new)
+                    found.append((_Structure((signs[0], signs[1]), (len(both[0]), len(both[1]))),
+                                  np.array([tf, *both[0], *both[1]])))
+        return found
 
 
-def _solutions(problem: _Problem, four: bool) -> list[tuple[float, _Structure, np.ndarray]]:
-    """(tf, structure, p) of each candidate structure the optimiser solves."""
-    found = []
-    for structure, guess in _candidates(problem, four):
-        p = _optimised(problem, structure, guess)
-        if p is not None:
-            found.append((float(p[0]), structure, p))
-    return found
-
-
-def _candidates(problem: _Problem, four: bool) -> list[tuple[_Structure, np.ndarray]]:
-    """The switching structures to try, each with its initial p = [tf, switch times]: three
-    switches (one joint switches once, the other twice; both ways round, with either first
-    sign of the joint that switches twice), or four (each joint twice, every pair of first
-    signs). The guess is the paper's linear problem, eta = M theta with M at the middle elbow
-    angle and each axis a double integrator eta_i'' = u_i, with its times shortened."""
-    theta0, target, u_max, delta = problem.theta0, problem.target, problem.u_max, problem.delta
-    d_eta = problem.arm.mass_matrix((theta0[1] + target[1]) / 2) @ np.subtract(target, theta0)
-    # The Eq. 4 move time of each axis (docs/model.md, Sec. 5); the slower one sets tf.
-    tf = max(move_time(abs(d) / u, delta) for d, u in zip(d_eta, u_max, strict=True))
-    # The linear problem leaves out how the other joint's reaction helps the slower one: the
-    # optimum is shorter, so the guess starts from its times shortened.
-    short = GUESS_SCALE * tf
-
-    def twice(i: int, sign: int) -> list[float]:
-        # Bangs a, tf/2 and tf/2 - a (signs +-+ times sign) cover sign u_max (2a - tf/2) tf/2.
-        a = tf / 4 + sign * d_eta[i] / (u_max[i] * tf)
-        a = min(max(GUESS_SCALE * a, delta), short / 2 - delta)
-        return [a, a + short / 2]
-
-    if four:
-        return [(_Structure(signs, (2, 2)), np.array([short, *twice(0, signs[0]),
-                                                      *twice(1, signs[1])]))
-                for signs in ((1, 1), (1, -1), (-1, 1), (-1, -1))]
-    toward = [1 if d >= 0 else -1 for d in d_eta]  # a joint that switches once starts so
-    candidates = []
-    for sign in (1, -1):  # and switches at tf/2
-        candidates.append((_Structure((sign, toward[1]), (2, 1)),
-                           np.array([short, *twice(0, sign), short / 2])))
-        candidates.append((_Structure((toward[0], sign), (1, 2)),
-                           np.array([short, short / 2, *twice(1, sign)])))
-    return candidates
+@lru_cache(maxsize=1024)
+def _ordering(counts: tuple[int, int], delta: float) -> tuple[np.ndarray, np.ndarray,
+                                                              np.ndarray]:
+    rows, bounds, slopes = [], [], []
+    first = 1
+    for count in counts:
+        for i in range(count + 1):
+            row = np.zeros(1 + sum(counts))
+            row[first + i if i < count else 0] += 1.0  # the later of two neighbours ...
+            if i > 0:
+                row[first + i - 1] -= 1.0  # ... minus the earlier
+            rows.append(row)
+            at_delta = i in (0, count)
+            bounds.append(delta if at_delta else 0.0)
+            slopes.append(1.0 if at_delta else 0.0)
+        first += count
+    return np.array(rows), np.array(bounds), np.array(slopes)
 
 
 class _Shooting:
-    """The terminal conditions of one structure as a function of p = [tf, switch times]:
-    [theta(tf) - theta_f, theta'(tf) t_scale] [rad] from the RK4 shooting, and their Jacobian
-    by forward differences (each perturbed shot restarts where its torques first differ)."""
+    """The terminal conditions of one structure at one smoothing time as a function of p:
+    F(p) = [theta(tf) - theta_f, theta'(tf) t_scale] [rad] from the compiled RK4 shooting, and
+    with `jacobian` their forward-difference Jacobian dF/dp."""
 
-    def __init__(self, problem: _Problem, structure: _Structure, t_scale: float) -> None:
-        self.problem, self.structure, self.t_scale = problem, structure, t_scale
-        self.goal = np.array([*problem.target, 0.0, 0.0])
-        self.scale = np.array([1.0, 1.0, t_scale, t_scale])
-        self._last: tuple[bytes, list[float], list, list[State]] | None = None
+    def __init__(self, problem: _Problem, structure: _Structure, delta: float) -> None:
+        self.problem, self.structure, self.delta = problem, structure, delta
+        self.goal = problem.goal
+        self.scale = np.array([1.0, 1.0, problem.t_scale, problem.t_scale])
+        self.signs = np.array(structure.signs, dtype=float)
+        self.u_max = np.array(problem.u_max)
+        self.y0 = np.array([*problem.theta0, 0.0, 0.0])
+        self.arm = problem.arm.constants
 
-    def _segments(self, p: np.ndarray) -> tuple[list[float], list[tuple[Cubic, Cubic]]]:
-        tf, switches = self.structure.unpack(p)
-        pb = self.problem
-        return torque_segments(tf, pb.delta, pb.u_max, self.structure.signs, switches)
-
-    def _shot(self, p: np.ndarray) -> tuple[list[float], list, list[State]]:
-        key = p.tobytes()
-        if self._last is None or self._last[0] != key:
-            breaks, cubics = self._segments(p)
-            y0 = (*self.problem.theta0, 0.0, 0.0)
-            self._last = (key, breaks, cubics, _shoot(self.problem.arm, y0, breaks, cubics))
-        return self._last[1:]
-
-    def residual(self, p: np.ndarray) -> np.ndarray:
-        return (np.array(self._shot(p)[2][-1]) - self.goal) * self.scale
-
-    def jacobian(self, p: np.ndarray) -> np.ndarray:
-        breaks, cubics, states = self._shot(p)
-        r = (np.array(states[-1]) - self.goal) * self.scale
-        step = 1e-7 * self.t_scale
-        columns = []
-        for e in np.eye(len(p)):
-            moved_breaks, moved_cubics = self._segments(p + step * e)
-            first = 0  # the first segment whose torques differ
-            while (first < min(len(cubics), len(moved_cubics))
-                   and moved_breaks[first + 1] == breaks[first + 1]
-                   and moved_cubics[first] == cubics[first]):
-                first += 1
-            end = _shoot(self.problem.arm, states[first], moved_breaks, moved_cubics, first)[-1]
-            columns.append(((np.array(end) - self.goal) * self.scale - r) / step)
-        return np.stack(columns, axis=1)
+    def __call__(self, p: np.ndarray, jacobian: bool = True,
+                 by_delta: bool = False) -> tuple[np.ndarray, Any, Any]:
+        """(F, dF/dp or None, dF/d delta or None)."""
+        step = FD_STEP * self.problem.t_scale
+        end, J, dF = bang_bang_shot(np.ascontiguousarray(p, dtype=float),
+                                    self.structure.counts[0], self.signs, self.delta,
+                                    self.u_max, self.y0, self.arm, RK4_STEPS,
+                                    step if jacobian else 0.0, step if by_delta else 0.0)
+        return ((end - self.goal) * self.scale, None if J is None else J * self.scale[:, None],
+                None if dF is None else dF * self.scale)
 
 
-def _optimised(problem: _Problem, structure: _Structure, guess: np.ndarray) -> np.ndarray | None:
-    """trust-constr from the guess: the smallest tf whose switch times bring the RK4-shot arm
-    to rest at the target, the ordering constraints kept. With three switches the terminal
-    conditions fix p locally, so it stops once they hold; with four it returns the feasible
-    iterate of smallest tf. None if no iterate reaches the target."""
-    from scipy.optimize import LinearConstraint, NonlinearConstraint, minimize
-
-    shooting = _Shooting(problem, structure, guess[0] / 2)
-    A, b = structure.ordering(problem.delta)
-    n = len(guess)
-    best: np.ndarray | None = None  # the feasible iterate of smallest tf
-    iterations = 0
-
-    def progress(p: np.ndarray, state: Any) -> bool:  # True stops trust-constr
-        nonlocal best, iterations
-        iterations += 1
-        if state.constr_violation <= SOLVED_VIOLATION:  # terminal and ordering constraints
-            if best is None or p[0] < best[0]:
-                best = p.copy()
-            return n == 4  # as many unknowns as terminal conditions: solved
-        if best is None and iterations >= STALL_ITERATIONS and (
-                state.constr_violation > STALL_VIOLATION):
-            raise _FailedError  # far from the target still: this structure does not reach it
-        return False
-
-    # ValueError: math.cos of an infinite angle, after a wild step
-    with contextlib.suppress(_FailedError, ValueError):
-        minimize(lambda p: p[0], guess, jac=lambda p: np.eye(n)[0],
-                 hess=lambda p: np.zeros((n, n)), method="trust-constr",
-                 constraints=[NonlinearConstraint(shooting.residual, 0.0, 0.0,
-                                                  jac=shooting.jacobian),
-                              LinearConstraint(A, b, np.inf)],
-                 callback=progress,
-                 options={"maxiter": MAX_ITERATIONS, "gtol": 1e-9, "xtol": 1e-11,
-                          # SVD: the constraint Jacobian may be singular on the way
-                          "factorization_method": "SVDFactorization"})
-    return None if best is None else structure.ordered(best, problem.delta)
+# The optimiser -----------------------------------------------------------------------------
 
 
-def _refined(problem: _Problem, structure: _Structure, p: np.ndarray) -> MinimumTimeManeuver:
-    """The maneuver of the optimiser's p, refined by Newton steps on the terminal conditions of
-    the DOP853 trajectory (with the RK4 shooting's Jacobian at p), each kept in the ordering;
-    the caller checks where it ends."""
-    from scipy.interpolate import PPoly
+def _minimum_norm(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """y with K K^T y = rhs (then K^T y is the minimum-norm solution of K x = rhs); a least-
+    squares y where K K^T is singular."""
+    try:
+        y = np.linalg.solve(K @ K.T, rhs)
+    except np.linalg.LinAlgError:
+        y = np.full(len(rhs), np.nan)
+    if not np.all(np.isfinite(y)) or np.max(np.abs(K @ (K.T @ y) - rhs)) > 1e-8 * (
+            1.0 + np.max(np.abs(rhs))):
+        y = np.linalg.lstsq(K @ K.T, rhs, rcond=None)[0]
+    return y
 
-    shooting = _Shooting(problem, structure, p[0] / 2)
-    J = shooting.jacobian(p)
+
+def _met(A: np.ndarray, b: np.ndarray, p: np.ndarray) -> list[int]:
+    """The ordering bounds that p meets."""
+    return [int(i) for i in np.flatnonzero(A @ p - b <= AT_BOUND * (1.0 + p[0]))]
+
+
+def _longest_step(A: np.ndarray, b: np.ndarray, p: np.ndarray, d: np.ndarray,
+                  met: list[int]) -> float:
+    """The largest fraction (at most 1) of the step d that keeps p within the bounds it does
+    not meet."""
+    rate = A @ d
+    stopping = rate < -1e-12 * np.max(np.abs(d))
+    stopping[met] = False
+    if not stopping.any():
+        return 1.0
+    return min(1.0, float(np.min(np.maximum(A[stopping] @ p - b[stopping], 0.0)
+                                 / -rate[stopping])))
+
+
+def _held_step(J: np.ndarray, r: np.ndarray, A: np.ndarray, met: list[int],
+               damping: float) -> np.ndarray:
+    """The Levenberg-Marquardt step, the d minimising |J d + r|^2 + damping |d|^2, with the
+    bounds met that it would cross held (A_i d = 0)."""
+    n = len(J[0])
+    held: list[int] = []
+    while True:
+        system = np.zeros((n + len(held), n + len(held)))
+        system[:n, :n] = J.T @ J + damping * np.eye(n)
+        system[n:, :n] = A[held]
+        system[:n, n:] = A[held].T
+        d = np.linalg.solve(system, np.concatenate([-J.T @ r, np.zeros(len(held))]))[:n]
+        rate = A[met] @ d
+        crossing = [i for i, v in zip(met, rate, strict=True)
+                    if i not in held and v < -1e-12 * np.max(np.abs(d))]
+        if not crossing:
+            return d
+        held.extend(crossing)
+
+
+def _solved(shooting: _Shooting, p: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                          np.ndarray] | None:
+    """(p, F, dF/dp) with F(p) = 0 by Levenberg-Marquardt from p within the ordering (with
+    the least damping, Gauss-Newton's minimum-norm step), or None if it does not converge."""
+    structure, delta = shooting.structure, shooting.delta
+    A, b, _ = structure.ordering(delta)
+    p = structure.ordered(p, delta)
+    r, J, _ = shooting(p)
+    if not np.all(np.isfinite(r)):
+        return None
+    least = 1e-12 * np.sum(J * J)
+    damping = least
+    for _ in range(NEWTON_ITERATIONS):
+        if np.max(np.abs(r)) <= FEASIBLE:
+            return p, r, J
+        size, met = r @ r, _met(A, b, p)
+        while True:
+            try:
+                d = _held_step(J, r, A, met, damping)
+            except np.linalg.LinAlgError:
+                d = np.zeros(len(p))
+            q = structure.ordered(p + _longest_step(A, b, p, d, met) * d, delta)
+            rq, Jq, _ = shooting(q)
+            linear = r + J @ (q - p)
+            if np.all(np.isfinite(rq)) and size - rq @ rq > 0.25 * (size - linear @ linear) > 0:
+                damping = max(least, damping / 10)
+                break
+            damping = max(10 * damping, 1e-6 * np.sum(J * J))
+            if damping > 1e4 * np.sum(J * J):
+                return None
+        p, r, J = q, rq, Jq
+    return None
+
+
+def _optimised(shooting: _Shooting, p: np.ndarray) -> np.ndarray | None:
+    """The smallest tf on F = 0 from p (module docstring): every iterate solves F = 0; None
+    if p cannot be brought onto it."""
+    solved = _solved(shooting, p)
+    if solved is None:
+        return None
+    p, _, J = solved
+    A, b, _ = shooting.structure.ordering(shooting.delta)
+    tf_axis = np.eye(len(p))[0]
+    previous: tuple[np.ndarray, np.ndarray] | None = None  # the last step and gradient
+    for _ in range(DESCENT_ITERATIONS):
+        met = _met(A, b, p)
+        while True:  # tf's gradient projected on F = 0 and the bounds met
+            K = np.vstack([J, A[met]])
+            y = _minimum_norm(K, K @ tf_axis)
+            gradient = tf_axis - K.T @ y
+            multipliers = y[4:]
+            if np.max(np.abs(gradient)) > 1e-10 or not met or multipliers.min() >= -1e-10:
+                break
+            met.pop(int(np.argmin(multipliers)))  # tf falls off this bound
+        if np.max(np.abs(gradient)) <= 1e-10:
+            return p  # a Karush-Kuhn-Tucker point
+        largest = 0.05 * p[0] / np.max(np.abs(gradient))  # a tf change of 5 % at most
+        alpha = largest
+        if previous is not None:  # Barzilai-Borwein
+            step, change = previous[0], gradient - previous[1]
+            if step @ change > 0:
+                alpha = min(largest, (step @ step) / (step @ change))
+        for _ in range(BACKTRACKS):
+            fraction = _longest_step(A, b, p, -alpha * gradient, met)
+            predicted = fraction * alpha * (gradient @ gradient)  # tf's first-order decrease
+            if predicted < DESCENT_TOL * p[0]:
+                return p  # converged
+            moved = _solved(shooting, p - fraction * alpha * gradient)
+            if moved is not None and moved[0][0] < p[0] - 1e-4 * predicted:
+                break
+            alpha /= 4
+        else:
+            return p  # no lower tf nearby
+        previous = (moved[0] - p, gradient)
+        p, J = moved[0], moved[2]
+    return p
+
+
+def _tangent(shooting: _Shooting, p: np.ndarray, dF: np.ndarray,
+             db: np.ndarray) -> np.ndarray:
+    """dp/dc along F(p, c) = 0 with the bounds met held, from dF/dc and db/dc of a parameter
+    c of the problem (the minimum-norm one)."""
+    A, b, _ = shooting.structure.ordering(shooting.delta)
+    met = _met(A, b, p)
+    _, J, _ = shooting(p)
+    K = np.vstack([J, A[met]])
+    return K.T @ _minimum_norm(K, np.concatenate([-dF, db[met]]))
+
+
+# The search ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """A structure and its optimised p at some smoothing time."""
+
+    structure: _Structure
+    p: tuple[float, ...]
+
+    def same_as(self, other: _Candidate) -> bool:
+        return self.structure == other.structure and np.allclose(self.p, other.p, rtol=0,
+                                                                 atol=1e-9)
+
+
+def _linear_guesses(problem: _Problem) -> list[tuple[_Structure, np.ndarray]]:
+    """The structures the search starts from, each with the switch times of the paper's linear
+    problem (eta = M theta with M at the middle elbow angle, each axis a double integrator
+    eta_i'' = u_i): three switches (one joint switches once, the other twice; both ways round,
+    with either first sign of the joint that switches twice), and two on each joint (every
+    pair of first signs)."""
+    theta0, target, u_max = problem.theta0, problem.target, problem.u_max
+    d_eta = problem.arm.mass_matrix((theta0[1] + target[1]) / 2) @ np.subtract(target, theta0)
+    tf = max(move_time(abs(d) / u, 0.0) for d, u in zip(d_eta, u_max, strict=True))
+
+    def twice(i: int, sign: int) -> list[float]:
+        # Bangs a, tf/2 and tf/2 - a (signs +-+ times sign) cover sign u_max (2a - tf/2) tf/2.
+        a = min(max(tf / 4 + sign * d_eta[i] / (u_max[i] * tf), 0.0), tf / 2)
+        return [a, a + tf / 2]
+
+    toward = [1 if d >= 0 else -1 for d in d_eta]  # a joint that switches once starts so
+    guesses = []
+    for sign in (1, -1):  # and switches at tf/2
+        guesses.append((_Structure((sign, toward[1]), (2, 1)),
+                        np.array([tf, *twice(0, sign), tf / 2])))
+        guesses.append((_Structure((toward[0], sign), (1, 2)),
+                        np.array([tf, tf / 2, *twice(1, sign)])))
+    for signs in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+        guesses.append((_Structure(signs, (2, 2)),
+                        np.array([tf, *twice(0, signs[0]), *twice(1, signs[1])])))
+    return guesses
+
+
+def _without_smoothing(problem: _Problem, structure: _Structure,
+                       guess: np.ndarray) -> np.ndarray | None:
+    """The structure's optimised p at delta = 0, continued from the linear problem's guess
+    on the move HOMOTOPY[0]^2 of the way to the target (where the linear problem holds; p
+    grows as s does) to the whole move; None where it is lost."""
+    p = HOMOTOPY[0] * guess
+    reached = None
+    for s in HOMOTOPY:
+        if reached is not None:  # predictor: dp/ds at the previous s
+            previous = _Shooting(problem.part_way(reached), structure, 0.0)
+            move = -2 * reached * (np.array(problem.target) - problem.theta0)
+            dF = np.concatenate([move, [0.0, 0.0]])
+            p = p + (s - reached) * _tangent(previous, p, dF, np.zeros(len(
+                structure.ordering(0.0)[1])))
+        p = _optimised(_Shooting(problem.part_way(s), structure, 0.0), p)
+        if p is None:
+            return None
+        reached = s
+    return p
+
+
+@lru_cache(maxsize=64)
+def _start(problem: _Problem) -> tuple[_Candidate, ...]:
+    """The candidates at delta = 0: each distinct maneuver the structures reach, in its
+    simplest structure (_reduced), and the same maneuver in the richer structures
+    (_Structure.richer), optimised there, within PRUNE of the fastest."""
+    reached: list[_Candidate] = []
+    for structure, guess in _linear_guesses(problem):
+        p = _without_smoothing(problem, structure, guess)
+        if p is None:
+            continue
+        simplest = _reduced(structure, p)
+        q = _optimised(_Shooting(problem, simplest.structure, 0.0), np.array(simplest.p))
+        if q is not None:
+            candidate = _Candidate(simplest.structure, tuple(q))
+            if not any(candidate.same_as(other) for other in reached):
+                reached.append(candidate)
+    found = list(reached)
+    for candidate in reached:
+        for richer, q in candidate.structure.richer(np.array(candidate.p)):
+            optimised = _optimised(_Shooting(problem, richer, 0.0), q)
+            if optimised is not None:
+                found.append(_Candidate(richer, tuple(optimised)))
+    return _fastest(found)
+
+
+def _reduced(structure: _Structure, p: np.ndarray) -> _Candidate:
+    """The maneuver of p without smoothing (delta = 0) in its simplest structure: two equal
+    switches removed (their turns cancel), a zero-length first bang removed (the next one
+    starts the joint, of the other sign), a zero-length last bang removed."""
+    tf, switches = structure.unpack(p)
+    signs, simplest = list(structure.signs), []
+    short = ZERO_LENGTH * tf
+    for joint, own in enumerate(switches):
+        times = list(own)
+        changed = True
+        while changed:
+            changed = False
+            for i in range(len(times) - 1):
+                if times[i + 1] - times[i] <= short:
+                    del times[i:i + 2]
+                    changed = True
+                    break
+            if times and times[0] <= short:
+                del times[0]
+                signs[joint] = -signs[joint]
+                changed = True
+            if times and tf - times[-1] <= short:
+                del times[-1]
+                changed = True
+        simplest.append(tuple(times))
+    return _Candidate(_Structure((signs[0], signs[1]), (len(simplest[0]), len(simplest[1]))),
+                      (tf, *simplest[0], *simplest[1]))
+
+
+def _fastest(found: list[_Candidate]) -> tuple[_Candidate, ...]:
+    """The candidates within PRUNE of the fastest, fastest first, each once."""
+    kept: list[_Candidate] = []
+    for candidate in sorted(found, key=lambda c: c.p[0]):
+        if kept and candidate.p[0] > (1 + PRUNE) * kept[0].p[0]:
+            break
+        if not any(candidate.same_as(other) for other in kept):
+            kept.append(candidate)
+    return tuple(kept)
+
+
+def _grid(problem: _Problem, j: int) -> float:
+    """The continuation's j-th smoothing time [s]: delta_j = tf0/4 (GRID_GROWTH^j - 1), tf0
+    the fastest tf without smoothing (steps of about a fifth of tf/4 in tf's scale)."""
+    return _start(problem)[0].p[0] / 4 * (GRID_GROWTH**j - 1) if j else 0.0
+
+
+@lru_cache(maxsize=512)
+def _candidates_on_grid(problem: _Problem, j: int) -> tuple[_Candidate, ...]:
+    """The candidates at the grid's j-th smoothing time, continued from the (j-1)-th."""
+    if j == 0:
+        return _start(problem)
+    return _continued(problem, _candidates_on_grid(problem, j - 1), _grid(problem, j - 1),
+                      _grid(problem, j))
+
+
+def _candidates_at(problem: _Problem, delta: float) -> tuple[_Candidate, ...]:
+    """The candidates at delta: continued from the grid's last smoothing time before it."""
+    if not _start(problem):
+        return ()
+    tf0 = _start(problem)[0].p[0]
+    j = int(math.log1p(4 * delta / tf0) / math.log(GRID_GROWTH) + 1e-9)
+    while _grid(problem, j + 1) <= delta:  # (rounding in the logarithm)
+        j += 1
+    if delta == _grid(problem, j):
+        return _candidates_on_grid(problem, j)
+    return _continued(problem, _candidates_on_grid(problem, j), _grid(problem, j), delta)
+
+
+def _continued(problem: _Problem, candidates: tuple[_Candidate, ...], start: float,
+               end: float) -> tuple[_Candidate, ...]:
+    """The candidates continued from smoothing time `start` to `end`, those lost dropped."""
+    found = []
+    for candidate in candidates:
+        p = _stepped(problem, candidate.structure, np.array(candidate.p), start, end, depth=2)
+        if p is not None:
+            found.append(_Candidate(candidate.structure, tuple(p)))
+    return _fastest(found)
+
+
+def _stepped(problem: _Problem, structure: _Structure, p: np.ndarray, start: float,
+             end: float, depth: int) -> np.ndarray | None:
+    """p optimised at delta = end from its optimum at `start`: the tangent predicts, the
+    optimiser corrects (Newton alone where the bounds met and F fix p, _vertex); a step that
+    fails is split in two (depth times at most)."""
+    _, J, dF = _Shooting(problem, structure, start)(p, by_delta=True)
+    A, b, slopes = structure.ordering(start)
+    met = _met(A, b, p)
+    K = np.vstack([J, A[met]])
+    predicted = p + (end - start) * (K.T @ _minimum_norm(K, np.concatenate([-dF,
+                                                                              slopes[met]])))
+    there = _Shooting(problem, structure, end)
+    q = _vertex(there, predicted, met) if len(K) == len(p) else None
+    if q is None:
+        q = _optimised(there, predicted)
+    if q is None and depth > 0:
+        middle = (start + end) / 2
+        half = _stepped(problem, structure, p, start, middle, depth - 1)
+        q = None if half is None else _stepped(problem, structure, half, middle, end, depth - 1)
+    return q
+
+
+def _vertex(shooting: _Shooting, p: np.ndarray, met: list[int]) -> np.ndarray | None:
+    """Newton on F = 0 with the bounds `met` held, where they fix p: the optimum if it keeps
+    the other bounds and the multipliers of these are positive (tf falls off none), else
+    None."""
+    structure, delta = shooting.structure, shooting.delta
+    A, b, _ = structure.ordering(delta)
+    for _ in range(VERTEX_ITERATIONS):
+        r, J, _ = shooting(p)
+        K = np.vstack([J, A[met]])
+        if not np.all(np.isfinite(r)):
+            return None
+        if np.max(np.abs(r)) <= FEASIBLE:
+            try:
+                multipliers = np.linalg.solve(K.T, np.eye(len(p))[0])[4:]
+            except np.linalg.LinAlgError:
+                return None
+            keeps = np.all(A @ p - b >= -AT_BOUND * (1.0 + p[0]))
+            return p if keeps and np.all(multipliers >= 0.0) else None
+        try:
+            p = p - np.linalg.solve(K, np.concatenate([r, A[met] @ p - b[met]]))
+        except np.linalg.LinAlgError:
+            return None
+    return None
+
+
+# The maneuver, refined ---------------------------------------------------------------------
+
+
+def _maneuver(problem: _Problem, delta: float,
+              candidate: _Candidate) -> MinimumTimeManeuver | None:
+    """The candidate's maneuver, integrated with RK4 steps of at most MANEUVER_STEP_S and
+    refined by Newton steps on where that integration ends (with the shooting's Jacobian at
+    the candidate, the bounds it meets held); None if it diverged."""
+    structure = candidate.structure
+    shooting = _Shooting(problem, structure, delta)
+    p = np.array(candidate.p)
+    A, b, _ = structure.ordering(delta)
+    met = _met(A, b, p)
+    K = np.vstack([shooting(p)[1], A[met]])
+    signs, u_max = np.array(structure.signs, dtype=float), np.array(problem.u_max)
     for i in range(NEWTON_STEPS + 1):
-        tf, switches = structure.unpack(p)
-        breaks, cubics = torque_segments(tf, problem.delta, problem.u_max, structure.signs,
-                                         switches)
-        trajectory = _trajectory(problem.arm, problem.theta0, breaks, cubics)
-        r = (trajectory(tf) - shooting.goal) * shooting.scale
+        breaks, cubics = bang_bang_torques(p, structure.counts[0], signs, delta, u_max)
+        times, states, step_end = rigid_trajectory(breaks, cubics, shooting.y0,
+                                                   problem.arm.constants, RK4_STEPS,
+                                                   MANEUVER_STEP_S)
+        if not np.all(np.isfinite(states[-1])):
+            return None
+        r = (states[-1, :4] - problem.goal) * shooting.scale
         if np.max(np.abs(r)) <= NEWTON_TOL or i == NEWTON_STEPS:
             break
-        p = structure.ordered(p - np.linalg.lstsq(J, r, rcond=None)[0], problem.delta)
-    torque = PPoly(np.array([[c[::-1] for c in seg] for seg in cubics]).transpose(2, 0, 1),
-                   np.array(breaks))
-    return MinimumTimeManeuver(tf, problem.delta, problem.u_max, structure.signs, switches,
-                               np.array(problem.theta0), np.array(problem.target), problem.arm,
-                               torque, trajectory)
+        rhs = np.concatenate([-r, b[met] - A[met] @ p])
+        p = structure.ordered(p + K.T @ _minimum_norm(K, rhs), delta)
+    tf, switches = structure.unpack(p)
+    return MinimumTimeManeuver(tf, delta, problem.u_max, structure.signs, switches,
+                               np.array(problem.theta0), np.array(problem.target),
+                               problem.arm, breaks, cubics, times, states, step_end)
