@@ -1078,88 +1078,345 @@ def rigid_rk4(y: cython.double[::1], breaks: cython.double[::1],
     return taken
 
 
-def bang_bang_shot(p: cython.double[::1], k1: cython.Py_ssize_t, signs: cython.double[::1],
-                   delta: cython.double, u_max: cython.double[::1], y0: cython.double[::1],
-                   arm: cython.double[::1], steps_per_segment: cython.Py_ssize_t,
-                   fd_step: cython.double, delta_step: cython.double
-                   ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """The rigid arm's state at tf from y0 under the smoothed bang-bang torques of p (RK4,
-    steps_per_segment steps per segment, so the end is smooth in p); with fd_step > 0 its
-    Jacobian d y(tf) / d p by forward differences of that step (4, len(p)), each perturbed
-    shot taken up where its torques first differ; with delta_step > 0 d y(tf) / d delta
-    likewise (4,). The end is NaN where the shooting went non-finite."""
-    n_p: cython.Py_ssize_t = p.shape[0]
-    size: cython.Py_ssize_t = 2 * n_p + 8  # breakpoints at most (bang_bang_segments)
-    end_array = np.empty(4)
-    end: cython.double[::1] = end_array
-    jacobian_array = np.empty((4, n_p)) if fd_step > 0.0 else None
-    jacobian: cython.double[:, ::1] = jacobian_array if fd_step > 0.0 else np.empty((0, 0))
-    by_delta_array = np.empty(4) if delta_step > 0.0 else None
-    by_delta: cython.double[::1] = by_delta_array if delta_step > 0.0 else np.empty(0)
-    steps: cython.double[:, ::1] = np.empty((n_p + 3, 4))
-    points: cython.double[::1] = np.empty(size)
-    base_breaks: cython.double[::1] = np.empty(size)
-    base_cubics: cython.double[:, :, ::1] = np.empty((size, 2, 4))
-    y_starts: cython.double[:, ::1] = np.empty((size, 4))
-    breaks: cython.double[::1] = np.empty(size)
-    cubics: cython.double[:, :, ::1] = np.empty((size, 2, 4))
-    q: cython.double[::1] = np.empty(n_p)
-    y: cython.double[::1] = np.empty(4)
-    k: cython.double[:, ::1] = np.empty((5, 4))
-    stage: cython.double[::1] = np.empty(4)
-    none: cython.double[::1] = np.empty(0)
-    none2: cython.double[:, ::1] = np.empty((0, 6))
-    no_starts: cython.double[:, ::1] = np.empty((0, 4))
-    column: cython.Py_ssize_t
-    m: cython.Py_ssize_t
-    first: cython.Py_ssize_t
-    n_base: cython.Py_ssize_t
-    n_segments: cython.Py_ssize_t
-    finite: cython.bint = True
-    same: cython.bint
-    with cython.nogil:
-        n_base = bang_bang_segments(p, k1, signs, delta, u_max, steps, points, base_breaks,
-                                    base_cubics)
+@cython.cclass
+class BangBangShooting:
+    """The terminal conditions of the rigid arm under one structure's smoothed bang-bang
+    torques (bang_bang_segments) at one smoothing time, and their solution.
+
+    For p = [tf, joint 1's k1 switch times, joint 2's switch times], F(p) = (y(tf) - goal)
+    scale, y(tf) the state at tf from y0 by RK4 with steps_per_segment steps per segment (a
+    fixed count, so F is smooth in p). Its Jacobian is forward differences of fd_step, each
+    perturbed shot taken up where its torques first differ from p's; dF/d delta likewise
+    (from the start)."""
+
+    k1: cython.Py_ssize_t
+    n: cython.Py_ssize_t
+    delta: cython.double
+    steps_per_segment: cython.Py_ssize_t
+    fd_step: cython.double
+    signs: cython.double[::1]
+    u_max: cython.double[::1]
+    y0: cython.double[::1]
+    arm: cython.double[::1]
+    goal: cython.double[::1]
+    scale: cython.double[::1]
+    # scratch
+    steps: cython.double[:, ::1]
+    points: cython.double[::1]
+    base_breaks: cython.double[::1]
+    base_cubics: cython.double[:, :, ::1]
+    y_starts: cython.double[:, ::1]
+    breaks: cython.double[::1]
+    cubics: cython.double[:, :, ::1]
+    q: cython.double[::1]
+    y: cython.double[::1]
+    k: cython.double[:, ::1]
+    stage: cython.double[::1]
+    trial: cython.double[::1]
+    r_trial: cython.double[::1]
+    J_trial: cython.double[:, ::1]
+    d: cython.double[::1]
+    system: cython.double[:, ::1]
+    rhs: cython.double[::1]
+    piv: cython.Py_ssize_t[::1]
+    met: cython.int[::1]
+    held: cython.int[::1]
+
+    def __init__(self, n: int, k1: int, signs: np.ndarray, delta: float, u_max: np.ndarray,
+                 y0: np.ndarray, arm: np.ndarray, goal: np.ndarray, scale: np.ndarray,
+                 steps_per_segment: int, fd_step: float, n_bounds: int) -> None:
+        size = 2 * n + 8  # breakpoints at most (bang_bang_segments)
+        self.n, self.k1, self.delta = n, k1, delta
+        self.steps_per_segment, self.fd_step = steps_per_segment, fd_step
+        self.signs, self.u_max, self.y0 = _c(signs), _c(u_max), _c(y0)
+        self.arm, self.goal, self.scale = _c(arm), _c(goal), _c(scale)
+        self.steps = np.empty((n + 3, 4))
+        self.points = np.empty(size)
+        self.base_breaks = np.empty(size)
+        self.base_cubics = np.empty((size, 2, 4))
+        self.y_starts = np.empty((size, 4))
+        self.breaks = np.empty(size)
+        self.cubics = np.empty((size, 2, 4))
+        self.q = np.empty(n)
+        self.y = np.empty(4)
+        self.k = np.empty((5, 4))
+        self.stage = np.empty(4)
+        self.trial = np.empty(n)
+        self.r_trial = np.empty(4)
+        self.J_trial = np.empty((4, n))
+        self.d = np.empty(n)
+        self.system = np.empty((n + n_bounds, n + n_bounds))
+        self.rhs = np.empty(n + n_bounds)
+        self.piv = np.empty(n + n_bounds, dtype=np.intp)
+        self.met = np.empty(n_bounds, dtype=np.intc)
+        self.held = np.empty(n_bounds, dtype=np.intc)
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def shoot(self, p: cython.double[::1], r: cython.double[::1], J: cython.double[:, ::1],
+              dF: cython.double[::1], jacobian: cython.bint,
+              by_delta: cython.bint) -> cython.bint:
+        """F(p) into r, with `jacobian` dF/dp into J (4, n), with `by_delta` dF/d delta into
+        dF; False if the shooting went non-finite."""
+        n: cython.Py_ssize_t = self.n
+        none: cython.double[::1] = self.points[:0]
+        none2: cython.double[:, ::1] = self.k[:0, :]
+        column: cython.Py_ssize_t
+        m: cython.Py_ssize_t
+        first: cython.Py_ssize_t
+        n_segments: cython.Py_ssize_t
+        same: cython.bint
+        n_base: cython.Py_ssize_t = bang_bang_segments(
+            p, self.k1, self.signs, self.delta, self.u_max, self.steps, self.points,
+            self.base_breaks, self.base_cubics)
         for m in range(4):
-            y[m] = y0[m]
-        if rigid_rk4(y, base_breaks, base_cubics, 0, n_base, steps_per_segment, 0.0, arm, k,
-                     stage, y_starts, none, none2, none2) < 0:
-            finite = False
+            self.y[m] = self.y0[m]
+        if rigid_rk4(self.y, self.base_breaks, self.base_cubics, 0, n_base,
+                     self.steps_per_segment, 0.0, self.arm, self.k, self.stage, self.y_starts,
+                     none, none2, none2) < 0:
+            return False
         for m in range(4):
-            end[m] = y[m]
-        for column in range(n_p + 1 if finite else 0):  # n_p: delta
-            if (column < n_p and fd_step <= 0.0) or (column == n_p and delta_step <= 0.0):
+            r[m] = (self.y[m] - self.goal[m]) * self.scale[m]
+        for column in range(n + 1):  # n: delta
+            if (column < n and not jacobian) or (column == n and not by_delta):
                 continue
-            for m in range(n_p):
-                q[m] = p[m]
-            if column < n_p:
-                q[column] += fd_step
-            n_segments = bang_bang_segments(q, k1, signs,
-                                            delta + (delta_step if column == n_p else 0.0),
-                                            u_max, steps, points, breaks, cubics)
+            for m in range(n):
+                self.q[m] = p[m]
+            if column < n:
+                self.q[column] += self.fd_step
+            n_segments = bang_bang_segments(
+                self.q, self.k1, self.signs, self.delta + (self.fd_step if column == n else 0.0),
+                self.u_max, self.steps, self.points, self.breaks, self.cubics)
             first = 0  # the first segment whose torques differ from p's
             same = True
             while same and first < n_segments - 1 and first < n_base - 1:
-                same = breaks[first + 1] == base_breaks[first + 1]
+                same = self.breaks[first + 1] == self.base_breaks[first + 1]
                 for m in range(4):
-                    same = same and (cubics[first, 0, m] == base_cubics[first, 0, m]
-                                     and cubics[first, 1, m] == base_cubics[first, 1, m])
+                    same = same and (self.cubics[first, 0, m] == self.base_cubics[first, 0, m]
+                                     and self.cubics[first, 1, m] == self.base_cubics[first, 1, m])
                 if same:
                     first += 1
             for m in range(4):
-                y[m] = y_starts[first, m]
-            if rigid_rk4(y, breaks, cubics, first, n_segments, steps_per_segment, 0.0, arm,
-                         k, stage, no_starts, none, none2, none2) < 0:
-                finite = False
-                break
+                self.y[m] = self.y_starts[first, m]
+            if rigid_rk4(self.y, self.breaks, self.cubics, first, n_segments,
+                         self.steps_per_segment, 0.0, self.arm, self.k, self.stage,
+                         self.y_starts[:0, :], none, none2, none2) < 0:
+                return False
             for m in range(4):
-                if column < n_p:
-                    jacobian[m, column] = (y[m] - end[m]) / fd_step
+                if column < n:
+                    J[m, column] = ((self.y[m] - self.goal[m]) * self.scale[m] - r[m]) / (
+                        self.fd_step)
                 else:
-                    by_delta[m] = (y[m] - end[m]) / delta_step
-    if not finite:
-        end_array[:] = math.nan
-    return end_array, jacobian_array, by_delta_array
+                    dF[m] = ((self.y[m] - self.goal[m]) * self.scale[m] - r[m]) / self.fd_step
+        return True
+
+    def __call__(self, p: np.ndarray, jacobian: bool = True, by_delta: bool = False
+                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(F, dF/dp or None, dF/d delta or None) at p; F is NaN where the shooting went
+        non-finite."""
+        r = np.empty(4)
+        J = np.empty((4, self.n))
+        dF = np.empty(4)
+        if not self.shoot(_c(p), r, J, dF, jacobian, by_delta):
+            r[:] = math.nan
+        return r, (J if jacobian else None), (dF if by_delta else None)
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def ordered(self, p: cython.double[::1]) -> cython.void:
+        """Each joint's switch times clipped into delta <= tau_1 <= ... <= tf - delta."""
+        joint: cython.Py_ssize_t
+        i: cython.Py_ssize_t
+        first: cython.Py_ssize_t
+        last: cython.Py_ssize_t
+        earliest: cython.double
+        for joint in range(2):
+            first = 1 if joint == 0 else 1 + self.k1
+            last = 1 + self.k1 if joint == 0 else self.n
+            earliest = self.delta
+            for i in range(first, last):
+                p[i] = min(max(p[i], earliest), p[0] - self.delta)
+                earliest = p[i]
+
+    @cython.cfunc
+    @cython.nogil
+    @cython.exceptval(check=False)
+    def held_step(self, J: cython.double[:, ::1], r: cython.double[::1],
+                  A: cython.double[:, ::1], damping: cython.double,
+                  hold_met: cython.bint) -> cython.bint:
+        """The Levenberg-Marquardt step into self.d, the d minimising |J d + r|^2 +
+        damping |d|^2 with A_i d = 0 for the bounds held: those met that it would cross, or
+        with hold_met all those met; False if its system is singular."""
+        n: cython.Py_ssize_t = self.n
+        m: cython.Py_ssize_t = A.shape[0]
+        i: cython.Py_ssize_t
+        j: cython.Py_ssize_t
+        c: cython.Py_ssize_t
+        size: cython.Py_ssize_t
+        largest: cython.double
+        rate: cython.double
+        crossing: cython.bint = True
+        for i in range(m):
+            self.held[i] = 1 if hold_met and self.met[i] else 0
+        while crossing:
+            size = n
+            for i in range(m):
+                size += self.held[i]
+            system: cython.double[:, ::1] = self.system[:size, :size]
+            rhs: cython.double[::1] = self.rhs[:size]
+            for i in range(n):
+                for j in range(n):
+                    system[i, j] = 0.0
+                    for c in range(4):
+                        system[i, j] += J[c, i] * J[c, j]
+                system[i, i] += damping
+                rhs[i] = 0.0
+                for c in range(4):
+                    rhs[i] -= J[c, i] * r[c]
+            size = n
+            for i in range(m):
+                if self.held[i]:
+                    for j in range(n):
+                        system[size, j] = A[i, j]
+                        system[j, size] = A[i, j]
+                    for j in range(n, system.shape[0]):
+                        system[size, j] = 0.0
+                        system[j, size] = 0.0
+                    rhs[size] = 0.0
+                    size += 1
+            if not lu_factor(system, self.piv[:size]):
+                return False
+            lu_solve(system, self.piv[:size], rhs)
+            largest = 0.0
+            for j in range(n):
+                self.d[j] = rhs[j]
+                largest = max(largest, fabs(rhs[j]))
+            crossing = False
+            for i in range(m):
+                if self.met[i] and not self.held[i]:
+                    rate = 0.0
+                    for j in range(n):
+                        rate += A[i, j] * self.d[j]
+                    if rate < -1e-12 * largest:
+                        self.held[i] = 1
+                        crossing = True
+        return True
+
+    def solve(self, p_start: np.ndarray, A_bounds: np.ndarray, b_bounds: np.ndarray,
+              iterations: cython.Py_ssize_t, feasible: cython.double, at_bound: cython.double,
+              hold_met: cython.bint) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(p, F, dF/dp) with F(p) = 0 by Levenberg-Marquardt from p_start within the bounds
+        A p >= b (the least damping first, Gauss-Newton's minimum-norm step; a bound met and
+        crossed by a step is held, a step is cut short where it meets another; with hold_met
+        every bound met is held and the damping kept least: Newton where they fix p), or
+        None if it does not converge within `iterations`."""
+        n: cython.Py_ssize_t = self.n
+        p_array = np.array(p_start, dtype=float)
+        r_array = np.empty(4)
+        J_array = np.empty((4, n))
+        p: cython.double[::1] = p_array
+        r: cython.double[::1] = r_array
+        J: cython.double[:, ::1] = J_array
+        A: cython.double[:, ::1] = _c(A_bounds)
+        b: cython.double[::1] = _c(b_bounds)
+        m: cython.Py_ssize_t = A.shape[0]
+        i: cython.Py_ssize_t
+        j: cython.Py_ssize_t
+        c: cython.Py_ssize_t
+        iteration: cython.Py_ssize_t
+        solved: cython.bint = False
+        failed: cython.bint = False
+        accepted: cython.bint
+        size: cython.double
+        norm_J: cython.double = 0.0
+        least: cython.double
+        damping: cython.double
+        fraction: cython.double
+        slack: cython.double
+        rate: cython.double
+        largest: cython.double
+        linear: cython.double
+        predicted: cython.double
+        actual: cython.double
+        with cython.nogil:
+            self.ordered(p)
+            if not self.shoot(p, r, J, r, True, False):
+                failed = True
+            else:
+                for c in range(4):
+                    for j in range(n):
+                        norm_J += J[c, j] * J[c, j]
+                least = 1e-12 * norm_J
+                damping = least
+                for iteration in range(iterations):  # noqa: B007 (C loop counter)
+                    largest = 0.0
+                    for c in range(4):
+                        largest = max(largest, fabs(r[c]))
+                    if largest <= feasible:
+                        solved = True
+                        break
+                    size = 0.0
+                    for c in range(4):
+                        size += r[c] * r[c]
+                    for i in range(m):
+                        slack = -b[i]
+                        for j in range(n):
+                            slack += A[i, j] * p[j]
+                        self.met[i] = slack <= at_bound * (1.0 + p[0])
+                    accepted = False
+                    while not accepted:
+                        fraction = 0.0
+                        if self.held_step(J, r, A, damping, hold_met):
+                            # the largest fraction of d that keeps the bounds not met
+                            largest = 0.0
+                            for j in range(n):
+                                largest = max(largest, fabs(self.d[j]))
+                            fraction = 1.0
+                            for i in range(m):
+                                if self.met[i]:
+                                    continue
+                                rate = 0.0
+                                slack = -b[i]
+                                for j in range(n):
+                                    rate += A[i, j] * self.d[j]
+                                    slack += A[i, j] * p[j]
+                                if rate < -1e-12 * largest:
+                                    fraction = min(fraction, max(slack, 0.0) / -rate)
+                        for j in range(n):
+                            self.trial[j] = p[j] + fraction * self.d[j]
+                        self.ordered(self.trial)
+                        predicted = size
+                        for c in range(4):
+                            linear = r[c]
+                            for j in range(n):
+                                linear += J[c, j] * (self.trial[j] - p[j])
+                            predicted -= linear * linear
+                        if self.shoot(self.trial, self.r_trial, self.J_trial, self.r_trial, True,
+                                      False):
+                            actual = size
+                            for c in range(4):
+                                actual -= self.r_trial[c] * self.r_trial[c]
+                            accepted = actual > 0.25 * predicted and predicted > 0.0
+                        if accepted:
+                            if not hold_met:
+                                damping = max(least, damping / 10.0)
+                        else:
+                            damping = max(10.0 * damping, 1e-6 * norm_J)
+                            if damping > 1e4 * norm_J:
+                                break
+                    if not accepted:
+                        break
+                    for j in range(n):
+                        p[j] = self.trial[j]
+                    for c in range(4):
+                        r[c] = self.r_trial[c]
+                        for j in range(n):
+                            J[c, j] = self.J_trial[c, j]
+        if failed or not solved:
+            return None
+        return p_array, r_array, J_array
 
 
 def bang_bang_torques(p: cython.double[::1], k1: cython.Py_ssize_t, signs: cython.double[::1],

@@ -43,7 +43,7 @@ proven globally fastest; the joint reference, which meets the same torque limits
 
 Optimiser (one structure at one delta). The unknowns are p = [tf, switch times]. The terminal
 conditions F(p) = [theta(tf) - theta_f, theta'(tf) t_scale] = 0 come from RK4 shooting with a
-fixed number of steps per profile segment (integrator.bang_bang_shot, compiled), so F is smooth
+fixed number of steps per profile segment (integrator.BangBangShooting, compiled), so F is smooth
 in p, with its Jacobian by forward differences. Every iterate solves F = 0 (Gauss-Newton onto
 it, the minimum-norm step kept within the ordering) and tf is lowered along that solution set:
 the projected gradient with Barzilai-Borwein steps, an ordering bound added as it is met and
@@ -67,7 +67,7 @@ from typing import Any
 import numpy as np
 
 from .config import Maneuver
-from .integrator import bang_bang_shot, bang_bang_torques, rigid_trajectory
+from .integrator import BangBangShooting, bang_bang_torques, rigid_trajectory
 from .model import ArmModel
 from .reference import (
     MIN_SMOOTHING_S,
@@ -381,28 +381,32 @@ def _ordering(counts: tuple[int, int], delta: float) -> tuple[np.ndarray, np.nda
 
 class _Shooting:
     """The terminal conditions of one structure at one smoothing time as a function of p:
-    F(p) = [theta(tf) - theta_f, theta'(tf) t_scale] [rad] from the compiled RK4 shooting, and
-    with `jacobian` their forward-difference Jacobian dF/dp."""
+    F(p) = [theta(tf) - theta_f, theta'(tf) t_scale] [rad] from the compiled RK4 shooting
+    (integrator.BangBangShooting), with their Jacobian dF/dp and dF/d delta."""
 
     def __init__(self, problem: _Problem, structure: _Structure, delta: float) -> None:
         self.problem, self.structure, self.delta = problem, structure, delta
-        self.goal = problem.goal
         self.scale = np.array([1.0, 1.0, problem.t_scale, problem.t_scale])
-        self.signs = np.array(structure.signs, dtype=float)
-        self.u_max = np.array(problem.u_max)
         self.y0 = np.array([*problem.theta0, 0.0, 0.0])
-        self.arm = problem.arm.constants
+        self.kernel = BangBangShooting(
+            1 + sum(structure.counts), structure.counts[0],
+            np.array(structure.signs, dtype=float), delta, np.array(problem.u_max), self.y0,
+            problem.arm.constants, problem.goal, self.scale, RK4_STEPS,
+            FD_STEP * problem.t_scale, len(structure.ordering(delta)[1]))
 
     def __call__(self, p: np.ndarray, jacobian: bool = True,
                  by_delta: bool = False) -> tuple[np.ndarray, Any, Any]:
-        """(F, dF/dp or None, dF/d delta or None)."""
-        step = FD_STEP * self.problem.t_scale
-        end, J, dF = bang_bang_shot(np.ascontiguousarray(p, dtype=float),
-                                    self.structure.counts[0], self.signs, self.delta,
-                                    self.u_max, self.y0, self.arm, RK4_STEPS,
-                                    step if jacobian else 0.0, step if by_delta else 0.0)
-        return ((end - self.goal) * self.scale, None if J is None else J * self.scale[:, None],
-                None if dF is None else dF * self.scale)
+        """(F, dF/dp or None, dF/d delta or None); F is NaN where the shooting diverged."""
+        return self.kernel(p, jacobian, by_delta)
+
+    def solved(self, p: np.ndarray, hold_met: bool = False,
+               iterations: int | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                      np.ndarray] | None:
+        """(p, F, dF/dp) with F(p) = 0 by Levenberg-Marquardt from p within the ordering
+        (integrator.BangBangShooting.solve), or None if it does not converge."""
+        A, b, _ = self.structure.ordering(self.delta)
+        return self.kernel.solve(p, A, b, NEWTON_ITERATIONS if iterations is None
+                                 else iterations, FEASIBLE, AT_BOUND, hold_met)
 
 
 # The optimiser -----------------------------------------------------------------------------
@@ -439,64 +443,10 @@ def _longest_step(A: np.ndarray, b: np.ndarray, p: np.ndarray, d: np.ndarray,
                                  / -rate[stopping])))
 
 
-def _held_step(J: np.ndarray, r: np.ndarray, A: np.ndarray, met: list[int],
-               damping: float) -> np.ndarray:
-    """The Levenberg-Marquardt step, the d minimising |J d + r|^2 + damping |d|^2, with the
-    bounds met that it would cross held (A_i d = 0)."""
-    n = len(J[0])
-    held: list[int] = []
-    while True:
-        system = np.zeros((n + len(held), n + len(held)))
-        system[:n, :n] = J.T @ J + damping * np.eye(n)
-        system[n:, :n] = A[held]
-        system[:n, n:] = A[held].T
-        d = np.linalg.solve(system, np.concatenate([-J.T @ r, np.zeros(len(held))]))[:n]
-        rate = A[met] @ d
-        crossing = [i for i, v in zip(met, rate, strict=True)
-                    if i not in held and v < -1e-12 * np.max(np.abs(d))]
-        if not crossing:
-            return d
-        held.extend(crossing)
-
-
-def _solved(shooting: _Shooting, p: np.ndarray) -> tuple[np.ndarray, np.ndarray,
-                                                          np.ndarray] | None:
-    """(p, F, dF/dp) with F(p) = 0 by Levenberg-Marquardt from p within the ordering (with
-    the least damping, Gauss-Newton's minimum-norm step), or None if it does not converge."""
-    structure, delta = shooting.structure, shooting.delta
-    A, b, _ = structure.ordering(delta)
-    p = structure.ordered(p, delta)
-    r, J, _ = shooting(p)
-    if not np.all(np.isfinite(r)):
-        return None
-    least = 1e-12 * np.sum(J * J)
-    damping = least
-    for _ in range(NEWTON_ITERATIONS):
-        if np.max(np.abs(r)) <= FEASIBLE:
-            return p, r, J
-        size, met = r @ r, _met(A, b, p)
-        while True:
-            try:
-                d = _held_step(J, r, A, met, damping)
-            except np.linalg.LinAlgError:
-                d = np.zeros(len(p))
-            q = structure.ordered(p + _longest_step(A, b, p, d, met) * d, delta)
-            rq, Jq, _ = shooting(q)
-            linear = r + J @ (q - p)
-            if np.all(np.isfinite(rq)) and size - rq @ rq > 0.25 * (size - linear @ linear) > 0:
-                damping = max(least, damping / 10)
-                break
-            damping = max(10 * damping, 1e-6 * np.sum(J * J))
-            if damping > 1e4 * np.sum(J * J):
-                return None
-        p, r, J = q, rq, Jq
-    return None
-
-
 def _optimised(shooting: _Shooting, p: np.ndarray) -> np.ndarray | None:
     """The smallest tf on F = 0 from p (module docstring): every iterate solves F = 0; None
     if p cannot be brought onto it."""
-    solved = _solved(shooting, p)
+    solved = shooting.solved(p)
     if solved is None:
         return None
     p, _, J = solved
@@ -526,7 +476,7 @@ def _optimised(shooting: _Shooting, p: np.ndarray) -> np.ndarray | None:
             predicted = fraction * alpha * (gradient @ gradient)  # tf's first-order decrease
             if predicted < DESCENT_TOL * p[0]:
                 return p  # converged
-            moved = _solved(shooting, p - fraction * alpha * gradient)
+            moved = shooting.solved(p - fraction * alpha * gradient)
             if moved is not None and moved[0][0] < p[0] - 1e-4 * predicted:
                 break
             alpha /= 4
@@ -742,25 +692,18 @@ def _vertex(shooting: _Shooting, p: np.ndarray, met: list[int]) -> np.ndarray | 
     """Newton on F = 0 with the bounds `met` held, where they fix p: the optimum if it keeps
     the other bounds and the multipliers of these are positive (tf falls off none), else
     None."""
-    structure, delta = shooting.structure, shooting.delta
-    A, b, _ = structure.ordering(delta)
-    for _ in range(VERTEX_ITERATIONS):
-        r, J, _ = shooting(p)
-        K = np.vstack([J, A[met]])
-        if not np.all(np.isfinite(r)):
-            return None
-        if np.max(np.abs(r)) <= FEASIBLE:
-            try:
-                multipliers = np.linalg.solve(K.T, np.eye(len(p))[0])[4:]
-            except np.linalg.LinAlgError:
-                return None
-            keeps = np.all(A @ p - b >= -AT_BOUND * (1.0 + p[0]))
-            return p if keeps and np.all(multipliers >= 0.0) else None
-        try:
-            p = p - np.linalg.solve(K, np.concatenate([r, A[met] @ p - b[met]]))
-        except np.linalg.LinAlgError:
-            return None
-    return None
+    solved = shooting.solved(p, hold_met=True, iterations=VERTEX_ITERATIONS)
+    if solved is None:
+        return None
+    p, _, J = solved
+    A, b, _ = shooting.structure.ordering(shooting.delta)
+    if _met(A, b, p) != met:
+        return None
+    try:
+        multipliers = np.linalg.solve(np.vstack([J, A[met]]).T, np.eye(len(p))[0])[4:]
+    except np.linalg.LinAlgError:
+        return None
+    return p if np.all(multipliers >= 0.0) else None
 
 
 # The maneuver, refined ---------------------------------------------------------------------
