@@ -7,8 +7,10 @@ for the run; the tab's RunQueue (run_queue.py) makes its runs one at a time on t
 every tab shares, always of the latest configuration. The parts of a tab each own their
 controls and reach the session through a few callbacks:
 
+- StatusLine (status_line.py): what the tab is told, errors also as a notification;
 - PresetPanel (preset_panel.py): the preset, and the settings file down and up;
-- the tabs of values (controls.py), SweepTab (sweep_tab.py) and LessonsTab (lessons_tab.py);
+- LessonsTab (lessons_tab.py, "Start here"), the tabs of values (controls.py), SweepTab
+  (sweep_tab.py);
 - KeptRunsPanel (compare.py): the runs kept to compare, and the comparisons;
 - Downloads (downloads.py): the recording, the data and the figures of the run on screen;
 - Player (player.py): playback, the arm in the 3D view and the charts' marker;
