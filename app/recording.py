@@ -35,11 +35,11 @@ import rerun_bindings
 
 import flexarm_core as fc
 from flexarm_core.model import beam_points
-from flexarm_core.result import metric_rows
 
 from .labels import markdown_text
 from .runs import KeptRun
 from .style import ELBOW, GHOST, PAYLOAD, PEAK, SHOULDER, Color, paler, series_color
+from .tables import metric_table, parameter_table
 
 APP_ID = "flexarm"
 TIMELINE = "sim_time"
@@ -155,17 +155,6 @@ def log_arm(result: fc.SimResult, rec: rr.RecordingStream) -> None:
                      columns=rr.Points3D.columns(positions=link2[:, -1]))
 
 
-def parameter_rows(config: fc.Config) -> list[str]:
-    """Markdown table rows `| path | value | unit | meaning |` of every parameter field."""
-    rows = []
-    for path, value, meta in fc.iter_fields(config):
-        if "doc" in meta:
-            shown = ", ".join(map(str, value)) if isinstance(value, tuple) else str(value)
-            doc = meta["doc"].replace("|", "\\|")
-            rows.append(f"| `{path}` | {shown} | {meta.get('unit', '')} | {doc} |")
-    return rows
-
-
 def configuration_markdown(result: fc.SimResult, label: str | None = None) -> str:
     """The run explained: preset, versions, every parameter with its unit, and the metrics."""
     cfg, m = result.config, result.metrics
@@ -175,10 +164,8 @@ def configuration_markdown(result: fc.SimResult, label: str | None = None) -> st
         f"- preset / configuration name: `{cfg.name}`",
         f"- software: flexarm {fc.__version__}, rerun-sdk {rr.__version__}",
         f"- logged: {datetime.now().astimezone():%Y-%m-%d %H:%M:%S %Z}", "",
-        "## Parameters", "", "| parameter | value | unit | meaning |", "|---|---|---|---|",
-        *parameter_rows(cfg), "",
-        "## Metrics", "", "| metric | value |", "|---|---|",
-        *(f"| {label} | {value} |" for label, value in metric_rows(m)),
+        "## Parameters", "", *parameter_table(cfg), "",
+        "## Metrics", "", *metric_table([("value", m)]),
         "", "## Warnings", "", *([f"- {w}" for w in m.warnings] or ["none"]),
     ]
     return "\n".join(lines) + "\n"

@@ -1,4 +1,6 @@
 """The uPlot charts of a run and of the runs kept beside it, with a marker at the playback time.
+What each chart draws (its series, their colours and dashes, the curves) is app/chart_data.py's,
+which the report page draws too.
 
 uPlot draws every series against one shared x array (mode 1; viser's charts have no other), so:
 
@@ -27,64 +29,29 @@ import viser
 import viser.uplot
 
 import flexarm_core as fc
-from flexarm_core.result import SERIES_INFO
 
 from .. import style
+from ..chart_data import (
+    CHARTS,
+    PEAK,
+    PHASE_CHARTS,
+    Chart,
+    LineStyle,
+    PhaseChart,
+    chart_curves,
+    chart_styles,
+    chart_times,
+    nice_range,
+    phase_curves,
+    phase_styles,
+)
 from ..runs import KeptRun
 
-PLOT_POINTS = 400  # samples per curve sent to the browser
 # The results panel's width [px]: with the control panel's 320 px (viser's "medium"), a
 # 1024 px projector keeps a third of its width for the 3D arm between them.
 RESULTS_WIDTH_PX = 360
-PHASE_POINTS = 200  # points per phase portrait curve (the charts resend them with the marker)
 OFF_CHART = -1.0  # marker value below its [0, 1] scale
 MARKER = style.hex_color(style.MARKER)
-
-
-REF, PEAK, COMMANDED = (6.0, 4.0), (2.0, 3.0), (1.0, 2.0)  # dash patterns: references,
-# actuator peaks, and the torques a controller commands (beyond a motor's limit, say)
-
-
-# A real-arm series -> its ideal counterpart, which it equals when series() leaves it out.
-IDEAL = {"u1_cmd": "u1", "u2_cmd": "u2"}
-
-
-@dataclass(frozen=True)
-class Chart:
-    """One chart: result series by name (SimResult.series), shown in display units."""
-
-    title: str
-    series: tuple[str, ...]
-    scale: float = 1.0  # display units per SI unit
-    peaks: bool = False  # also the actuator peaks ±eta_ddot_max (torque charts)
-    kept: tuple[str, ...] = ()  # what it draws of each kept run: its main measured series
-
-
-CHARTS = (
-    Chart("Joint angles [deg]", ("theta1", "theta2", "theta1_ref", "theta2_ref"),
-          180 / np.pi, kept=("theta1", "theta2")),
-    Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref", "u1_cmd", "u2_cmd"), peaks=True,
-          kept=("u1", "u2")),
-    Chart("Root moment [N·m]", ("root_moment", "root_moment_ref", "root_moment_true"),
-          kept=("root_moment",)),
-    Chart("Liapunov function U [J]", ("liapunov",), kept=("liapunov",)),
-    Chart("Tip deflections [mm]", ("tip_deflection1", "tip_deflection2"), 1e3,
-          kept=("tip_deflection1", "tip_deflection2")),
-)
-
-
-@dataclass(frozen=True)
-class PhaseChart:
-    """A phase portrait: a joint's rate against its angle, with the reference's."""
-
-    title: str
-    joint: int  # 0: shoulder, 1: elbow (its encoder angle)
-
-
-PHASE_CHARTS = (
-    PhaseChart("Shoulder phase portrait: θ1' [deg/s] against θ1 [deg]", 0),
-    PhaseChart("Elbow phase portrait: θ2' [deg/s] against θ2 [deg]", 1),
-)
 
 
 def _line(label: str, color: str, dash: tuple[float, ...] | None = None,
@@ -95,105 +62,22 @@ def _line(label: str, color: str, dash: tuple[float, ...] | None = None,
     return series
 
 
-def _kept_line(run: KeptRun, name: str, first: bool) -> viser.uplot.Series:
-    """A kept run's series: its label in the legend, in its colour (the second of a chart's
-    pair thinner)."""
-    return _line(f"{run.label}: {SERIES_INFO[name].label}", style.hex_color(run.color),
-                 width=1.5 if first else 0.75)
+def _styled(line: LineStyle) -> viser.uplot.Series:
+    return _line(line.label, line.color, line.dash, line.width)
 
 
 def chart_lines(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.Series]:
-    """The uPlot series of a chart: each result series in its joint's colour (references
-    dashed and thinner), then the actuator peaks, then each kept run's series."""
-    lines = []
-    for name in chart.series:
-        info = SERIES_INFO[name]
-        color = style.hex_color(style.series_color(name, info.joint))
-        dash = REF if info.reference else COMMANDED if name in IDEAL else None
-        lines.append(_line(info.label, color, dash, 1 if dash else 1.5))
-    if chart.peaks:
-        for joint, color in enumerate(map(style.hex_color, style.JOINTS)):
-            lines += [_line(f"+η̈max {joint + 1}", color, PEAK, 1),
-                      _line(f"−η̈max {joint + 1}", color, PEAK, 1)]
-    for run in kept:
-        lines += [_kept_line(run, name, i == 0) for i, name in enumerate(chart.kept)]
-    return lines
-
-
-def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (),
-                 t: np.ndarray | None = None) -> list[list[np.ndarray]]:
-    """The y arrays of each chart in CHARTS (in chart_lines' order) at times t (default: the
-    result's own); a run is NaN past its end."""
-    t = r.t if t is None else t
-    series = r.series()
-    kept_series = [(k.result, k.result.series()) for k in kept]
-    charts = []
-    for chart in CHARTS:
-        curves = [chart.scale * _at(t, r.t, series[IDEAL.get(name, name)].values
-                                    if name not in series else series[name].values)
-                  for name in chart.series]
-        if chart.peaks:
-            for limit in r.config.maneuver.eta_ddot_max:
-                curves += [np.full_like(t, limit), np.full_like(t, -limit)]
-        for run, run_series in kept_series:
-            curves += [chart.scale * _at(t, run.t, run_series[name].values)
-                       for name in chart.kept]
-        charts.append(curves)
-    return charts
-
-
-def _at(t: np.ndarray, times: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """values sampled at `times`, at t (NaN after the last sample)."""
-    if t is times:
-        return values
-    return np.interp(t, times, values, right=np.nan)
-
-
-def chart_times(result: fc.SimResult, kept: Sequence[KeptRun]) -> np.ndarray:
-    """The time charts' shared x: PLOT_POINTS times over the longest of the runs."""
-    end = max(float(r.t[-1]) for r in (result, *(k.result for k in kept)))
-    return np.linspace(0.0, end, PLOT_POINTS)
+    """The uPlot series of a chart (chart_data.chart_styles)."""
+    return [_styled(line) for line in chart_styles(chart, kept)]
 
 
 def phase_lines(chart: PhaseChart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.Series]:
-    """The uPlot series of a phase portrait: the angle (x), the current run in its joint's
-    colour, its reference (dashed, paler), each kept run, and the playback marker's dot."""
-    joint = chart.joint + 1
-    color = style.JOINTS[chart.joint]
+    """The uPlot series of a phase portrait: the angle (x), the curves
+    (chart_data.phase_styles), and the playback marker's dot."""
     dot = viser.uplot.Series_Points(show=True, size=7, fill=MARKER, stroke=MARKER)
-    return [
-        viser.uplot.Series(label=f"θ{joint} [deg]"),
-        _line(f"θ{joint}'", style.hex_color(color)),
-        _line(f"θ{joint}' ref", style.hex_color(style.paler(color)), REF, 1),
-        *(_line(f"{run.label}: θ{joint}'", style.hex_color(run.color)) for run in kept),
-        viser.uplot.Series(label="now", stroke=MARKER, width=0, points=dot),
-    ]
-
-
-def phase_curves(r: fc.SimResult, kept: Sequence[KeptRun],
-                 joint: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(θ, θ') [deg, deg/s] of the run, its reference and each kept run, PHASE_POINTS each."""
-    def sampled(run: fc.SimResult) -> np.ndarray:
-        return np.unique(np.linspace(0, len(run.t) - 1, PHASE_POINTS).round().astype(int))
-
-    keep = sampled(r)
-    curves = [(r.theta[keep, joint], r.theta_dot[keep, joint]),
-              (r.theta_ref[keep, joint], r.theta_ref_dot[keep, joint])]
-    for run in (k.result for k in kept):
-        index = sampled(run)
-        curves.append((run.theta[index, joint], run.theta_dot[index, joint]))
-    return [(np.degrees(x), np.degrees(y)) for x, y in curves]
-
-
-def nice_range(values: Sequence[np.ndarray]) -> tuple[float, float]:
-    """A fixed axis range holding every finite value with a margin, rounded outwards to a
-    round step (so that a small change of the runs seldom changes it)."""
-    finite = np.concatenate([v[np.isfinite(v)] for v in values])
-    lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
-    span = max(hi - lo, 1e-9 * max(abs(lo), abs(hi)), 1e-12)
-    step = 10.0 ** math.floor(math.log10(span)) / 2
-    return (math.floor((lo - 0.05 * span) / step) * step,
-            math.ceil((hi + 0.05 * span) / step) * step)
+    return [viser.uplot.Series(label=f"θ{chart.joint + 1} [deg]"),
+            *(_styled(line) for line in phase_styles(chart, kept)),
+            viser.uplot.Series(label="now", stroke=MARKER, width=0, points=dot)]
 
 
 def phase_data(curves: list[tuple[np.ndarray, np.ndarray]],
