@@ -11,7 +11,7 @@ import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Literal, TypeVar
+from typing import TYPE_CHECKING, Annotated, Literal, TypeVar
 
 from .exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_UNREACHABLE, fail
 
@@ -25,6 +25,9 @@ try:  # Ctrl-C while these load (most of a short command's time) ends quietly, a
     from .files import reason, resolve_config, write_csv
 except KeyboardInterrupt:
     raise SystemExit(EXIT_INTERRUPTED) from None
+
+if TYPE_CHECKING:
+    from .lessons import Lesson
 
 T = TypeVar("T")
 Output = Annotated[Path, tyro.conf.arg(aliases=("-o",))]
@@ -120,6 +123,68 @@ def record(output: Output, preset: str | None = None, config: Path | None = None
     print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
 
 
+def report(output: Output, preset: str | None = None, config: Path | None = None,
+           lesson: int | None = None, step: int | None = None,
+           vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()) -> None:
+    """Simulate a maneuver and write its report: one HTML page that opens in any browser,
+    offline, with the arm in 3D, the charts and tables of the explorer's results and every
+    parameter.
+
+    Args:
+        output: the .html file to write.
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+        lesson: a lesson's number (flexarm lesson list): the report of one of its steps, with
+            the lesson's text and its questions, each with an answer box (instead of --preset
+            or --config).
+        step: the lesson's step, from 1 (default 1).
+        vary: PATH=V1,V2,... (or START:STOP:COUNT), repeatable: one run per combination
+            (at most 5), the first the report's run and the others compared with it, each
+            named by its values.
+    """
+    from .report import report_html  # viser (its 3D player): only where a report is made
+    from .runs import KeptRun
+    from .style import KEPT
+
+    if lesson is None:
+        if step is not None:
+            fail(EXIT_INVALID, "--step: a lesson's step, given with --lesson N")
+        base, step_of = resolve_config(preset, config), None
+    else:
+        if preset is not None or config is not None:
+            fail(EXIT_INVALID, "--lesson: give no --preset or --config with it (the lesson "
+                               "names its preset)")
+        base, step_of = lesson_step(lesson, 1 if step is None else step)
+    results, labels = compared_runs(base, list(vary)) if vary else ([run_simulation(base)],
+                                                                   [None])
+    kept = [KeptRun(label, result, color)
+            for label, result, color in zip(labels[1:], results[1:], KEPT, strict=False)]
+    page = report_html(results[0], labels[0], kept, step_of)
+    try:
+        output.write_text(page, encoding="utf-8")
+    except OSError as exc:
+        fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
+    print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it in a web browser")
+
+
+def lesson_step(number: int, step: int) -> tuple[fc.Config, tuple[Lesson, int]]:
+    """The configuration of a lesson's step, and the step; exits 2 naming a lesson or a step
+    that is not there."""
+    from .lessons import LessonError, find_lesson, lessons
+
+    try:
+        found = find_lesson(number)
+        numbers = ", ".join(str(item.number) for item in lessons())
+    except LessonError as exc:
+        fail(EXIT_INVALID, str(exc))
+    if found is None:
+        fail(EXIT_INVALID, f"--lesson: must be one of {numbers}, got {number}")
+    if not 1 <= step <= len(found.steps):
+        fail(EXIT_INVALID, f"--step: lesson {number} has steps 1-{len(found.steps)}, "
+                           f"got {step}")
+    return found.config(step), (found, step)
+
+
 def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
     """The study of the --vary values on `base`; exits 2 naming a bad path, range or value."""
     from .sweeping import SweepArgumentError, parse_all
@@ -133,11 +198,11 @@ def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
 def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult], list[str]]:
     """The runs of every combination of the --vary values (at most 1 + MAX_KEPT), and their
     labels ("shaper = zv, delta = 0.2"); exits as simulate does if one fails."""
-    from .runs import MAX_KEPT  # the explorer's kept runs, which a recording compares
+    from .runs import MAX_KEPT  # the explorer's kept runs, which a recording or report compares
 
     study = parsed_sweep(base, vary)
     if len(study) > 1 + MAX_KEPT:
-        fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording compares at most "
+        fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording or a report compares at most "
                            f"{1 + MAX_KEPT}")
     labels = [", ".join(f"{path.rsplit('.', 1)[-1]} = {fc.get_path(c, path)}"
                         for path in study.paths) for c in study.configs]
@@ -310,7 +375,7 @@ def lesson(
 
 
 COMMANDS = {"simulate": simulate, "sweep": sweep, "serve": serve, "record": record,
-            "figures": figures, "lesson": lesson}
+            "report": report, "figures": figures, "lesson": lesson}
 
 
 def main(argv: list[str] | None = None) -> None:
