@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import viser
 from cli_run import run_flexarm
+from html_page import Page
 from waiting import wait_until
 
 import flexarm_core as fc
@@ -1046,6 +1047,25 @@ def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_
     theta1 = CSV_COLUMNS.split(",").index("theta1")
     np.testing.assert_allclose(table[:, theta1], session.result.theta[:, 0], rtol=1e-9,
                                atol=1e-12)
+
+
+def test_the_report_download_holds_the_run_and_the_kept_runs(new_session,
+                                                             monkeypatch) -> None:
+    session = new_session()
+    files = sent_files(session, monkeypatch)
+    session.controls.compare.label.value = "<b>mine</b>"
+    click(session.controls.compare.keep)
+    set_delta(session, 0.3)
+    click(session.downloads.report)
+    wait_idle(session)  # made between the tab's runs, then sent
+    (name, content), = files
+    assert name == "flexarm-paper-delta0.3.html"
+    page = Page(content.decode())
+    compared = page.table_with("current:")
+    assert compared[0][1:] == ["current: δ = 0.3", "<b>mine</b>"]  # the label as text
+    assert next(row for row in compared if row[0] == "tf [s]")[1:] == [
+        f"{session.result.metrics.tf_s:.4f}", "1.2245"]
+    assert "b" not in {tag for tag, _ in page.elements}
 
 
 def test_loading_presets_faster_than_a_person_does_is_refused(new_session, simulations) -> None:

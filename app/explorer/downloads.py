@@ -1,6 +1,6 @@
-"""The downloads of a tab's run: its rerun recording (with the kept runs), its time series as
-CSV and its figures as a zip of PNGs, each named by the run's label; and the link to the rerun
-viewer."""
+"""The downloads of a tab's run: its rerun recording and its report page (each with the kept
+runs), its time series as CSV and its figures as a zip of PNGs, each named by the run's label;
+and the link to the rerun viewer."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import flexarm_core as fc
 
 from ..files import csv_bytes, figures_zip, recording_file
 from ..labels import download_name
+from ..report import report_file
 from ..runs import KeptRun
 from .compare import PRESET_LABEL
 from .outbound import MAX_UNREAD_BYTES, SENT_BYTES, Connection
@@ -44,6 +45,10 @@ class Downloads:
             "Download recording (.rrd)", icon=viser.Icon.DOWNLOAD,
             hint="The current run and the kept runs, in one file: each its own recording, to "
                  "switch between in rerun.")
+        self.report = gui.add_button(
+            "Download report (.html)", icon=viser.Icon.FILE_TEXT,
+            hint="The current run and the kept runs as one web page to open in any browser, "
+                 "offline: the arm in 3D, the charts, the tables and every parameter.")
         self.data = gui.add_button(
             "Download data (.csv)", icon=viser.Icon.TABLE_EXPORT,
             hint="The current run's time series, with the columns of `flexarm simulate "
@@ -55,6 +60,8 @@ class Downloads:
         self.rerun_link = gui.add_html("", visible=False)
         self.recording.on_click(lambda event: event.client is not None and self.download(
             ".rrd", "The recording was not made", recording_file, with_kept=True))
+        self.report.on_click(lambda _: self.download(".html", "The report was not made",
+                                                     report_file, with_kept=True))
         self.data.on_click(lambda _: self.download(".csv", "The data were not written",
                                                    csv_bytes))
         self.figures.on_click(lambda _: self.download(".zip", "The figures were not drawn",
