@@ -16,13 +16,17 @@ import matplotlib.image
 import numpy as np
 import pytest
 from cli_run import run_flexarm
+from html_page import Page
 from rerun.chunk import RrdReader
+from waiting import wait_until
 
 import flexarm_core as fc
 from app import style
 from app.explorer.lessons_tab import lesson_label
 from app.files import CSV_COLUMNS
 from app.lessons import find_lesson
+from app.report import report_html
+from app.runs import KeptRun
 
 pytestmark = pytest.mark.browser
 
@@ -378,3 +382,83 @@ def test_the_figures_download_is_drawn_by_a_worker(open_tab, tmp_path) -> None:
         names = archive.namelist()
         assert len(names) == 7 and all(n.endswith(".png") for n in names)
         assert "fig4_shoulder_angle.png" in names
+
+
+def pixels(locator) -> np.ndarray:
+    """What an element shows, as (H, W, 3) RGB integers."""
+    image = matplotlib.image.imread(io.BytesIO(locator.screenshot(timeout=UPDATE_MS)))
+    return (image[..., :3] * 255).astype(int)
+
+
+def link1_pixels(rgb: np.ndarray) -> int:
+    """The pixels of link 1's blue (the 3D view shades it)."""
+    return int(np.count_nonzero((rgb[..., 2] > rgb[..., 0] + 80) & (rgb[..., 2] > 150)))
+
+
+def test_a_report_opens_offline_from_a_file_and_its_scrubber_moves_the_arm(browser,
+                                                                         tmp_path) -> None:
+    """The report page from file:// with every request but the file's refused: its tables
+    show the runs' tf, the labels show as text, the 3D view draws the arm and its time
+    scrubber moves it (its pixels change)."""
+    kept = KeptRun("<script>alert(1)</script>", fc.simulate(fc.replace_path(
+        fc.load_preset("paper"), "maneuver.delta", 0.3)), style.KEPT[0])
+    path = tmp_path / "report.html"
+    path.write_text(report_html(fc.simulate(fc.load_preset("paper")), "<b>now</b>", [kept]))
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    requested: list[str] = []
+
+    def only_the_file(route: Any) -> None:
+        requested.append(route.request.url)
+        if route.request.url == path.as_uri():
+            route.continue_()
+        else:
+            route.abort()
+
+    context.route("**/*", only_the_file)
+    page = context.new_page()
+    dialogs: list[str] = []
+    page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.dismiss()))
+    try:
+        page.goto(path.as_uri(), timeout=FIRST_LOAD_MS)
+        wait_for_text(page, PAPER_TF)
+        table = page.locator("table", has_text="current:")
+        header = table.locator("thead th")
+        assert [header.nth(i).inner_text() for i in (1, 2)] == ["current: <b>now</b>",
+                                                               kept.label]
+        tf = table.locator("tr", has_text="tf [s]").locator("td")
+        assert [tf.nth(i).inner_text() for i in (1, 2)] == [
+            "1.2245", f"{kept.result.metrics.tf_s:.4f}"]
+        player = page.frame_locator("iframe.player")
+        view, scrubber = player.locator("canvas").first, player.locator(".mantine-Slider-root")
+        scrubber.wait_for(timeout=FIRST_LOAD_MS)  # the scene is loaded and playing
+        page.locator("iframe.player").scroll_into_view_if_needed(timeout=UPDATE_MS)
+        time_box = player.locator("input").first
+
+        def scrub(share: float) -> np.ndarray:
+            """Click the scrubber at this share of its length (it pauses), and what the view
+            shows once it stands still."""
+            box = scrubber.bounding_box()
+            assert box is not None
+            scrubber.click(position={"x": share * box["width"], "y": box["height"] / 2},
+                           timeout=UPDATE_MS)
+            shown = [pixels(view)]
+
+            def still() -> bool:
+                shown.append(pixels(view))
+                return np.array_equal(shown[-2], shown[-1])
+
+            wait_until(still, "the paused 3D view to stand still", UPDATE_MS / 1e3)
+            return shown[-1]
+
+        early = scrub(0.2)
+        early_time = time_box.input_value()
+        assert len(np.unique(early.reshape(-1, 3), axis=0)) > 50, "the 3D view is blank"
+        assert link1_pixels(early) > 30, "link 1 (blue) is not drawn in the 3D view"
+        late = scrub(0.7)
+        assert time_box.input_value() != early_time
+        moved = np.count_nonzero(np.any(late != early, axis=-1))
+        assert moved > 200, f"the arm did not move with the scrubber ({moved} pixels changed)"
+        assert requested == [path.as_uri()] and dialogs == []
+        assert "b" not in {tag for tag, _ in Page(page.content()).elements}
+    finally:
+        context.close()
