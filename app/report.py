@@ -39,8 +39,9 @@ from .tables import metric_table, parameter_table
 
 QUESTIONS_HEADING = "## Questions"
 QUESTION = re.compile(r"^(\d+)\. ", re.MULTILINE)  # a question of the list, and its number
-# What the page may load: nothing from anywhere but itself (inline scripts, styles, images as
-# data: URIs; the 3D player's client decodes its scene into blob: URLs and runs a worker).
+# What the page may load: nothing but what it holds (inline scripts and styles, data: and
+# blob: URIs). The 3D player's client evaluates code and compiles WebAssembly (its zstd
+# decoder), and fetches its WebAssembly and environment map from data: URIs.
 CONTENT_POLICY = ("default-src 'none'; script-src 'unsafe-inline' 'unsafe-eval' "
                   "'wasm-unsafe-eval' blob:; style-src 'unsafe-inline'; img-src data: blob:; "
                   "font-src data:; media-src data: blob:; worker-src blob:; "
@@ -103,10 +104,9 @@ def other_references(config: fc.Config) -> dict[str, float | None] | None:
     return fc.reference_times(config, ("paper", "joint"))
 
 
-def _section(heading: str, body: str, css_class: str = "") -> str:
+def _section(heading: str, body: str) -> str:
     slug = re.sub(r"[^a-z]+", "-", heading.lower()).strip("-")
-    attributes = f' class="{css_class}"' if css_class else ""
-    return f'<section id="{slug}"{attributes}><h2>{escape(heading)}</h2>{body}</section>'
+    return f'<section id="{slug}"><h2>{escape(heading)}</h2>{body}</section>'
 
 
 def _header(result: fc.SimResult, label: str | None, kept: Sequence[KeptRun]) -> str:

@@ -458,6 +458,18 @@ def test_a_report_opens_offline_from_a_file_and_its_scrubber_moves_the_arm(brows
         assert time_box.input_value() != early_time
         moved = np.count_nonzero(np.any(late != early, axis=-1))
         assert moved > 200, f"the arm did not move with the scrubber ({moved} pixels changed)"
+        angles = page.locator("figure.chart", has_text="Joint angles [deg]")
+        angles.scroll_into_view_if_needed(timeout=UPDATE_MS)
+        box = angles.locator("svg").first.bounding_box()
+        assert box is not None
+        page.mouse.move(box["x"] + 0.5 * box["width"], box["y"] + 0.5 * box["height"])
+        readout = angles.locator(".readout").inner_text(timeout=UPDATE_MS)
+        hovered = re.fullmatch(r"t = ([\d.]+) s: shoulder θ1 ([-\d.]+) · .*", readout)
+        assert hovered is not None, readout  # the values under the pointer
+        at = float(hovered[1])
+        paper = fc.simulate(fc.load_preset("paper"))
+        assert 0.5 < at < 3.0 and float(hovered[2]) == pytest.approx(
+            np.degrees(np.interp(at, paper.t, paper.theta[:, 0])), abs=0.01)
         assert requested == [path.as_uri()] and dialogs == []
         assert "b" not in {tag for tag, _ in Page(page.content()).elements}
     finally:
