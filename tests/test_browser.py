@@ -384,6 +384,15 @@ def test_the_figures_download_is_drawn_by_a_worker(open_tab, tmp_path) -> None:
         assert "fig4_shoulder_angle.png" in names
 
 
+def test_the_report_download_is_made_by_a_worker(open_tab, tmp_path) -> None:
+    """"Download report (.html)": the report page of the tab's run, made in a worker process of
+    the server (which records its 3D scene on a server of its own)."""
+    path = downloaded(open_tab(), "Download report (.html)", tmp_path)
+    assert path.name == "flexarm-paper.html"
+    page = Page(path.read_text())
+    assert "tf = 1.2245 s" in page.body_text
+    assert "__VISER_EMBED_DATA__" in page.player()
+
 def pixels(locator) -> np.ndarray:
     """What an element shows, as (H, W, 3) RGB integers."""
     image = matplotlib.image.imread(io.BytesIO(locator.screenshot(timeout=UPDATE_MS)))
