@@ -356,6 +356,27 @@ def case_recording(result: fc.SimResult, simulate_s: float, repeats: int) -> Row
                note=f"{size / 1e6:.1f} MB; baseline: the run's simulate()")
 
 
+def case_report(result: fc.SimResult, simulate_s: float, repeats: int) -> list[Row]:
+    """The run's report page made (app.report.report_html: its 3D scene recorded on a viser
+    server of its own, its charts and tables), alone and with four kept runs (δ = 0, 0.15,
+    0.2, 0.3), against the simulate() that made the run, timed in this same benchmark."""
+    from app.report import report_html
+    from app.runs import KeptRun
+    from app.style import KEPT
+
+    kept = [KeptRun(f"δ = {delta:g}", fc.simulate(fc.replace_path(result.config,
+                                                                   "maneuver.delta", delta)),
+                    color) for delta, color in zip((0.0, 0.15, 0.2, 0.3), KEPT, strict=True)]
+    rows = []
+    for runs, label in (((), "alone"), (kept, "with 4 kept runs")):
+        samples, page = timed(lambda runs=runs: report_html(result, None, runs), repeats)
+        rows.append(Row(f"report page of the paper run, {label}, made", "s", samples, None,
+                        baseline_s=simulate_s, ratio=simulate_s / float(np.median(samples)),
+                        note=f"{len(page.encode()) / 1e6:.1f} MB; baseline: the run's "
+                             "simulate()"))
+    return rows
+
+
 class DrawingTab:
     """A tab on the playback clock whose frames take `draw_s` to draw; it notes each tick's dt
     and adds the time it drew to `drawn` under the tick's time (one entry a round)."""
@@ -640,6 +661,8 @@ def main(argv: list[str] | None = None) -> int:
     if "sim2" in runs:
         run_case(rows, "recording", lambda: [case_recording(runs["sim2"], sim2_row.median,
                                                             reps["record"])])
+        run_case(rows, "report", lambda: case_report(runs["sim2"], sim2_row.median,
+                                                     reps["record"]))
     run_case(rows, "playback clock", case_playback_clock)
     import bench_sweeps
 
