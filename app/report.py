@@ -28,7 +28,7 @@ from markdown_it import MarkdownIt
 import flexarm_core as fc
 
 from .chart_data import LineStyle
-from .explorer.results_text import comparison_markdown, metrics_markdown
+from .explorer.results_text import comparison_markdown, metrics_markdown, other_references
 from .labels import markdown_text
 from .lessons import RESULTS_HEADING, Lesson
 from .report_charts import arm_from_above, charts_html, legend
@@ -90,18 +90,10 @@ def report_html(result: fc.SimResult, label: str | None = None, kept: Sequence[K
             + f"</main><script>{SCRIPT}</script></body></html>")
 
 
-def report_file(result: fc.SimResult, label: str | None = None,
-                kept: Sequence[KeptRun] = ()) -> bytes:
+def report_file(result: fc.SimResult, label: str | None = None, kept: Sequence[KeptRun] = (),
+                lesson: tuple[Lesson, int] | None = None) -> bytes:
     """The report page as the bytes of a file (UTF-8): the explorer's download."""
-    return report_html(result, label, kept).encode()
-
-
-def other_references(config: fc.Config) -> dict[str, float | None] | None:
-    """For a minimum-time run, the tf of the paper and joint references on the same arm and
-    maneuver (as the explorer's metrics panel shows them); None for the other kinds."""
-    if config.maneuver.reference != "minimum-time":
-        return None
-    return fc.reference_times(config, ("paper", "joint"))
+    return report_html(result, label, kept, lesson).encode()
 
 
 def _section(heading: str, body: str) -> str:

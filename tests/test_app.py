@@ -1133,3 +1133,23 @@ def test_runs_of_uploaded_settings_are_named_once(new_session, monkeypatch) -> N
     click(session.controls.data)
     wait_idle(session)
     assert [name for name, _ in files] == ["flexarm-lab-week-3.csv"]
+
+
+def test_the_report_of_a_lesson_step_holds_the_lesson(new_session, monkeypatch) -> None:
+    """A lesson's step loaded and downloaded as a report: the lesson's text and its questions,
+    each with a box to answer in, above the run; once a value is changed, the run is no longer
+    the step's, and the report is of the run alone."""
+    session = new_session()
+    lesson = lessons()[0]
+    click(choose_lesson(session, lesson)[1])
+    wait_idle(session)
+    files = sent_files(session, monkeypatch)
+    click(session.downloads.report)
+    wait_idle(session)
+    step_page = Page(files[-1][1].decode())
+    assert lesson.title in step_page.body_text
+    assert any(tag == "textarea" for tag, _ in step_page.elements)
+    set_delta(session, 0.3)
+    click(session.downloads.report)
+    wait_idle(session)
+    assert not any(tag == "textarea" for tag, _ in Page(files[-1][1].decode()).elements)

@@ -16,6 +16,7 @@ import flexarm_core as fc
 
 from ..files import csv_bytes, figures_zip, recording_file
 from ..labels import download_name
+from ..lessons import Lesson
 from ..report import report_file
 from ..runs import KeptRun
 from .compare import PRESET_LABEL
@@ -29,15 +30,18 @@ class Downloads:
     process, sparing its other tabs a second of rerun's or matplotlib's time and memory), then
     sent; one at a time, the next only once the last has left for the tab (`connection`'s
     unread bytes: outbound.py). It reaches the tab through `current()` (the run on screen, its
-    label and the kept runs) and `tell(kind, text)`."""
+    label and the kept runs), `lesson_step()` (the lesson and step on screen, for the report)
+    and `tell(kind, text)`."""
 
     def __init__(self, gui: viser.GuiApi, client: viser.ClientHandle | viser.ViserServer,
                  runs: RunQueue, make: Callable[..., bytes],
                  current: Callable[[], tuple[fc.SimResult | None, str, Sequence[KeptRun]]],
                  tell: Callable[[str | None, str], None],
-                 connection: Connection | None = None) -> None:
+                 connection: Connection | None = None,
+                 lesson_step: Callable[[], tuple[Lesson, int] | None] = lambda: None) -> None:
         self.client, self.runs, self.make = client, runs, make
         self.current, self.tell, self.connection = current, tell, connection
+        self.lesson_step = lesson_step
         self.busy = False  # a file is being made or sent for the tab
         self.sent = 0  # the size of the last file sent [bytes]
         self.lock = threading.Lock()
@@ -60,8 +64,8 @@ class Downloads:
         self.rerun_link = gui.add_html("", visible=False)
         self.recording.on_click(lambda event: event.client is not None and self.download(
             ".rrd", "The recording was not made", recording_file, with_kept=True))
-        self.report.on_click(lambda _: self.download(".html", "The report was not made",
-                                                     report_file, with_kept=True))
+        self.report.on_click(lambda _: self.download(
+            ".html", "The report was not made", report_file, True, self.lesson_step()))
         self.data.on_click(lambda _: self.download(".csv", "The data were not written",
                                                    csv_bytes))
         self.figures.on_click(lambda _: self.download(".zip", "The figures were not drawn",
@@ -72,7 +76,7 @@ class Downloads:
         return 0 if self.connection is None else self.connection.unread()
 
     def download(self, suffix: str, failed: str, content: Callable[..., bytes],
-                 with_kept: bool = False) -> None:
+                 with_kept: bool = False, *more: object) -> None:
         """Make a file of the run on screen, `content(result)` (or with its label and the kept
         runs, `content(result, label, kept)`), and send it to the tab, named by the run's
         name and label (none when the label is only the name); not while the last is being made or
@@ -92,7 +96,7 @@ class Downloads:
                                f"{on_its_way}; try again once it has arrived.")
             return
         name = download_name(result.config.name, label, suffix)
-        args = (result, label, tuple(kept)) if with_kept else (result,)
+        args = (result, label, tuple(kept), *more) if with_kept else (result,)
         self.runs.add("download", Batch([args], lambda args: self.make(content, *args),
                                         partial(self._made, name, failed)))
 

@@ -59,6 +59,7 @@ class LessonsTab:
             self.answer = gui.add_markdown("", visible=False)
         self.answers = answers
         self.steps: list[viser.GuiButtonHandle] = []
+        self.loaded: tuple[Lesson, int] | None = None  # the last step loaded
         self.lock = threading.Lock()  # one change of lesson at a time
         self.choice.on_update(lambda _: self.show(self.choice.value))
         self.reveal.on_click(lambda _: self.toggle_answer())
@@ -79,6 +80,16 @@ class LessonsTab:
             if lesson is not None:
                 self._add_steps(lesson)
 
+    def load_step(self, lesson: Lesson, number: int) -> None:
+        self.loaded = (lesson, number)
+        self.load(lesson.preset, lesson.config(number))
+
+    def step_shown(self, config: fc.Config) -> tuple[Lesson, int] | None:
+        """The lesson and step (from 1) a run of `config` is, if it is the last step loaded."""
+        if self.loaded is not None and self.loaded[0].config(self.loaded[1]) == config:
+            return self.loaded
+        return None
+
     def toggle_answer(self) -> None:
         with self.updating():
             shown = not self.answer.visible and self.answers
@@ -96,7 +107,7 @@ class LessonsTab:
                     hint="Set this step's values (the others as the lesson's preset has "
                          "them) and run.")
                 button.on_click(lambda _, lesson=lesson, number=number:
-                                self.load(lesson.preset, lesson.config(number)))
+                                self.load_step(lesson, number))
                 self.steps.append(button)
 
 

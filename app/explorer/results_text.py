@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from functools import lru_cache
 from html import escape
 
 import flexarm_core as fc
@@ -55,6 +56,16 @@ def real_arm_warning(config: fc.Config) -> str | None:
         ("elbow backlash", config.arm.elbow_backlash_deg > 0),
         ("damping", any(config.arm.damping_ratio))) if active]
     return None if not on else f"Real arm: {', '.join(on)} on (not the paper's ideal arm)."
+
+
+@lru_cache(maxsize=32)
+def other_references(config: fc.Config) -> dict[str, float | None] | None:
+    """For a minimum-time run, the tf of the paper and joint references it is measured against
+    (milliseconds to plan both), as the metrics show beside its tf; None for the other
+    kinds."""
+    if config.maneuver.reference != "minimum-time":
+        return None
+    return fc.reference_times(config, ("paper", "joint"))
 
 
 def max_error(result: fc.SimResult) -> tuple[list[float], str]:

@@ -27,7 +27,6 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
 from contextlib import contextmanager
-from functools import lru_cache
 from typing import Any
 
 import viser
@@ -52,6 +51,7 @@ from .results_text import (
     comparison_markdown,
     frequencies_markdown,
     metrics_markdown,
+    other_references,
     real_arm_warning,
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
@@ -61,15 +61,6 @@ from .sweep_tab import SweepTab
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
 LOADS_PER_S = 4  # presets, settings files and lesson steps a tab loads a second, at most
-
-
-@lru_cache(maxsize=32)
-def other_references(config: fc.Config) -> dict[str, float | None] | None:
-    """For a minimum-time run, the tf of the paper and joint references it is measured against
-    (milliseconds to plan both); None for the other kinds."""
-    if config.maneuver.reference != "minimum-time":
-        return None
-    return fc.reference_times(config, ("paper", "joint"))
 
 
 class Session:
@@ -132,7 +123,9 @@ class Session:
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
         self.downloads = Downloads(gui, client, self.runs, self.runner.run,
                                    lambda: (self.result, self.kept_runs.label(),
-                                            self.kept_runs.kept), self.tell, connection)
+                                            self.kept_runs.kept), self.tell, connection,
+                                   lambda: None if self.result is None
+                                   else self.lessons.step_shown(self.result.config))
         self.results = add_results_panel(gui)
         self.status_line.stale = self.results.stale
         p, d = self.player, self.downloads
