@@ -14,7 +14,7 @@ process of its own with a pipe to it, so one can be lost or stopped alone:
 - each tab calls through a `Lane` of its own: waiting runs get workers lane by lane, the lane
   served least recently first, so tabs take turns however many runs each asks for; a lane
   closed (its tab has gone) drops its runs still waiting at once (LaneClosedError);
-- a heavy run (one whose budget is over HEAVY_STEP_COORDINATES) never takes the last free
+- a heavy run (one its budget estimates over HEAVY_ESTIMATED_S) never takes the last free
   worker, so however many heavy runs are waiting, a light one (most take tens of
   milliseconds) gets a worker at once or after a light run ahead of it.
 """
@@ -35,9 +35,15 @@ import flexarm_core as fc
 from flexarm_core.sweeps import Outcome, run_point
 
 T = typing.TypeVar("T")
-HEAVY_STEP_COORDINATES = 300_000  # a run over this budget is heavy (the paper preset: 38,700)
+HEAVY_ESTIMATED_S = 0.1  # a run estimated longer is heavy (fc.RunBudget.estimated_s; the
+# paper preset: 0.02 s)
 START_TIMEOUT_S = 120.0  # a new worker must be ready within this
 RESTART_DELAY_S = 1.0  # between attempts to start a worker that failed to start
+
+
+def is_heavy(budget: fc.RunBudget) -> bool:
+    """Whether a run of this budget is heavy: it never takes the last free worker."""
+    return budget.estimated_s > HEAVY_ESTIMATED_S
 
 
 class WorkerLostError(RuntimeError):
@@ -282,7 +288,7 @@ class Lane:
         run and goes with the config to the worker's fc.simulate (which refuses another
         config's)."""
         budget = fc.run_budget(config) if budget is None else budget
-        heavy = budget.step_coordinates > HEAVY_STEP_COORDINATES
+        heavy = is_heavy(budget)
         return typing.cast(fc.SimResult,
                            self.pool._run((fc.simulate, (config, budget)), heavy, self))
 
@@ -291,7 +297,7 @@ class Lane:
         (no arrays come back), heavy or light by its budget as a run is; raises what __call__
         raises but the run's own errors, which are its outcome."""
         try:
-            heavy = fc.run_budget(config).step_coordinates > HEAVY_STEP_COORDINATES
+            heavy = is_heavy(fc.run_budget(config))
         except fc.ConfigError as exc:
             return Outcome(type(exc).__name__, str(exc))
         return typing.cast(Outcome, self.pool._run((run_point, (config,)), heavy, self))

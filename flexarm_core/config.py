@@ -31,13 +31,18 @@ MIN_BEAM_LENGTH = 0.01  # [m] the shortest flexible span l - r of a link
 
 # The budget of one run. Every value inside the ranges below makes a configuration, but not
 # every combination makes a run of reasonable cost: a tiny eta_ddot_max makes tf hours long,
-# stiff links with six modes need a tiny step. What a run will cost is known before it starts
-# (simulation.run_budget: simulated time, integrator steps x coordinates, output samples), and
-# a run over any of these limits is refused with a ConfigError naming the fields that drive it.
-# At the limits a run takes a few seconds and a few hundred MB on a laptop core.
+# stiff links with six modes need a tiny step, sensor noise through the elbow's torque limit
+# or backlash makes each step up to a hundred times dearer. What a run will cost is known before
+# it starts (simulation.run_budget: simulated time, integrator steps x coordinates, output
+# samples, and the time they take, estimated), and a run over any of these limits is refused
+# with a ConfigError naming the fields that drive it. At the limits a run takes a few hundred
+# MB, and at most MAX_ESTIMATED_S by the estimate: the costliest runs measured took 1.7x their
+# estimate (bench/bench_budget.py), so an allowed run takes at most about 10 s on one core,
+# half the 20 s after which the explorer stops a run, which leaves room for a shared core.
 MAX_DURATION_S = 120.0  # [s] simulated time tf + simulation.settle
 MAX_STEP_COORDINATES = 3_000_000  # integrator steps x coordinates (2 joints + the modes)
 MAX_SAMPLES = 200_000  # output samples, (tf + settle) x simulation.sample_rate
+MAX_ESTIMATED_S = 6.0  # [s] the run's time on one core, estimated (RunBudget.estimated_s)
 # A digital controller (controller.sample_rate) adds control samples, one per integrator
 # step at most: the step divides the sample period, so MAX_STEP_COORDINATES bounds them too.
 MAX_CONTROL_RATE = 100_000.0  # [Hz]

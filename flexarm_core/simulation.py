@@ -13,6 +13,7 @@ import numpy as np
 
 from .config import (
     MAX_DURATION_S,
+    MAX_ESTIMATED_S,
     MAX_SAMPLES,
     MAX_STEP_COORDINATES,
     REFERENCE_KINDS,
@@ -32,7 +33,7 @@ from .controller import (
 )
 from .integrator import GAUSS_C, arm_trajectory
 from .minimum_time import minimum_time_plan
-from .model import ArmModel, build_model, tip_deflections
+from .model import ArmModel, build_model, mass_matrix, tip_deflections
 from .reference import (
     Reference,
     ReferencePlan,
@@ -57,6 +58,37 @@ MIN_STEP = 5e-5  # [s]
 STEP_PHASE = 1.0
 
 
+# What a run costs: the CPU time of a run of a new configuration (nothing kept from a run
+# before) on one core of a 2-core AMD EPYC with the compiled integrator (plain Python takes
+# hundreds of times longer), calibrated there with bench/bench_budget.py, which `make bench`
+# runs to print every estimate against the time measured (each within 3x; the costliest
+# runs took up to twice their estimate). A run's time is RUN_SETUP_S, planning, and its
+# step-coordinates (integrator steps x coordinates) at STEP_COORDINATE_S, plus what the real
+# arm's switches add to each:
+RUN_SETUP_S = 0.010  # [s] the arm's model, the reference's plan, the result's series
+MINIMUM_TIME_PLANNING_S = 0.25  # [s] a minimum-time reference's planning (the paper
+# maneuver's 0.22 s; 0.5-0.6 s when no maneuver is found)
+STEP_COORDINATE_S = 0.28e-6  # [s] of the paper's continuous linear loop
+DIGITAL_STEP_COORDINATE_S = 0.45e-6  # [s] of a digital controller's loop, whatever its
+# switches (its limits, dead zone and noise act on the torques held over a period)
+# Under continuous control, more:
+NOISE_STEP_COORDINATE_S = 0.45e-6  # [s] with sensor noise: a new draw every step, so the
+# predictor misses and simplified Newton takes 3-4 iterations a step instead of 1-2
+KINK_STEP_COORDINATE_S = 0.1e-6  # [s] with torque limits or backlash: the kinks of a clip and
+# a dead zone in the right-hand side, which a few steps cross with substeps
+KINKED_NOISE_S = 4.9e-6  # [s] with both, times sqrt(N) and the sum over the joints of
+# weight x share. A joint's rate feedback is a fast pole lambda (its gain over the small
+# effective inertia) that settles within a step when h lambda >> 1: a noise draw then sends
+# the torque across a kink within the step, where simplified Newton with the Jacobian of the
+# step's start fails; the step is tried again with the full Jacobian, then as 2, 4, 8, ...
+# substeps (integrator.py), each with a new 2N x 2N Newton matrix. The share of the steps
+# that do, x^2 / (x^2 + KINK_SHARE_X^2) with x = h lambda, and the joint's weight: 1 for a
+# torque limit on a noisy torque, DEAD_ZONE_WEIGHT for the elbow's dead zone, which any noise
+# shakes the arm across (root-moment noise too, on the shoulder's torque only), the larger.
+KINK_SHARE_X = 3.75
+DEAD_ZONE_WEIGHT = 0.4
+
+
 class SimulationError(RuntimeError):
     """The integrator could not continue (e.g. the arm left the model's range)."""
 
@@ -73,6 +105,15 @@ class RunBudget:
     stride: int  # integrator steps per output sample
     n_coords: int  # generalized coordinates: 2 joint angles + the modes of both links
     sample_steps: int = 0  # integrator steps per control sample (0: continuous control)
+    step_coordinate_s: float = STEP_COORDINATE_S  # a step-coordinate's time, estimated [s]
+    kinked_noise_s: float = 0.0  # the part of it due to noisy torques through kinks [s]
+    planning_s: float = 0.0  # planning the reference, estimated (minimum-time) [s]
+
+    @property
+    def estimated_s(self) -> float:
+        """The run's time on one core of the reference machine, estimated (see
+        STEP_COORDINATE_S): what the pool's heavy runs and MAX_ESTIMATED_S go by."""
+        return RUN_SETUP_S + self.planning_s + self.step_coordinates * self.step_coordinate_s
 
     @property
     def control_rate(self) -> float:
@@ -110,8 +151,9 @@ def run_budget(config: Config, model: ArmModel | None = None,
                plan: ReferencePlan | None = None) -> RunBudget:
     """The cost of simulating `config` (milliseconds to compute: the modes and the reference's
     tf, nothing integrated; without its plan, a minimum-time reference is costed at the upper
-    bound on its tf, reference.longest_tf). Raises ConfigError, naming the fields that drive
-    it, if the run would exceed MAX_DURATION_S, MAX_SAMPLES or MAX_STEP_COORDINATES."""
+    bound on its tf, reference.longest_tf), its time estimated. Raises ConfigError, naming
+    the fields that drive it, if the run would exceed MAX_DURATION_S, MAX_SAMPLES,
+    MAX_STEP_COORDINATES or MAX_ESTIMATED_S."""
     model = model or arm_model(config.arm)
     tf = plan.tf if plan is not None else longest_tf(
         model, config.maneuver, input_shaper(model, config.maneuver, config.controller))
@@ -130,8 +172,10 @@ def run_budget(config: Config, model: ArmModel | None = None,
             "the run (simulation.settle)"))
     control_rate = config.controller.sample_rate
     h, n_steps, stride = time_grid(model, duration, rate, control_rate)
+    step_s, kinked_s = step_coordinate_seconds(config, model, h)
+    planning_s = MINIMUM_TIME_PLANNING_S if config.maneuver.reference == "minimum-time" else 0.0
     budget = RunBudget(config, tf, duration, h, n_steps, stride, model.n_coords,
-                       sample_steps(h, control_rate))
+                       sample_steps(h, control_rate), step_s, kinked_s, planning_s)
     if budget.step_coordinates > MAX_STEP_COORDINATES and control_rate and (
             time_grid(model, duration, rate)[1] * model.n_coords <= MAX_STEP_COORDINATES):
         raise ConfigError("controller.sample_rate", (
@@ -148,7 +192,52 @@ def run_budget(config: Config, model: ArmModel | None = None,
             "less stiff or heavier links (arm.link1/link2 EI and rho: the fastest mode, "
             f"{model.max_frequency / (2 * math.pi):,.0f} Hz, sets the step), or a shorter "
             "run (simulation.settle)"))
+    if budget.estimated_s > MAX_ESTIMATED_S:
+        raise _too_slow(budget)
     return budget
+
+
+def step_coordinate_seconds(config: Config, model: ArmModel, h: float) -> tuple[float, float]:
+    """A step-coordinate's time at step h [s], estimated (STEP_COORDINATE_S and the constants
+    after it), and the part of it due to noisy torques through kinks (KINKED_NOISE_S)."""
+    gains = config.controller
+    if gains.sample_rate > 0:
+        return DIGITAL_STEP_COORDINATE_S, 0.0
+    noisy = np.any(noise_torque(gains, np.diag(sensor_noise_std(config))) != 0,
+                   axis=0)  # [shoulder, elbow]: is its commanded torque noisy?
+    limits, dead_zones = np.split(torque_limits_and_dead_zones(config), 2)
+    kinked = (limits > 0) | (dead_zones > 0)
+    seconds = float(STEP_COORDINATE_S + NOISE_STEP_COORDINATE_S * np.any(noisy)
+                    + KINK_STEP_COORDINATE_S * np.any(kinked))
+    if not (np.any(noisy) and np.any(kinked)):
+        return seconds, 0.0
+    weight = np.maximum((limits > 0) & noisy, DEAD_ZONE_WEIGHT * (dead_zones > 0))
+    _, Gv = feedback_matrices(model, gains)
+    poles = np.diag(Gv @ np.linalg.solve(mass_matrix(model, np.zeros(model.n_coords)),
+                                         model.input_matrix))  # [1/s] at rest, elbow straight
+    x = np.minimum(h * poles, 1e3)  # (a share of 1 from there on; the square stays finite)
+    share = x**2 / (x**2 + KINK_SHARE_X**2)
+    kinked_s = KINKED_NOISE_S * math.sqrt(model.n_coords) * float(np.sum(weight * share))
+    return seconds + kinked_s, kinked_s
+
+
+def _too_slow(budget: RunBudget) -> ConfigError:
+    """The ConfigError of a run whose estimated time is over MAX_ESTIMATED_S. Only sensor
+    noise through torque limits or backlash makes one (MAX_STEP_COORDINATES keeps any other
+    run within half of it: tests/test_budget.py), so it names the noise field set."""
+    noise = budget.config.controller.sensor_noise
+    field = next(f"controller.sensor_noise.{name}" for name in
+                 ("rate_deg_s", "encoder_deg", "root_moment_nm") if getattr(noise, name))
+    n = budget.step_coordinates
+    without = budget.estimated_s - budget.kinked_noise_s * n
+    return ConfigError(field, (
+        f"the run would take about {budget.estimated_s:,.0f} s on one core (estimated: "
+        f"{n:,} step-coordinates at {budget.step_coordinate_s * 1e6:.3g} µs, as sensor noise "
+        "meets torque limits or backlash under continuous control), and a run may take at "
+        f"most {MAX_ESTIMATED_S:g} s: without the noise (controller.sensor_noise) or without "
+        "the limits and backlash (controller.torque_limit, arm.elbow_backlash_deg) it would "
+        f"take about {without:.2g} s; a digital controller (controller.sample_rate), fewer "
+        "modes (arm.n_modes) or a shorter run (simulation.settle) shorten it too"))
 
 
 # A digital controller's period is a whole number of integrator steps, within this fraction
@@ -305,15 +394,22 @@ def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
     return references
 
 
-def sensor_noise(config: Config, n: int) -> np.ndarray | None:
-    """(n, 5) normal draws of the sensor noise [theta1, theta2e (rad), theta1', theta2e'
-    (rad/s), R (N m)], reproducible by controller.sensor_noise.seed; None if it is all 0."""
+def sensor_noise_std(config: Config) -> np.ndarray:
+    """(5,) standard deviations of the sensor noise [theta1, theta2e (rad), theta1', theta2e'
+    (rad/s), R (N m)]."""
     noise = config.controller.sensor_noise
-    std = np.array([math.radians(noise.encoder_deg)] * 2 + [math.radians(noise.rate_deg_s)] * 2
-                   + [noise.root_moment_nm])
+    return np.array([math.radians(noise.encoder_deg)] * 2
+                    + [math.radians(noise.rate_deg_s)] * 2 + [noise.root_moment_nm])
+
+
+def sensor_noise(config: Config, n: int) -> np.ndarray | None:
+    """(n, 5) normal draws of the sensor noise (sensor_noise_std), reproducible by
+    controller.sensor_noise.seed; None if it is all 0."""
+    std = sensor_noise_std(config)
     if not np.any(std):
         return None
-    return np.random.default_rng(noise.seed).standard_normal((n, 5)) * std
+    rng = np.random.default_rng(config.controller.sensor_noise.seed)
+    return rng.standard_normal((n, 5)) * std
 
 
 def torque_limits_and_dead_zones(config: Config) -> np.ndarray:

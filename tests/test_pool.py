@@ -16,11 +16,11 @@ from waiting import wait_until
 
 import flexarm_core as fc
 from app.pool import (
-    HEAVY_STEP_COORDINATES,
     LaneClosedError,
     RunTimeLimitError,
     SimulationPool,
     WorkerLostError,
+    is_heavy,
 )
 
 WAIT_S = 60.0
@@ -41,8 +41,8 @@ def worker_pids(pool: SimulationPool) -> list[int]:
 
 
 def test_the_long_run_is_heavy_and_the_paper_run_light() -> None:
-    assert fc.run_budget(PAPER).step_coordinates < HEAVY_STEP_COORDINATES
-    assert fc.run_budget(LONG).step_coordinates > HEAVY_STEP_COORDINATES
+    assert not is_heavy(fc.run_budget(PAPER))
+    assert is_heavy(fc.run_budget(LONG))
 
 
 def test_a_worker_killed_mid_run_fails_that_run_and_is_replaced(pool) -> None:
