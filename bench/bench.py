@@ -1,7 +1,7 @@
 # ruff: noqa: E402  (the thread counts must be set before numpy is imported)
 """`make bench`: timing and accuracy of flexarm_core.simulate() against the speed targets in
-the README, and the timings the tests leave to it: a recording's write and the playback
-clock's frame rate.
+the README, and the timings the tests leave to it: a recording's write, the playback clock's
+frame rate and the run budget's time estimates (bench_budget.py).
 
 Prints one table (each case, its median and min-max spread over repeated runs, the
 straightforward baseline measured in the same run, the ratio, the accuracy figures and
@@ -667,6 +667,9 @@ def main(argv: list[str] | None = None) -> int:
     import bench_sweeps
 
     run_case(rows, "sweeps", lambda: [Row(**d) for d in bench_sweeps.run(args.quick)])
+    import bench_budget
+
+    run_case(rows, "run budget", lambda: [Row(**d) for d in bench_budget.run(args.quick)])
     seconds = 60.0 if not args.quick else 10.0
     if not args.no_explorer:
         explorer_rows(rows, args.sessions, seconds, 30.0 if not args.quick else 10.0)
