@@ -4,8 +4,8 @@ that flexarm_core.simulation's cost constants were calibrated on, the run's esti
 (fc.run_budget(config).estimated_s) against the time it takes; and the time of run_budget
 itself.
 
-Each case is a preset, its modes and a combination of switches (the noise at about the
-amplitude that costs most, as the estimate assumes). Measured is the fastest of a few
+Each case is a preset, its modes and a combination of switches (the noise and the backlash at
+about the amplitude that costs most, as the estimate assumes). Measured is the fastest of a few
 fc.simulate(config), each with nothing kept from a run before (the arm's model, the
 reference's plan and samples, a minimum-time maneuver) as a run of a new configuration is, in
 CPU seconds of this process on one thread: the machine is shared, and the CPU time is what a
@@ -42,7 +42,7 @@ REPEATS = 2  # runs of a case, the fastest counted ...
 ONCE_S = 2.0  # ... or one, if it took longer than this
 
 LIMITS = {"controller.torque_limit": (1.2, 0.3)}  # [N m] below the paper maneuver's peaks
-BACKLASH = {"arm.elbow_backlash_deg": 1.0}
+BACKLASH = {"arm.elbow_backlash_deg": 3.0}
 RATE_NOISE = {"controller.sensor_noise.rate_deg_s": 30.0}  # about the costliest amplitudes
 ENCODER_NOISE = {"controller.sensor_noise.encoder_deg": 3.0}
 ROOT_NOISE = {"controller.sensor_noise.root_moment_nm": 3.0}

@@ -36,9 +36,9 @@ MIN_BEAM_LENGTH = 0.01  # [m] the shortest flexible span l - r of a link
 # it starts (simulation.run_budget: simulated time, integrator steps x coordinates, output
 # samples, and the time they take, estimated), and a run over any of these limits is refused
 # with a ConfigError naming the fields that drive it. At the limits a run takes a few hundred
-# MB, and at most MAX_ESTIMATED_S by the estimate: the costliest runs measured took 1.7x their
-# estimate (bench/bench_budget.py), so an allowed run takes at most about 10 s on one core,
-# half the 20 s after which the explorer stops a run, which leaves room for a shared core.
+# MB, and at most MAX_ESTIMATED_S by the estimate: the costliest runs measured took 1.5x their
+# estimate (bench/bench_budget.py), so an allowed run takes at most about 9 s on one core,
+# under half the 20 s after which the explorer stops a run: room for a core it shares.
 MAX_DURATION_S = 120.0  # [s] simulated time tf + simulation.settle
 MAX_STEP_COORDINATES = 3_000_000  # integrator steps x coordinates (2 joints + the modes)
 MAX_SAMPLES = 200_000  # output samples, (tf + settle) x simulation.sample_rate

@@ -62,7 +62,7 @@ STEP_PHASE = 1.0
 # before) on one core of a 2-core AMD EPYC with the compiled integrator (plain Python takes
 # hundreds of times longer), calibrated there with bench/bench_budget.py, which `make bench`
 # runs to print every estimate against the time measured (each within 3x; the costliest
-# runs took up to twice their estimate). A run's time is RUN_SETUP_S, planning, and its
+# runs took up to 1.5 times their estimate). A run's time is RUN_SETUP_S, planning, and its
 # step-coordinates (integrator steps x coordinates) at STEP_COORDINATE_S, plus what the real
 # arm's switches add to each:
 RUN_SETUP_S = 0.010  # [s] the arm's model, the reference's plan, the result's series
@@ -82,11 +82,13 @@ KINKED_NOISE_S = 4.9e-6  # [s] with both, times sqrt(N) and the sum over the joi
 # the torque across a kink within the step, where simplified Newton with the Jacobian of the
 # step's start fails; the step is tried again with the full Jacobian, then as 2, 4, 8, ...
 # substeps (integrator.py), each with a new 2N x 2N Newton matrix. The share of the steps
-# that do, x^2 / (x^2 + KINK_SHARE_X^2) with x = h lambda, and the joint's weight: 1 for a
-# torque limit on a noisy torque, DEAD_ZONE_WEIGHT for the elbow's dead zone, which any noise
-# shakes the arm across (root-moment noise too, on the shoulder's torque only), the larger.
+# that do, x^2 / (x^2 + KINK_SHARE_X^2) with x = h lambda, and the joint's weight, its kinks'
+# added: 1 for a torque limit on a noisy torque, DEAD_ZONE_WEIGHT for the elbow's dead zone
+# (at its costliest widths, 3-10 degrees), which is crossed also when only the shoulder's
+# torque is noisy (root-moment noise shakes the arm), at SHAKEN_WEIGHT of that.
 KINK_SHARE_X = 3.75
-DEAD_ZONE_WEIGHT = 0.4
+DEAD_ZONE_WEIGHT = 0.7
+SHAKEN_WEIGHT = 0.5
 
 
 class SimulationError(RuntimeError):
@@ -211,7 +213,8 @@ def step_coordinate_seconds(config: Config, model: ArmModel, h: float) -> tuple[
                     + KINK_STEP_COORDINATE_S * np.any(kinked))
     if not (np.any(noisy) and np.any(kinked)):
         return seconds, 0.0
-    weight = np.maximum((limits > 0) & noisy, DEAD_ZONE_WEIGHT * (dead_zones > 0))
+    weight = ((limits > 0) & noisy) + DEAD_ZONE_WEIGHT * (dead_zones > 0) * np.where(
+        noisy, 1.0, SHAKEN_WEIGHT)
     _, Gv = feedback_matrices(model, gains)
     poles = np.diag(Gv @ np.linalg.solve(mass_matrix(model, np.zeros(model.n_coords)),
                                          model.input_matrix))  # [1/s] at rest, elbow straight
