@@ -665,3 +665,38 @@ def test_a_loopback_explorer_shows_no_class_address(served: Served) -> None:
     assert "Students open" not in served.output()
     with open_tab(served) as tab:
         assert tab.uuid_of("Class address (QR)") is None
+
+
+COSTLIEST_REAL_ARM = {"Elbow backlash [deg]": 2.0, "Rate noise [deg/s]": 10.0,
+                      "Shoulder limit [N·m]": 1.2, "Elbow limit [N·m]": 0.3}
+
+
+def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Served) -> None:
+    """Two tabs make the arm as real (and costly) as it gets and sweep it, 50 runs after 50
+    runs: their runs are heavy and never take the last free worker, and tabs take turns, so a
+    tab of the paper preset keeps seeing its changes' results within a second."""
+    attackers = [ViserTab(served.url, source=f"127.0.0.{7 + k}") for k in range(2)]
+    victim = ViserTab(served.url, source="127.0.0.9")
+    try:
+        for tab in (*attackers, victim):
+            tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "a first run")
+        for tab in attackers:
+            for label, value in COSTLIEST_REAL_ARM.items():
+                tab.send_update(tab.find(label), {"value": value})
+            tab.send_update(tab.find("Number of runs"), {"value": 50})
+            tab.send_update(tab.find("Run sweep"), {"value": True})
+        for tab in attackers:
+            tab.wait_for(lambda tab=tab: "sweep: " in status(tab), "the sweeps under way")
+        latencies, delta = [], victim.find("δ [s]")
+        for value in (0.15, 0.2, 0.25, 0.3, 0.35):
+            expected, started = tf_text(value), time.monotonic()
+            victim.send_update(delta, {"value": value})
+            victim.wait_for(lambda expected=expected: expected in victim.text_containing("tf ="),
+                            f"the paper tab's run of δ = {value}")
+            latencies.append(time.monotonic() - started)
+        print(f"paper tab latencies beside two costly sweeps: {[f'{t:.3f}' for t in latencies]}")
+        assert all("sweep: " in status(tab) for tab in attackers)  # still sweeping meanwhile
+        assert sorted(latencies)[len(latencies) // 2] < 1.0
+    finally:
+        for tab in (victim, *attackers):
+            tab.close()
