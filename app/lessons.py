@@ -38,16 +38,14 @@ import itertools
 import math
 import re
 import tomllib
-import typing
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import cache
 from importlib.resources import files
 from typing import Any
 
 import flexarm_core as fc
-from flexarm_core.result import Metrics
-from flexarm_core.sweeps import metric_columns
+from flexarm_core.sweeps import metric_columns, metric_names
 
 LABS = files("app.labs")  # package data: assets/labs/ in the source tree
 FENCE = "+++"  # the line before and after the front matter
@@ -158,23 +156,6 @@ def measure(outcome: fc.SimResult | fc.UnreachableTargetError) -> dict[str, floa
         names = ERROR_METRICS["UnreachableTargetError"]
         return {name: float(v) for name, v in zip(names, reached, strict=True)}
     return {k: v for k, v in metric_columns(outcome.metrics).items() if isinstance(v, float)}
-
-
-def metric_names(config: fc.Config) -> set[str]:
-    """The numeric keys of metric_columns for a run of this configuration, without running it:
-    a pair gives _1 and _2, a link's frequencies one column per mode."""
-    modes = {"link1_frequencies_hz": config.arm.n_modes[0],
-             "link2_frequencies_hz": config.arm.n_modes[1]}
-    hints = typing.get_type_hints(Metrics)
-    names: set[str] = set()
-    for f in fields(Metrics):
-        if "label" not in f.metadata:  # the warnings are text
-            continue
-        if typing.get_origin(hints[f.name]) is list:
-            names |= {f"{f.name}_{i + 1}" for i in range(modes.get(f.name, 2))}
-        else:
-            names.add(f.name)
-    return names
 
 
 def lessons() -> list[Lesson]:

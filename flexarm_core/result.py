@@ -49,6 +49,8 @@ class Metrics:
     settling_time_s: float | None = metric_field(  # from t = 0 until both stay in the band
         f"settling time ({SETTLE_BAND_DEG} deg)", "s", ".3f")
     peak_torque_nm: list[float] = metric_field("peak torques", "N m", ".4f")  # max |u|
+    peak_torque_ratio: float = metric_field(  # max over the joints of peak / torque_bounds
+        "peak torque / its bound (larger joint)", "1", ".3f")
     max_tracking_error_deg: list[float] = metric_field(  # max |theta - theta_ref|
         "max tracking errors", "deg", ".4f")
     max_target_error_after_tf_deg: list[float] = metric_field(  # max |theta - target|, t >= tf
@@ -301,6 +303,7 @@ def compute_metrics(r: SimResult) -> Metrics:
         final_deg=np.degrees(r.theta[-1]).tolist(),
         settling_time_s=settling,
         peak_torque_nm=peak.tolist(),
+        peak_torque_ratio=float(np.max(peak / torque_bounds(cfg))),
         max_tracking_error_deg=np.degrees(_max_abs(r.theta - r.theta_ref)).tolist(),
         max_target_error_after_tf_deg=np.degrees(_max_abs(err[after_tf:])).tolist(),
         max_tip_deflection_m=_max_abs(r.tip_deflection).tolist(),
@@ -319,6 +322,14 @@ def _max_abs(values: np.ndarray) -> np.ndarray:
     """The largest |value| of each column of values (T, k), column by column: for a narrow
     array numpy does that many times faster than one reduction over axis 0."""
     return np.array([np.abs(values[:, j]).max() for j in range(values.shape[1])])
+
+
+def torque_bounds(config: Config) -> np.ndarray:
+    """(2,) the torque each joint is held to [N m]: its motor's limit
+    (controller.torque_limit) where one is set, else the reference's peak η̈max
+    (maneuver.eta_ddot_max). Metrics.peak_torque_ratio measures the peak torques against it."""
+    limit = np.asarray(config.controller.torque_limit, dtype=float)
+    return np.where(limit > 0, limit, np.asarray(config.maneuver.eta_ddot_max, dtype=float))
 
 
 def saturation_time(r: SimResult, after: float = 0.0) -> np.ndarray:

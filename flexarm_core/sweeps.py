@@ -16,6 +16,7 @@ import csv
 import itertools
 import os
 import signal
+import typing
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, fields
@@ -77,6 +78,23 @@ def metric_columns(metrics: Metrics) -> dict[str, Any]:
         else:
             columns[f.name] = np.nan if value is None else float(value)
     return columns
+
+
+def metric_names(config: Config) -> set[str]:
+    """The numeric keys of metric_columns for a run of this configuration, without running it:
+    a pair gives _1 and _2, a link's frequencies one column per mode."""
+    modes = {"link1_frequencies_hz": config.arm.n_modes[0],
+             "link2_frequencies_hz": config.arm.n_modes[1]}
+    hints = typing.get_type_hints(Metrics)
+    names: set[str] = set()
+    for f in fields(Metrics):
+        if "label" not in f.metadata:  # the warnings are text
+            continue
+        if typing.get_origin(hints[f.name]) is list:
+            names |= {f"{f.name}_{i + 1}" for i in range(modes.get(f.name, 2))}
+        else:
+            names.add(f.name)
+    return names
 
 
 @dataclass(frozen=True)
@@ -188,25 +206,31 @@ class Sweep:
         return len(self.configs)
 
     def run(self, executor: Executor) -> Iterator[int]:
-        """Submit every run to the executor, a few consecutive runs per task (MAX_RUNS_PER_TASK),
-        and yield the index of each run as it finishes (its outcome is then in `outcomes`).
-        Closing the iterator early cancels the rest."""
-        size = max(1, min(MAX_RUNS_PER_TASK, len(self.configs) // TASKS_AT_LEAST))
-        futures: dict[Future, int] = {executor.submit(run_points, self.configs[i:i + size]): i
-                                      for i in range(0, len(self.configs), size)}
-        try:
-            for future in as_completed(futures):
-                first = futures[future]
-                for index, outcome in enumerate(future.result(), start=first):
-                    self.outcomes[index] = outcome
-                    yield index
-        finally:
-            for future in futures:
-                future.cancel()
+        """Submit every run to the executor (run_all) and yield the index of each run as it
+        finishes (its outcome is then in `outcomes`). Closing the iterator early cancels the
+        rest."""
+        for index, outcome in run_all(executor, self.configs):
+            self.outcomes[index] = outcome
+            yield index
 
     def result(self) -> SweepResult:
         """The runs so far (those that did not run have status "not run")."""
         return SweepResult(self.config, self.paths, self.axes, tuple(self.outcomes))
+
+
+def run_all(executor: Executor, configs: Sequence[Config]) -> Iterator[tuple[int, Outcome]]:
+    """run_point of every configuration on the executor, a few consecutive runs per task
+    (MAX_RUNS_PER_TASK), yielding (index, outcome) of each run as it finishes. Closing the
+    iterator early cancels the tasks not started."""
+    size = max(1, min(MAX_RUNS_PER_TASK, len(configs) // TASKS_AT_LEAST))
+    futures: dict[Future, int] = {executor.submit(run_points, configs[i:i + size]): i
+                                  for i in range(0, len(configs), size)}
+    try:
+        for future in as_completed(futures):
+            yield from enumerate(future.result(), start=futures[future])
+    finally:
+        for future in futures:
+            future.cancel()
 
 
 def ignore_interrupts() -> None:

@@ -249,3 +249,16 @@ def test_the_budget_of_another_configuration_is_refused() -> None:
     other = fc.run_budget(fc.replace_path(PAPER, "simulation.settle", 1.0))
     with pytest.raises(ValueError, match="another configuration"):
         fc.simulate(PAPER, other)
+
+
+def test_the_peak_torque_ratio_is_the_larger_joints_peak_over_its_bound(runs) -> None:
+    """On the paper preset the elbow's peak torque is 1.70 times η̈max2 (the shoulder's 0.79
+    times η̈max1); a motor limit replaces η̈max as the bound, and the applied torque, clipped
+    to it, never exceeds it."""
+    paper = runs["tracking"].metrics
+    ratios = np.array(paper.peak_torque_nm) / np.array(PAPER.maneuver.eta_ddot_max)
+    assert ratios[1] == pytest.approx(1.70, abs=0.01) and ratios[0] < 1
+    assert paper.peak_torque_ratio == pytest.approx(ratios[1], rel=1e-12)
+    limited = fc.simulate(fc.replace_path(PAPER, "controller.torque_limit", (2.0, 0.2))).metrics
+    assert limited.peak_torque_ratio == pytest.approx(1.0, abs=1e-9)  # the elbow saturates
+    assert limited.peak_torque_nm[1] == pytest.approx(0.2, abs=1e-9)
