@@ -8,7 +8,6 @@ allowed range), 3 the reference maneuver cannot reach the target, 4 the simulati
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal, TypeVar
@@ -185,6 +184,12 @@ def lesson_step(number: int, step: int) -> tuple[fc.Config, tuple[Lesson, int]]:
     return found.config(step), (found, step)
 
 
+def check_output_dir(output: Path) -> None:
+    """Exits 2 if --output names something that is not a directory (a missing one is made)."""
+    if output.exists() and not output.is_dir():
+        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+
+
 def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
     """The study of the --vary values on `base`; exits 2 naming a bad path, range or value."""
     from .sweeping import SweepArgumentError, parse_all
@@ -222,8 +227,7 @@ def figures(output: Output, preset: str | None = None, config: Path | None = Non
     """
     from .figures import write_figures  # matplotlib is imported by the command that uses it
 
-    if output.exists() and not output.is_dir():
-        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+    check_output_dir(output)
     paths = simulate_and_write(preset, config,
                                lambda result: write_figures(result, output, units),
                                f"cannot write figures to {output}")
@@ -256,34 +260,18 @@ def sweep(
         quiet: no progress bar (there is none either when stderr is not a terminal).
     """
     from .sweeping import (  # matplotlib and tqdm are imported by the command that uses them
-        STOPPING,
         SweepArgumentError,
         later_interrupts_ignored,
-        progress_bar,
-        sweep_executor,
+        run_on_workers,
         write_sweep,
     )
 
     base = resolve_config(preset, config)
-    if output.exists() and not output.is_dir():
-        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+    check_output_dir(output)
     study = parsed_sweep(base, vary)
-    interrupted = False
     with later_interrupts_ignored():  # the first Ctrl-C stops the sweep; what it keeps is written
         try:
-            with sweep_executor(workers, scheduler) as executor, \
-                    progress_bar(len(study), quiet) as bar:
-                runs = study.run(executor)
-                try:
-                    for _ in runs:
-                        bar.update()
-                except KeyboardInterrupt:
-                    interrupted = True
-                    bar.write(STOPPING, file=sys.stderr)  # above the bar, if there is one
-                finally:
-                    runs.close()  # cancels the runs not started; the pool waits for the rest
-        except KeyboardInterrupt:  # before the runs start or while the pool shuts down
-            interrupted = True
+            interrupted = run_on_workers(study.run, len(study), workers, scheduler, quiet)
         except SweepArgumentError as exc:
             fail(EXIT_INVALID, str(exc))
         result = study.result()
@@ -295,6 +283,88 @@ def sweep(
         failed = len(status) - status.count("ok") - status.count("not run")
         print(f"{base.name}: {status.count('ok')} of {len(status)} runs done, {failed} failed"
               + (f", {status.count('not run')} not run (stopped)" if interrupted else ""))
+        for path in paths:
+            print(path)
+    if interrupted:
+        raise SystemExit(EXIT_INTERRUPTED)
+
+
+def tune(
+    output: Output,
+    preset: str | None = None,
+    config: Path | None = None,
+    vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    objective: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    constraint: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    budget: Annotated[str, tyro.conf.arg(metavar="N")] = "500",
+    seed: Annotated[str, tyro.conf.arg(metavar="S")] = "0",
+    workers: Annotated[str | None, tyro.conf.arg(metavar="N")] = None,
+    scheduler: str | None = None,
+    quiet: bool = False,
+) -> None:
+    """Search the controller's gains (or other values) for the trade-off between objectives
+    (NSGA-II, needs pip install 'flexarm[tune]'), and write front.csv (the Pareto-optimal runs:
+    the varied values and every metric), history.csv (every run), front.png (the front, with
+    the configuration's own gains and the LQR design marked) and best-<objective>.toml (the
+    front's best run in each objective, for --config).
+
+    Args:
+        output: directory for the files (created if missing).
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+        vary: PATH (the five gains g11, g12, g21, g22 a decade either side of their value,
+            g13 over [-1, 1), any other value over its allowed range) or PATH=LO:HI;
+            repeatable (default: the five gains).
+        objective: a metric to minimise, as simulate --json names it with pairs split into
+            _1/_2, e.g. settling_time_s, peak_torque_nm_2; repeatable (default:
+            settling_time_s, residual_vibration_energy_j and peak_torque_ratio).
+        constraint: METRIC<=VALUE or METRIC>=VALUE; repeatable (default:
+            peak_torque_ratio<=1, both joints' peak torques within their bounds; none: no
+            constraint).
+        budget: runs in all, 1 to 20000.
+        seed: seed of the search, 0 to 4294967295: the same seed, the same runs.
+        workers: local worker processes, 1 to 1024 (default: one per core).
+        scheduler: run on this Dask distributed cluster instead, e.g. tcp://HOST:8786
+            (needs pip install 'flexarm[cluster]').
+        quiet: no progress bar (there is none either when stderr is not a terminal).
+    """
+    from .sweeping import SweepArgumentError, later_interrupts_ignored, parse_count, run_on_workers
+    from .tuning import (
+        baselines,
+        objectives_given,
+        parse_constraints,
+        parse_variable,
+        summary,
+        write_tune,
+    )
+
+    base = resolve_config(preset, config)
+    check_output_dir(output)
+    try:
+        variables = [parse_variable(base, v) for v in vary] or None
+        search = fc.Tune(base, variables, objectives_given(objective),
+                         parse_constraints(constraint),
+                         parse_count(budget, "--budget", 1, fc.tune.MAX_BUDGET),
+                         parse_count(seed, "--seed", 0, 2**32 - 1))
+    except SweepArgumentError as exc:
+        fail(EXIT_INVALID, str(exc))
+    except fc.ConfigError as exc:  # its field: vary, objective, constraint or budget
+        fail(EXIT_INVALID, f"--{exc}")
+    with later_interrupts_ignored():  # the first Ctrl-C stops the tune; what it has is written
+        try:
+            compared = baselines(base)
+            interrupted = run_on_workers(search.run, search.budget, workers, scheduler, quiet)
+        except KeyboardInterrupt:  # while the baselines run
+            compared, interrupted = [], True
+        except SweepArgumentError as exc:
+            fail(EXIT_INVALID, str(exc))
+        result = search.result()
+        try:
+            paths = write_tune(result, compared, output)
+        except OSError as exc:
+            fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
+        for line in summary(result, compared):
+            print(line)
         for path in paths:
             print(path)
     if interrupted:
@@ -374,8 +444,8 @@ def lesson(
     print(found.markdown, end="" if found.markdown.endswith("\n") else "\n")
 
 
-COMMANDS = {"simulate": simulate, "sweep": sweep, "serve": serve, "record": record,
-            "report": report, "figures": figures, "lesson": lesson}
+COMMANDS = {"simulate": simulate, "sweep": sweep, "tune": tune, "serve": serve,
+            "record": record, "report": report, "figures": figures, "lesson": lesson}
 
 
 def main(argv: list[str] | None = None) -> None:

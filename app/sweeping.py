@@ -9,7 +9,7 @@ import math
 import signal
 import sys
 import threading
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Executor, Future
 from contextlib import contextmanager
 from pathlib import Path
@@ -192,6 +192,30 @@ def later_interrupts_ignored() -> Iterator[None]:
     finally:
         if signal.getsignal(signal.SIGINT) is first_interrupt:
             signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def run_on_workers(runs: Callable[[Executor], Iterator[Any]], total: int, workers: str | None,
+                   scheduler: str | None, quiet: bool) -> bool:
+    """Iterate `runs(executor)` (a sweep's or a tune's runs, one item per finished run) on the
+    executor of sweep_executor, with a progress bar of `total` runs; whether Ctrl-C stopped
+    it. The first Ctrl-C (inside later_interrupts_ignored, which ignores the later ones) stops
+    the runs: those under way finish, the rest are cancelled, and the caller writes what
+    finished. SweepArgumentError for --workers or --scheduler."""
+    interrupted = False
+    try:
+        with sweep_executor(workers, scheduler) as executor, progress_bar(total, quiet) as bar:
+            finished = runs(executor)
+            try:
+                for _ in finished:
+                    bar.update()
+            except KeyboardInterrupt:
+                interrupted = True
+                bar.write(STOPPING, file=sys.stderr)  # above the bar, if there is one
+            finally:
+                finished.close()  # cancels the runs not started; the pool waits for the rest
+    except KeyboardInterrupt:  # before the runs start or while the pool shuts down
+        interrupted = True
+    return interrupted
 
 
 def write_json(result: fc.SweepResult, path: Path) -> None:

@@ -57,6 +57,7 @@ from .reference import UnreachableTargetError
 from .result import Metrics, Series, SimResult
 from .simulation import RunBudget, SimulationError, reference_times, run_budget, simulate
 from .sweeps import Sweep, SweepResult, sweep
+from .tune import Tune, TuneResult, tune_gains
 
 __version__ = "0.1.0"
 
@@ -77,6 +78,8 @@ __all__ = [
     "SimulationSettings",
     "Sweep",
     "SweepResult",
+    "Tune",
+    "TuneResult",
     "UnreachableTargetError",
     "build_model",
     "config_from_dict",
@@ -94,4 +97,5 @@ __all__ = [
     "run_budget",
     "simulate",
     "sweep",
+    "tune_gains",
 ]

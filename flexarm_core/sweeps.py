@@ -39,6 +39,7 @@ OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that 
 # TASKS_AT_LEAST tasks to share among the workers.
 MAX_RUNS_PER_TASK, TASKS_AT_LEAST = 8, 16
 RUN_ERRORS = (ConfigError, UnreachableTargetError, SimulationError)  # a row, not a crash
+METRIC_FIELDS = frozenset(f.name for f in fields(Metrics))
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,18 @@ def metric_columns(metrics: Metrics) -> dict[str, Any]:
     return columns
 
 
+def metric_value(metrics: Metrics, name: str) -> float:
+    """One numeric column of metric_columns(metrics) by name ("settling_time_s",
+    "peak_torque_nm_2"), NaN where it is undefined or not a column, without the others."""
+    value = getattr(metrics, name, None) if name in METRIC_FIELDS else None
+    if value is None and name not in METRIC_FIELDS:
+        field, _, index = name.rpartition("_")
+        items = getattr(metrics, field, None) if field in METRIC_FIELDS else None
+        if isinstance(items, list) and index.isdigit() and 1 <= int(index) <= len(items):
+            value = items[int(index) - 1]
+    return float(value) if isinstance(value, int | float) else np.nan
+
+
 def metric_names(config: Config) -> set[str]:
     """The numeric keys of metric_columns for a run of this configuration, without running it:
     a pair gives _1 and _2, a link's frequencies one column per mode."""
@@ -95,6 +108,30 @@ def metric_names(config: Config) -> set[str]:
         else:
             names.add(f.name)
     return names
+
+
+def outcome_columns(outcomes: Sequence[Outcome],
+                    names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """Columns of runs' outcomes, one row per run: status, message, then every metric column
+    (NaN, or "" for the warnings, in a row whose run failed), or those `names`."""
+    rows = [metric_columns(o.metrics) if o.metrics is not None else {} for o in outcomes]
+    if names is None:
+        names = list(dict.fromkeys(name for row in rows for name in row))
+    table = {"status": np.array([o.status for o in outcomes], dtype=str),
+             "message": np.array([o.message for o in outcomes], dtype=str)}
+    for name in names:
+        text = name == "warnings"
+        table[name] = np.array([row.get(name, "" if text else np.nan) for row in rows])
+    return table
+
+
+def write_columns(table: Mapping[str, np.ndarray], path: str | Path) -> None:
+    """Columns of equal length as CSV: a header of their names, then one row per entry."""
+    with Path(path).open("w", newline="") as out:
+        writer = csv.writer(out)
+        writer.writerow(table)
+        for row in zip(*table.values(), strict=True):
+            writer.writerow(v.item() if isinstance(v, np.generic) else v for v in row)
 
 
 @dataclass(frozen=True)
@@ -143,20 +180,13 @@ class SweepResult:
     def columns(self) -> dict[str, np.ndarray]:
         """Every column: the varied paths (a pair as path[0], path[1]), status, message,
         then the metrics."""
-        rows = [metric_columns(o.metrics) if o.metrics is not None else {}
-                for o in self.outcomes]
-        names = list(dict.fromkeys(name for row in rows for name in row))
         table: dict[str, np.ndarray] = {}
         for path, values in self.values.items():
             if values.ndim == 1:
                 table[path] = values
             else:
                 table.update({f"{path}[{j}]": values[:, j] for j in range(values.shape[1])})
-        table |= {"status": self.status, "message": self.message}
-        for name in names:
-            text = name == "warnings"
-            table[name] = np.array([row.get(name, "" if text else np.nan) for row in rows])
-        return table
+        return table | outcome_columns(self.outcomes)
 
     def column(self, name: str) -> np.ndarray:
         """One column by name, e.g. "tf_s", "peak_torque_nm_1" or "maneuver.delta"."""
@@ -171,12 +201,7 @@ class SweepResult:
 
     def to_csv(self, path: str | Path) -> None:
         """One row per run, with a header of the column names."""
-        table = self.columns()
-        with Path(path).open("w", newline="") as out:
-            writer = csv.writer(out)
-            writer.writerow(table)
-            for row in zip(*table.values(), strict=True):
-                writer.writerow(v.item() if isinstance(v, np.generic) else v for v in row)
+        write_columns(self.columns(), path)
 
     def to_pandas(self) -> Any:
         """The columns as a pandas DataFrame (pandas is not a dependency of flexarm)."""
@@ -218,13 +243,31 @@ class Sweep:
         return SweepResult(self.config, self.paths, self.axes, tuple(self.outcomes))
 
 
-def run_all(executor: Executor, configs: Sequence[Config]) -> Iterator[tuple[int, Outcome]]:
-    """run_point of every configuration on the executor, a few consecutive runs per task
-    (MAX_RUNS_PER_TASK), yielding (index, outcome) of each run as it finishes. Closing the
-    iterator early cancels the tasks not started."""
-    size = max(1, min(MAX_RUNS_PER_TASK, len(configs) // TASKS_AT_LEAST))
-    futures: dict[Future, int] = {executor.submit(run_points, configs[i:i + size]): i
-                                  for i in range(0, len(configs), size)}
+def run_changed(config: Config, changes: Mapping[str, Any]) -> Outcome:
+    """run_point of `config` with the values at these paths replaced; values that do not make
+    a configuration are a failed run too (its ConfigError)."""
+    try:
+        changed = replace_paths(config, changes)
+    except ConfigError as exc:
+        return Outcome(type(exc).__name__, str(exc))
+    return run_point(changed)
+
+
+def run_changed_points(runs: Sequence[tuple[Config, Mapping[str, Any]]]) -> list[Outcome]:
+    """run_changed for each (configuration, changes), in order: one task of a tune (the
+    configurations are made in the worker, where they cost the runs' time, not the caller's)."""
+    return [run_changed(config, changes) for config, changes in runs]
+
+
+def run_all(executor: Executor, items: Sequence[Any],
+            task: Callable[[Sequence[Any]], list[Outcome]] = run_points,
+            ) -> Iterator[tuple[int, Outcome]]:
+    """`task` (run_points: items are configurations; run_changed_points) of every item on the
+    executor, a few consecutive items per task (MAX_RUNS_PER_TASK), yielding (index, outcome)
+    of each run as it finishes. Closing the iterator early cancels the tasks not started."""
+    size = max(1, min(MAX_RUNS_PER_TASK, len(items) // TASKS_AT_LEAST))
+    futures: dict[Future, int] = {executor.submit(task, items[i:i + size]): i
+                                  for i in range(0, len(items), size)}
     try:
         for future in as_completed(futures):
             yield from enumerate(future.result(), start=futures[future])
