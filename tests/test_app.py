@@ -835,6 +835,99 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
 
 
 
+
+# Tuning ------------------------------------------------------------------------------------
+
+def test_the_tune_panel_checks_what_is_typed(new_session, run_log) -> None:
+    session = new_session()
+    tune, runs = session.controls.tune, len(run_log.configs)
+    for budget in (9, 501):
+        tune.budget.value = budget
+        click(tune.run)
+        assert f"Runs: must be an integer in [10, 500], got {budget}" in shown_status(session)
+    assert not session.screen(tune.budget, 20.5)  # refused before the control takes it
+    tune.budget.value, tune.seed.value = 20, -1
+    click(tune.run)
+    assert "Seed: must be an integer in [0, 4294967295], got -1" in shown_status(session)
+    tune.seed.value = 0
+    for box in tune.objectives.values():
+        box.value = False
+    click(tune.run)
+    assert "Tune not started: tick at least one objective." in shown_status(session)
+    assert len(run_log.configs) == runs and tune.progress is None  # nothing ran
+
+
+def test_a_tune_runs_one_at_a_time_between_the_tabs_own_runs_and_loads_a_point(
+        new_session, run_log, held_runs) -> None:
+    """Generations of 8, 8 and 4 runs, each a group of the tab's runs: a slider moved during
+    the first run goes next; the front is drawn as it grows; a point of it loads its gains."""
+    session = new_session()
+    tune, runs = session.controls.tune, len(run_log.configs)
+    tune.budget.value = 20
+    held_runs.hold()
+    click(tune.run)
+    assert held_runs.started.wait(WAIT_S)  # the tune's first run is in progress...
+    session.controls.params["maneuver.target_deg[0]"].value = 50.0  # ...and a slider moves
+    held_runs.release.set()
+    wait_until(lambda: session.tune.tune is not None and len(session.tune.tune.asked) == 20
+               and session.tune.tune.waiting is None, "the tune's last generation")
+    wait_idle(session)
+    made = run_log.configs[runs:]
+    assert len(made) == 21 and run_log.most_at_once == 1
+    assert made[1].maneuver.target_deg[0] == 50.0  # next, not after the whole tune
+    tuned = [c for i, c in enumerate(made) if i != 1]
+    assert all(c.maneuver.target_deg[0] == 45.0 for c in tuned)  # the configuration at start
+    assert len({c.controller for c in tuned}) == 20  # every run its own gains
+    assert tune.progress is not None and tune.progress.value == 100.0
+    result = session.tune.result
+    assert result is not None and len(result.outcomes) == 20 and len(result.front) >= 1
+    assert "Tune of the gains: 20 runs," in shown_status(session)
+    assert len(tune.point.options) == len(result.front) and not tune.use.disabled
+    x, runs_y, front_y = tune.chart.data[:3]
+    assert tune.chart.visible and np.count_nonzero(np.isfinite(front_y)) == len(result.front)
+    assert np.count_nonzero(np.isfinite(runs_y)) == 20
+    assert np.all(np.diff(x[np.isfinite(x)]) >= 0)  # x ascending: uPlot draws every point
+    last = tune.point.options[-1]
+    tune.point.value = last
+    chosen = tune.chart.data[4]
+    assert np.count_nonzero(np.isfinite(chosen)) == 1
+    click(tune.use)
+    wait_idle(session)
+    index = result.front[-1]
+    for path, value in result.changes(index).items():
+        assert session.controls.params[path].value == value
+        assert fc.get_path(session.result.config, path) == value
+    assert session.result.metrics == result.outcomes[index].metrics  # the front's numbers
+    assert f"Loaded front point {len(result.front)}:" in shown_status(session)
+
+
+def test_a_new_tune_or_closing_the_tab_stops_the_tune(new_session, run_log,
+                                                      held_runs) -> None:
+    session = new_session()
+    tune, runs = session.controls.tune, len(run_log.configs)
+    tune.budget.value = 40
+    held_runs.hold()
+    click(tune.run)
+    assert held_runs.started.wait(WAIT_S)
+    tune.budget.value = 10  # a new tune replaces it
+    click(tune.run)
+    held_runs.release.set()
+    wait_until(lambda: session.tune.tune is not None and session.tune.tune.budget == 10
+               and session.tune.tune.waiting is None and len(session.tune.tune.asked) == 10,
+               "the new tune's end")
+    wait_idle(session)
+    assert len(run_log.configs) == runs + 1 + 10  # the run in progress, then the new tune
+    held_runs.release.clear()
+    held_runs.started.clear()
+    tune.budget.value = 40
+    click(tune.run)
+    assert held_runs.started.wait(WAIT_S)
+    session.close()  # the tab goes mid-tune
+    held_runs.release.set()
+    wait_until(lambda: not session.running, "the run in progress")
+    assert len(run_log.configs) == runs + 1 + 10 + 1  # only the run that was in progress
+
+
 # Lessons, settings files and data -----------------------------------------------------------
 
 def choose_lesson(session: Session, lesson: Lesson) -> list[viser.GuiButtonHandle]:

@@ -11,6 +11,7 @@ from .charts import Plots
 from .compare import CompareControls
 from .preset_panel import SettingsControls
 from .sweep_tab import SweepControls
+from .tune_tab import TuneControls
 
 
 @dataclass
@@ -39,4 +40,5 @@ class Controls:
     compare: CompareControls
     comparison: viser.GuiMarkdownHandle  # the metrics of the current and kept runs
     sweep: SweepControls
-    tabs: viser.GuiTabGroupHandle  # Maneuver, Controller, Arm, Real arm, Sweep, Lessons
+    tune: TuneControls
+    tabs: viser.GuiTabGroupHandle  # Maneuver, Controller, Arm, Real arm, Sweep, Tune, Lessons

@@ -10,7 +10,7 @@ controls and reach the session through a few callbacks:
 - StatusLine (status_line.py): what the tab is told, errors also as a notification;
 - PresetPanel (preset_panel.py): the preset, and the settings file down and up;
 - LessonsTab (lessons_tab.py, "Start here"), the tabs of values (controls.py), SweepTab
-  (sweep_tab.py);
+  (sweep_tab.py), TuneTab (tune_tab.py);
 - KeptRunsPanel (compare.py): the runs kept to compare, and the comparisons;
 - Downloads (downloads.py): the recording, the data and the figures of the run on screen;
 - Player (player.py): playback, the arm in the 3D view and the charts' marker;
@@ -57,6 +57,7 @@ from .results_text import (
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
 from .status_line import StatusLine
 from .sweep_tab import SweepTab
+from .tune_tab import TuneTab
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
@@ -102,7 +103,7 @@ class Session:
         self.view_lock = threading.Lock()  # one redraw of the runs at a time
         self.loads = MessageRate(LOADS_PER_S, 2 * LOADS_PER_S, latches=False)
         self.runs = RunQueue(executor, self.runner, self._ran, self.show_status, self._fault,
-                             kinds=("download", "compare", "sweep"))
+                             kinds=("download", "compare", "sweep", "tune"))
         gui = client.gui
         screen_values(gui, self.screen, self.refuse)  # before any control exists
         gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
@@ -118,6 +119,8 @@ class Session:
         self.param_paths = {id(h): path for path, h in values.params.items()}
         self.sweep = SweepTab(gui, values.tabs, self.runs, self.runner.measure,
                               self._state, self._set_value, self.tell, self.updating_tab)
+        self.tune = TuneTab(gui, values.tabs, self.runs, self.runner.measure, self._state,
+                            self.show_config, self.tell, self.updating_tab)
         self.kept_runs = KeptRunsPanel(gui, self.runs, self.runner, self._state,
                                        self.show_runs, self.tell)
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
@@ -134,7 +137,7 @@ class Session:
             p.play, p.speed, p.time, p.loop, p.magnification, p.ghost, p.top_down,
             values.params, values.frequencies, d.recording, d.data, d.figures, d.rerun_link,
             self.results.metrics, self.results.plots, self.kept_runs.controls,
-            self.results.comparison, self.sweep.controls, values.tabs)
+            self.results.comparison, self.sweep.controls, self.tune.controls, values.tabs)
         for path, handle in values.params.items():
             handle.on_update(lambda event, path=path: self.on_param(path, event.target.value))
         self.apply_changes({})
