@@ -9,6 +9,7 @@ import re
 import time
 import zipfile
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +24,12 @@ from waiting import wait_until
 import flexarm_core as fc
 from app import style
 from app.explorer.lessons_tab import lesson_label
+from app.explorer.tune_tab import point_label
 from app.files import CSV_COLUMNS
 from app.lessons import find_lesson
 from app.report import report_html
 from app.runs import KeptRun
+from flexarm_core.tune import Tune, tune_gains
 
 pytestmark = pytest.mark.browser
 
@@ -483,3 +486,33 @@ def test_a_report_opens_offline_from_a_file_and_its_scrubber_moves_the_arm(brows
         assert "b" not in {tag for tag, _ in Page(page.content()).elements}
     finally:
         context.close()
+
+
+def test_a_tune_draws_its_front_and_a_point_of_it_loads_its_gains(open_tab) -> None:
+    """A 10-run tune of the gains: its front is drawn as dots in the front's colour, and
+    choosing its first point and Use these gains puts that point's gains in the Controller
+    tab (the same tune, run here, says which)."""
+    with ThreadPoolExecutor(max_workers=2) as executor:
+        expected = tune_gains(Tune(fc.load_preset("paper"), constraints=(), budget=10), executor)
+    first = expected.changes(int(expected.front[0]))
+    page = open_tab()
+    page.get_by_role("tab", name="Tune").click(timeout=UPDATE_MS)
+    type_value(page, "Runs", "10")
+    page.get_by_role("button", name="Run tune").click(timeout=UPDATE_MS)
+    wait_for_text(page, f"Tune of the gains: 10 runs, {len(expected.front)} on the front.")
+    chart = page.locator(".uplot", has_text="Pareto front")
+    chart.wait_for(timeout=UPDATE_MS)
+    pixels = matplotlib.image.imread(io.BytesIO(chart.locator("canvas").first.screenshot(
+        timeout=UPDATE_MS)))
+    rgb = (pixels[..., :3] * 255).astype(int)
+    front = np.count_nonzero(np.all(np.abs(rgb - style.PEAK) < 40, axis=-1))
+    assert front > 20 * len(expected.front), "the front's points are not drawn"
+    choose(page, "Front point", point_label(1, expected, int(expected.front[0])))
+    page.get_by_role("button", name="Use these gains").click(timeout=UPDATE_MS)
+    wait_for_text(page, "Loaded front point 1:")
+    page.get_by_role("tab", name="Controller").click(timeout=UPDATE_MS)
+    for label, path in (("g11 [N·m/rad]", "controller.g11"), ("g13 [1]", "controller.g13"),
+                        ("g22 [N·m·s/rad]", "controller.g22")):
+        box = value_box(page, label)
+        wait_until(lambda box=box, path=path: abs(float(box.input_value()) - first[path])
+                   <= 0.006, f"{label} to show the point's value")  # the box's 2 decimals

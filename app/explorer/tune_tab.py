@@ -284,7 +284,7 @@ class TuneTab:
             if finite.any():
                 _fix_ranges(c.chart, nice_range([data[0][finite]]),
                             nice_range([a[finite] for a in data[1:]]))
-            c.chart.title = f"Pareto front: {title}"
+            c.chart.title = f"Pareto front: {title} against {x_label}"
             c.chart.visible = True
 
     def _own_point(self, names: tuple[str, ...], x_log: bool, y_log: bool) -> tuple[float, float]:
