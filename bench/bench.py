@@ -670,6 +670,9 @@ def main(argv: list[str] | None = None) -> int:
     import bench_budget
 
     run_case(rows, "run budget", lambda: [Row(**d) for d in bench_budget.run(args.quick)])
+    import bench_tune
+
+    run_case(rows, "tune", lambda: [Row(**d) for d in bench_tune.run(args.quick)])
     seconds = 60.0 if not args.quick else 10.0
     if not args.no_explorer:
         explorer_rows(rows, args.sessions, seconds, 30.0 if not args.quick else 10.0)
