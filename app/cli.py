@@ -328,6 +328,8 @@ def tune(
             (needs pip install 'flexarm[cluster]').
         quiet: no progress bar (there is none either when stderr is not a terminal).
     """
+    from flexarm_core.tune import MAX_BUDGET, SEED_RANGE
+
     from .sweeping import SweepArgumentError, later_interrupts_ignored, parse_count, run_on_workers
     from .tuning import (
         baselines,
@@ -344,8 +346,8 @@ def tune(
         variables = [parse_variable(base, v) for v in vary] or None
         search = fc.Tune(base, variables, objectives_given(objective),
                          parse_constraints(constraint),
-                         parse_count(budget, "--budget", 1, fc.tune.MAX_BUDGET),
-                         parse_count(seed, "--seed", 0, 2**32 - 1))
+                         parse_count(budget, "--budget", 1, MAX_BUDGET),
+                         parse_count(seed, "--seed", *SEED_RANGE))
     except SweepArgumentError as exc:
         fail(EXIT_INVALID, str(exc))
     except fc.ConfigError as exc:  # its field: vary, objective, constraint or budget

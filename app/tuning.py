@@ -34,7 +34,6 @@ from . import style
 from .sweeping import SweepArgumentError, parse_number
 
 NO_CONSTRAINTS = "none"  # --constraint none: no constraint at all
-SEED_RANGE = (0, 2**32 - 1)
 
 
 class TuneArgumentError(SweepArgumentError):

@@ -41,11 +41,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .config import Config, ControllerGains, Maneuver, field_metadata
+from .config import Config, ControllerGains, Maneuver
 from .controller import feedback_matrices
 from .model import ArmModel
 from .result import torque_bounds
 from .simulation import arm_model
+from .tune import within_range
 
 STRUCTURED_GAINS = ("g11", "g12", "g13", "g21", "g22")
 
@@ -165,12 +166,3 @@ def lqr_design(config: Config, weights: LqrWeights | None = None) -> LqrDesign:
     G = np.hstack(feedback_matrices(model, gains))
     captured = 1.0 - np.trace((K - G) @ P @ (K - G).T) / np.trace(K @ P @ K.T)
     return LqrDesign(A, B, K, gains, float(captured), tuple(held))
-
-
-def within_range(path: str, value: float) -> float:
-    """value held within the allowed range of the field at `path` (an open end: the nearest
-    value inside it)."""
-    lo, hi, lo_open, hi_open = field_metadata(path)["range"]
-    lo = float(np.nextafter(lo, math.inf)) if lo_open else lo
-    hi = float(np.nextafter(hi, -math.inf)) if hi_open else hi
-    return min(max(value, lo), hi)

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from .config import Config, ConfigError, field_metadata, get_path, replace_paths, shown
-from .lqr import within_range
 from .sweeps import (
     NOT_RUN,
     OK,
@@ -54,6 +53,7 @@ GAINS = tuple(f"controller.{g}" for g in ("g11", "g12", "g13", "g21", "g22"))
 DEFAULT_OBJECTIVES = ("settling_time_s", "residual_vibration_energy_j", "peak_torque_ratio")
 GAIN_DECADES = 1.0  # a positive gain is searched this many decades either side of its value
 MAX_BUDGET = 20_000  # runs in one tune
+SEED_RANGE = (0, 2**32 - 1)  # the seeds a command line or a tab takes
 SIGNIFICANT_DIGITS = 6  # a varied value is run (and written) rounded to this many digits
 FAILED = 1e30  # what the optimiser is told of an objective a run left undefined
 
@@ -115,6 +115,15 @@ def variable(config: Config, path: str, low: float | None = None,
                                         f"{'(' if lo_open else '['}{lo:g}, {hi:g}"
                                         f"{')' if hi_open else ']'}, got {end:g}")
     return Variable(path, low, high, log=low > 0 and high >= 10 * low)
+
+
+def within_range(path: str, value: float) -> float:
+    """value held within the allowed range of the number field at `path` (an open end: the
+    nearest value inside it)."""
+    lo, hi, lo_open, hi_open = field_metadata(path)["range"]
+    lo = float(np.nextafter(lo, math.inf)) if lo_open else lo
+    hi = float(np.nextafter(hi, -math.inf)) if hi_open else hi
+    return min(max(value, lo), hi)
 
 
 CONSTRAINT = re.compile(r"^\s*([\w\[\]]+)\s*(<=|>=)\s*(\S+)\s*$")
@@ -199,14 +208,9 @@ class TuneResult:
     def paths(self) -> tuple[str, ...]:
         return tuple(v.path for v in self.variables)
 
-    @cached_property
-    def _metrics(self) -> list[dict[str, Any]]:
-        return [metric_columns(o.metrics) if o.metrics is not None else {}
-                for o in self.outcomes]
-
     def judged(self, name: str) -> np.ndarray:
         """(n_runs,) a metric column of every run as a float, NaN where undefined."""
-        return np.array([judged_value(row, name) for row in self._metrics])
+        return np.array([metric_of(o, name) for o in self.outcomes])
 
     @cached_property
     def objective_values(self) -> np.ndarray:
@@ -215,8 +219,8 @@ class TuneResult:
 
     @cached_property
     def violation(self) -> np.ndarray:
-        return np.array([sum(c.violation(judged_value(row, c.metric)) for c in self.constraints)
-                         for row in self._metrics])
+        return np.array([sum(c.violation(metric_of(o, c.metric)) for c in self.constraints)
+                         for o in self.outcomes])
 
     @cached_property
     def feasible(self) -> np.ndarray:
@@ -248,11 +252,8 @@ class TuneResult:
     def dominating(self, outcome: Outcome) -> np.ndarray:
         """The front's runs that dominate another run's outcome (the configuration's own
         gains, say): feasible, and no worse than it in every objective, better in one."""
-        if outcome.metrics is None:
-            return self.front
-        row = metric_columns(outcome.metrics)
-        other = np.array([judged_value(row, name) for name in self.objectives])
-        other = np.where(np.isnan(other), math.inf, other)
+        other = np.array([metric_of(outcome, name) for name in self.objectives])
+        other = np.where(np.isnan(other), math.inf, other)  # a failed run: anything beats it
         return np.array([i for i in self.front if dominates(self.objective_values[i], other)],
                         dtype=int)
 
@@ -265,7 +266,8 @@ class TuneResult:
                                         for i, path in enumerate(self.paths)}
         table["generation"] = self.generation[rows]
         table["feasible"] = self.feasible[rows]
-        names = list(dict.fromkeys(name for row in self._metrics for name in row))
+        ran = next((o.metrics for o in self.outcomes if o.metrics is not None), None)
+        names = None if ran is None else list(metric_columns(ran))  # an empty front's too
         return table | outcome_columns([self.outcomes[i] for i in rows], names)
 
     def to_csv(self, path: str | Path, indices: Sequence[int] | np.ndarray | None = None
@@ -274,10 +276,9 @@ class TuneResult:
         write_columns(self.columns(indices), path)
 
 
-def judged_value(row: dict[str, Any], name: str) -> float:
-    """A metric column of a run as a float (NaN for a failed run or an undefined value)."""
-    value = row.get(name, math.nan)
-    return float(value) if isinstance(value, int | float) else math.nan
+def metric_of(outcome: Outcome, name: str) -> float:
+    """A metric column of a run (sweeps.metric_value), NaN for a failed run."""
+    return math.nan if outcome.metrics is None else metric_value(outcome.metrics, name)
 
 
 def default_population(budget: int) -> int:
@@ -381,13 +382,9 @@ class Tune:
         """What the optimiser is told of a run: its objectives (FAILED where undefined) and
         its constraints' violations, then 1 if it failed or left an objective undefined
         (an infeasible run), else 0."""
-        def judged(name: str) -> float:
-            m = outcome.metrics
-            return np.nan if m is None else metric_value(m, name)
-
-        objectives = np.array([judged(name) for name in self.objectives])
+        objectives = np.array([metric_of(outcome, name) for name in self.objectives])
         undefined = outcome.status != OK or not np.all(np.isfinite(objectives))
-        violations = [c.violation(judged(c.metric)) for c in self.constraints]
+        violations = [c.violation(metric_of(outcome, c.metric)) for c in self.constraints]
         return (np.where(np.isfinite(objectives), objectives, FAILED),
                 np.array([*violations, 1.0 if undefined else 0.0]))
 

@@ -21,7 +21,7 @@ import viser.uplot
 
 import flexarm_core as fc
 from flexarm_core.sweeps import Outcome, metric_value
-from flexarm_core.tune import Constraint, Tune, TuneResult
+from flexarm_core.tune import SEED_RANGE, Constraint, Tune, TuneResult
 
 from .. import style
 from .charts import _fix_ranges, _replace, nice_range
@@ -38,7 +38,6 @@ OBJECTIVES = {
 }
 TUNE_BUDGETS = (10, 500)  # runs in one tune of the Tune tab, at least and at most
 RATIO_LIMITS = (0.0, 100.0)  # the peak torque ratio's limit (0: none)
-SEED_LIMITS = (0, 2**32 - 1)
 LOG_SPAN = 100.0  # an objective whose positive values span this factor is charted as log10
 CURRENT = (73, 80, 87)  # the configuration's own gains, on the front chart
 
@@ -151,7 +150,7 @@ class TuneTab:
         problem = (
             "tick at least one objective" if not objectives else
             whole_number("Runs", c.budget.value, *TUNE_BUDGETS)
-            or whole_number("Seed", c.seed.value, *SEED_LIMITS)
+            or whole_number("Seed", c.seed.value, *SEED_RANGE)
             or (None if RATIO_LIMITS[0] <= c.ratio_limit.value <= RATIO_LIMITS[1] else
                 f"Peak torque ratio at most: must be in [{RATIO_LIMITS[0]:g}, "
                 f"{RATIO_LIMITS[1]:g}] (0: no limit), got {c.ratio_limit.value}"))
