@@ -29,7 +29,9 @@ cross-coupling; `LqrDesign.captured` says how much of the LQR's feedback is kept
 then held within its allowed range (g11, g12, g21, g22 > 0; -1 <= g13 < 1), where the paper's
 Liapunov argument makes the loop stable.
 
-Needs python-control (pip install 'flexarm[tune]').
+Needs python-control (pip install 'flexarm[tune]'), imported by lqr_design alone; python-control
+imports matplotlib as it loads, so a process that designs an LQR loads matplotlib too (nothing
+of flexarm_core uses it).
 """
 
 from __future__ import annotations
