@@ -341,6 +341,9 @@ class Tune:
         if remaining <= 0 or self.waiting is not None:
             return []
         self.waiting = self.algorithm.ask()[:remaining]
+        if not len(self.waiting):  # every offspring a duplicate of a run before: the end
+            self.waiting = None
+            return []
         generation = self.generation
         for x in self.waiting.get("X"):
             self.asked.append(Asked(tuple(v.value(float(xi)) for v, xi in
