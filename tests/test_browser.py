@@ -49,7 +49,8 @@ PAPER_TF = "tf = 1.2245 s"
 
 @pytest.fixture
 def open_tab(browser, server_url: str) -> Iterator:
-    """Opens the explorer in a fresh browser context (its own tab and session), paused."""
+    """Opens the explorer in a fresh browser context (its own tab and session), paused, in
+    its Maneuver tab."""
     contexts = []
 
     def open_() -> object:
@@ -61,6 +62,7 @@ def open_tab(browser, server_url: str) -> Iterator:
         # Pause: with software WebGL a playing animation leaves Playwright few idle frames.
         page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
         page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+        page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)  # (after Start here)
         return page
 
     yield open_
@@ -209,7 +211,12 @@ def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_ar
     notification.first.wait_for(timeout=UPDATE_MS)
     assert in_view(page, notification.first)
     wait_for_text(page, "Showing the last good run: paper preset.")
-    type_value(page, "Elbow limit [N·m]", "0")
+    box.wait_for(timeout=UPDATE_MS)  # the box shows the value in effect, not its own clamp
+    page.wait_for_function("box => box.value === '0'", arg=box.element_handle())
+    box.click(timeout=UPDATE_MS)  # typed key by key, as a person does (the box, reset by
+    box.press("Control+a")  # the server, ignores a value filled in at once)
+    box.press_sequentially("0.3", timeout=UPDATE_MS)
+    box.press("Tab", timeout=UPDATE_MS)
     wait_for_status(page, "Simulated in")
     notification.first.wait_for(state="detached", timeout=UPDATE_MS)
     assert "Showing the last good run" not in page.locator("body").inner_text()

@@ -21,7 +21,7 @@ from html_page import Page
 
 import flexarm_core as fc
 from app.chart_data import CHARTS
-from app.lessons import find_lesson
+from app.lessons import find_lesson, lessons
 from app.notebook import show
 from app.report import report_html
 from app.report_scene import FRAMES_PER_S, MAX_ARM_FRAMES, frame_times
@@ -237,7 +237,8 @@ def test_report_of_a_lesson_step(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["--lesson", "99"], "--lesson: must be one of 1, 2, 3, 4, 5, 6, 7, got 99"),
+    (["--lesson", "99"], "--lesson: must be one of "
+                         f"{', '.join(str(lesson.number) for lesson in lessons())}, got 99"),
     (["--lesson", "1", "--step", "9"], "--step: lesson 1 has steps 1-3, got 9"),
     (["--lesson", "1", "--preset", "paper"], "--lesson: give no --preset or --config"),
     (["--preset", "paper", "--step", "2"], "--step: a lesson's step, given with --lesson N"),

@@ -41,7 +41,7 @@ from .compare import KeptRunsPanel
 from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, widen_to
 from .downloads import Downloads
 from .handles import Controls
-from .inbound import MessageRate, screen_values
+from .inbound import MessageRate, is_finite_number, screen_values
 from .lessons_tab import LessonsTab
 from .outbound import Connection
 from .playback import PlaybackClock
@@ -96,6 +96,10 @@ class Session:
         self.refused_input: tuple[viser.GuiInputHandle, Any] | None = None
         self.status_stale = False
         self.syncing = False  # the controls are being set from self.config
+        # A slider's box clamps a refused value typed beyond its span to the span's end when
+        # it loses focus and sends that as a value of its own: (path, that value, the refused
+        # value), or None.
+        self.clamp_echo: tuple[str, float, float] | None = None
         self.installed_at = 0.0  # when self.result was installed
         self.checked_at = 0.0  # when the tab's connection was last checked
         self.passed_on: fc.SimResult | None = None  # the last result given to on_result
@@ -164,13 +168,35 @@ class Session:
     def on_param(self, path: str, value: Any) -> None:
         if self.syncing:
             return
+        handle, echo = self.controls.params[path], self.clamp_echo
+        self.clamp_echo = None
+        if echo is not None and echo[:2] == (path, value):
+            self._keep_in_effect(path, echo[2])  # the box's own clamp, not a choice
+            return
         try:
             check_value(path, value)
-        except fc.ConfigError:
-            pass  # refused below; the slider keeps its span
+        except fc.ConfigError:  # refused below; the slider keeps its span
+            if isinstance(handle, viser.GuiSliderHandle) and is_finite_number(value):
+                self.clamp_echo = (path, min(max(value, handle.min), handle.max), value)
         else:
-            widen_to(self.controls.params[path], value)  # a slider widens to a typed value
+            widen_to(handle, value)  # a slider widens to a typed value
         self.apply_changes({path: value})
+
+    def _keep_in_effect(self, path: str, refused: Any) -> None:
+        """A slider's refused value, no longer in its box: the control shows the value in
+        effect again and the status line says what was refused, as for any control."""
+        handle = self.controls.params[path]
+        with self.lock:
+            self.held_back.pop(path, None)
+            if not self.held_back:
+                self.input_error = None
+            in_effect = fc.get_path(self.config, path)
+        self.syncing = True
+        try:
+            show_value(handle, in_effect)
+        finally:
+            self.syncing = False
+        self.refuse(handle, refused)
 
     def screen(self, handle: viser.GuiInputHandle, value: Any) -> bool:
         """Whether a control may take a value the tab sent (inbound.screen_values asks, on
