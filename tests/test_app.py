@@ -646,8 +646,8 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
     assert all(c.maneuver == session.config.maneuver and c.arm == session.config.arm
                for c in compared)
     assert run_log.most_at_once == 1  # one after another
-    assert [k.label for k in session.kept] == ["δ = 0.14", "open-loop", "nontracking",
-                                               "tracking"]
+    assert [k.label for k in session.kept] == [  # each with what else differs from the preset
+        "δ = 0.14", "δ = 0.14, open-loop", "δ = 0.14, nontracking", "δ = 0.14, tracking"]
     assert [k.result.config for k in session.kept[1:]] == compared
     assert "replacing “δ = 0.12” to keep at most 4" in shown_status(session)
     assert session.result.config.controller.kind == "tracking"  # the current run stays
@@ -679,8 +679,11 @@ def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log)
     click(session.controls.compare.clear)
     click(session.controls.compare.compare[2])  # "Compare shapers"
     wait_idle(session)
-    shaped = {k.label: k.result for k in session.kept}
-    assert list(shaped) == ["no shaper", "ZV shaper", "ZVD shaper"]
+    shaped = {k.label.removeprefix("Reference = minimum-time, "): k.result  # (the run's)
+              for k in session.kept}
+    assert [k.label for k in session.kept] == [
+        f"Reference = minimum-time, {label}" for label in ("no shaper", "ZV shaper",
+                                                           "ZVD shaper")]
     for label in ("ZV shaper", "ZVD shaper"):
         m = shaped[label].metrics
         assert m.tf_s == pytest.approx(shaped["no shaper"].tf + m.shaping_s)

@@ -80,6 +80,22 @@ def default_label(config: fc.Config) -> str:
     return config.name if preset is None else describe_changes(config, preset)
 
 
+def comparison_labels(config: fc.Config, comparison: Comparison) -> list[str]:
+    """The labels of a comparison's runs of `config`, each with what else the runs change
+    from their preset: "δ = 0.3, tracking" (just "tracking" on the preset itself)."""
+    preset = _preset(config.name)
+    if preset is None:
+        context = config.name
+    else:
+        same = fc.replace_path(config, comparison.path, fc.get_path(preset, comparison.path))
+        context = describe_changes(same, preset)
+        context = "" if context == PRESET_LABEL.format(preset.name) else context
+    labels = [label if not context else f"{context}, {label}"
+              for label in comparison.labels.values()]
+    return [label if len(label) <= MAX_LABEL_CHARS else label[:MAX_LABEL_CHARS - 1] + "…"
+            for label in labels]
+
+
 def plain_number(value: float) -> str:
     """A swept value as a dropdown shows it (and reads it back): "0.025", "-0.25"."""
     return f"{value:.12g}" if math.isfinite(value) else str(value)
@@ -222,22 +238,24 @@ class KeptRunsPanel:
                    for choice in comparison.labels]
         outcomes: dict[int, fc.SimResult | Exception] = {}
         self.tell(None, "")  # what a button did before is old news
+        labels = comparison_labels(config, comparison)
         self.runs.add("compare", Batch(configs, self.simulate,
-                                       partial(self._compared, comparison, outcomes)))
+                                       partial(self._compared, comparison, labels, outcomes)))
 
-    def _compared(self, comparison: Comparison, outcomes: dict[int, fc.SimResult | Exception],
+    def _compared(self, comparison: Comparison, labels: list[str],
+                  outcomes: dict[int, fc.SimResult | Exception],
                   batch: Batch[fc.Config, fc.SimResult], index: int,
                   outcome: fc.SimResult | Exception) -> None:
         outcomes[index] = outcome
         if not batch.done or not self.runs.retire("compare", batch):
             return  # more to come, or asked for again since, or the tab has gone
-        runs = [(label, outcomes[i]) for i, label in enumerate(comparison.labels.values())]
+        runs = [(label, outcomes[i]) for i, label in enumerate(labels)]
         ran = [(label, r) for label, r in runs
                if isinstance(r, fc.SimResult) and result_bytes(r) <= MAX_KEPT_BYTES]
-        labels = [label for label, _ in ran]
+        kept_labels = [label for label, _ in ran]
         with self.lock:
-            stay = [k for k in self.kept if k.label not in labels]
-            replaced = [k for k in self.kept if k.label in labels]
+            stay = [k for k in self.kept if k.label not in kept_labels]
+            replaced = [k for k in self.kept if k.label in kept_labels]
             if len(stay) + len(ran) > MAX_KEPT:
                 cut = len(stay) + len(ran) - MAX_KEPT
                 replaced, stay = replaced + stay[:cut], stay[cut:]
@@ -247,8 +265,8 @@ class KeptRunsPanel:
         self.redraw()
         failed = [f"{label}: " + (describe_failure(r) if isinstance(r, Exception)
                                   else too_long_to_keep(r))
-                  for label, r in runs if label not in labels]
-        text = f"Compared {comparison.name}: kept {', '.join(labels) or 'none'}"
+                  for label, r in runs if label not in kept_labels]
+        text = f"Compared {comparison.name}: kept {', '.join(kept_labels) or 'none'}"
         if replaced:
             text += (f", replacing {', '.join(f'“{k.label}”' for k in replaced)} to keep at "
                      f"most {MAX_KEPT}")

@@ -109,8 +109,9 @@ class Collector:
     """Frees what closed tabs held, soon after they close. A tab's session is part of reference
     cycles (its parts call back into it, its controls' callbacks hold it), which Python frees
     only in a full collection, and those are rare in a long-running server: a session holding
-    a long run would keep its memory for hours. `soon()` asks for a full collection, made on a
-    thread of its own, twice, COLLECT_S apart (a few tens of milliseconds each), and the
+    a long run would keep its memory for hours. `soon()` asks for full collections, made on a
+    thread of its own (a few tens of milliseconds each) at once and then COLLECT_AFTER_S later
+    (viser, or a run still finishing, may let go of a session only after the first), and the
     C library then gives the memory freed back to the system (glibc's malloc keeps it
     otherwise, which would let one class's long runs raise the server's memory for good)."""
 
@@ -126,13 +127,14 @@ class Collector:
         while True:
             self.asked.wait()
             self.asked.clear()
-            for _ in range(2):  # and once more: a session viser let go of just after the first
+            for pause in (0.0, *COLLECT_AFTER_S):
+                if self.asked.wait(pause):  # asked again meanwhile: start over
+                    break
                 gc.collect()
                 self.trim()
-                time.sleep(COLLECT_S)
 
 
-COLLECT_S = 1.0
+COLLECT_AFTER_S = (1.0, 2.0, 4.0, 8.0)  # pauses between a close's collections [s]
 
 
 def release_free_memory() -> Callable[[], object]:
