@@ -38,6 +38,7 @@ T = typing.TypeVar("T")
 HEAVY_ESTIMATED_S = 0.1  # a run estimated longer is heavy (fc.RunBudget.estimated_s; the
 # paper preset: 0.02 s)
 START_TIMEOUT_S = 120.0  # a new worker must be ready within this
+WORKER_NICENESS = 10  # the workers' CPU priority below the server's: runs wait, playback not
 RESTART_DELAY_S = 1.0  # between attempts to start a worker that failed to start
 
 
@@ -63,6 +64,8 @@ def serve_simulations(connection: Connection, preset: str) -> None:
     SimulationPool.__call__, or whatever SimulationPool.run is given) and send back (True, the
     result) or (False, the exception), until the pool closes the connection."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the parent to handle
+    if hasattr(os, "nice"):  # the server's own work (playback, every tab's messages) first
+        os.nice(WORKER_NICENESS)
     fc.simulate(fc.load_preset(preset))  # load the compiled kernels before the first real run
     connection.send(None)  # ready
     while True:

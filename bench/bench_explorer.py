@@ -168,7 +168,13 @@ class Tab:
         await self.page.get_by_role("button", name="Pause").dispatch_event("click",
                                                                            timeout=UPDATE_MS)
         await self.page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+        await self.show_maneuver()
         self.opened = True
+
+    async def show_maneuver(self) -> None:
+        """The Maneuver tab of the controls, where δ is (a page opens on "Start here"): a
+        pointer's click (a tab ignores a DOM click event)."""
+        await self.page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
 
     def row(self, label: str) -> Any:
         """The control labelled `label`: its label, slider and number box."""

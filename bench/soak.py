@@ -224,6 +224,7 @@ class SoakTab(Tab):
         await self.page.add_init_script(SLOW_FRAMES_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[PRESET_DELTA], FIRST_LOAD_MS)
+        await self.show_maneuver()
 
     async def scrub(self) -> None:
         """Move the time slider to the start (which pauses playback), then press Play."""

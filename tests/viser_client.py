@@ -68,6 +68,7 @@ class ViserTab:
         self.ws = websockets.sync.client.connect(
             ws_url, subprotocols=[f"viser-v{viser.__version__}"], max_size=None,
             open_timeout=WAIT_S, origin=origin,  # type: ignore[arg-type]
+            ping_interval=None,  # as a browser: it answers the server's pings, sends none
             **({} if source is None else {"source_address": (source, 0)}))
         self.reading = threading.Event()  # cleared: the tab stops reading (`stop_reading`)
         self.reading.set()
