@@ -127,7 +127,7 @@ class Client:
     async def set_delta(self, delta: float) -> float | None:
         """Send a new δ; seconds until its metrics arrived, or None after UPDATE_TIMEOUT_S."""
         start = time.perf_counter()
-        self.tab.send_update(self.delta_id, {"value": delta})
+        self.tab.send_update(self.delta_id, {"value": str(delta)})  # typed text
         if await self.tab.until(lambda: self.shown_tf() == self.texts[delta], UPDATE_TIMEOUT_S):
             return time.perf_counter() - start
         self.timeouts.append(f"δ = {delta}: metrics not shown within {UPDATE_TIMEOUT_S:g} s")

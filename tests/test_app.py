@@ -29,6 +29,7 @@ from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
 from app.explorer.session import CHECK_S, SETTLED_S, Session
+from app.explorer.typed_numbers import shown_number
 from app.files import CSV_COLUMNS
 from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
@@ -175,14 +176,18 @@ def test_every_parameter_has_a_control_with_the_allowed_range(new_session) -> No
         handle = session.controls.params[param.path]
         meta = field_metadata(param.path)
         assert handle.value == fc.get_path(preset, param.path), param.path
-        assert allowed_text(meta) in handle.hint, param.path
         if "choices" in meta:
+            assert allowed_text(meta) in handle.hint, param.path
             assert tuple(handle.options) == meta["choices"]
-        elif isinstance(handle, viser.GuiSliderHandle):
+            continue
+        typed = session.controls.typed[param.path]  # a number is typed as text
+        assert allowed_text(meta) in typed.hint, param.path
+        assert float(typed.value) == handle.value, param.path
+        if isinstance(handle, viser.GuiSliderHandle):
             for end in (handle.min, handle.max):  # both slider ends are valid values
                 fc.replace_path(preset, param.path, end)
-        else:  # typed boxes are not clamped in the browser: the server checks them
-            assert handle.min is None and handle.max is None, param.path
+        else:  # the hidden control holding the value: the text box is what the tab shows
+            assert not handle.visible, param.path
     assert session.controls.magnification.min == 1
     assert session.controls.magnification.max == 100
     assert (session.controls.speed.min, session.controls.speed.max) == (0.1, 2.0)
@@ -1249,3 +1254,40 @@ def test_the_report_of_a_lesson_step_holds_the_lesson(new_session, monkeypatch) 
     click(session.downloads.report)
     wait_idle(session)
     assert not any(tag == "textarea" for tag, _ in Page(files[-1][1].decode()).elements)
+
+
+def type_text(session: Session, path: str, text: str) -> None:
+    """As typed into the value's box: the tab sends the box's text."""
+    session.controls.typed[path].value = text
+
+
+def test_a_typed_number_runs_as_typed_with_a_decimal_point_or_comma(new_session) -> None:
+    session = new_session()
+    for text, delta in (("2.5e-1", 0.25), ("0,3", 0.3), (".35", 0.35), (" 4E-1 ", 0.4)):
+        type_text(session, "maneuver.delta", text)
+        wait_until(lambda delta=delta: session.result.config.maneuver.delta == delta,
+                   f"the run of δ = {delta} typed as {text!r}")
+    type_text(session, "arm.n_modes[0]", "3")
+    wait_until(lambda: session.result.config.arm.n_modes == (3, 2), "3 modes typed")
+    assert session.controls.params["arm.n_modes[0]"].value == 3  # its slider shows it
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("1e9", "controller.g11: must be in"),  # not 19, as a browser's number box reads it
+    ("abc", "controller.g11: 'abc' is not a number"),
+    ("0.15.2", "controller.g11: '0.15.2' is not a number"),
+    ("1,000.5", "controller.g11: '1,000.5' is not a number"),
+    ("", "controller.g11: empty"),
+    ("1e999", "controller.g11: '1e999' is too large"),
+])
+def test_typed_text_that_is_no_allowed_number_is_refused_and_the_box_shows_the_value_in_effect(
+        new_session, text: str, message: str) -> None:
+    session = new_session()
+    g11 = session.config.controller.g11
+    type_text(session, "controller.g11", text)
+    wait_until(lambda: message in shown_status(session), f"{text!r} refused")
+    assert session.config.controller.g11 == g11
+    assert session.controls.typed["controller.g11"].value == shown_number(g11)
+    type_text(session, "controller.g11", "2")  # the next number runs
+    wait_until(lambda: session.result.config.controller.g11 == 2.0, "g11 = 2 typed")
+    assert "must be" not in shown_status(session)

@@ -47,6 +47,12 @@ def expected_tf(**maneuver: float) -> str:
 PAPER_TF = "tf = 1.2245 s"
 
 
+def tip_deflection_row(config: fc.Config) -> str:
+    """The Results panel's max tip deflection row, as the page's text shows it, for a run."""
+    tip = fc.simulate(config).metrics.max_tip_deflection_m
+    return f"max tip deflection [mm]\t{tip[0] * 1e3:.2f}\t{tip[1] * 1e3:.2f}"
+
+
 @pytest.fixture
 def open_tab(browser, server_url: str) -> Iterator:
     """Opens the explorer in a fresh browser context (its own tab and session), paused, in
@@ -154,8 +160,11 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
     message = "arm.link1.EI: must be in (0, 1e+09] N m^2, got -1.0"
     wait_for_text(page, message)
     assert PAPER_TF in page.locator("body").inner_text()  # the last good result stays
-    type_value(page, "EI1 [N·m²]", "9.35")
+    assert value_box(page, "EI1 [N·m²]").input_value() == "9.35"  # the value in effect
+    type_value(page, "EI1 [N·m²]", "1e1")  # as typed, not 11
     wait_for_text(page, "Simulated in")
+    wait_for_text(page, tip_deflection_row(fc.replace_path(fc.load_preset("paper"),
+                                                           "arm.link1.EI", 10.0)))
     page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
     type_value(page, "δ [s]", "0.3")
     wait_for_text(page, expected_tf(delta=0.3))
@@ -199,8 +208,8 @@ def in_view(page, locator) -> bool:
 def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_are_old(
         open_tab) -> None:
     """A value refused deep in the Real arm tab: the error is shown where it is seen (over the
-    3D view), naming the field, and the results say which run they still show, until a good
-    value runs."""
+    3D view), naming the field, and its box shows the value in effect again; a run that fails
+    leaves the results saying which run they still show, until a good value runs."""
     page = open_tab()
     page.get_by_role("tab", name="Real arm").click(timeout=UPDATE_MS)
     box = value_box(page, "Elbow limit [N·m]")
@@ -210,13 +219,11 @@ def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_ar
     notification = page.locator(".mantine-Notification-root", has_text=message)
     notification.first.wait_for(timeout=UPDATE_MS)
     assert in_view(page, notification.first)
-    wait_for_text(page, "Showing the last good run: paper preset.")
-    box.wait_for(timeout=UPDATE_MS)  # the box shows the value in effect, not its own clamp
     page.wait_for_function("box => box.value === '0'", arg=box.element_handle())
-    box.click(timeout=UPDATE_MS)  # typed key by key, as a person does (the box, reset by
-    box.press("Control+a")  # the server, ignores a value filled in at once)
-    box.press_sequentially("0.3", timeout=UPDATE_MS)
-    box.press("Tab", timeout=UPDATE_MS)
+    type_value(page, "Sampling rate [Hz]", "100")  # too slow for the paper's gains: it fails
+    wait_for_text(page, "Showing the last good run: paper preset.")
+    assert "controller.sample_rate" in status(page)
+    type_value(page, "Sampling rate [Hz]", "0")
     wait_for_status(page, "Simulated in")
     notification.first.wait_for(state="detached", timeout=UPDATE_MS)
     assert "Showing the last good run" not in page.locator("body").inner_text()

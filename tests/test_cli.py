@@ -562,7 +562,7 @@ def test_serve_starts_every_tab_from_its_config_file(tmp_path: Path) -> None:
                 props = tab.inputs()[preset]["props"]
                 assert tab.value(preset) == "my-arm"
                 assert tuple(props["options"]) == ("my-arm", *fc.preset_names())
-                tab.send_update(tab.find("δ [s]"), {"value": 0.1})
+                tab.send_update(tab.find("δ [s]"), {"value": "0.1"})
                 tab.wait_for(lambda tab=tab: tf not in tab.text_containing("tf ="), "δ = 0.1")
                 tab.send_update(tab.find("Reset to preset"), {"value": True})
                 tab.wait_for(lambda tab=tab: tf in tab.text_containing("tf ="), "the reset")

@@ -31,6 +31,8 @@ from typing import Any
 import pytest
 import segno
 import viser
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from processes import cpu_ticks
 from serving import FLEXARM, START_S, Served, serve_flexarm
 from viser_client import CAMERA, ViserTab
@@ -106,7 +108,10 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
                 sent += 1
                 if label not in EACH_MESSAGE_SHOWN and i < len(BAD_VALUES) - 1:
                     continue
-                if label in LABEL_PATHS:  # the configuration's message: field and range
+                if label in LABEL_PATHS and control["type"] == "GuiTextMessage":
+                    expected = (f"{LABEL_PATHS[label]}: 'abc' is not a number"
+                                if value == "abc" else f"{label}: must be text")
+                elif label in LABEL_PATHS:  # the configuration's message: field and range
                     expected = config_message(LABEL_PATHS[label], value)
                 else:
                     expected = f"{label}: must be "
@@ -121,7 +126,7 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
         # Nothing refused was taken: both tabs go on, a new value runs and shows its result.
         expected_tf = tf_text(0.3)
         for tab in (hostile, other):
-            tab.send_update(tab.find("δ [s]"), {"value": 0.3})
+            tab.send_update(tab.find("δ [s]"), {"value": "0.3"})
             tab.wait_for(lambda tab=tab: expected_tf in tab.text_containing("tf ="),
                          "the run of δ = 0.3")
             # (the status follows once the tab's turn on the pool is over)
@@ -138,13 +143,13 @@ def test_integers_too_big_to_send_back_are_refused_and_the_tab_goes_on(served: S
     with open_tab(served) as tab:
         for label in ("Modes link 1", "Delay [samples]", "Noise seed"):
             uuid_ = tab.find(label)
-            for value in (1e30, 2**63, -(2**63), 2.0**60):
-                tab.send_update(uuid_, {"value": value})
-                expected = config_message(LABEL_PATHS[label], value)
+            for value in ("1e30", str(2**63), str(-(2**63)), "1152921504606846976"):
+                tab.send_update(uuid_, {"value": value})  # typed into its box
+                expected = config_message(LABEL_PATHS[label], int(float(value)))
                 tab.wait_for(lambda expected=expected: expected in status(tab),
                              f"{label} refusing {value!r}")
         assert tab.close_error is None and not tab.closed.is_set()
-        tab.send_update(tab.find("δ [s]"), {"value": 0.3})
+        tab.send_update(tab.find("δ [s]"), {"value": "0.3"})
         tab.wait_for(lambda: tf_text(0.3) in tab.text_containing("tf ="), "the run of δ = 0.3")
 
 
@@ -154,7 +159,7 @@ def test_properties_a_browser_never_sends_are_ignored(served: Served) -> None:
             tab.send_update(uuid_, {"update_cb": "x", "sync_cb": 1, "label": "hacked",
                                     "removed": True, "min": math.nan})
             tab.send_update(uuid_, {"props": {"label": "hacked"}})
-        tab.send_update(tab.find("δ [s]"), {"value": 0.25, "update_cb": []})
+        tab.send_update(tab.find("δ [s]"), {"value": "0.25", "update_cb": []})
         expected_tf = tf_text(0.25)
         tab.wait_for(lambda: expected_tf in tab.text_containing("tf ="), "the run of δ = 0.25")
         pause(tab)  # the controls' callbacks are all still there
@@ -232,7 +237,7 @@ def test_an_oversized_upload_is_refused_with_a_message_and_not_buffered(served: 
         tab.send_update(button, {"value": {"name": "x", "content": b"x"}})  # not as a file
         tab.wait_for(lambda: "Upload settings: must be a file chosen with the button, got "
                      in status(tab), "the value refused")
-        other.send_update(other.find("δ [s]"), {"value": 0.3})  # the other tab goes on
+        other.send_update(other.find("δ [s]"), {"value": "0.3"})  # the other tab goes on
         other.wait_for(lambda: tf_text(0.3) in other.text_containing("tf ="), "δ = 0.3")
         assert "Traceback" not in served.output()[log_from:]
 
@@ -241,7 +246,7 @@ def test_a_big_message_that_is_not_an_uploaded_part_closes_its_tab(served: Serve
     with open_tab(served) as tab, open_tab(served) as other:
         tab.send_update(tab.find("Run label"), {"value": "x" * (MAX_MESSAGE_BYTES + 1)})
         assert tab.closed.wait(WAIT_S)
-        other.send_update(other.find("δ [s]"), {"value": 0.3})
+        other.send_update(other.find("δ [s]"), {"value": "0.3"})
         other.wait_for(lambda: tf_text(0.3) in other.text_containing("tf ="), "δ = 0.3")
 
 
@@ -250,14 +255,14 @@ def test_a_tab_that_floods_the_server_is_closed_and_the_others_go_on(served: Ser
         delta, log_from = flooding.find("δ [s]"), len(served.output())
         for i in range(MAX_BURST + 1000):
             try:
-                flooding.send_update(delta, {"value": math.nan if i % 2 else 0.2})
+                flooding.send_update(delta, {"value": math.nan if i % 2 else "0.2"})
             except ConnectionClosed:
                 break
         assert flooding.closed.wait(WAIT_S)
         wait_until(lambda: "more than 200 messages a second" in served.output()[log_from:],
                    "the line saying why the tab was closed")
         expected_tf = tf_text(0.3)
-        other.send_update(other.find("δ [s]"), {"value": 0.3})
+        other.send_update(other.find("δ [s]"), {"value": "0.3"})
         other.wait_for(lambda: expected_tf in other.text_containing("tf ="), "the run of δ = 0.3")
         time_slider = other.find("Time [s]")
         shown = other.value(time_slider)
@@ -463,13 +468,13 @@ def simulation_workers(served: Served) -> list[int]:
 def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
     with open_tab(served) as tab:
         metrics = tab.text_containing("tf =")
-        tab.send_update(tab.find("Modes link 1"), {"value": 6})
+        tab.send_update(tab.find("Modes link 1"), {"value": "6"})
         # Its metrics, then the status after them (not the status of the run before).
         tab.wait_for(lambda: tab.text_containing("tf =") != metrics
                      and "Simulated in" in status(tab), "the six-mode run")
         workers = simulation_workers(served)
         assert workers, "the simulations run in worker processes"
-        tab.send_update(tab.find("Settle time [s]"), {"value": 40.0})  # a run of seconds
+        tab.send_update(tab.find("Settle time [s]"), {"value": "40"})  # a run of seconds
         busy = sum(cpu_ticks(pid) for pid in workers)
         tab.wait_for(lambda: sum(cpu_ticks(pid) for pid in workers) > busy + 20,
                      "a worker to be 0.2 s into the long run")
@@ -477,7 +482,7 @@ def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
             os.kill(pid, signal.SIGKILL)
         tab.wait_for(lambda: "worker process running this simulation stopped" in status(tab),
                      "the tab to be told")
-        tab.send_update(tab.find("Settle time [s]"), {"value": 2.0})
+        tab.send_update(tab.find("Settle time [s]"), {"value": "2"})
         tab.wait_for(lambda: "Simulated in" in status(tab), "the next run")
         assert not set(workers) & set(simulation_workers(served))  # replaced
     with open_tab(served):  # a new tab works too
@@ -570,21 +575,21 @@ def test_floods_from_the_tabs_of_one_address_leave_others_their_share(served: Se
     flooders = [ViserTab(served.url, source="127.0.0.5") for _ in range(5)]
     try:
         victim.wait_for(lambda: "Simulated in" in status(victim), "the victim's first run")
-        sliders = [tab.find("δ [s]") for tab in flooders]
+        boxes = [tab.find("δ [s]") for tab in flooders]
         stop = threading.Event()
 
-        def flood(tab: ViserTab, slider: str) -> None:
+        def flood(tab: ViserTab, box: str) -> None:
             k = 0
             while not stop.is_set() and not tab.closed.is_set():
                 k += 1
                 try:
-                    tab.send_update(slider, {"value": 0.1 + 0.001 * (k % 100)})
+                    tab.send_update(box, {"value": f"{0.1 + 0.001 * (k % 100):g}"})
                 except ConnectionClosed:
                     return
                 stop.wait(1 / 150)
 
         threads = [threading.Thread(target=flood, args=pair, daemon=True)
-                   for pair in zip(flooders, sliders, strict=True)]
+                   for pair in zip(flooders, boxes, strict=True)]
         for thread in threads:
             thread.start()
         wait_until(lambda: any(tab.closed.is_set() for tab in flooders), "a flood closed")
@@ -592,7 +597,7 @@ def test_floods_from_the_tabs_of_one_address_leave_others_their_share(served: Se
         delta = victim.find("δ [s]")
         for value in (0.15, 0.2, 0.25, 0.3, 0.35):
             expected, started = tf_text(value), time.monotonic()
-            victim.send_update(delta, {"value": value})
+            victim.send_update(delta, {"value": str(value)})
             victim.wait_for(lambda expected=expected: expected in victim.text_containing("tf ="),
                             f"the victim's run of δ = {value}")
             latencies.append(time.monotonic() - started)
@@ -682,7 +687,7 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
             tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "a first run")
         for tab in attackers:
             for label, value in COSTLIEST_REAL_ARM.items():
-                tab.send_update(tab.find(label), {"value": value})
+                tab.send_update(tab.find(label), {"value": str(value)})  # typed
             tab.send_update(tab.find("Number of runs"), {"value": 50})
             tab.send_update(tab.find("Run sweep"), {"value": True})
         for tab in attackers:
@@ -690,7 +695,7 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
         latencies, delta = [], victim.find("δ [s]")
         for value in (0.15, 0.2, 0.25, 0.3, 0.35):
             expected, started = tf_text(value), time.monotonic()
-            victim.send_update(delta, {"value": value})
+            victim.send_update(delta, {"value": str(value)})
             victim.wait_for(lambda expected=expected: expected in victim.text_containing("tf ="),
                             f"the paper tab's run of δ = {value}")
             latencies.append(time.monotonic() - started)
@@ -700,3 +705,57 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
     finally:
         for tab in (victim, *attackers):
             tab.close()
+
+
+def spelled_number(text: str) -> float | None:
+    """The number a person means by `text`, by Python's own float() (a comma read as the
+    decimal point): None for text that is no plain decimal number (letters, two separators,
+    float()'s "inf", "nan" and "1_000", a number beyond a double)."""
+    typed = text.strip()
+    if not re.fullmatch(r"[0-9.,eE+-]+", typed) or typed.count(".") + typed.count(",") > 1:
+        return None
+    try:
+        value = float(typed.replace(",", "."))
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
+TYPED = st.one_of(
+    st.floats(0.0, 50.0).flatmap(lambda x: st.sampled_from(
+        [repr(x), f"{x:e}", f"{x:E}", f"{x:.3f}".replace(".", ","), f" {x:g} ", f"+{x:.2e}"])),
+    st.text(alphabet="0123456789.,eE+- x", max_size=7))
+
+
+@settings(max_examples=30, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(text=TYPED)
+def test_text_typed_into_a_number_box_runs_as_the_number_it_spells_or_is_refused(
+        served: Served, text: str) -> None:
+    """Through the websocket, as a browser sends what is typed into g11's box: the value
+    the server then holds (its slider shows it) is the number the text spells, or the text is
+    refused with g11's message and the value stays what it was; never another number."""
+    with open_tab(served) as tab:
+        box = tab.find("g11 [N·m/rad]")
+        slider = next(uuid_ for uuid_, element in tab.inputs().items()
+                      if element["type"] == "GuiSliderMessage"
+                      and element["props"]["hint"] == tab.prop(box, "hint"))
+        before = tab.value(slider)
+        tab.send_update(box, {"value": text})
+        spelled = spelled_number(text)
+        allowed = spelled is not None and _config_error(fc.load_preset("paper"), spelled) is None
+        if allowed and spelled != before:
+            tab.wait_for(lambda: tab.value(slider) == spelled, f"g11 = {spelled} from {text!r}")
+        elif not allowed:
+            tab.wait_for(lambda: "controller.g11: " in status(tab), f"{text!r} refused")
+            assert tab.value(slider) == before
+            tab.wait_for(lambda: spelled_number(tab.value(box)) == before,
+                         "the box showing the value in effect")
+
+
+def _config_error(config: fc.Config, g11: float) -> fc.ConfigError | None:
+    try:
+        fc.replace_path(config, "controller.g11", g11)
+    except fc.ConfigError as exc:
+        return exc
+    return None

@@ -22,6 +22,7 @@ from flexarm_core.config import allowed_text, field_metadata
 
 from ..labels import MAX_LABEL_CHARS
 from .inbound import is_finite_number
+from .typed_numbers import shown_number
 
 PAPER_GAINS = fc.load_preset("paper").controller
 
@@ -118,24 +119,49 @@ def sweep_span(path: str) -> tuple[float, float]:
     return span
 
 
-def add_param_input(gui: viser.GuiApi, param: Param, value: Any) -> viser.GuiInputHandle:
-    """A dropdown for a choice, an integer slider for a mode count, a slider over the span, or
-    an unclamped number box (the server checks typed values and names the allowed range)."""
+def add_param_input(gui: viser.GuiApi, param: Param, value: Any) -> ParamInput:
+    """A dropdown for a choice; for a number, a text box it is typed into (read on the
+    server: typed_numbers.py) above a slider over the span (an integer slider for a mode
+    count) or, with no span, above nothing the tab shows (a hidden number control that holds
+    the value, as a slider does)."""
     meta = field_metadata(param.path)
     hint = f"{meta['doc']}. Allowed: {allowed_text(meta)}."
     if "choices" in meta:
-        return gui.add_dropdown(param.label, meta["choices"], initial_value=value, hint=hint)
+        return ParamInput(gui.add_dropdown(param.label, meta["choices"], initial_value=value,
+                                           hint=hint))
+    typed = gui.add_text(param.label, shown_number(value), hint=hint)
     if "int_range" in meta:
         lo, hi = meta["int_range"]
-        return gui.add_slider(param.label, lo, hi, 1, int(value), hint=hint)
-    if "int" in meta:  # a whole number of anything: a box that steps by one
-        return gui.add_number(param.label, int(value), step=1, hint=hint)
+        return ParamInput(gui.add_slider("", lo, hi, 1, int(value), hint=hint), typed)
+    if "int" in meta:  # a whole number of anything
+        return ParamInput(gui.add_number(param.label, int(value), step=1, visible=False),
+                          typed)
     if param.span is None:
-        return gui.add_number(param.label, float(value), step=number_step(value), hint=hint)
+        return ParamInput(gui.add_number(param.label, float(value), visible=False), typed)
     lo, hi = min(param.span[0], value), max(param.span[1], value)
     marks = None if param.mark is None else ((lo, f"{lo:g}"), (param.mark, "paper"),
                                               (hi, f"{hi:g}"))
-    return gui.add_slider(param.label, lo, hi, param.step, float(value), marks=marks, hint=hint)
+    return ParamInput(gui.add_slider("", lo, hi, param.step, float(value), marks=marks,
+                                     hint=hint), typed)
+
+
+@dataclass(frozen=True)
+class ParamInput:
+    """The controls of one configuration value: the one holding its value (a dropdown, a
+    slider or a hidden number control) and, for a number, the text box it is typed into."""
+
+    value: viser.GuiInputHandle
+    typed: viser.GuiTextHandle | None = None
+
+
+def hide_slider_boxes(gui: viser.GuiApi, sliders: list[viser.GuiSliderHandle]) -> None:
+    """Hide the number box viser draws beside each of these sliders: that box rewrites what is
+    typed ("1e9" becomes 19) before the server sees it, so numbers are typed into the text box
+    above the slider instead. (viser gives a slider's root element the handle's id.)"""
+    if sliders:
+        selectors = ", ".join(f'[id="{slider._impl.uuid}"] + .mantine-NumberInput-root'
+                              for slider in sliders)
+        gui.add_html(f"<style>{selectors} {{ display: none; }}</style>")
 
 
 def number_step(value: float) -> float:
@@ -211,34 +237,50 @@ class ParamTabs:
     group after "Start here", the lessons, and before the Sweep tab)."""
 
     tabs: viser.GuiTabGroupHandle
-    params: dict[str, viser.GuiInputHandle]  # by configuration path
+    params: dict[str, viser.GuiInputHandle]  # by configuration path: the value's control
+    typed: dict[str, viser.GuiTextHandle]  # by configuration path: a number's text box
     frequencies: viser.GuiMarkdownHandle  # the arm's modal frequencies, in the Arm tab
 
 
 def add_param_tabs(gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
                    config: fc.Config) -> ParamTabs:
-    """A control per value of PARAMS, each showing its value in `config`, in its tab of
-    `tabs`."""
+    """The controls of each value of PARAMS, each showing its value in `config`, in its tab
+    of `tabs`."""
     params: dict[str, viser.GuiInputHandle] = {}
+    typed: dict[str, viser.GuiTextHandle] = {}
+    sliders: list[viser.GuiSliderHandle] = []  # of the tab being built
 
     def add(group: tuple[Param, ...]) -> None:
         for param in group:
-            params[param.path] = add_param_input(gui, param, fc.get_path(config, param.path))
+            made = add_param_input(gui, param, fc.get_path(config, param.path))
+            params[param.path] = made.value
+            if made.typed is not None:
+                typed[param.path] = made.typed
+            if isinstance(made.value, viser.GuiSliderHandle):
+                sliders.append(made.value)
+
+    def end_tab() -> None:
+        hide_slider_boxes(gui, sliders)
+        sliders.clear()
 
     with tabs.add_tab("Maneuver"):
         add(MANEUVER)
         with gui.add_folder("Advanced", expand_by_default=False):
             add(MANEUVER_ADVANCED)
+        end_tab()
     with tabs.add_tab("Controller"):
         add(CONTROLLER)
+        end_tab()
     with tabs.add_tab("Arm"):
         add(ARM)
         frequencies = gui.add_markdown("")
         with gui.add_folder("Advanced", expand_by_default=False):
             add(ARM_ADVANCED)
+        end_tab()
     with tabs.add_tab("Real arm"):
         gui.add_markdown("The paper's arm is ideal. Each switch makes it more like a lab arm; "
                          "all are off (0) by default:\n\n" + "\n".join(
                              f"- **{param.label}**: {what}" for param, what in REAL_ARM))
         add(tuple(param for param, _ in REAL_ARM))
-    return ParamTabs(tabs, params, frequencies)
+        end_tab()
+    return ParamTabs(tabs, params, typed, frequencies)

@@ -29,7 +29,8 @@ class Controls:
     magnification: viser.GuiSliderHandle
     ghost: viser.GuiCheckboxHandle
     top_down: viser.GuiButtonHandle
-    params: dict[str, viser.GuiInputHandle]
+    params: dict[str, viser.GuiInputHandle]  # by configuration path: the value's control
+    typed: dict[str, viser.GuiTextHandle]  # by configuration path: a number's text box
     frequencies: viser.GuiMarkdownHandle
     download: viser.GuiButtonHandle  # the recording (.rrd) of the current and kept runs
     data: viser.GuiButtonHandle  # the current run's time series as CSV

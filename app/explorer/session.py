@@ -41,7 +41,7 @@ from .compare import KeptRunsPanel
 from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, widen_to
 from .downloads import Downloads
 from .handles import Controls
-from .inbound import MessageRate, is_finite_number, screen_values
+from .inbound import MessageRate, screen_values
 from .lessons_tab import LessonsTab
 from .outbound import Connection
 from .playback import PlaybackClock
@@ -58,10 +58,20 @@ from .run_queue import InProcess, Runner, RunQueue, describe_failure
 from .status_line import StatusLine
 from .sweep_tab import SweepTab
 from .tune_tab import TuneTab
+from .typed_numbers import TypedNumbers
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
 LOADS_PER_S = 4  # presets, settings files and lesson steps a tab loads a second, at most
+
+
+def in_range(path: str, value: Any) -> bool:
+    """Whether the configuration allows this value at this path (alone)."""
+    try:
+        check_value(path, value)
+    except fc.ConfigError:
+        return False
+    return True
 
 
 class Session:
@@ -89,6 +99,7 @@ class Session:
         self.result: fc.SimResult | None = None  # the last good result
         self.run_seconds = 0.0  # duration of the last good run
         self.input_error: str | None = None  # the current values do not form a Config
+        self.refused_typed: str | None = None  # why what was last typed was not taken
         self.run_error: str | None = None  # the last run failed
         self.notice: tuple[str, str] | None = None  # (kind, text): what a button did
         # The last value the tab sent that its control could not take (see `screen`), and
@@ -96,10 +107,6 @@ class Session:
         self.refused_input: tuple[viser.GuiInputHandle, Any] | None = None
         self.status_stale = False
         self.syncing = False  # the controls are being set from self.config
-        # A slider's box clamps a refused value typed beyond its span to the span's end when
-        # it loses focus and sends that as a value of its own: (path, that value, the refused
-        # value), or None.
-        self.clamp_echo: tuple[str, float, float] | None = None
         self.installed_at = 0.0  # when self.result was installed
         self.checked_at = 0.0  # when the tab's connection was last checked
         self.passed_on: fc.SimResult | None = None  # the last result given to on_result
@@ -139,11 +146,15 @@ class Session:
         self.controls = Controls(
             self.status_line.html, self.presets.preset, self.presets.reset, self.presets.settings,
             p.play, p.speed, p.time, p.loop, p.magnification, p.ghost, p.top_down,
-            values.params, values.frequencies, d.recording, d.data, d.figures, d.rerun_link,
+            values.params, values.typed, values.frequencies, d.recording, d.data, d.figures,
+            d.rerun_link,
             self.results.metrics, self.results.plots, self.kept_runs.controls,
             self.results.comparison, self.sweep.controls, self.tune.controls, values.tabs)
         for path, handle in values.params.items():
             handle.on_update(lambda event, path=path: self.on_param(path, event.target.value))
+        self.typed = TypedNumbers(values.typed, {path for path, handle in values.params.items()
+                                                 if isinstance(handle.value, int)},
+                                  in_range, self.on_typed, self.refuse_typed)
         self.apply_changes({})
         playback.add(self)
 
@@ -166,37 +177,40 @@ class Session:
     # Values -------------------------------------------------------------------------------
 
     def on_param(self, path: str, value: Any) -> None:
+        """A value's control has a new value (a slider dragged, a choice made)."""
         if self.syncing:
-            return
-        handle, echo = self.controls.params[path], self.clamp_echo
-        self.clamp_echo = None
-        if echo is not None and echo[:2] == (path, value):
-            self._keep_in_effect(path, echo[2])  # the box's own clamp, not a choice
             return
         try:
             check_value(path, value)
-        except fc.ConfigError:  # refused below; the slider keeps its span
-            if isinstance(handle, viser.GuiSliderHandle) and is_finite_number(value):
-                self.clamp_echo = (path, min(max(value, handle.min), handle.max), value)
+        except fc.ConfigError:
+            pass  # refused below; the slider keeps its span
         else:
-            widen_to(handle, value)  # a slider widens to a typed value
+            widen_to(self.controls.params[path], value)  # a slider widens to a typed value
         self.apply_changes({path: value})
 
-    def _keep_in_effect(self, path: str, refused: Any) -> None:
-        """A slider's refused value, no longer in its box: the control shows the value in
-        effect again and the status line says what was refused, as for any control."""
-        handle = self.controls.params[path]
-        with self.lock:
-            self.held_back.pop(path, None)
-            if not self.held_back:
-                self.input_error = None
-            in_effect = fc.get_path(self.config, path)
+    def on_typed(self, path: str, value: float | int) -> None:
+        """A number typed into a value's box (typed_numbers.py): out of its field's range it is
+        refused, otherwise its slider shows it too and it runs."""
+        try:
+            check_value(path, value)
+        except fc.ConfigError as exc:
+            self.refuse_typed(path, str(exc))
+            return
         self.syncing = True
         try:
-            show_value(handle, in_effect)
+            show_value(self.controls.params[path], value)
         finally:
             self.syncing = False
-        self.refuse(handle, refused)
+        self.apply_changes({path: value})
+
+    def refuse_typed(self, path: str, message: str) -> None:
+        """What was typed for `path` is not a number or out of its range: said, naming the
+        field, and its box shows the value in effect again."""
+        self.notice, self.refused_typed = None, message
+        with self.lock:
+            in_effect = fc.get_path(self.config, path)
+        self.typed.show(path, in_effect)
+        self.show_status()
 
     def screen(self, handle: viser.GuiInputHandle, value: Any) -> bool:
         """Whether a control may take a value the tab sent (inbound.screen_values asks, on
@@ -244,6 +258,7 @@ class Session:
             self.presets.show(choice, config)
             for param in PARAMS:
                 show_value(self.controls.params[param.path], fc.get_path(config, param.path))
+                self.typed.show(param.path, fc.get_path(config, param.path))
         finally:
             self.syncing = False
         self.apply_changes({})
@@ -253,7 +268,7 @@ class Session:
         for a run. If they do not form a valid configuration (a value out of range, or
         inconsistent with another, such as a hub radius beyond the link's length) or a run of
         reasonable cost, they are all held back and tried again with the next change."""
-        self.notice = None  # a new value: what a button did is old news
+        self.notice = self.refused_typed = None  # a new value: what came before is old news
         with self.lock:
             values = {**self.held_back, **changes}
             try:
@@ -264,6 +279,8 @@ class Session:
             else:
                 self.input_error = None
             config = self.config
+        for path in values:  # each box shows the value in effect (a held-back one: not yet)
+            self.typed.show(path, fc.get_path(config, path))
         if self.input_error is None:
             try:  # the modes, tf and the run's cost: milliseconds (bounded searches)
                 model = arm_model(config.arm)  # the one the run itself reuses
@@ -324,6 +341,8 @@ class Session:
         if refused is not None:
             kind, text = "error", (f"{self.refusal_text(*refused)}. The control keeps its "
                                    "last accepted value.")
+        elif self.refused_typed is not None:
+            kind, text = "error", f"{self.refused_typed}. The box shows the value in effect."
         elif self.input_error is not None:
             kind, text = "error", (f"{self.input_error}. Showing the last good result; "
                                    "correct the value to re-simulate.")
@@ -369,6 +388,7 @@ class Session:
     def tick(self, now: float, dt: float) -> None:
         """One step of the playback clock, dt seconds after the last: say what is stale in the
         status line, check the connection, play, and pass on a result that has settled."""
+        self.typed.tick(now)
         if self.status_stale and not self.closed:
             self.status_stale = False
             self.show_status()
