@@ -185,7 +185,7 @@ class Session:
         except fc.ConfigError:
             pass  # refused below; the slider keeps its span
         else:
-            widen_to(self.controls.params[path], value)  # a slider widens to a typed value
+            widen_to(self.controls.params[path], value)  # (a value loaded may lie beyond it)
         self.apply_changes({path: value})
 
     def on_typed(self, path: str, value: float | int) -> None:
@@ -386,8 +386,9 @@ class Session:
     # Playback ---------------------------------------------------------------------------
 
     def tick(self, now: float, dt: float) -> None:
-        """One step of the playback clock, dt seconds after the last: say what is stale in the
-        status line, check the connection, play, and pass on a result that has settled."""
+        """One step of the playback clock, dt seconds after the last: read what was typed and
+        left, say what is stale in the status line, check the connection, play, and pass on a
+        result that has settled."""
         self.typed.tick(now)
         if self.status_stale and not self.closed:
             self.status_stale = False
