@@ -772,7 +772,7 @@ def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
                 in shown_status(session))
     assert not session.screen(sweep.count, 2.5)  # refused before the control takes it
     sweep.count.value = 5
-    sweep.stop.value = 12.0
+    sweep.stop.value = "12"
     click(sweep.run)
     assert "Sweep not started: maneuver.delta: must be in [0, 10] s, got 12.0" in (
         shown_status(session))
@@ -780,10 +780,13 @@ def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
     click(sweep.run)
     assert "From and To must differ" in shown_status(session)
     sweep.path.value = "controller.g13"
-    assert (sweep.start.value, sweep.stop.value) == (-1.0, 0.95)  # its slider's span
-    sweep.stop.value = 1.0
+    assert (sweep.start.value, sweep.stop.value) == ("-1", "0.95")  # its slider's span
+    sweep.stop.value = "1"
     click(sweep.run)
     assert "controller.g13: must be in [-1, 1), got 1.0" in shown_status(session)
+    sweep.stop.value = "0.9.5"  # typed text is read as typed, or refused
+    click(sweep.run)
+    assert "Sweep not started: To: '0.9.5' is not a number" in shown_status(session)
     assert len(run_log.configs) == runs and sweep.progress is None  # nothing ran
 
 
@@ -791,7 +794,7 @@ def test_a_sweep_runs_one_at_a_time_between_the_tabs_own_runs(new_session, run_l
                                                               held_runs) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    sweep.count.value, sweep.start.value, sweep.stop.value = 6, 0.0, 0.25
+    sweep.count.value, sweep.start.value, sweep.stop.value = 6, "0", "0,25"
     held_runs.hold()
     click(sweep.run)
     assert held_runs.started.wait(WAIT_S)  # the sweep's first run is in progress...

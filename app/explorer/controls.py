@@ -9,7 +9,6 @@ names the field and its range.
 
 from __future__ import annotations
 
-import math
 import reprlib
 from dataclasses import dataclass
 from typing import Any
@@ -162,11 +161,6 @@ def hide_slider_boxes(gui: viser.GuiApi, sliders: list[viser.GuiSliderHandle]) -
         selectors = ", ".join(f'[id="{slider._impl.uuid}"] + .mantine-NumberInput-root'
                               for slider in sliders)
         gui.add_html(f"<style>{selectors} {{ display: none; }}</style>")
-
-
-def number_step(value: float) -> float:
-    """A step two decades below the value's leading digit, so the box shows it exactly."""
-    return 10.0 ** (math.floor(math.log10(abs(value))) - 2) if value else 1e-3
 
 
 def widen_to(handle: viser.GuiInputHandle, value: Any) -> None:

@@ -17,8 +17,9 @@ from flexarm_core.sweeps import Outcome
 
 from .charts import add_sweep_charts, show_sweep
 from .compare import plain_number
-from .controls import NO_CHOICE, SWEEP_COUNTS, SWEEP_PATHS, number_step, sweep_span
+from .controls import NO_CHOICE, SWEEP_COUNTS, SWEEP_PATHS, sweep_span
 from .run_queue import Batch, RunQueue
+from .typed_numbers import read_number, shown_number
 
 
 @dataclass
@@ -27,8 +28,8 @@ class SweepControls:
 
     tab: viser.GuiTabHandle  # where the progress bar goes when the first sweep starts
     path: viser.GuiDropdownHandle
-    start: viser.GuiNumberHandle
-    stop: viser.GuiNumberHandle
+    start: viser.GuiTextHandle  # the range's ends, as typed (typed_numbers.py)
+    stop: viser.GuiTextHandle
     count: viser.GuiNumberHandle
     run: viser.GuiButtonHandle
     charts: list[viser.GuiUplotHandle]  # tf, residual tip deflections, peak torques
@@ -41,8 +42,8 @@ def add_sweep_controls(gui: viser.GuiApi, tab: viser.GuiTabHandle) -> SweepContr
     path = gui.add_dropdown("Vary", SWEEP_PATHS, initial_value=SWEEP_PATHS[0],
                             hint="The value to sweep, by its configuration path.")
     lo, hi = sweep_span(path.value)
-    start = gui.add_number("From", lo, step=number_step(hi), hint="The first value.")
-    stop = gui.add_number("To", hi, step=number_step(hi), hint="The last value.")
+    start = gui.add_text("From", shown_number(lo), hint="The first value.")
+    stop = gui.add_text("To", shown_number(hi), hint="The last value.")
     count = gui.add_number("Number of runs", 7, step=1,
                            hint="Values from From to To, evenly spaced: an integer in "
                                 f"[{SWEEP_COUNTS[0]}, {SWEEP_COUNTS[1]}].")
@@ -80,13 +81,21 @@ class SweepTab:
     def _new_path(self) -> None:
         """A new value to sweep: its slider's span as the range."""
         c = self.controls
-        c.start.value, c.stop.value = sweep_span(c.path.value)
+        c.start.value, c.stop.value = (shown_number(end) for end in sweep_span(c.path.value))
 
     def start(self) -> None:
         """Sweep the chosen value over the typed range (each checked: the count an integer in
         SWEEP_COUNTS, the values within the field's range), replacing a sweep in progress."""
         c = self.controls
-        path, start, stop, count = c.path.value, c.start.value, c.stop.value, c.count.value
+        path, count = c.path.value, c.count.value
+        ends = []
+        for name, box in (("From", c.start), ("To", c.stop)):
+            try:
+                ends.append(read_number(box.value))
+            except ValueError as exc:
+                self.tell("error", f"Sweep not started: {name}: {exc}.")
+                return
+        start, stop = ends
         lo, hi = SWEEP_COUNTS
         if not lo <= count <= hi:
             self.tell("error", f"Sweep not started: Number of runs: must be an integer in "
