@@ -861,6 +861,12 @@ def test_the_tune_panel_checks_what_is_typed(new_session, run_log) -> None:
     click(tune.run)
     assert "Seed: must be an integer in [0, 4294967295], got -1" in shown_status(session)
     tune.seed.value = 0
+    for typed, message in (("1,2,3", "'1,2,3' is not a number"),
+                           ("1e3", "must be in [0, 100] (0: no limit), got 1000")):
+        tune.ratio_limit.value = typed  # read as typed, not as 1.23 or 13
+        click(tune.run)
+        assert f"Tune not started: Peak torque ratio at most: {message}" in shown_status(session)
+    tune.ratio_limit.value = "0"
     for box in tune.objectives.values():
         box.value = False
     click(tune.run)

@@ -27,6 +27,7 @@ from .. import style
 from .charts import _fix_ranges, _replace, nice_range
 from .controls import NO_CHOICE
 from .run_queue import Batch, RunQueue
+from .typed_numbers import read_number
 
 # The objectives a tab may tick: metric column -> (checkbox label, chart label, initially on).
 OBJECTIVES = {
@@ -48,7 +49,7 @@ class TuneControls:
 
     tab: viser.GuiTabHandle  # where the progress bar goes when the first tune starts
     objectives: dict[str, viser.GuiCheckboxHandle]
-    ratio_limit: viser.GuiNumberHandle
+    ratio_limit: viser.GuiTextHandle  # as typed (typed_numbers.py)
     budget: viser.GuiNumberHandle
     seed: viser.GuiNumberHandle
     run: viser.GuiButtonHandle
@@ -61,8 +62,8 @@ class TuneControls:
 def add_tune_controls(gui: viser.GuiApi, tab: viser.GuiTabHandle) -> TuneControls:
     objectives = {name: gui.add_checkbox(label, on, hint=f"Minimise the {chart_label}.")
                   for name, (label, chart_label, on) in OBJECTIVES.items()}
-    ratio_limit = gui.add_number(
-        "Peak torque ratio at most", 0.0, step=0.05,
+    ratio_limit = gui.add_text(
+        "Peak torque ratio at most", "0",
         hint="Only gains whose peak torques stay within this many times their bounds (η̈max, "
              "or the motors' limits where set) count: 1 keeps them within η̈max (the paper's "
              "reference alone needs 1.07 at the elbow); 0: no limit.")
@@ -147,18 +148,24 @@ class TuneTab:
         objectives (each setting checked), replacing a tune in progress."""
         c = self.controls
         objectives = tuple(name for name, box in c.objectives.items() if box.value)
+        try:
+            limit = read_number(c.ratio_limit.value)
+        except ValueError as exc:
+            limit, typo = math.nan, f"Peak torque ratio at most: {exc}"
+        else:
+            typo = None
         problem = (
             "tick at least one objective" if not objectives else
             whole_number("Runs", c.budget.value, *TUNE_BUDGETS)
             or whole_number("Seed", c.seed.value, *SEED_RANGE)
-            or (None if RATIO_LIMITS[0] <= c.ratio_limit.value <= RATIO_LIMITS[1] else
+            or typo
+            or (None if RATIO_LIMITS[0] <= limit <= RATIO_LIMITS[1] else
                 f"Peak torque ratio at most: must be in [{RATIO_LIMITS[0]:g}, "
-                f"{RATIO_LIMITS[1]:g}] (0: no limit), got {c.ratio_limit.value}"))
+                f"{RATIO_LIMITS[1]:g}] (0: no limit), got {limit:g}"))
         if problem:
             self.tell("error", f"Tune not started: {problem}.")
             return
         config, shown = self.current()
-        limit = c.ratio_limit.value
         try:
             tune = Tune(config, objectives=objectives,
                         constraints=(Constraint("peak_torque_ratio", limit),) if limit else (),
