@@ -158,9 +158,11 @@ def hide_slider_boxes(gui: viser.GuiApi, sliders: list[viser.GuiSliderHandle]) -
     typed ("1e9" becomes 19) before the server sees it, so numbers are typed into the text box
     above the slider instead. (viser gives a slider's root element the handle's id.)"""
     if sliders:
-        selectors = ", ".join(f'[id="{slider._impl.uuid}"] + .mantine-NumberInput-root'
-                              for slider in sliders)
-        gui.add_html(f"<style>{selectors} {{ display: none; }}</style>")
+        ids = [f'[id="{slider._impl.uuid}"]' for slider in sliders]
+        boxes = ", ".join(f"{id_} + .mantine-NumberInput-root" for id_ in ids)
+        # (and room below each slider for its marks' labels, above the next value's box)
+        gui.add_html(f"<style>{boxes} {{ display: none; }} "
+                     f"{', '.join(ids)} {{ margin-bottom: 0.7em; }}</style>")
 
 
 def widen_to(handle: viser.GuiInputHandle, value: Any) -> None:
