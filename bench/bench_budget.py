@@ -26,9 +26,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
              "NUMEXPR_NUM_THREADS", "VECLIB_MAXIMUM_THREADS"):
     os.environ[_var] = "1"
 
-import argparse
-import json
-import statistics
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -168,9 +165,6 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    for row in run(parser.parse_args().quick):
-        samples = row.pop("samples")
-        row["median"] = statistics.median(samples) if samples else None
-        print(json.dumps(row, ensure_ascii=False), flush=True)
+    from alone import run_alone
+
+    run_alone(__doc__, run)

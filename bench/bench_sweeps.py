@@ -18,8 +18,6 @@ bench.py calls `run()`; alone:
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import statistics
 import time
@@ -127,9 +125,6 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 
 
 if __name__ == "__main__":
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    for row in run(parser.parse_args().quick):
-        samples = row.pop("samples")
-        row["median"] = statistics.median(samples) if samples else None
-        print(json.dumps(row, ensure_ascii=False))
+    from alone import run_alone
+
+    run_alone(__doc__, run)

@@ -583,10 +583,10 @@ def test_a_kept_run_is_labelled_by_what_differs_from_its_preset(new_session) -> 
 def test_a_typed_label_is_cleaned_limited_and_escaped(new_session) -> None:
     session = new_session()
     label = session.controls.compare.label
-    assert session.screen(label, "x" * MAX_LABEL_CHARS)
-    assert not session.screen(label, "x" * (MAX_LABEL_CHARS + 1))
-    assert not session.screen(label, None)
-    assert "Run label: must be text of at most 40 characters" in session.refusal_text(label,
+    assert session.refusals.screen(label, "x" * MAX_LABEL_CHARS)
+    assert not session.refusals.screen(label, "x" * (MAX_LABEL_CHARS + 1))
+    assert not session.refusals.screen(label, None)
+    assert "Run label: must be text of at most 40 characters" in session.refusals.text(label,
                                                                                       None)
     label.value = "<img src=x>\n| *mine*\x00"
     click(session.controls.compare.keep)
@@ -770,7 +770,7 @@ def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
         click(sweep.run)
         assert (f"Number of runs: must be an integer in [2, 50], got {count}"
                 in shown_status(session))
-    assert not session.screen(sweep.count, 2.5)  # refused before the control takes it
+    assert not session.refusals.screen(sweep.count, 2.5)  # refused before the control takes it
     sweep.count.value = 5
     sweep.stop.value = "12"
     click(sweep.run)
@@ -856,7 +856,7 @@ def test_the_tune_panel_checks_what_is_typed(new_session, run_log) -> None:
         tune.budget.value = budget
         click(tune.run)
         assert f"Runs: must be an integer in [10, 500], got {budget}" in shown_status(session)
-    assert not session.screen(tune.budget, 20.5)  # refused before the control takes it
+    assert not session.refusals.screen(tune.budget, 20.5)  # refused before the control takes it
     tune.budget.value, tune.seed.value = 20, -1
     click(tune.run)
     assert "Seed: must be an integer in [0, 4294967295], got -1" in shown_status(session)
@@ -1055,8 +1055,9 @@ def test_settings_are_not_downloaded_with_a_name_or_value_the_config_refuses(
         new_session, monkeypatch) -> None:
     session = new_session()
     files, settings = sent_files(session, monkeypatch), session.controls.settings
-    assert session.screen(settings.name, "x" * 101) and not session.screen(settings.name, 3)
-    assert "Settings name: must be text, got 3" in session.refusal_text(settings.name, 3)
+    screen = session.refusals.screen
+    assert screen(settings.name, "x" * 101) and not screen(settings.name, 3)
+    assert "Settings name: must be text, got 3" in session.refusals.text(settings.name, 3)
     settings.name.value = "x" * 101
     assert "Settings file: name: must be text of at most 100 characters" in shown_status(session)
     click(settings.download)

@@ -38,7 +38,7 @@ from flexarm_core.simulation import arm_model
 from ..runs import KeptRun
 from .charts import add_results_panel
 from .compare import KeptRunsPanel
-from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, widen_to
+from .controls import PARAMS, add_param_tabs, show_value, widen_to
 from .downloads import Downloads
 from .handles import Controls
 from .inbound import MessageRate, screen_values
@@ -47,6 +47,7 @@ from .outbound import Connection
 from .playback import PlaybackClock
 from .player import Player
 from .preset_panel import PresetPanel
+from .refusals import RefusedValues
 from .results_text import (
     comparison_markdown,
     frequencies_markdown,
@@ -55,7 +56,7 @@ from .results_text import (
     real_arm_warning,
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
-from .status_line import StatusLine
+from .status_line import StatusLine, status_text
 from .sweep_tab import SweepTab
 from .tune_tab import TuneTab
 from .typed_numbers import TypedNumbers
@@ -102,10 +103,7 @@ class Session:
         self.refused_typed: str | None = None  # why what was last typed was not taken
         self.run_error: str | None = None  # the last run failed
         self.notice: tuple[str, str] | None = None  # (kind, text): what a button did
-        # The last value the tab sent that its control could not take (see `screen`), and
-        # whether the status line has yet to show that (or a refused upload).
-        self.refused_input: tuple[viser.GuiInputHandle, Any] | None = None
-        self.status_stale = False
+        self.status_stale = False  # the status line has more to say at the next tick
         self.syncing = False  # the controls are being set from self.config
         self.installed_at = 0.0  # when self.result was installed
         self.checked_at = 0.0  # when the tab's connection was last checked
@@ -116,7 +114,8 @@ class Session:
         self.runs = RunQueue(executor, self.runner, self._ran, self.show_status, self._fault,
                              kinds=("download", "compare", "sweep", "tune"))
         gui = client.gui
-        screen_values(gui, self.screen, self.refuse)  # before any control exists
+        self.refusals = RefusedValues(lambda: self.config, self._stale)
+        screen_values(gui, self.refusals.screen, self.refusals.refuse)  # before any control
         gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
         self.status_line = StatusLine(gui, client, self.updating_tab)
         self.player = Player(gui, client.scene, lambda: self.result, self.updating_tab)
@@ -127,7 +126,8 @@ class Session:
         tabs = gui.add_tab_group()
         self.lessons = LessonsTab(gui, tabs, self.show_config, self.updating_tab, answers)
         values = add_param_tabs(gui, tabs, self.config)
-        self.param_paths = {id(h): path for path, h in values.params.items()}
+        self.refusals.param_paths.update({id(h): path for path, h in values.params.items()})
+        self.refusals.texts.update(self.presets.texts())
         self.sweep = SweepTab(gui, values.tabs, self.runs, self.runner.measure,
                               self._state, self._set_value, self.tell, self.updating_tab)
         self.tune = TuneTab(gui, values.tabs, self.runs, self.runner.measure, self._state,
@@ -211,37 +211,6 @@ class Session:
             in_effect = fc.get_path(self.config, path)
         self.typed.show(path, in_effect)
         self.show_status()
-
-    def screen(self, handle: viser.GuiInputHandle, value: Any) -> bool:
-        """Whether a control may take a value the tab sent (inbound.screen_values asks, on
-        viser's event loop, before viser takes it): a value of the control's kind
-        (`controls.accepts`: a finite number, one of its options, ...), for a parameter's
-        slider also beyond its span (the range is the configuration's to check, and the slider
-        widens to a typed value). A value taken clears the notice of an earlier refused one."""
-        taken = accepts(handle, value, within_span=not self._checked_by_config(handle))
-        if taken and self.refused_input is not None:
-            self.refused_input, self.status_stale = None, True
-        return taken
-
-    def _checked_by_config(self, handle: viser.GuiInputHandle) -> bool:
-        """A parameter's control or a settings text box: the configuration checks its value."""
-        return id(handle) in self.param_paths or id(handle) in self.presets.texts()
-
-    def refuse(self, handle: viser.GuiInputHandle, value: Any) -> None:
-        """A value the control could not take (it keeps its own): the status line says so
-        at the next tick of the playback clock, however many come."""
-        self.refused_input, self.status_stale = (handle, value), True
-
-    def refusal_text(self, handle: viser.GuiInputHandle, value: Any) -> str:
-        """What was wrong with a refused value: for a parameter the configuration's own message
-        (naming the field and its allowed range), otherwise the control's label and range."""
-        path = self.param_paths.get(id(handle))
-        if path is not None:
-            try:
-                fc.replace_path(self.config, path, value)
-            except fc.ConfigError as exc:
-                return str(exc)
-        return refusal(handle, value, within_span=not self._checked_by_config(handle))
 
     def show_config(self, choice: str | None, config: fc.Config) -> None:
         """Every value from a configuration into the controls (and the preset dropdown set to
@@ -337,28 +306,12 @@ class Session:
     # The status line --------------------------------------------------------------------
 
     def show_status(self) -> None:
-        refused = self.refused_input
-        if refused is not None:
-            kind, text = "error", (f"{self.refusal_text(*refused)}. The control keeps its "
-                                   "last accepted value.")
-        elif self.refused_typed is not None:
-            kind, text = "error", f"{self.refused_typed}. The box shows the value in effect."
-        elif self.input_error is not None:
-            kind, text = "error", (f"{self.input_error}. Showing the last good result; "
-                                   "correct the value to re-simulate.")
-        elif self.notice is not None:
-            kind, text = self.notice
-        elif self.runs.running:
-            groups = [f"{kind}: {done} of {total} runs done"
-                      for kind, done, total in self.runs.progress()]
-            kind, text = "running", "Running…" + (f" ({'; '.join(groups)})" if groups else "")
-        elif self.run_error is not None:
-            kind, text = "error", f"{self.run_error} Showing the last good result."
-        else:
-            kind, text = "ok", f"Simulated in {self.run_seconds * 1e3:.0f} ms."
-            warning = None if self.result is None else real_arm_warning(self.result.config)
-            if warning is not None:
-                kind, text = "warning", f"{text} {warning}"
+        refused = self.refusals.refused
+        kind, text = status_text(
+            None if refused is None else self.refusals.text(*refused), self.refused_typed,
+            self.input_error, self.notice, self.runs.progress() if self.runs.running else None,
+            self.run_error, self.run_seconds,
+            None if self.result is None else real_arm_warning(self.result.config))
         stale = self.result is not None and (refused is not None or self.input_error is not None
                                              or self.run_error is not None)
         self.status_line.show(kind, text, self.kept_runs.label() if stale else None)
@@ -368,6 +321,9 @@ class Session:
         kind None, say no more of it (something new has begun)."""
         self.notice = None if kind is None else (kind, text)
         self.show_status()
+
+    def _stale(self) -> None:
+        self.status_stale = True
 
     def _refused_upload(self, text: str) -> None:
         """An upload refused on viser's event loop: said at the next tick of the clock."""

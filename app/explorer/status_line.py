@@ -16,6 +16,32 @@ STALE = ("**Showing the last good run: {label}.** The values in the controls hav
          "see the message above.")
 
 
+def status_text(refused: str | None, typed: str | None, input_error: str | None,
+                notice: tuple[str, str] | None, progress: list[tuple[str, int, int]] | None,
+                run_error: str | None, run_seconds: float,
+                warning: str | None) -> tuple[str, str]:
+    """(kind, text) of the status line, the first that applies: a value a control refused, a
+    typed number refused, values that form no configuration, what a button did, the runs in
+    progress (`progress`: each group's kind, runs done and runs in all; None if none run), a
+    failed run, or how long the last run took (with a real-arm `warning`)."""
+    if refused is not None:
+        return "error", f"{refused}. The control keeps its last accepted value."
+    if typed is not None:
+        return "error", f"{typed}. The box shows the value in effect."
+    if input_error is not None:
+        return "error", (f"{input_error}. Showing the last good result; correct the value to "
+                         "re-simulate.")
+    if notice is not None:
+        return notice
+    if progress is not None:
+        groups = [f"{kind}: {done} of {total} runs done" for kind, done, total in progress]
+        return "running", "Running…" + (f" ({'; '.join(groups)})" if groups else "")
+    if run_error is not None:
+        return "error", f"{run_error} Showing the last good result."
+    text = f"Simulated in {run_seconds * 1e3:.0f} ms."
+    return ("ok", text) if warning is None else ("warning", f"{text} {warning}")
+
+
 class StatusLine:
     """The status line of one tab, its notification and the results' note (`stale`, a
     markdown handle of the results panel, given once that exists)."""
