@@ -8,10 +8,9 @@ allowed range), 3 the reference maneuver cannot reach the target, 4 the simulati
 from __future__ import annotations
 
 import json
-import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Literal, TypeVar
+from typing import TYPE_CHECKING, Annotated, Literal, TypeVar
 
 from .exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_UNREACHABLE, fail
 
@@ -25,6 +24,9 @@ try:  # Ctrl-C while these load (most of a short command's time) ends quietly, a
     from .files import reason, resolve_config, write_csv
 except KeyboardInterrupt:
     raise SystemExit(EXIT_INTERRUPTED) from None
+
+if TYPE_CHECKING:
+    from .lessons import Lesson
 
 T = TypeVar("T")
 Output = Annotated[Path, tyro.conf.arg(aliases=("-o",))]
@@ -120,6 +122,74 @@ def record(output: Output, preset: str | None = None, config: Path | None = None
     print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
 
 
+def report(output: Output, preset: str | None = None, config: Path | None = None,
+           lesson: int | None = None, step: int | None = None,
+           vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()) -> None:
+    """Simulate a maneuver and write its report: one HTML page that opens in any browser,
+    offline, with the arm in 3D, the charts and tables of the explorer's results and every
+    parameter.
+
+    Args:
+        output: the .html file to write.
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+        lesson: a lesson's number (flexarm lesson list): the report of one of its steps, with
+            the lesson's text and its questions, each with an answer box (instead of --preset
+            or --config).
+        step: the lesson's step, from 1 (default 1).
+        vary: PATH=V1,V2,... (or START:STOP:COUNT), repeatable: one run per combination
+            (at most 5), the first the report's run and the others compared with it, each
+            named by its values.
+    """
+    from .report import report_html  # viser (its 3D player): only where a report is made
+    from .runs import KeptRun
+    from .style import KEPT
+
+    if lesson is None:
+        if step is not None:
+            fail(EXIT_INVALID, "--step: a lesson's step, given with --lesson N")
+        base, step_of = resolve_config(preset, config), None
+    else:
+        if preset is not None or config is not None:
+            fail(EXIT_INVALID, "--lesson: give no --preset or --config with it (the lesson "
+                               "names its preset)")
+        base, step_of = lesson_step(lesson, 1 if step is None else step)
+    results, labels = compared_runs(base, list(vary)) if vary else ([run_simulation(base)],
+                                                                   [None])
+    kept = [KeptRun(label, result, color)
+            for label, result, color in zip(labels[1:], results[1:], KEPT, strict=False)]
+    page = report_html(results[0], labels[0], kept, step_of)
+    try:
+        output.write_text(page, encoding="utf-8")
+    except OSError as exc:
+        fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
+    print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it in a web browser")
+
+
+def lesson_step(number: int, step: int) -> tuple[fc.Config, tuple[Lesson, int]]:
+    """The configuration of a lesson's step, and the step; exits 2 naming a lesson or a step
+    that is not there."""
+    from .lessons import LessonError, find_lesson, lessons
+
+    try:
+        found = find_lesson(number)
+        numbers = ", ".join(str(item.number) for item in lessons())
+    except LessonError as exc:
+        fail(EXIT_INVALID, str(exc))
+    if found is None:
+        fail(EXIT_INVALID, f"--lesson: must be one of {numbers}, got {number}")
+    if not 1 <= step <= len(found.steps):
+        fail(EXIT_INVALID, f"--step: lesson {number} has steps 1-{len(found.steps)}, "
+                           f"got {step}")
+    return found.config(step), (found, step)
+
+
+def check_output_dir(output: Path) -> None:
+    """Exits 2 if --output names something that is not a directory (a missing one is made)."""
+    if output.exists() and not output.is_dir():
+        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+
+
 def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
     """The study of the --vary values on `base`; exits 2 naming a bad path, range or value."""
     from .sweeping import SweepArgumentError, parse_all
@@ -133,11 +203,11 @@ def parsed_sweep(base: fc.Config, vary: list[str]) -> fc.Sweep:
 def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult], list[str]]:
     """The runs of every combination of the --vary values (at most 1 + MAX_KEPT), and their
     labels ("shaper = zv, delta = 0.2"); exits as simulate does if one fails."""
-    from .runs import MAX_KEPT  # the explorer's kept runs, which a recording compares
+    from .runs import MAX_KEPT  # the explorer's kept runs, which a recording or report compares
 
     study = parsed_sweep(base, vary)
     if len(study) > 1 + MAX_KEPT:
-        fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording compares at most "
+        fail(EXIT_INVALID, f"--vary: {len(study)} runs; a recording or a report compares at most "
                            f"{1 + MAX_KEPT}")
     labels = [", ".join(f"{path.rsplit('.', 1)[-1]} = {fc.get_path(c, path)}"
                         for path in study.paths) for c in study.configs]
@@ -157,8 +227,7 @@ def figures(output: Output, preset: str | None = None, config: Path | None = Non
     """
     from .figures import write_figures  # matplotlib is imported by the command that uses it
 
-    if output.exists() and not output.is_dir():
-        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+    check_output_dir(output)
     paths = simulate_and_write(preset, config,
                                lambda result: write_figures(result, output, units),
                                f"cannot write figures to {output}")
@@ -191,34 +260,18 @@ def sweep(
         quiet: no progress bar (there is none either when stderr is not a terminal).
     """
     from .sweeping import (  # matplotlib and tqdm are imported by the command that uses them
-        STOPPING,
         SweepArgumentError,
         later_interrupts_ignored,
-        progress_bar,
-        sweep_executor,
+        run_on_workers,
         write_sweep,
     )
 
     base = resolve_config(preset, config)
-    if output.exists() and not output.is_dir():
-        fail(EXIT_INVALID, f"--output: {output} is not a directory")
+    check_output_dir(output)
     study = parsed_sweep(base, vary)
-    interrupted = False
     with later_interrupts_ignored():  # the first Ctrl-C stops the sweep; what it keeps is written
         try:
-            with sweep_executor(workers, scheduler) as executor, \
-                    progress_bar(len(study), quiet) as bar:
-                runs = study.run(executor)
-                try:
-                    for _ in runs:
-                        bar.update()
-                except KeyboardInterrupt:
-                    interrupted = True
-                    bar.write(STOPPING, file=sys.stderr)  # above the bar, if there is one
-                finally:
-                    runs.close()  # cancels the runs not started; the pool waits for the rest
-        except KeyboardInterrupt:  # before the runs start or while the pool shuts down
-            interrupted = True
+            interrupted = run_on_workers(study.run, len(study), workers, scheduler, quiet)
         except SweepArgumentError as exc:
             fail(EXIT_INVALID, str(exc))
         result = study.result()
@@ -230,6 +283,90 @@ def sweep(
         failed = len(status) - status.count("ok") - status.count("not run")
         print(f"{base.name}: {status.count('ok')} of {len(status)} runs done, {failed} failed"
               + (f", {status.count('not run')} not run (stopped)" if interrupted else ""))
+        for path in paths:
+            print(path)
+    if interrupted:
+        raise SystemExit(EXIT_INTERRUPTED)
+
+
+def tune(
+    output: Output,
+    preset: str | None = None,
+    config: Path | None = None,
+    vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    objective: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    constraint: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
+    budget: Annotated[str, tyro.conf.arg(metavar="N")] = "500",
+    seed: Annotated[str, tyro.conf.arg(metavar="S")] = "0",
+    workers: Annotated[str | None, tyro.conf.arg(metavar="N")] = None,
+    scheduler: str | None = None,
+    quiet: bool = False,
+) -> None:
+    """Search the controller's gains (or other values) for the trade-off between objectives
+    (NSGA-II, needs pip install 'flexarm[tune]'), and write front.csv (the Pareto-optimal runs:
+    the varied values and every metric), history.csv (every run), front.png (the front, with
+    the configuration's own gains and the LQR design marked) and best-<objective>.toml (the
+    front's best run in each objective, for --config).
+
+    Args:
+        output: directory for the files (created if missing).
+        preset: name of a preset in assets/presets/.
+        config: path of a TOML configuration.
+        vary: PATH (the five gains g11, g12, g21, g22 a decade either side of their value,
+            g13 over [-1, 1), any other value over its allowed range) or PATH=LO:HI;
+            repeatable (default: the five gains).
+        objective: a metric to minimise, as simulate --json names it with pairs split into
+            _1/_2, e.g. settling_time_s, peak_torque_nm_2; repeatable (default:
+            settling_time_s, residual_vibration_energy_j and peak_torque_ratio).
+        constraint: METRIC<=VALUE or METRIC>=VALUE; repeatable (default:
+            peak_torque_ratio<=1, both joints' peak torques within their bounds; none: no
+            constraint).
+        budget: runs in all, 1 to 20000.
+        seed: seed of the search, 0 to 4294967295: the same seed, the same runs.
+        workers: local worker processes, 1 to 1024 (default: one per core).
+        scheduler: run on this Dask distributed cluster instead, e.g. tcp://HOST:8786
+            (needs pip install 'flexarm[cluster]').
+        quiet: no progress bar (there is none either when stderr is not a terminal).
+    """
+    from flexarm_core.tune import MAX_BUDGET, SEED_RANGE
+
+    from .sweeping import SweepArgumentError, later_interrupts_ignored, parse_count, run_on_workers
+    from .tuning import (
+        baselines,
+        objectives_given,
+        parse_constraints,
+        parse_variable,
+        summary,
+        write_tune,
+    )
+
+    base = resolve_config(preset, config)
+    check_output_dir(output)
+    try:
+        variables = [parse_variable(base, v) for v in vary] or None
+        search = fc.Tune(base, variables, objectives_given(objective),
+                         parse_constraints(constraint),
+                         parse_count(budget, "--budget", 1, MAX_BUDGET),
+                         parse_count(seed, "--seed", *SEED_RANGE))
+    except SweepArgumentError as exc:
+        fail(EXIT_INVALID, str(exc))
+    except fc.ConfigError as exc:  # its field: vary, objective, constraint or budget
+        fail(EXIT_INVALID, f"--{exc}")
+    with later_interrupts_ignored():  # the first Ctrl-C stops the tune; what it has is written
+        try:
+            compared = baselines(base)
+            interrupted = run_on_workers(search.run, search.budget, workers, scheduler, quiet)
+        except KeyboardInterrupt:  # while the baselines run
+            compared, interrupted = [], True
+        except SweepArgumentError as exc:
+            fail(EXIT_INVALID, str(exc))
+        result = search.result()
+        try:
+            paths = write_tune(result, compared, output)
+        except OSError as exc:
+            fail(EXIT_INVALID, f"--output: cannot write {output}: {reason(exc)}")
+        for line in summary(result, compared):
+            print(line)
         for path in paths:
             print(path)
     if interrupted:
@@ -309,8 +446,8 @@ def lesson(
     print(found.markdown, end="" if found.markdown.endswith("\n") else "\n")
 
 
-COMMANDS = {"simulate": simulate, "sweep": sweep, "serve": serve, "record": record,
-            "figures": figures, "lesson": lesson}
+COMMANDS = {"simulate": simulate, "sweep": sweep, "tune": tune, "serve": serve,
+            "record": record, "report": report, "figures": figures, "lesson": lesson}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -156,7 +156,7 @@ class Sweeper(Hostile):
         if not await super().start():
             return False
         for label, value in REAL_ARM.items():
-            self.tab.send_update(self.tab.find(label), {"value": value})
+            self.tab.send_update(self.tab.find(label), {"value": str(value)})  # typed
         self.tab.send_update(self.tab.find("Number of runs"), {"value": 50})
         self.run_id = self.tab.find("Run sweep")
         return True
@@ -224,6 +224,7 @@ class SoakTab(Tab):
         await self.page.add_init_script(SLOW_FRAMES_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[PRESET_DELTA], FIRST_LOAD_MS)
+        await self.show_maneuver()
 
     async def scrub(self) -> None:
         """Move the time slider to the start (which pauses playback), then press Play."""

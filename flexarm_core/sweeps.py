@@ -16,6 +16,7 @@ import csv
 import itertools
 import os
 import signal
+import typing
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, fields
@@ -38,6 +39,7 @@ OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that 
 # TASKS_AT_LEAST tasks to share among the workers.
 MAX_RUNS_PER_TASK, TASKS_AT_LEAST = 8, 16
 RUN_ERRORS = (ConfigError, UnreachableTargetError, SimulationError)  # a row, not a crash
+METRIC_FIELDS = frozenset(f.name for f in fields(Metrics))
 
 
 @dataclass(frozen=True)
@@ -77,6 +79,59 @@ def metric_columns(metrics: Metrics) -> dict[str, Any]:
         else:
             columns[f.name] = np.nan if value is None else float(value)
     return columns
+
+
+def metric_value(metrics: Metrics, name: str) -> float:
+    """One numeric column of metric_columns(metrics) by name ("settling_time_s",
+    "peak_torque_nm_2"), NaN where it is undefined or not a column, without the others."""
+    value = getattr(metrics, name, None) if name in METRIC_FIELDS else None
+    if value is None and name not in METRIC_FIELDS:
+        field, _, index = name.rpartition("_")
+        items = getattr(metrics, field, None) if field in METRIC_FIELDS else None
+        if isinstance(items, list) and index.isdigit() and 1 <= int(index) <= len(items):
+            value = items[int(index) - 1]
+    return float(value) if isinstance(value, int | float) else np.nan
+
+
+def metric_names(config: Config) -> set[str]:
+    """The numeric keys of metric_columns for a run of this configuration, without running it:
+    a pair gives _1 and _2, a link's frequencies one column per mode."""
+    modes = {"link1_frequencies_hz": config.arm.n_modes[0],
+             "link2_frequencies_hz": config.arm.n_modes[1]}
+    hints = typing.get_type_hints(Metrics)
+    names: set[str] = set()
+    for f in fields(Metrics):
+        if "label" not in f.metadata:  # the warnings are text
+            continue
+        if typing.get_origin(hints[f.name]) is list:
+            names |= {f"{f.name}_{i + 1}" for i in range(modes.get(f.name, 2))}
+        else:
+            names.add(f.name)
+    return names
+
+
+def outcome_columns(outcomes: Sequence[Outcome],
+                    names: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """Columns of runs' outcomes, one row per run: status, message, then every metric column
+    (NaN, or "" for the warnings, in a row whose run failed), or those `names`."""
+    rows = [metric_columns(o.metrics) if o.metrics is not None else {} for o in outcomes]
+    if names is None:
+        names = list(dict.fromkeys(name for row in rows for name in row))
+    table = {"status": np.array([o.status for o in outcomes], dtype=str),
+             "message": np.array([o.message for o in outcomes], dtype=str)}
+    for name in names:
+        text = name == "warnings"
+        table[name] = np.array([row.get(name, "" if text else np.nan) for row in rows])
+    return table
+
+
+def write_columns(table: Mapping[str, np.ndarray], path: str | Path) -> None:
+    """Columns of equal length as CSV: a header of their names, then one row per entry."""
+    with Path(path).open("w", newline="") as out:
+        writer = csv.writer(out)
+        writer.writerow(table)
+        for row in zip(*table.values(), strict=True):
+            writer.writerow(v.item() if isinstance(v, np.generic) else v for v in row)
 
 
 @dataclass(frozen=True)
@@ -125,20 +180,13 @@ class SweepResult:
     def columns(self) -> dict[str, np.ndarray]:
         """Every column: the varied paths (a pair as path[0], path[1]), status, message,
         then the metrics."""
-        rows = [metric_columns(o.metrics) if o.metrics is not None else {}
-                for o in self.outcomes]
-        names = list(dict.fromkeys(name for row in rows for name in row))
         table: dict[str, np.ndarray] = {}
         for path, values in self.values.items():
             if values.ndim == 1:
                 table[path] = values
             else:
                 table.update({f"{path}[{j}]": values[:, j] for j in range(values.shape[1])})
-        table |= {"status": self.status, "message": self.message}
-        for name in names:
-            text = name == "warnings"
-            table[name] = np.array([row.get(name, "" if text else np.nan) for row in rows])
-        return table
+        return table | outcome_columns(self.outcomes)
 
     def column(self, name: str) -> np.ndarray:
         """One column by name, e.g. "tf_s", "peak_torque_nm_1" or "maneuver.delta"."""
@@ -153,12 +201,7 @@ class SweepResult:
 
     def to_csv(self, path: str | Path) -> None:
         """One row per run, with a header of the column names."""
-        table = self.columns()
-        with Path(path).open("w", newline="") as out:
-            writer = csv.writer(out)
-            writer.writerow(table)
-            for row in zip(*table.values(), strict=True):
-                writer.writerow(v.item() if isinstance(v, np.generic) else v for v in row)
+        write_columns(self.columns(), path)
 
     def to_pandas(self) -> Any:
         """The columns as a pandas DataFrame (pandas is not a dependency of flexarm)."""
@@ -188,25 +231,49 @@ class Sweep:
         return len(self.configs)
 
     def run(self, executor: Executor) -> Iterator[int]:
-        """Submit every run to the executor, a few consecutive runs per task (MAX_RUNS_PER_TASK),
-        and yield the index of each run as it finishes (its outcome is then in `outcomes`).
-        Closing the iterator early cancels the rest."""
-        size = max(1, min(MAX_RUNS_PER_TASK, len(self.configs) // TASKS_AT_LEAST))
-        futures: dict[Future, int] = {executor.submit(run_points, self.configs[i:i + size]): i
-                                      for i in range(0, len(self.configs), size)}
-        try:
-            for future in as_completed(futures):
-                first = futures[future]
-                for index, outcome in enumerate(future.result(), start=first):
-                    self.outcomes[index] = outcome
-                    yield index
-        finally:
-            for future in futures:
-                future.cancel()
+        """Submit every run to the executor (run_all) and yield the index of each run as it
+        finishes (its outcome is then in `outcomes`). Closing the iterator early cancels the
+        rest."""
+        for index, outcome in run_all(executor, self.configs):
+            self.outcomes[index] = outcome
+            yield index
 
     def result(self) -> SweepResult:
         """The runs so far (those that did not run have status "not run")."""
         return SweepResult(self.config, self.paths, self.axes, tuple(self.outcomes))
+
+
+def run_changed(config: Config, changes: Mapping[str, Any]) -> Outcome:
+    """run_point of `config` with the values at these paths replaced; values that do not make
+    a configuration are a failed run too (its ConfigError)."""
+    try:
+        changed = replace_paths(config, changes)
+    except ConfigError as exc:
+        return Outcome(type(exc).__name__, str(exc))
+    return run_point(changed)
+
+
+def run_changed_points(runs: Sequence[tuple[Config, Mapping[str, Any]]]) -> list[Outcome]:
+    """run_changed for each (configuration, changes), in order: one task of a tune (the
+    configurations are made in the worker, where they cost the runs' time, not the caller's)."""
+    return [run_changed(config, changes) for config, changes in runs]
+
+
+def run_all(executor: Executor, items: Sequence[Any],
+            task: Callable[[Sequence[Any]], list[Outcome]] = run_points,
+            ) -> Iterator[tuple[int, Outcome]]:
+    """`task` (run_points: items are configurations; run_changed_points) of every item on the
+    executor, a few consecutive items per task (MAX_RUNS_PER_TASK), yielding (index, outcome)
+    of each run as it finishes. Closing the iterator early cancels the tasks not started."""
+    size = max(1, min(MAX_RUNS_PER_TASK, len(items) // TASKS_AT_LEAST))
+    futures: dict[Future, int] = {executor.submit(task, items[i:i + size]): i
+                                  for i in range(0, len(items), size)}
+    try:
+        for future in as_completed(futures):
+            yield from enumerate(future.result(), start=futures[future])
+    finally:
+        for future in futures:
+            future.cancel()
 
 
 def ignore_interrupts() -> None:

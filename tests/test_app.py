@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import viser
 from cli_run import run_flexarm
+from html_page import Page
 from waiting import wait_until
 
 import flexarm_core as fc
@@ -28,6 +29,7 @@ from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
 from app.explorer.session import CHECK_S, SETTLED_S, Session
+from app.explorer.typed_numbers import shown_number
 from app.files import CSV_COLUMNS
 from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
@@ -174,14 +176,18 @@ def test_every_parameter_has_a_control_with_the_allowed_range(new_session) -> No
         handle = session.controls.params[param.path]
         meta = field_metadata(param.path)
         assert handle.value == fc.get_path(preset, param.path), param.path
-        assert allowed_text(meta) in handle.hint, param.path
         if "choices" in meta:
+            assert allowed_text(meta) in handle.hint, param.path
             assert tuple(handle.options) == meta["choices"]
-        elif isinstance(handle, viser.GuiSliderHandle):
+            continue
+        typed = session.controls.typed[param.path]  # a number is typed as text
+        assert allowed_text(meta) in typed.hint, param.path
+        assert float(typed.value) == handle.value, param.path
+        if isinstance(handle, viser.GuiSliderHandle):
             for end in (handle.min, handle.max):  # both slider ends are valid values
                 fc.replace_path(preset, param.path, end)
-        else:  # typed boxes are not clamped in the browser: the server checks them
-            assert handle.min is None and handle.max is None, param.path
+        else:  # the hidden control holding the value: the text box is what the tab shows
+            assert not handle.visible, param.path
     assert session.controls.magnification.min == 1
     assert session.controls.magnification.max == 100
     assert (session.controls.speed.min, session.controls.speed.max) == (0.1, 2.0)
@@ -577,10 +583,10 @@ def test_a_kept_run_is_labelled_by_what_differs_from_its_preset(new_session) -> 
 def test_a_typed_label_is_cleaned_limited_and_escaped(new_session) -> None:
     session = new_session()
     label = session.controls.compare.label
-    assert session.screen(label, "x" * MAX_LABEL_CHARS)
-    assert not session.screen(label, "x" * (MAX_LABEL_CHARS + 1))
-    assert not session.screen(label, None)
-    assert "Run label: must be text of at most 40 characters" in session.refusal_text(label,
+    assert session.refusals.screen(label, "x" * MAX_LABEL_CHARS)
+    assert not session.refusals.screen(label, "x" * (MAX_LABEL_CHARS + 1))
+    assert not session.refusals.screen(label, None)
+    assert "Run label: must be text of at most 40 characters" in session.refusals.text(label,
                                                                                       None)
     label.value = "<img src=x>\n| *mine*\x00"
     click(session.controls.compare.keep)
@@ -645,8 +651,8 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
     assert all(c.maneuver == session.config.maneuver and c.arm == session.config.arm
                for c in compared)
     assert run_log.most_at_once == 1  # one after another
-    assert [k.label for k in session.kept] == ["δ = 0.14", "open-loop", "nontracking",
-                                               "tracking"]
+    assert [k.label for k in session.kept] == [  # each with what else differs from the preset
+        "δ = 0.14", "δ = 0.14, open-loop", "δ = 0.14, nontracking", "δ = 0.14, tracking"]
     assert [k.result.config for k in session.kept[1:]] == compared
     assert "replacing “δ = 0.12” to keep at most 4" in shown_status(session)
     assert session.result.config.controller.kind == "tracking"  # the current run stays
@@ -678,8 +684,11 @@ def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log)
     click(session.controls.compare.clear)
     click(session.controls.compare.compare[2])  # "Compare shapers"
     wait_idle(session)
-    shaped = {k.label: k.result for k in session.kept}
-    assert list(shaped) == ["no shaper", "ZV shaper", "ZVD shaper"]
+    shaped = {k.label.removeprefix("Reference = minimum-time, "): k.result  # (the run's)
+              for k in session.kept}
+    assert [k.label for k in session.kept] == [
+        f"Reference = minimum-time, {label}" for label in ("no shaper", "ZV shaper",
+                                                           "ZVD shaper")]
     for label in ("ZV shaper", "ZVD shaper"):
         m = shaped[label].metrics
         assert m.tf_s == pytest.approx(shaped["no shaper"].tf + m.shaping_s)
@@ -761,9 +770,9 @@ def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
         click(sweep.run)
         assert (f"Number of runs: must be an integer in [2, 50], got {count}"
                 in shown_status(session))
-    assert not session.screen(sweep.count, 2.5)  # refused before the control takes it
+    assert not session.refusals.screen(sweep.count, 2.5)  # refused before the control takes it
     sweep.count.value = 5
-    sweep.stop.value = 12.0
+    sweep.stop.value = "12"
     click(sweep.run)
     assert "Sweep not started: maneuver.delta: must be in [0, 10] s, got 12.0" in (
         shown_status(session))
@@ -771,10 +780,13 @@ def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
     click(sweep.run)
     assert "From and To must differ" in shown_status(session)
     sweep.path.value = "controller.g13"
-    assert (sweep.start.value, sweep.stop.value) == (-1.0, 0.95)  # its slider's span
-    sweep.stop.value = 1.0
+    assert (sweep.start.value, sweep.stop.value) == ("-1", "0.95")  # its slider's span
+    sweep.stop.value = "1"
     click(sweep.run)
     assert "controller.g13: must be in [-1, 1), got 1.0" in shown_status(session)
+    sweep.stop.value = "0.9.5"  # typed text is read as typed, or refused
+    click(sweep.run)
+    assert "Sweep not started: To: '0.9.5' is not a number" in shown_status(session)
     assert len(run_log.configs) == runs and sweep.progress is None  # nothing ran
 
 
@@ -782,7 +794,7 @@ def test_a_sweep_runs_one_at_a_time_between_the_tabs_own_runs(new_session, run_l
                                                               held_runs) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    sweep.count.value, sweep.start.value, sweep.stop.value = 6, 0.0, 0.25
+    sweep.count.value, sweep.start.value, sweep.stop.value = 6, "0", "0,25"
     held_runs.hold()
     click(sweep.run)
     assert held_runs.started.wait(WAIT_S)  # the sweep's first run is in progress...
@@ -832,6 +844,105 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
     wait_idle(session)
     assert len(run_log.configs) == runs + 1 + 3 + 1  # only the run that was in progress
 
+
+
+
+# Tuning ------------------------------------------------------------------------------------
+
+def test_the_tune_panel_checks_what_is_typed(new_session, run_log) -> None:
+    session = new_session()
+    tune, runs = session.controls.tune, len(run_log.configs)
+    for budget in (9, 501):
+        tune.budget.value = budget
+        click(tune.run)
+        assert f"Runs: must be an integer in [10, 500], got {budget}" in shown_status(session)
+    assert not session.refusals.screen(tune.budget, 20.5)  # refused before the control takes it
+    tune.budget.value, tune.seed.value = 20, -1
+    click(tune.run)
+    assert "Seed: must be an integer in [0, 4294967295], got -1" in shown_status(session)
+    tune.seed.value = 0
+    for typed, message in (("1,2,3", "'1,2,3' is not a number"),
+                           ("1e3", "must be in [0, 100] (0: no limit), got 1000")):
+        tune.ratio_limit.value = typed  # read as typed, not as 1.23 or 13
+        click(tune.run)
+        assert f"Tune not started: Peak torque ratio at most: {message}" in shown_status(session)
+    tune.ratio_limit.value = "0"
+    for box in tune.objectives.values():
+        box.value = False
+    click(tune.run)
+    assert "Tune not started: tick at least one objective." in shown_status(session)
+    assert len(run_log.configs) == runs and tune.progress is None  # nothing ran
+
+
+def test_a_tune_runs_one_at_a_time_between_the_tabs_own_runs_and_loads_a_point(
+        new_session, run_log, held_runs) -> None:
+    """Generations of 8, 8 and 4 runs, each a group of the tab's runs: a slider moved during
+    the first run goes next; the front is drawn as it grows; a point of it loads its gains."""
+    session = new_session()
+    tune, runs = session.controls.tune, len(run_log.configs)
+    tune.budget.value = 20
+    held_runs.hold()
+    click(tune.run)
+    assert held_runs.started.wait(WAIT_S)  # the tune's first run is in progress...
+    session.controls.params["maneuver.target_deg[0]"].value = 50.0  # ...and a slider moves
+    held_runs.release.set()
+    wait_until(lambda: session.tune.tune is not None and len(session.tune.tune.asked) == 20
+               and session.tune.tune.waiting is None, "the tune's last generation")
+    wait_idle(session)
+    made = run_log.configs[runs:]
+    assert len(made) == 21 and run_log.most_at_once == 1
+    assert made[1].maneuver.target_deg[0] == 50.0  # next, not after the whole tune
+    tuned = [c for i, c in enumerate(made) if i != 1]
+    assert all(c.maneuver.target_deg[0] == 45.0 for c in tuned)  # the configuration at start
+    assert len({c.controller for c in tuned}) == 20  # every run its own gains
+    assert tune.progress is not None and tune.progress.value == 100.0
+    result = session.tune.result
+    assert result is not None and len(result.outcomes) == 20 and len(result.front) >= 1
+    assert "Tune of the gains: 20 runs," in shown_status(session)
+    assert len(tune.point.options) == len(result.front) and not tune.use.disabled
+    x, runs_y, front_y = tune.chart.data[:3]
+    assert tune.chart.visible and np.count_nonzero(np.isfinite(front_y)) == len(result.front)
+    assert np.count_nonzero(np.isfinite(runs_y)) == 20
+    assert np.all(np.diff(x[np.isfinite(x)]) >= 0)  # x ascending: uPlot draws every point
+    last = tune.point.options[-1]
+    tune.point.value = last
+    chosen = tune.chart.data[4]
+    assert np.count_nonzero(np.isfinite(chosen)) == 1
+    click(tune.use)
+    wait_idle(session)
+    index = result.front[-1]
+    for path, value in result.changes(index).items():
+        assert session.controls.params[path].value == value
+        assert fc.get_path(session.result.config, path) == value
+    assert session.result.metrics == result.outcomes[index].metrics  # the front's numbers
+    assert f"Loaded front point {len(result.front)}:" in shown_status(session)
+
+
+def test_a_new_tune_or_closing_the_tab_stops_the_tune(new_session, run_log,
+                                                      held_runs) -> None:
+    session = new_session()
+    tune, runs = session.controls.tune, len(run_log.configs)
+    tune.budget.value = 40
+    held_runs.hold()
+    click(tune.run)
+    assert held_runs.started.wait(WAIT_S)
+    tune.budget.value = 10  # a new tune replaces it
+    click(tune.run)
+    held_runs.release.set()
+    wait_until(lambda: session.tune.tune is not None and session.tune.tune.budget == 10
+               and session.tune.tune.waiting is None and len(session.tune.tune.asked) == 10,
+               "the new tune's end")
+    wait_idle(session)
+    assert len(run_log.configs) == runs + 1 + 10  # the run in progress, then the new tune
+    held_runs.release.clear()
+    held_runs.started.clear()
+    tune.budget.value = 40
+    click(tune.run)
+    assert held_runs.started.wait(WAIT_S)
+    session.close()  # the tab goes mid-tune
+    held_runs.release.set()
+    wait_until(lambda: not session.running, "the run in progress")
+    assert len(run_log.configs) == runs + 1 + 10 + 1  # only the run that was in progress
 
 
 # Lessons, settings files and data -----------------------------------------------------------
@@ -944,8 +1055,9 @@ def test_settings_are_not_downloaded_with_a_name_or_value_the_config_refuses(
         new_session, monkeypatch) -> None:
     session = new_session()
     files, settings = sent_files(session, monkeypatch), session.controls.settings
-    assert session.screen(settings.name, "x" * 101) and not session.screen(settings.name, 3)
-    assert "Settings name: must be text, got 3" in session.refusal_text(settings.name, 3)
+    screen = session.refusals.screen
+    assert screen(settings.name, "x" * 101) and not screen(settings.name, 3)
+    assert "Settings name: must be text, got 3" in session.refusals.text(settings.name, 3)
     settings.name.value = "x" * 101
     assert "Settings file: name: must be text of at most 100 characters" in shown_status(session)
     click(settings.download)
@@ -1048,6 +1160,25 @@ def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_
                                atol=1e-12)
 
 
+def test_the_report_download_holds_the_run_and_the_kept_runs(new_session,
+                                                             monkeypatch) -> None:
+    session = new_session()
+    files = sent_files(session, monkeypatch)
+    session.controls.compare.label.value = "<b>mine</b>"
+    click(session.controls.compare.keep)
+    set_delta(session, 0.3)
+    click(session.downloads.report)
+    wait_idle(session)  # made between the tab's runs, then sent
+    (name, content), = files
+    assert name == "flexarm-paper-delta0.3.html"
+    page = Page(content.decode())
+    compared = page.table_with("current:")
+    assert compared[0][1:] == ["current: δ = 0.3", "<b>mine</b>"]  # the label as text
+    assert next(row for row in compared if row[0] == "tf [s]")[1:] == [
+        f"{session.result.metrics.tf_s:.4f}", "1.2245"]
+    assert "b" not in {tag for tag, _ in page.elements}
+
+
 def test_loading_presets_faster_than_a_person_does_is_refused(new_session, simulations) -> None:
     """Each load sets every control in the tab: a tab that loads presets as fast as it can
     (a script, or a stuck key) is told so after a burst, instead of taking the server's time."""
@@ -1113,3 +1244,60 @@ def test_runs_of_uploaded_settings_are_named_once(new_session, monkeypatch) -> N
     click(session.controls.data)
     wait_idle(session)
     assert [name for name, _ in files] == ["flexarm-lab-week-3.csv"]
+
+
+def test_the_report_of_a_lesson_step_holds_the_lesson(new_session, monkeypatch) -> None:
+    """A lesson's step loaded and downloaded as a report: the lesson's text and its questions,
+    each with a box to answer in, above the run; once a value is changed, the run is no longer
+    the step's, and the report is of the run alone."""
+    session = new_session()
+    lesson = lessons()[0]
+    click(choose_lesson(session, lesson)[1])
+    wait_idle(session)
+    files = sent_files(session, monkeypatch)
+    click(session.downloads.report)
+    wait_idle(session)
+    step_page = Page(files[-1][1].decode())
+    assert lesson.title in step_page.body_text
+    assert any(tag == "textarea" for tag, _ in step_page.elements)
+    set_delta(session, 0.3)
+    click(session.downloads.report)
+    wait_idle(session)
+    assert not any(tag == "textarea" for tag, _ in Page(files[-1][1].decode()).elements)
+
+
+def type_text(session: Session, path: str, text: str) -> None:
+    """As typed into the value's box: the tab sends the box's text."""
+    session.controls.typed[path].value = text
+
+
+def test_a_typed_number_runs_as_typed_with_a_decimal_point_or_comma(new_session) -> None:
+    session = new_session()
+    for text, delta in (("2.5e-1", 0.25), ("0,3", 0.3), (".35", 0.35), (" 4E-1 ", 0.4)):
+        type_text(session, "maneuver.delta", text)
+        wait_until(lambda delta=delta: session.result.config.maneuver.delta == delta,
+                   f"the run of δ = {delta} typed as {text!r}")
+    type_text(session, "arm.n_modes[0]", "3")
+    wait_until(lambda: session.result.config.arm.n_modes == (3, 2), "3 modes typed")
+    assert session.controls.params["arm.n_modes[0]"].value == 3  # its slider shows it
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("1e9", "controller.g11: must be in"),  # not 19, as a browser's number box reads it
+    ("abc", "controller.g11: 'abc' is not a number"),
+    ("0.15.2", "controller.g11: '0.15.2' is not a number"),
+    ("1,000.5", "controller.g11: '1,000.5' is not a number"),
+    ("", "controller.g11: empty"),
+    ("1e999", "controller.g11: '1e999' is too large"),
+])
+def test_typed_text_that_is_no_allowed_number_is_refused_and_the_box_shows_the_value_in_effect(
+        new_session, text: str, message: str) -> None:
+    session = new_session()
+    g11 = session.config.controller.g11
+    type_text(session, "controller.g11", text)
+    wait_until(lambda: message in shown_status(session), f"{text!r} refused")
+    assert session.config.controller.g11 == g11
+    assert session.controls.typed["controller.g11"].value == shown_number(g11)
+    type_text(session, "controller.g11", "2")  # the next number runs
+    wait_until(lambda: session.result.config.controller.g11 == 2.0, "g11 = 2 typed")
+    assert "must be" not in shown_status(session)

@@ -9,6 +9,7 @@ import re
 import time
 import zipfile
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -16,13 +17,19 @@ import matplotlib.image
 import numpy as np
 import pytest
 from cli_run import run_flexarm
+from html_page import Page
 from rerun.chunk import RrdReader
+from waiting import wait_until
 
 import flexarm_core as fc
 from app import style
 from app.explorer.lessons_tab import lesson_label
+from app.explorer.tune_tab import point_label
 from app.files import CSV_COLUMNS
 from app.lessons import find_lesson
+from app.report import report_html
+from app.runs import KeptRun
+from flexarm_core.tune import Tune, tune_gains
 
 pytestmark = pytest.mark.browser
 
@@ -40,9 +47,16 @@ def expected_tf(**maneuver: float) -> str:
 PAPER_TF = "tf = 1.2245 s"
 
 
+def tip_deflection_row(config: fc.Config) -> str:
+    """The Results panel's max tip deflection row, as the page's text shows it, for a run."""
+    tip = fc.simulate(config).metrics.max_tip_deflection_m
+    return f"max tip deflection [mm]\t{tip[0] * 1e3:.2f}\t{tip[1] * 1e3:.2f}"
+
+
 @pytest.fixture
 def open_tab(browser, server_url: str) -> Iterator:
-    """Opens the explorer in a fresh browser context (its own tab and session), paused."""
+    """Opens the explorer in a fresh browser context (its own tab and session), paused, in
+    its Maneuver tab."""
     contexts = []
 
     def open_() -> object:
@@ -54,6 +68,7 @@ def open_tab(browser, server_url: str) -> Iterator:
         # Pause: with software WebGL a playing animation leaves Playwright few idle frames.
         page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
         page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+        page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)  # (after Start here)
         return page
 
     yield open_
@@ -145,8 +160,11 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
     message = "arm.link1.EI: must be in (0, 1e+09] N m^2, got -1.0"
     wait_for_text(page, message)
     assert PAPER_TF in page.locator("body").inner_text()  # the last good result stays
-    type_value(page, "EI1 [N·m²]", "9.35")
+    assert value_box(page, "EI1 [N·m²]").input_value() == "9.35"  # the value in effect
+    type_value(page, "EI1 [N·m²]", "1e1")  # as typed, not 11
     wait_for_text(page, "Simulated in")
+    wait_for_text(page, tip_deflection_row(fc.replace_path(fc.load_preset("paper"),
+                                                           "arm.link1.EI", 10.0)))
     page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
     type_value(page, "δ [s]", "0.3")
     wait_for_text(page, expected_tf(delta=0.3))
@@ -190,8 +208,8 @@ def in_view(page, locator) -> bool:
 def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_are_old(
         open_tab) -> None:
     """A value refused deep in the Real arm tab: the error is shown where it is seen (over the
-    3D view), naming the field, and the results say which run they still show, until a good
-    value runs."""
+    3D view), naming the field, and its box shows the value in effect again; a run that fails
+    leaves the results saying which run they still show, until a good value runs."""
     page = open_tab()
     page.get_by_role("tab", name="Real arm").click(timeout=UPDATE_MS)
     box = value_box(page, "Elbow limit [N·m]")
@@ -201,8 +219,11 @@ def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_ar
     notification = page.locator(".mantine-Notification-root", has_text=message)
     notification.first.wait_for(timeout=UPDATE_MS)
     assert in_view(page, notification.first)
+    page.wait_for_function("box => box.value === '0'", arg=box.element_handle())
+    type_value(page, "Sampling rate [Hz]", "100")  # too slow for the paper's gains: it fails
     wait_for_text(page, "Showing the last good run: paper preset.")
-    type_value(page, "Elbow limit [N·m]", "0")
+    assert "controller.sample_rate" in status(page)
+    type_value(page, "Sampling rate [Hz]", "0")
     wait_for_status(page, "Simulated in")
     notification.first.wait_for(state="detached", timeout=UPDATE_MS)
     assert "Showing the last good run" not in page.locator("body").inner_text()
@@ -378,3 +399,134 @@ def test_the_figures_download_is_drawn_by_a_worker(open_tab, tmp_path) -> None:
         names = archive.namelist()
         assert len(names) == 7 and all(n.endswith(".png") for n in names)
         assert "fig4_shoulder_angle.png" in names
+
+
+def test_the_report_download_is_made_by_a_worker(open_tab, tmp_path) -> None:
+    """"Download report (.html)": the report page of the tab's run, made in a worker process of
+    the server (which records its 3D scene on a server of its own)."""
+    path = downloaded(open_tab(), "Download report (.html)", tmp_path)
+    assert path.name == "flexarm-paper.html"
+    page = Page(path.read_text())
+    assert "tf = 1.2245 s" in page.body_text
+    assert "__VISER_EMBED_DATA__" in page.player()
+
+def pixels(locator) -> np.ndarray:
+    """What an element shows, as (H, W, 3) RGB integers."""
+    image = matplotlib.image.imread(io.BytesIO(locator.screenshot(timeout=UPDATE_MS)))
+    return (image[..., :3] * 255).astype(int)
+
+
+def link1_pixels(rgb: np.ndarray) -> int:
+    """The pixels of link 1's blue (the 3D view shades it)."""
+    return int(np.count_nonzero((rgb[..., 2] > rgb[..., 0] + 80) & (rgb[..., 2] > 150)))
+
+
+def test_a_report_opens_offline_from_a_file_and_its_scrubber_moves_the_arm(browser,
+                                                                         tmp_path) -> None:
+    """The report page from file:// with every request but the file's refused: its tables
+    show the runs' tf, the labels show as text, the 3D view draws the arm and its time
+    scrubber moves it (its pixels change)."""
+    kept = KeptRun("<script>alert(1)</script>", fc.simulate(fc.replace_path(
+        fc.load_preset("paper"), "maneuver.delta", 0.3)), style.KEPT[0])
+    path = tmp_path / "report.html"
+    path.write_text(report_html(fc.simulate(fc.load_preset("paper")), "<b>now</b>", [kept]))
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    requested: list[str] = []
+
+    def only_the_file(route: Any) -> None:
+        requested.append(route.request.url)
+        if route.request.url == path.as_uri():
+            route.continue_()
+        else:
+            route.abort()
+
+    context.route("**/*", only_the_file)
+    page = context.new_page()
+    dialogs: list[str] = []
+    page.on("dialog", lambda dialog: (dialogs.append(dialog.message), dialog.dismiss()))
+    try:
+        page.goto(path.as_uri(), timeout=FIRST_LOAD_MS)
+        wait_for_text(page, PAPER_TF)
+        table = page.locator("table", has_text="current:")
+        header = table.locator("thead th")
+        assert [header.nth(i).inner_text() for i in (1, 2)] == ["current: <b>now</b>",
+                                                               kept.label]
+        tf = table.locator("tr", has_text="tf [s]").locator("td")
+        assert [tf.nth(i).inner_text() for i in (1, 2)] == [
+            "1.2245", f"{kept.result.metrics.tf_s:.4f}"]
+        player = page.frame_locator("iframe.player")
+        view, scrubber = player.locator("canvas").first, player.locator(".mantine-Slider-root")
+        scrubber.wait_for(timeout=FIRST_LOAD_MS)  # the scene is loaded and playing
+        page.locator("iframe.player").scroll_into_view_if_needed(timeout=UPDATE_MS)
+        time_box = player.locator("input").first
+
+        def scrub(share: float) -> np.ndarray:
+            """Click the scrubber at this share of its length (it pauses), and what the view
+            shows once it stands still."""
+            box = scrubber.bounding_box()
+            assert box is not None
+            scrubber.click(position={"x": share * box["width"], "y": box["height"] / 2},
+                           timeout=UPDATE_MS)
+            shown = [pixels(view)]
+
+            def still() -> bool:
+                shown.append(pixels(view))
+                return np.array_equal(shown[-2], shown[-1])
+
+            wait_until(still, "the paused 3D view to stand still", UPDATE_MS / 1e3)
+            return shown[-1]
+
+        early = scrub(0.2)
+        early_time = time_box.input_value()
+        assert len(np.unique(early.reshape(-1, 3), axis=0)) > 50, "the 3D view is blank"
+        assert link1_pixels(early) > 30, "link 1 (blue) is not drawn in the 3D view"
+        late = scrub(0.7)
+        assert time_box.input_value() != early_time
+        moved = np.count_nonzero(np.any(late != early, axis=-1))
+        assert moved > 200, f"the arm did not move with the scrubber ({moved} pixels changed)"
+        angles = page.locator("figure.chart", has_text="Joint angles [deg]")
+        angles.scroll_into_view_if_needed(timeout=UPDATE_MS)
+        box = angles.locator("svg").first.bounding_box()
+        assert box is not None
+        page.mouse.move(box["x"] + 0.5 * box["width"], box["y"] + 0.5 * box["height"])
+        readout = angles.locator(".readout").inner_text(timeout=UPDATE_MS)
+        hovered = re.fullmatch(r"t = ([\d.]+) s: shoulder θ1 ([-\d.]+) · .*", readout)
+        assert hovered is not None, readout  # the values under the pointer
+        at = float(hovered[1])
+        paper = fc.simulate(fc.load_preset("paper"))
+        assert 0.5 < at < 3.0 and float(hovered[2]) == pytest.approx(
+            np.degrees(np.interp(at, paper.t, paper.theta[:, 0])), abs=0.01)
+        assert requested == [path.as_uri()] and dialogs == []
+        assert "b" not in {tag for tag, _ in Page(page.content()).elements}
+    finally:
+        context.close()
+
+
+def test_a_tune_draws_its_front_and_a_point_of_it_loads_its_gains(open_tab) -> None:
+    """A 10-run tune of the gains: its front is drawn as dots in the front's colour, and
+    choosing its first point and Use these gains puts that point's gains in the Controller
+    tab (the same tune, run here, says which)."""
+    with ThreadPoolExecutor(max_workers=2) as executor:
+        expected = tune_gains(Tune(fc.load_preset("paper"), constraints=(), budget=10), executor)
+    first = expected.changes(int(expected.front[0]))
+    page = open_tab()
+    page.get_by_role("tab", name="Tune").click(timeout=UPDATE_MS)
+    type_value(page, "Runs", "10")
+    page.get_by_role("button", name="Run tune").click(timeout=UPDATE_MS)
+    wait_for_text(page, f"Tune of the gains: 10 runs, {len(expected.front)} on the front.")
+    chart = page.locator(".uplot", has_text="Pareto front")
+    chart.wait_for(timeout=UPDATE_MS)
+    pixels = matplotlib.image.imread(io.BytesIO(chart.locator("canvas").first.screenshot(
+        timeout=UPDATE_MS)))
+    rgb = (pixels[..., :3] * 255).astype(int)
+    front = np.count_nonzero(np.all(np.abs(rgb - style.PEAK) < 40, axis=-1))
+    assert front > 20 * len(expected.front), "the front's points are not drawn"
+    choose(page, "Front point", point_label(1, expected, int(expected.front[0])))
+    page.get_by_role("button", name="Use these gains").click(timeout=UPDATE_MS)
+    wait_for_text(page, "Loaded front point 1:")
+    page.get_by_role("tab", name="Controller").click(timeout=UPDATE_MS)
+    for label, path in (("g11 [N·m/rad]", "controller.g11"), ("g13 [1]", "controller.g13"),
+                        ("g22 [N·m·s/rad]", "controller.g22")):
+        box = value_box(page, label)
+        wait_until(lambda box=box, path=path: abs(float(box.input_value()) - first[path])
+                   <= 0.006, f"{label} to show the point's value")  # the box's 2 decimals

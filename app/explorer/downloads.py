@@ -1,6 +1,6 @@
-"""The downloads of a tab's run: its rerun recording (with the kept runs), its time series as
-CSV and its figures as a zip of PNGs, each named by the run's label; and the link to the rerun
-viewer."""
+"""The downloads of a tab's run: its rerun recording and its report page (each with the kept
+runs), its time series as CSV and its figures as a zip of PNGs, each named by the run's label;
+and the link to the rerun viewer."""
 
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ import flexarm_core as fc
 
 from ..files import csv_bytes, figures_zip, recording_file
 from ..labels import download_name
+from ..lessons import Lesson
+from ..report import report_file
 from ..runs import KeptRun
 from .compare import PRESET_LABEL
 from .outbound import MAX_UNREAD_BYTES, SENT_BYTES, Connection
@@ -28,15 +30,18 @@ class Downloads:
     process, sparing its other tabs a second of rerun's or matplotlib's time and memory), then
     sent; one at a time, the next only once the last has left for the tab (`connection`'s
     unread bytes: outbound.py). It reaches the tab through `current()` (the run on screen, its
-    label and the kept runs) and `tell(kind, text)`."""
+    label and the kept runs), `lesson_step()` (the lesson and step on screen, for the report)
+    and `tell(kind, text)`."""
 
     def __init__(self, gui: viser.GuiApi, client: viser.ClientHandle | viser.ViserServer,
                  runs: RunQueue, make: Callable[..., bytes],
                  current: Callable[[], tuple[fc.SimResult | None, str, Sequence[KeptRun]]],
                  tell: Callable[[str | None, str], None],
-                 connection: Connection | None = None) -> None:
+                 connection: Connection | None = None,
+                 lesson_step: Callable[[], tuple[Lesson, int] | None] = lambda: None) -> None:
         self.client, self.runs, self.make = client, runs, make
         self.current, self.tell, self.connection = current, tell, connection
+        self.lesson_step = lesson_step
         self.busy = False  # a file is being made or sent for the tab
         self.sent = 0  # the size of the last file sent [bytes]
         self.lock = threading.Lock()
@@ -44,6 +49,10 @@ class Downloads:
             "Download recording (.rrd)", icon=viser.Icon.DOWNLOAD,
             hint="The current run and the kept runs, in one file: each its own recording, to "
                  "switch between in rerun.")
+        self.report = gui.add_button(
+            "Download report (.html)", icon=viser.Icon.FILE_TEXT,
+            hint="The current run and the kept runs as one web page to open in any browser, "
+                 "offline: the arm in 3D, the charts, the tables and every parameter.")
         self.data = gui.add_button(
             "Download data (.csv)", icon=viser.Icon.TABLE_EXPORT,
             hint="The current run's time series, with the columns of `flexarm simulate "
@@ -55,6 +64,8 @@ class Downloads:
         self.rerun_link = gui.add_html("", visible=False)
         self.recording.on_click(lambda event: event.client is not None and self.download(
             ".rrd", "The recording was not made", recording_file, with_kept=True))
+        self.report.on_click(lambda _: self.download(
+            ".html", "The report was not made", report_file, True, self.lesson_step()))
         self.data.on_click(lambda _: self.download(".csv", "The data were not written",
                                                    csv_bytes))
         self.figures.on_click(lambda _: self.download(".zip", "The figures were not drawn",
@@ -65,7 +76,7 @@ class Downloads:
         return 0 if self.connection is None else self.connection.unread()
 
     def download(self, suffix: str, failed: str, content: Callable[..., bytes],
-                 with_kept: bool = False) -> None:
+                 with_kept: bool = False, *more: object) -> None:
         """Make a file of the run on screen, `content(result)` (or with its label and the kept
         runs, `content(result, label, kept)`), and send it to the tab, named by the run's
         name and label (none when the label is only the name); not while the last is being made or
@@ -85,7 +96,7 @@ class Downloads:
                                f"{on_its_way}; try again once it has arrived.")
             return
         name = download_name(result.config.name, label, suffix)
-        args = (result, label, tuple(kept)) if with_kept else (result,)
+        args = (result, label, tuple(kept), *more) if with_kept else (result,)
         self.runs.add("download", Batch([args], lambda args: self.make(content, *args),
                                         partial(self._made, name, failed)))
 

@@ -11,6 +11,7 @@ from .charts import Plots
 from .compare import CompareControls
 from .preset_panel import SettingsControls
 from .sweep_tab import SweepControls
+from .tune_tab import TuneControls
 
 
 @dataclass
@@ -28,7 +29,8 @@ class Controls:
     magnification: viser.GuiSliderHandle
     ghost: viser.GuiCheckboxHandle
     top_down: viser.GuiButtonHandle
-    params: dict[str, viser.GuiInputHandle]
+    params: dict[str, viser.GuiInputHandle]  # by configuration path: the value's control
+    typed: dict[str, viser.GuiTextHandle]  # by configuration path: a number's text box
     frequencies: viser.GuiMarkdownHandle
     download: viser.GuiButtonHandle  # the recording (.rrd) of the current and kept runs
     data: viser.GuiButtonHandle  # the current run's time series as CSV
@@ -39,4 +41,5 @@ class Controls:
     compare: CompareControls
     comparison: viser.GuiMarkdownHandle  # the metrics of the current and kept runs
     sweep: SweepControls
-    tabs: viser.GuiTabGroupHandle  # Maneuver, Controller, Arm, Real arm, Sweep, Lessons
+    tune: TuneControls
+    tabs: viser.GuiTabGroupHandle  # Maneuver, Controller, Arm, Real arm, Sweep, Tune, Lessons

@@ -7,8 +7,10 @@ for the run; the tab's RunQueue (run_queue.py) makes its runs one at a time on t
 every tab shares, always of the latest configuration. The parts of a tab each own their
 controls and reach the session through a few callbacks:
 
+- StatusLine (status_line.py): what the tab is told, errors also as a notification;
 - PresetPanel (preset_panel.py): the preset, and the settings file down and up;
-- the tabs of values (controls.py), SweepTab (sweep_tab.py) and LessonsTab (lessons_tab.py);
+- LessonsTab (lessons_tab.py, "Start here"), the tabs of values (controls.py), SweepTab
+  (sweep_tab.py), TuneTab (tune_tab.py);
 - KeptRunsPanel (compare.py): the runs kept to compare, and the comparisons;
 - Downloads (downloads.py): the recording, the data and the figures of the run on screen;
 - Player (player.py): playback, the arm in the 3D view and the charts' marker;
@@ -25,7 +27,6 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor
 from contextlib import contextmanager
-from functools import lru_cache
 from typing import Any
 
 import viser
@@ -37,7 +38,7 @@ from flexarm_core.simulation import arm_model
 from ..runs import KeptRun
 from .charts import add_results_panel
 from .compare import KeptRunsPanel
-from .controls import PARAMS, accepts, add_param_tabs, refusal, show_value, widen_to
+from .controls import PARAMS, add_param_tabs, show_value, widen_to
 from .downloads import Downloads
 from .handles import Controls
 from .inbound import MessageRate, screen_values
@@ -46,28 +47,32 @@ from .outbound import Connection
 from .playback import PlaybackClock
 from .player import Player
 from .preset_panel import PresetPanel
+from .refusals import RefusedValues
 from .results_text import (
     comparison_markdown,
     frequencies_markdown,
     metrics_markdown,
+    other_references,
     real_arm_warning,
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
-from .status_line import StatusLine
+from .status_line import StatusLine, status_text
 from .sweep_tab import SweepTab
+from .tune_tab import TuneTab
+from .typed_numbers import TypedNumbers
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
 LOADS_PER_S = 4  # presets, settings files and lesson steps a tab loads a second, at most
 
 
-@lru_cache(maxsize=32)
-def other_references(config: fc.Config) -> dict[str, float | None] | None:
-    """For a minimum-time run, the tf of the paper and joint references it is measured against
-    (milliseconds to plan both); None for the other kinds."""
-    if config.maneuver.reference != "minimum-time":
-        return None
-    return fc.reference_times(config, ("paper", "joint"))
+def in_range(path: str, value: Any) -> bool:
+    """Whether the configuration allows this value at this path (alone)."""
+    try:
+        check_value(path, value)
+    except fc.ConfigError:
+        return False
+    return True
 
 
 class Session:
@@ -95,12 +100,10 @@ class Session:
         self.result: fc.SimResult | None = None  # the last good result
         self.run_seconds = 0.0  # duration of the last good run
         self.input_error: str | None = None  # the current values do not form a Config
+        self.refused_typed: str | None = None  # why what was last typed was not taken
         self.run_error: str | None = None  # the last run failed
         self.notice: tuple[str, str] | None = None  # (kind, text): what a button did
-        # The last value the tab sent that its control could not take (see `screen`), and
-        # whether the status line has yet to show that (or a refused upload).
-        self.refused_input: tuple[viser.GuiInputHandle, Any] | None = None
-        self.status_stale = False
+        self.status_stale = False  # the status line has more to say at the next tick
         self.syncing = False  # the controls are being set from self.config
         self.installed_at = 0.0  # when self.result was installed
         self.checked_at = 0.0  # when the tab's connection was last checked
@@ -109,9 +112,10 @@ class Session:
         self.view_lock = threading.Lock()  # one redraw of the runs at a time
         self.loads = MessageRate(LOADS_PER_S, 2 * LOADS_PER_S, latches=False)
         self.runs = RunQueue(executor, self.runner, self._ran, self.show_status, self._fault,
-                             kinds=("download", "compare", "sweep"))
+                             kinds=("download", "compare", "sweep", "tune"))
         gui = client.gui
-        screen_values(gui, self.screen, self.refuse)  # before any control exists
+        self.refusals = RefusedValues(lambda: self.config, self._stale)
+        screen_values(gui, self.refusals.screen, self.refusals.refuse)  # before any control
         gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
         self.status_line = StatusLine(gui, client, self.updating_tab)
         self.player = Player(gui, client.scene, lambda: self.result, self.updating_tab)
@@ -122,26 +126,35 @@ class Session:
         tabs = gui.add_tab_group()
         self.lessons = LessonsTab(gui, tabs, self.show_config, self.updating_tab, answers)
         values = add_param_tabs(gui, tabs, self.config)
-        self.param_paths = {id(h): path for path, h in values.params.items()}
+        self.refusals.param_paths.update({id(h): path for path, h in values.params.items()})
+        self.refusals.texts.update(self.presets.texts())
         self.sweep = SweepTab(gui, values.tabs, self.runs, self.runner.measure,
                               self._state, self._set_value, self.tell, self.updating_tab)
+        self.tune = TuneTab(gui, values.tabs, self.runs, self.runner.measure, self._state,
+                            self.show_config, self.tell, self.updating_tab)
         self.kept_runs = KeptRunsPanel(gui, self.runs, self.runner, self._state,
                                        self.show_runs, self.tell)
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
         self.downloads = Downloads(gui, client, self.runs, self.runner.run,
                                    lambda: (self.result, self.kept_runs.label(),
-                                            self.kept_runs.kept), self.tell, connection)
+                                            self.kept_runs.kept), self.tell, connection,
+                                   lambda: None if self.result is None
+                                   else self.lessons.step_shown(self.result.config))
         self.results = add_results_panel(gui)
         self.status_line.stale = self.results.stale
         p, d = self.player, self.downloads
         self.controls = Controls(
             self.status_line.html, self.presets.preset, self.presets.reset, self.presets.settings,
             p.play, p.speed, p.time, p.loop, p.magnification, p.ghost, p.top_down,
-            values.params, values.frequencies, d.recording, d.data, d.figures, d.rerun_link,
+            values.params, values.typed, values.frequencies, d.recording, d.data, d.figures,
+            d.rerun_link,
             self.results.metrics, self.results.plots, self.kept_runs.controls,
-            self.results.comparison, self.sweep.controls, values.tabs)
+            self.results.comparison, self.sweep.controls, self.tune.controls, values.tabs)
         for path, handle in values.params.items():
             handle.on_update(lambda event, path=path: self.on_param(path, event.target.value))
+        self.typed = TypedNumbers(values.typed, {path for path, handle in values.params.items()
+                                                 if isinstance(handle.value, int)},
+                                  in_range, self.on_typed, self.refuse_typed)
         self.apply_changes({})
         playback.add(self)
 
@@ -164,6 +177,7 @@ class Session:
     # Values -------------------------------------------------------------------------------
 
     def on_param(self, path: str, value: Any) -> None:
+        """A value's control has a new value (a slider dragged, a choice made)."""
         if self.syncing:
             return
         try:
@@ -171,39 +185,32 @@ class Session:
         except fc.ConfigError:
             pass  # refused below; the slider keeps its span
         else:
-            widen_to(self.controls.params[path], value)  # a slider widens to a typed value
+            widen_to(self.controls.params[path], value)  # (a value loaded may lie beyond it)
         self.apply_changes({path: value})
 
-    def screen(self, handle: viser.GuiInputHandle, value: Any) -> bool:
-        """Whether a control may take a value the tab sent (inbound.screen_values asks, on
-        viser's event loop, before viser takes it): a value of the control's kind
-        (`controls.accepts`: a finite number, one of its options, ...), for a parameter's
-        slider also beyond its span (the range is the configuration's to check, and the slider
-        widens to a typed value). A value taken clears the notice of an earlier refused one."""
-        taken = accepts(handle, value, within_span=not self._checked_by_config(handle))
-        if taken and self.refused_input is not None:
-            self.refused_input, self.status_stale = None, True
-        return taken
+    def on_typed(self, path: str, value: float | int) -> None:
+        """A number typed into a value's box (typed_numbers.py): out of its field's range it is
+        refused, otherwise its slider shows it too and it runs."""
+        try:
+            check_value(path, value)
+        except fc.ConfigError as exc:
+            self.refuse_typed(path, str(exc))
+            return
+        self.syncing = True
+        try:
+            show_value(self.controls.params[path], value)
+        finally:
+            self.syncing = False
+        self.apply_changes({path: value})
 
-    def _checked_by_config(self, handle: viser.GuiInputHandle) -> bool:
-        """A parameter's control or a settings text box: the configuration checks its value."""
-        return id(handle) in self.param_paths or id(handle) in self.presets.texts()
-
-    def refuse(self, handle: viser.GuiInputHandle, value: Any) -> None:
-        """A value the control could not take (it keeps its own): the status line says so
-        at the next tick of the playback clock, however many come."""
-        self.refused_input, self.status_stale = (handle, value), True
-
-    def refusal_text(self, handle: viser.GuiInputHandle, value: Any) -> str:
-        """What was wrong with a refused value: for a parameter the configuration's own message
-        (naming the field and its allowed range), otherwise the control's label and range."""
-        path = self.param_paths.get(id(handle))
-        if path is not None:
-            try:
-                fc.replace_path(self.config, path, value)
-            except fc.ConfigError as exc:
-                return str(exc)
-        return refusal(handle, value, within_span=not self._checked_by_config(handle))
+    def refuse_typed(self, path: str, message: str) -> None:
+        """What was typed for `path` is not a number or out of its range: said, naming the
+        field, and its box shows the value in effect again."""
+        self.notice, self.refused_typed = None, message
+        with self.lock:
+            in_effect = fc.get_path(self.config, path)
+        self.typed.show(path, in_effect)
+        self.show_status()
 
     def show_config(self, choice: str | None, config: fc.Config) -> None:
         """Every value from a configuration into the controls (and the preset dropdown set to
@@ -220,6 +227,7 @@ class Session:
             self.presets.show(choice, config)
             for param in PARAMS:
                 show_value(self.controls.params[param.path], fc.get_path(config, param.path))
+                self.typed.show(param.path, fc.get_path(config, param.path))
         finally:
             self.syncing = False
         self.apply_changes({})
@@ -229,7 +237,7 @@ class Session:
         for a run. If they do not form a valid configuration (a value out of range, or
         inconsistent with another, such as a hub radius beyond the link's length) or a run of
         reasonable cost, they are all held back and tried again with the next change."""
-        self.notice = None  # a new value: what a button did is old news
+        self.notice = self.refused_typed = None  # a new value: what came before is old news
         with self.lock:
             values = {**self.held_back, **changes}
             try:
@@ -240,6 +248,8 @@ class Session:
             else:
                 self.input_error = None
             config = self.config
+        for path in values:  # each box shows the value in effect (a held-back one: not yet)
+            self.typed.show(path, fc.get_path(config, path))
         if self.input_error is None:
             try:  # the modes, tf and the run's cost: milliseconds (bounded searches)
                 model = arm_model(config.arm)  # the one the run itself reuses
@@ -296,26 +306,12 @@ class Session:
     # The status line --------------------------------------------------------------------
 
     def show_status(self) -> None:
-        refused = self.refused_input
-        if refused is not None:
-            kind, text = "error", (f"{self.refusal_text(*refused)}. The control keeps its "
-                                   "last accepted value.")
-        elif self.input_error is not None:
-            kind, text = "error", (f"{self.input_error}. Showing the last good result; "
-                                   "correct the value to re-simulate.")
-        elif self.notice is not None:
-            kind, text = self.notice
-        elif self.runs.running:
-            groups = [f"{kind}: {done} of {total} runs done"
-                      for kind, done, total in self.runs.progress()]
-            kind, text = "running", "Running…" + (f" ({'; '.join(groups)})" if groups else "")
-        elif self.run_error is not None:
-            kind, text = "error", f"{self.run_error} Showing the last good result."
-        else:
-            kind, text = "ok", f"Simulated in {self.run_seconds * 1e3:.0f} ms."
-            warning = None if self.result is None else real_arm_warning(self.result.config)
-            if warning is not None:
-                kind, text = "warning", f"{text} {warning}"
+        refused = self.refusals.refused
+        kind, text = status_text(
+            None if refused is None else self.refusals.text(*refused), self.refused_typed,
+            self.input_error, self.notice, self.runs.progress() if self.runs.running else None,
+            self.run_error, self.run_seconds,
+            None if self.result is None else real_arm_warning(self.result.config))
         stale = self.result is not None and (refused is not None or self.input_error is not None
                                              or self.run_error is not None)
         self.status_line.show(kind, text, self.kept_runs.label() if stale else None)
@@ -325,6 +321,9 @@ class Session:
         kind None, say no more of it (something new has begun)."""
         self.notice = None if kind is None else (kind, text)
         self.show_status()
+
+    def _stale(self) -> None:
+        self.status_stale = True
 
     def _refused_upload(self, text: str) -> None:
         """An upload refused on viser's event loop: said at the next tick of the clock."""
@@ -343,8 +342,10 @@ class Session:
     # Playback ---------------------------------------------------------------------------
 
     def tick(self, now: float, dt: float) -> None:
-        """One step of the playback clock, dt seconds after the last: say what is stale in the
-        status line, check the connection, play, and pass on a result that has settled."""
+        """One step of the playback clock, dt seconds after the last: read what was typed and
+        left, say what is stale in the status line, check the connection, play, and pass on a
+        result that has settled."""
+        self.typed.tick(now)
         if self.status_stale and not self.closed:
             self.status_stale = False
             self.show_status()
