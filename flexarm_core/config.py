@@ -135,8 +135,8 @@ class Maneuver:
         lo_open=True)
     delta: float = _f(0.1, 0.0, 10.0, "s", "smoothing time of the Eq. 4 profile")
     kp: float = _f(400.0, 0.0, 1e6, "1/s^2", "Eq. 6 position gain Kp", lo_open=True)
-    # Eq. 6's fastest error pole, about kv, is integrated at the arm's step (up to 0.5 ms)
-    # by fixed-point iteration, which converges only while h kv stays near 1 or below.
+    # Eq. 6's fastest error pole, about kv, sets the reference's explicit steps (0.12 / kv
+    # at most): kv = 2e3 takes 60 us steps.
     kv: float = _f(40.0, 0.0, 2e3, "1/s", "Eq. 6 rate gain Kv", lo_open=True)
     reference: str = _choice("paper", REFERENCE_KINDS,
                              "'paper': eta = M(theta) theta (Eqs. 2-6); "

@@ -28,6 +28,7 @@ runs as plain Python: the same results, about a hundred times slower, and a warn
 
 import math
 import warnings
+from itertools import pairwise
 
 import cython
 import numpy as np
@@ -739,136 +740,221 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
 
 
 # The Eq. 6 rigid reference -------------------------------------------------------------------
+#
+# The rigid arm under the computed torque of Eq. 6 is a smooth, non-stiff ODE in four
+# variables: Butcher's explicit 6th-order method (7 stages; Butcher, J. Austral. Math. Soc. 4,
+# 1964) takes it in steps of at most REFERENCE_STEP (shorter for fast Eq. 6 gains), aligned
+# with the profile's breakpoints so that each step sees one polynomial piece of Eq. 4 (its
+# jerk jumps at them, and with delta = 0 its acceleration). The arm integrator needs the
+# reference at its own, finer step and stage times: there theta and theta' are the quintic
+# Hermite polynomial through the steps' [theta, theta', theta''], and theta'' is Eq. 6 itself
+# at that state. Against a DOP853 solution at rtol 1e-13 this is as accurate as Gauss-Legendre
+# steps of 0.5 ms were on the paper preset (theta 5e-13 rad, theta'' 1e-9 rad/s^2), and more
+# accurate with delta = 0, for a seventh of the right-hand side evaluations.
+
+REFERENCE_STEP = cython.declare(cython.double, 3e-3)  # [s], and at most
+REFERENCE_STEP_RATE = cython.declare(cython.double, 0.12)  # over max(kv, sqrt(kp)), the
+# fastest rate of the Eq. 6 error dynamics (an explicit method's steps must follow it)
+# The method's coefficients, written as floats (compiled with cdivision, 1 / 3 would be 0):
+BUTCHER_C = np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0 / 3.0, 1.0 / 2.0, 1.0 / 2.0, 1.0])
+BUTCHER_A = np.zeros((7, 7))
+BUTCHER_A[1, :1] = [1.0 / 3.0]
+BUTCHER_A[2, :2] = [0.0, 2.0 / 3.0]
+BUTCHER_A[3, :3] = [1.0 / 12.0, 1.0 / 3.0, -1.0 / 12.0]
+BUTCHER_A[4, :4] = [-1.0 / 16.0, 9.0 / 8.0, -3.0 / 16.0, -3.0 / 8.0]
+BUTCHER_A[5, :5] = [0.0, 9.0 / 8.0, -3.0 / 8.0, -3.0 / 4.0, 1.0 / 2.0]
+BUTCHER_A[6, :6] = [9.0 / 44.0, -9.0 / 11.0, 63.0 / 44.0, 18.0 / 11.0, 0.0, -16.0 / 11.0]
+BUTCHER_B = np.array([11.0 / 120.0, 0.0, 27.0 / 40.0, 27.0 / 40.0, -4.0 / 15.0, -4.0 / 15.0,
+                       11.0 / 120.0])
+
 
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
-def profile_value(t: cython.double, breaks: cython.double[:],
-                  coefs: cython.double[:, :]) -> cython.double:
-    """Value of a piecewise polynomial (PPoly layout: coefs[k, seg], highest power first),
-    clamped to the last breakpoint."""
-    last: cython.Py_ssize_t = breaks.shape[0] - 1
-    seg: cython.Py_ssize_t = 0
-    k: cython.Py_ssize_t
-    if t >= breaks[last]:
-        t = breaks[last]
-    while seg < last - 1 and t >= breaks[seg + 1]:
-        seg += 1
-    s: cython.double = t - breaks[seg]
+def piece_value(s: cython.double, piece: cython.Py_ssize_t, coefs: cython.double[:, ::1],
+                first: cython.Py_ssize_t, rows: cython.Py_ssize_t) -> cython.double:
+    """Value at local time s of one piece of a piecewise polynomial whose coefficients are
+    coefs[first:first + rows, piece], highest power first."""
     value: cython.double = 0.0
-    for k in range(coefs.shape[0]):
-        value = value * s + coefs[k, seg]
+    k: cython.Py_ssize_t
+    for k in range(first, first + rows):
+        value = value * s + coefs[k, piece]
     return value
 
 
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
-def rigid_reference_rhs(t: cython.double, y: cython.double[::1], tf: cython.double,
-                        breaks: cython.double[:], c_acc: cython.double[:, :],
-                        c_rate: cython.double[:, :], c_pos: cython.double[:, :],
-                        peaks: cython.double[:], eta0: cython.double[:],
-                        kp: cython.double, kv: cython.double, m11: cython.double,
-                        m12: cython.double, m22: cython.double, l1e20: cython.double,
+def rigid_reference_rhs(piece: cython.Py_ssize_t, s: cython.double, y: cython.double[::1],
+                        coefs: cython.double[:, ::1], constants: cython.double[::1],
                         out: cython.double[::1]) -> cython.void:
-    """Rigid arm under the Eq. 6 computed torque: y = [theta1, theta2, theta1', theta2']."""
+    """Rigid arm under the Eq. 6 computed torque: y = [theta1, theta2, theta1', theta2'] at
+    local time s of the profile's piece `piece` (past the last piece: after tf, at rest).
+    coefs: the profile's acceleration, rate and position pieces (rows 0-3, 4-8, 9-14);
+    constants: [peaks (2), eta0 (2), kp, kv, m11, m12, m22, l1e20, the final position]. out is
+    y' and then M theta'' = u - N (six entries)."""
     p_acc: cython.double = 0.0
     p_rate: cython.double = 0.0
-    if t <= tf:
-        p_acc = profile_value(t, breaks, c_acc)
-        p_rate = profile_value(t, breaks, c_rate)
-    p_pos: cython.double = profile_value(t, breaks, c_pos)
+    p_pos: cython.double = constants[10]
+    if piece < coefs.shape[1]:
+        p_acc = piece_value(s, piece, coefs, 0, 4)
+        p_rate = piece_value(s, piece, coefs, 4, 5)
+        p_pos = piece_value(s, piece, coefs, 9, 6)
+    kp: cython.double = constants[4]
+    kv: cython.double = constants[5]
+    m22: cython.double = constants[8]
     c: cython.double = cos(y[1])
-    M11: cython.double = m11 + 2 * l1e20 * c
-    M12: cython.double = m12 + l1e20 * c
+    M11: cython.double = constants[6] + 2 * constants[9] * c
+    M12: cython.double = constants[7] + constants[9] * c
     det: cython.double = M11 * m22 - M12 * M12
     # Eq. 6: M theta'' + N = u + Kp (eta - M theta) + Kv (eta' - M theta') + N
-    r1: cython.double = (peaks[0] * p_acc
-                         + kp * (eta0[0] + peaks[0] * p_pos - M11 * y[0] - M12 * y[1])
-                         + kv * (peaks[0] * p_rate - M11 * y[2] - M12 * y[3]))
-    r2: cython.double = (peaks[1] * p_acc
-                         + kp * (eta0[1] + peaks[1] * p_pos - M12 * y[0] - m22 * y[1])
-                         + kv * (peaks[1] * p_rate - M12 * y[2] - m22 * y[3]))
+    r1: cython.double = (constants[0] * p_acc
+                         + kp * (constants[2] + constants[0] * p_pos - M11 * y[0] - M12 * y[1])
+                         + kv * (constants[0] * p_rate - M11 * y[2] - M12 * y[3]))
+    r2: cython.double = (constants[1] * p_acc
+                         + kp * (constants[3] + constants[1] * p_pos - M12 * y[0] - m22 * y[1])
+                         + kv * (constants[1] * p_rate - M12 * y[2] - m22 * y[3]))
     out[0] = y[2]
     out[1] = y[3]
     out[2] = (m22 * r1 - M12 * r2) / det
     out[3] = (M11 * r2 - M12 * r1) / det
+    out[4] = r1
+    out[5] = r2
+
+
+def _reference_intervals(t0: float, t_end: float, breaks: np.ndarray, kp: float,
+                         kv: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """From t0 to t_end cut at the breakpoints inside: the intervals' ends (m + 1,), the
+    reference steps each takes (m,), at most REFERENCE_STEP long and REFERENCE_STEP_RATE /
+    max(kv, sqrt(kp)), and the profile's piece it lies in (m,; len(breaks) - 1: after tf)."""
+    inside = [float(b) for b in breaks if t0 < b < t_end]
+    ends = [t0, *inside, t_end]
+    step = min(REFERENCE_STEP, REFERENCE_STEP_RATE / max(kv, math.sqrt(kp), 1e-300))
+    counts = [max(1, math.ceil((b - a) / step - 1e-9)) if b > a else 0
+              for a, b in pairwise(ends)]
+    last = len(breaks) - 1
+    pieces = [min(int(np.searchsorted(breaks, a, side="right")) - 1, last) for a in ends[:-1]]
+    return (np.array(ends), np.array(counts, dtype=np.intp), np.array(pieces, dtype=np.intp))
 
 
 def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cython.Py_ssize_t,
-                              y0: cython.double[:], tf: cython.double,
-                              breaks: cython.double[:], c_acc: cython.double[:, :],
-                              c_rate: cython.double[:, :], c_pos: cython.double[:, :],
-                              peaks: cython.double[:], eta0: cython.double[:],
-                              kp: cython.double, kv: cython.double, m11: cython.double,
-                              m12: cython.double, m22: cython.double, l1e20: cython.double,
-                              gauss_a: cython.double[:, ::1], gauss_c: cython.double[::1],
-                              gauss_d: cython.double[::1],
-                              gauss_p: cython.double[:, ::1]) -> tuple[np.ndarray, np.ndarray]:
-    """Gauss-Legendre steps of the (non-stiff) Eq. 6 rigid arm from y0 at t0, stages by
-    fixed-point iteration. Returns [theta, theta', theta''] at the steps (n_steps+1, 6) and at
-    the stages (n_steps, 2, 6)."""
-    steps_array = np.empty((n_steps + 1, 6))
-    stages_array = np.empty((n_steps, 2, 6))
-    steps: cython.double[:, ::1] = steps_array
-    stages: cython.double[:, :, ::1] = stages_array
-    y: cython.double[::1] = np.empty(4)
-    f: cython.double[:, ::1] = np.zeros((2, 4))
-    f_step: cython.double[::1] = np.zeros(4)
+                              y0: cython.double[::1], breaks: cython.double[::1],
+                              coefs: cython.double[:, ::1], constants: cython.double[::1],
+                              gauss_c: cython.double[::1]) -> tuple[np.ndarray, np.ndarray]:
+    """The Eq. 6 rigid arm from y0 at t0 (see above; coefs and constants as
+    rigid_reference_rhs takes them), returned as [theta, theta', theta'', u] at the times
+    t0 + k h (n_steps+1, 8) and t0 + (k + gauss_c[i]) h (n_steps, 2, 8)."""
+    ends_array, counts_array, interval_pieces_array = _reference_intervals(
+        t0, t0 + n_steps * h, np.asarray(breaks), constants[4], constants[5])
+    ends: cython.double[::1] = ends_array
+    counts: cython.Py_ssize_t[::1] = counts_array
+    interval_pieces: cython.Py_ssize_t[::1] = interval_pieces_array
+    n_ref: cython.Py_ssize_t = int(counts_array.sum())
+    times: cython.double[::1] = np.empty(n_ref + 1)  # the reference steps' times
+    pieces: cython.Py_ssize_t[::1] = np.empty(max(n_ref, 1), dtype=np.intp)  # and pieces
+    # each reference step's start [theta, theta'], and its theta'' at both ends (on its piece)
+    nodes: cython.double[:, ::1] = np.empty((n_ref + 1, 4))
+    start_acc: cython.double[:, ::1] = np.empty((max(n_ref, 1), 2))
+    end_acc: cython.double[:, ::1] = np.empty((max(n_ref, 1), 2))
+    a: cython.double[:, ::1] = BUTCHER_A
+    b: cython.double[::1] = BUTCHER_B
+    c: cython.double[::1] = BUTCHER_C
+    k_stages: cython.double[:, ::1] = np.zeros((7, 6))
     Y: cython.double[::1] = np.empty(4)
-    Z: cython.double[:, ::1] = np.zeros((2, 4))  # the previous step's stage increments
-    k: cython.Py_ssize_t
+    f: cython.double[::1] = np.empty(6)
+    # the steps and both stages of each step, in time order: rows 3k, 3k + 1, 3k + 2
+    values_array = np.empty((3 * n_steps + 1, 8))
+    values: cython.double[:, ::1] = values_array
+    last: cython.Py_ssize_t = breaks.shape[0] - 1
+    l1e20: cython.double = constants[9]
+    j: cython.Py_ssize_t
     i: cython.Py_ssize_t
     m: cython.Py_ssize_t
-    it: cython.int
+    k: cython.Py_ssize_t
+    e: cython.Py_ssize_t
+    piece: cython.Py_ssize_t
+    H: cython.double
+    s: cython.double
     t: cython.double
-    value: cython.double
-    change: cython.double
+    x: cython.double
+    x2: cython.double
+    x3: cython.double
+    bias: cython.double
     with cython.nogil:
+        j = 0
+        for i in range(counts.shape[0]):
+            for k in range(counts[i]):
+                times[j] = ends[i] + (ends[i + 1] - ends[i]) * k / counts[i]
+                pieces[j] = interval_pieces[i]
+                j += 1
+        times[n_ref] = ends[counts.shape[0]]
+        pieces[0] = interval_pieces[0]  # (also where no time passes)
         for m in range(4):
-            y[m] = y0[m]
-            steps[0, m] = y0[m]
-        rigid_reference_rhs(t0, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv, m11,
-                            m12, m22, l1e20, f_step)
-        steps[0, 4] = f_step[2]
-        steps[0, 5] = f_step[3]
-        for k in range(n_steps):
-            t = t0 + k * h
-            # Predictor: the previous step's collocation polynomial, extrapolated.
-            for i in range(2):
+            nodes[0, m] = y0[m]
+        for j in range(n_ref):
+            piece = pieces[j]
+            s = times[j] - breaks[min(piece, last)]
+            H = times[j + 1] - times[j]
+            for i in range(7):
                 for m in range(4):
-                    Y[m] = y[m] + gauss_p[i, 0] * Z[0, m] + gauss_p[i, 1] * Z[1, m]
-                rigid_reference_rhs(t + gauss_c[i] * h, Y, tf, breaks, c_acc, c_rate, c_pos,
-                                    peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
-            for it in range(50):
-                change = 0.0
-                for i in range(2):
-                    for m in range(4):
-                        value = y[m] + h * (gauss_a[i, 0] * f[0, m] + gauss_a[i, 1] * f[1, m])
-                        if it > 0:
-                            change = max(change, fabs(value - stages[k, i, m]))
-                        stages[k, i, m] = value
-                for i in range(2):
-                    for m in range(4):
-                        Y[m] = stages[k, i, m]
-                    rigid_reference_rhs(t + gauss_c[i] * h, Y, tf, breaks, c_acc, c_rate,
-                                        c_pos, peaks, eta0, kp, kv, m11, m12, m22, l1e20, f[i])
-                if it > 0 and change < 1e-14 * (1.0 + fabs(y[0]) + fabs(y[1])):
-                    break
-            for i in range(2):
-                stages[k, i, 4] = f[i, 2]
-                stages[k, i, 5] = f[i, 3]
+                    Y[m] = nodes[j, m]
+                    for k in range(i):
+                        Y[m] += H * a[i, k] * k_stages[k, m]
+                rigid_reference_rhs(piece, s + c[i] * H, Y, coefs, constants, k_stages[i])
+            for m in range(4):
+                Y[m] = nodes[j, m]
+                for i in range(7):
+                    Y[m] += H * b[i] * k_stages[i, m]
+                nodes[j + 1, m] = Y[m]
+            rigid_reference_rhs(piece, s + H, Y, coefs, constants, f)
+            start_acc[j, 0] = k_stages[0, 2]
+            start_acc[j, 1] = k_stages[0, 3]
+            end_acc[j, 0] = f[2]
+            end_acc[j, 1] = f[3]
+        # At the arm's times: theta, theta' from the quintic Hermite polynomial through the
+        # reference steps, theta'' from Eq. 6, u = M theta'' + N (Eq. 1).
+        j = 0
+        for e in range(3 * n_steps + 1):
+            t = t0 + (e // 3) * h
+            if e % 3 > 0:
+                t += gauss_c[e % 3 - 1] * h
+            if n_ref == 0:  # no time passes: the start itself
                 for m in range(4):
-                    Z[i, m] = stages[k, i, m] - y[m]
+                    Y[m] = nodes[0, m]
+                piece = pieces[0]
+                s = t - breaks[min(piece, last)]
+            else:
+                while j < n_ref - 1 and t >= times[j + 1]:
+                    j += 1
+                H = times[j + 1] - times[j]
+                x = (t - times[j]) / H
+                x2 = x * x
+                x3 = x2 * x
+                for m in range(2):  # the six quintic Hermite polynomials and their slopes
+                    Y[m] = ((1 - x3 * (10 - 15 * x + 6 * x2)) * nodes[j, m]
+                            + (x - x3 * (6 - 8 * x + 3 * x2)) * H * nodes[j, m + 2]
+                            + 0.5 * (x2 - x3 * (3 - 3 * x + x2)) * H * H * start_acc[j, m]
+                            + x3 * (10 - 15 * x + 6 * x2) * nodes[j + 1, m]
+                            - x3 * (4 - 7 * x + 3 * x2) * H * nodes[j + 1, m + 2]
+                            + 0.5 * x3 * (1 - 2 * x + x2) * H * H * end_acc[j, m])
+                    Y[m + 2] = (-x2 * (30 - 60 * x + 30 * x2) * (nodes[j, m] - nodes[j + 1, m])
+                                / H
+                                + (1 - x2 * (18 - 32 * x + 15 * x2)) * nodes[j, m + 2]
+                                + (x - x2 * (4.5 - 6 * x + 2.5 * x2)) * H * start_acc[j, m]
+                                - x2 * (12 - 28 * x + 15 * x2) * nodes[j + 1, m + 2]
+                                + x2 * (1.5 - 4 * x + 2.5 * x2) * H * end_acc[j, m])
+                piece = pieces[j]
+                s = t - breaks[min(piece, last)]
+            rigid_reference_rhs(piece, s, Y, coefs, constants, f)
+            bias = l1e20 * sin(Y[1])
             for m in range(4):
-                y[m] += (gauss_d[0] * (stages[k, 0, m] - y[m])
-                         + gauss_d[1] * (stages[k, 1, m] - y[m]))
-            rigid_reference_rhs(t + h, y, tf, breaks, c_acc, c_rate, c_pos, peaks, eta0, kp, kv,
-                                m11, m12, m22, l1e20, f_step)
-            for m in range(4):
-                steps[k + 1, m] = y[m]
-            steps[k + 1, 4] = f_step[2]
-            steps[k + 1, 5] = f_step[3]
+                values[e, m] = Y[m]
+            values[e, 4] = f[2]
+            values[e, 5] = f[3]
+            values[e, 6] = f[4] - bias * (2 * Y[2] + Y[3]) * Y[3]
+            values[e, 7] = f[5] + bias * Y[2] * Y[2]
+    steps_array = values_array[::3]
+    stages_array = values_array[1:].reshape(n_steps, 3, 8)[:, :2]
     return steps_array, stages_array
 
 
@@ -1512,16 +1598,21 @@ def arm_trajectory(*, h: float, n_steps: int, stride: int, q0: np.ndarray, q_dot
 def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndarray,
                                profile_breaks: np.ndarray, accel_coefficients: np.ndarray,
                                rate_coefficients: np.ndarray,
-                               position_coefficients: np.ndarray, tf: float,
-                               peaks: np.ndarray, eta0: np.ndarray, kp: float, kv: float,
-                               m11: float, m12: float, m22: float,
-                               l1e20: float) -> tuple[np.ndarray, np.ndarray]:
+                               position_coefficients: np.ndarray, peaks: np.ndarray,
+                               eta0: np.ndarray, kp: float, kv: float, m11: float, m12: float,
+                               m22: float, l1e20: float) -> tuple[np.ndarray, np.ndarray]:
     """The Eq. 6 computed-torque rigid arm from y0 = [theta, theta'] at t0, tracking
-    eta0 + peaks * (the unit Eq. 4 profile given as piecewise cubics: breaks and coefficients
-    of its acceleration, rate and position) with gains kp, kv; the rigid mass matrix is
-    [[m11 + 2 l1e20 cos, m12 + l1e20 cos], [., m22]] in theta2. Returns [theta, theta',
-    theta''] at the n_steps + 1 steps (n_steps + 1, 6) and the stages (n_steps, 2, 6)."""
-    return integrate_rigid_reference(
-        t0, h, n_steps, _c(y0), tf, _c(profile_breaks), _c(accel_coefficients),
-        _c(rate_coefficients), _c(position_coefficients), _c(peaks), _c(eta0), kp, kv, m11,
-        m12, m22, l1e20, GAUSS_A, GAUSS_C, GAUSS_D, GAUSS_P)
+    eta0 + peaks * (the unit Eq. 4 profile given as piecewise polynomials, highest power
+    first: breaks and coefficients of its acceleration (4, pieces), rate (5, pieces) and
+    position (6, pieces)) with gains kp, kv; the rigid mass matrix is [[m11 + 2 l1e20 cos,
+    m12 + l1e20 cos], [., m22]] in theta2. Returns [theta, theta', theta'', u] (u = M theta''
+    + N, the torque it needs) at the n_steps + 1 times t0 + k h (n_steps + 1, 8) and at the
+    Gauss stages t0 + (k + c_i) h (n_steps, 2, 8)."""
+    coefs = np.concatenate([accel_coefficients, rate_coefficients, position_coefficients])
+    if coefs.shape[0] != 15:
+        raise ValueError("the profile's pieces must be cubic in acceleration")
+    final = position_coefficients[:, -1] @ (profile_breaks[-1] - profile_breaks[-2]) ** np.arange(
+        position_coefficients.shape[0] - 1, -1, -1)
+    constants = np.array([*peaks, *eta0, kp, kv, m11, m12, m22, l1e20, final], dtype=float)
+    return integrate_rigid_reference(t0, h, n_steps, _c(y0), _c(profile_breaks), _c(coefs),
+                                     constants, GAUSS_C)

@@ -23,16 +23,13 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from itertools import pairwise
-from typing import TYPE_CHECKING, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from .config import MAX_DURATION_S, ConfigError, Maneuver
 from .integrator import GAUSS_C, rigid_reference_trajectory
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
-
-if TYPE_CHECKING:  # scipy's PPoly and brentq: imported by the functions that use them
-    from scipy.interpolate import PPoly
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
 # A smoothing time below this is planned as plain bang-bang (delta = 0): it is four decades
@@ -79,14 +76,44 @@ def profile_distance(tf: float, delta: float) -> float:
 
 
 @dataclass(frozen=True)
+class PiecewisePolynomial:
+    """On [x[j], x[j+1]] the polynomial with coefficients c[:, j], highest power first, in
+    t - x[j] (the layout of scipy's PPoly); the end pieces extend beyond the ends."""
+
+    c: np.ndarray  # (degree + 1, pieces)
+    x: np.ndarray  # (pieces + 1,) breakpoints, increasing [s]
+
+    def __call__(self, t: np.ndarray | float) -> np.ndarray:
+        t = np.asarray(t, dtype=float)
+        j = np.clip(np.searchsorted(self.x, t, side="right") - 1, 0, self.c.shape[1] - 1)
+        s = t - self.x[j]
+        value = self.c[0, j]
+        for row in self.c[1:]:
+            value = value * s + row[j]
+        return value
+
+    def antiderivative(self) -> PiecewisePolynomial:
+        """The integral from x[0]: continuous, 0 at x[0]."""
+        degree = self.c.shape[0] - 1
+        c = np.vstack([self.c / np.arange(degree + 1, 0, -1)[:, None],
+                       np.zeros(self.c.shape[1])])
+        lengths = np.diff(self.x)
+        gain = np.zeros_like(lengths)  # each piece's integral over its length
+        for row in c[:-1]:
+            gain = (gain + row) * lengths
+        c[-1, 1:] = np.cumsum(gain[:-1])  # each piece starts where the one before ends
+        return PiecewisePolynomial(c, self.x)
+
+
+@dataclass(frozen=True)
 class Profile:
     """The unit-peak smoothed bang-bang profile of Eq. 4 and its integrals, as piecewise
     polynomials in time: accel (Eq. 4), its first integral and second integral. Zero after tf."""
 
     tf: float  # final time [s]
-    accel: PPoly
-    rate: PPoly
-    position: PPoly
+    accel: PiecewisePolynomial
+    rate: PiecewisePolynomial
+    position: PiecewisePolynomial
 
     def __call__(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, rate, accel) of the unit profile at times t, held constant after tf."""
@@ -96,8 +123,6 @@ class Profile:
 
 def smoothed_bang_bang(tf: float, delta: float) -> Profile:
     """The five segments of Eq. 4 (with Eq. 5's switch times) for a unit peak; tf >= 4 delta."""
-    from scipy.interpolate import PPoly
-
     if tf < 4 * delta * (1 - 1e-12):
         raise ValueError(f"tf = {tf:g} s is shorter than 4 delta = {4 * delta:g} s")
     t1, t2, t3 = tf / 2 - delta, tf / 2 + delta, tf - delta  # Eq. 5
@@ -116,7 +141,7 @@ def smoothed_bang_bang(tf: float, delta: float) -> Profile:
     ends = [s for s, _ in segments[1:]] + [tf]
     keep = [(s, c) for (s, c), e in zip(segments, ends, strict=True) if e - s > 1e-15 * tf]
     breaks = np.array([s for s, _ in keep] + [tf])
-    accel = PPoly(np.array([c for _, c in keep]).T, breaks)
+    accel = PiecewisePolynomial(np.array([c for _, c in keep]).T, breaks)
     rate = accel.antiderivative()
     return Profile(tf, accel, rate, rate.antiderivative())
 
@@ -194,10 +219,17 @@ def eta(model: ArmModel, theta: np.ndarray) -> np.ndarray:
 
 def rigid_torques(model: ArmModel, theta: np.ndarray, theta_dot: np.ndarray,
                   theta_ddot: np.ndarray) -> np.ndarray:
-    """u = M(theta) theta'' + N(theta, theta') for the rigid arm (Eq. 1); arrays (..., 2)."""
-    M = rigid_mass_matrix(model, theta[..., 1])
-    return (np.einsum("...ij,...j->...i", M, theta_ddot)
-            + rigid_bias_forces(model, theta[..., 1], theta_dot))
+    """u = M(theta) theta'' + N(theta, theta') for the rigid arm (Eq. 1); arrays (..., 2).
+    M(theta) theta'' is written out by entries (M = M0 + cos(theta2) C, rigid_mass_matrix):
+    for the arm integrator's tens of thousands of stages that is several times faster than
+    a stack of 2x2 matrices."""
+    c = np.cos(theta[..., 1])
+    M0, C = model.M0, model.C
+    a1, a2 = theta_ddot[..., 0], theta_ddot[..., 1]
+    u = rigid_bias_forces(model, theta[..., 1], theta_dot)
+    u[..., 0] += (M0[0, 0] + c * C[0, 0]) * a1 + (M0[0, 1] + c * C[0, 1]) * a2
+    u[..., 1] += (M0[1, 0] + c * C[1, 0]) * a1 + (M0[1, 1] + c * C[1, 1]) * a2
+    return u
 
 
 def _stretch_for_smoothing(tf: float, delta: float, warnings: list[str]) -> float:
@@ -251,8 +283,6 @@ def shaped_plan(plan: ReferencePlan, shaper: Shaper | None) -> ReferencePlan:
 def shaped_profile(profile: Profile, shaper: Shaper) -> Profile:
     """The profile's acceleration convolved with the shaper's impulses, sum_i A_i a(t - t_i),
     and its integrals: piecewise cubics again, on the union of the shifted breakpoints."""
-    from scipy.interpolate import PPoly
-
     shifted = [(t_i, A) for t_i, A in zip(shaper.times, shaper.amplitudes, strict=True)]
     breaks = np.unique(np.concatenate([profile.accel.x + t_i for t_i, _ in shifted]))
     breaks = breaks[np.concatenate([[True], np.diff(breaks) > 1e-12 * breaks[-1]])]
@@ -267,7 +297,7 @@ def shaped_profile(profile: Profile, shaper: Shaper) -> Profile:
             # the piece in powers of t - t_i - x_j, re-expanded in powers of t - a
             piece = np.poly1d(old.c[:, j])(np.poly1d([1.0, a - t_i - old.x[j]]))
             coefficients[4 - len(piece.coeffs):, k] += A * piece.coeffs
-    accel = PPoly(coefficients, breaks)
+    accel = PiecewisePolynomial(coefficients, breaks)
     rate = accel.antiderivative()
     return Profile(float(breaks[-1]), accel, rate, rate.antiderivative())
 
@@ -400,7 +430,7 @@ def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_st
     return rigid_reference_trajectory(
         t0=t0, h=h, n_steps=n_steps, y0=y0, profile_breaks=pr.accel.x,
         accel_coefficients=pr.accel.c, rate_coefficients=pr.rate.c,
-        position_coefficients=pr.position.c, tf=pr.tf, peaks=plan.peaks, eta0=plan.eta0,
+        position_coefficients=pr.position.c, peaks=plan.peaks, eta0=plan.eta0,
         kp=plan.kp, kv=plan.kv, m11=model.M0[0, 0], m12=model.M0[0, 1], m22=model.M0[1, 1],
         l1e20=model.alpha[0] * model.beta[0])
 
@@ -418,30 +448,33 @@ def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
         return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
     y0 = np.concatenate([plan.theta0, [0.0, 0.0]])
     steps, stages = _paper_steps(model, plan, 0.0, h, n_steps, y0)
-    return (_complete(model, t_steps, steps[:, :2], steps[:, 2:4], steps[:, 4:]),
-            _complete(model, t_stages, stages[..., :2], stages[..., 2:4], stages[..., 4:]))
+    return _paper_reference(model, t_steps, steps), _paper_reference(model, t_stages, stages)
+
+
+def _paper_reference(model: ArmModel, t: np.ndarray, y: np.ndarray) -> Reference:
+    """The reference from the Eq. 6 kernel's [theta, theta', theta'', u] (..., 8) at times t."""
+    root = model.params.link1.hub_inertia * y[..., 4] - y[..., 6]
+    return Reference(t, y[..., :2], y[..., 2:4], y[..., 4:6], y[..., 6:], root)
 
 
 REST_RATE = 1e-7  # [rad/s]: the reference is at rest when both joint rates are below this
 REST_HORIZON = 120.0  # [s] after the maneuver: give up waiting for rest
+REST_CHUNK = 1.0  # [s] followed at a time while waiting
 
 
 def resting_angles(model: ArmModel, plan: ReferencePlan, t: float, theta: np.ndarray,
                    theta_dot: np.ndarray) -> np.ndarray | None:
     """Where the reference, in state (theta, theta') at time t >= tf, comes to rest [rad]:
-    Eq. 6 is followed further (eta is constant now, so a coarse step is enough) until both
-    rates are below REST_RATE; None if it has not come to rest within REST_HORIZON."""
+    Eq. 6 is followed further, REST_CHUNK at a time, until both rates are below REST_RATE;
+    None if it has not come to rest within REST_HORIZON."""
     if plan.kind != "paper":  # they end at the target by construction
         return plan.theta_target
     y = np.concatenate([theta, theta_dot])
-    # The stages converge (fixed-point iteration) only if h times the fastest rate of the
-    # Eq. 6 error dynamics, at most max(kv, sqrt(kp)), stays small: at most 1 here.
-    h, chunk = min(2e-3, 1.0 / max(plan.kv, math.sqrt(plan.kp))), 500
     while not np.max(np.abs(y[2:])) <= REST_RATE:  # NaN: the reference diverged
         if t > plan.tf + REST_HORIZON or not np.all(np.isfinite(y)):
             return None
-        steps, _ = _paper_steps(model, plan, t, h, chunk, y)
-        y, t = steps[-1, :4], t + h * chunk
+        steps, _ = _paper_steps(model, plan, t, REST_CHUNK, 1, y)  # (only its end is used)
+        y, t = steps[-1, :4], t + REST_CHUNK
     return y[:2]
 
 

@@ -2,9 +2,10 @@
 
 The two share only the model's constant matrices, its plain numpy M(q) and h(q, q'), and the
 plan of the reference maneuver. Everything else is written twice: the reference arm of Eq. 6
-(compiled Gauss-Legendre steps vs. extra states of one scipy ODE), the control law of Eq. 21,
-the generalised forces of Eq. 20, the strain-gauge root moment, the compiled h(q, q') and the
-integrator (fixed-step implicit Gauss-Legendre vs. adaptive explicit DOP853). h is checked
+(compiled explicit Runge-Kutta steps, interpolated, vs. extra states of one scipy ODE), the
+control law of Eq. 21, the generalised forces of Eq. 20, the strain-gauge root moment, the
+compiled h(q, q') and the integrator (fixed-step implicit Gauss-Legendre vs. adaptive explicit
+DOP853). h is checked
 against finite differences of M here too, so the shared part is pinned down as well.
 """
 

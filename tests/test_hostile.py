@@ -659,6 +659,8 @@ def test_a_shared_explorer_gives_students_its_address_as_a_qr_code(tmp_path) -> 
     segno.make("http://192.0.2.10:8080", error="m").terminal(out=expected, compact=True)
     assert expected.getvalue().rstrip("\n") in message
     with serve_flexarm(host="0.0.0.0", log=tmp_path / "serve.log") as served:
+        # (the rest of the startup message may follow the address by a moment)
+        wait_until(lambda: "Students open " in served.output(), "the class address message")
         first = re.search(r"flexarm explorer: (http://\S+)", served.output())
         assert first is not None and "Students open " + first[1] in served.output()
         with open_tab(served) as tab:

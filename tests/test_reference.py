@@ -1,6 +1,7 @@
 """The Eq. 4 profile and the two reference kinds (Sec. II)."""
 
 import dataclasses
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ import flexarm_core as fc
 from flexarm_core.model import build_model, rigid_mass_matrix
 from flexarm_core.reference import (
     REACH_TOLERANCE_RAD,
+    PiecewisePolynomial,
     UnreachableTargetError,
     eta,
     integrate_reference,
@@ -174,3 +176,69 @@ def test_a_fast_eq6_reference_is_followed_to_rest_at_a_step_it_converges_at():
     steps, _ = integrate_reference(model, plan, 5e-4, int(plan.tf / 5e-4))
     rest = resting_angles(model, plan, steps.t[-1], steps.theta[-1], steps.theta_dot[-1])
     np.testing.assert_allclose(rest, plan.theta_target, atol=REACH_TOLERANCE_RAD)
+
+
+def test_piecewise_polynomials_and_their_integrals_match_scipys_ppoly():
+    from scipy.interpolate import PPoly
+
+    rng = np.random.default_rng(7)
+    c, x = rng.normal(size=(4, 6)), np.sort(rng.uniform(0.0, 3.0, 7))
+    ours, scipys = PiecewisePolynomial(c, x), PPoly(c, x)
+    t = np.concatenate([np.linspace(-0.5, 3.5, 2001), x])  # the breakpoints themselves too
+    for _ in range(3):  # the polynomial, its integral and the integral of that
+        np.testing.assert_allclose(ours(t), scipys(t), rtol=0, atol=1e-12)
+        ours, scipys = ours.antiderivative(), scipys.antiderivative()
+
+
+def eq6_by_dop853(model, plan, times: np.ndarray) -> np.ndarray:
+    """[theta, theta', theta''] of the Eq. 6 rigid arm at `times` (increasing), by scipy's
+    DOP853 at rtol 1e-13 from one profile breakpoint to the next, written out from the
+    equation independently of the compiled kernel."""
+    from scipy.integrate import solve_ivp
+
+    profile = plan.profile
+    breaks = profile.accel.x
+
+    def rate(t: float, y: np.ndarray, piece: int) -> np.ndarray:
+        theta, theta_dot = y[:2], y[2:]
+        if piece < len(breaks) - 1:  # the piece's own polynomials, at their ends too
+            s = t - breaks[piece]
+            x, v, a = (np.polyval(pp.c[:, piece], s) for pp in (profile.position,
+                                                                profile.rate, profile.accel))
+        else:  # after tf
+            x, v, a = float(profile.position(profile.tf)), 0.0, 0.0
+        M = rigid_mass_matrix(model, theta[1])
+        # Eq. 6 with its N terms cancelled: M theta'' = eta'' + Kp (eta - M theta) + Kv (...)
+        rhs = (plan.peaks * a + plan.kp * (plan.eta0 + plan.peaks * x - M @ theta)
+               + plan.kv * (plan.peaks * v - M @ theta_dot))
+        return np.concatenate([theta_dot, np.linalg.solve(M, rhs)])
+
+    ends = np.concatenate([[0.0], breaks[(breaks > 0) & (breaks < times[-1])], [times[-1]]])
+    out, y = np.zeros((len(times), 6)), np.concatenate([plan.theta0, [0.0, 0.0]])
+    for piece, (a, b) in enumerate(pairwise(ends)):
+        sol = solve_ivp(rate, (a, b), y, method="DOP853", rtol=1e-13, atol=1e-15,
+                        dense_output=True, args=(piece,))
+        inside = (times >= a) & ((times < b) | (b == ends[-1]))
+        states = sol.sol(times[inside]).T
+        out[inside, :4] = states
+        out[inside, 4:] = [rate(t, s, piece)[2:] for t, s in zip(times[inside], states,
+                                                                  strict=True)]
+        y = sol.y[:, -1]
+    return out
+
+
+@pytest.mark.parametrize("delta", [0.1, 0.0])
+def test_the_eq6_reference_at_the_arms_steps_and_stages_agrees_with_dop853(delta):
+    """The reference is integrated on its own steps and interpolated to the arm's: at the
+    arm's step and Gauss stage times it agrees with a tight DOP853 solution, with smoothing
+    and without (where the acceleration jumps at the switch)."""
+    model = build_model(PAPER.arm)
+    plan = plan_reference(model, dataclasses.replace(PAPER.maneuver, delta=delta))
+    h = 5e-4
+    steps, stages = integrate_reference(model, plan, h, int((plan.tf + 0.5) / h))
+    for reference in (steps, stages):
+        times = reference.t.ravel()
+        want = eq6_by_dop853(model, plan, times).reshape(*reference.t.shape, 6)
+        np.testing.assert_allclose(reference.theta, want[..., :2], rtol=0, atol=1e-11)
+        np.testing.assert_allclose(reference.theta_dot, want[..., 2:4], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(reference.theta_ddot, want[..., 4:], rtol=0, atol=1e-7)
