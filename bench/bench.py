@@ -70,7 +70,9 @@ RESULTS = ROOT / "bench" / "results.json"
 TARGET_SIM2_S = 0.050
 TARGET_RATIO = 300.0
 TARGET_SIM4_S = 0.150
-TARGET_REFERENCE_S = 0.010
+TARGET_REFERENCE_S = 0.001
+TARGET_MINIMUM_TIME_S = 0.100  # a run at a new delta or target with the minimum-time reference
+TARGET_MINIMUM_TIME_SHARE = 12.0  # ... and <= this x the same change's run with the paper's
 TARGET_FIRST_RUN_S = 3.0
 TARGET_ANGLE_RAD = 1e-5
 TARGET_DRIFT = 1e-7
@@ -193,6 +195,39 @@ def case_reference(cfg: fc.Config, repeats: int) -> Row:
     samples, _ = timed(run, repeats)
     return Row("rigid reference maneuver alone", "s", samples, TARGET_REFERENCE_S,
                note=f"plan + integrate, {n_steps} steps of {h * 1e3:g} ms")
+
+
+# What a student's changes ask: δ dragged along its slider (in its steps of 0.01 s), and the
+# target's elbow angle stepped by a degree. Each is a new maneuver, planned for the first time.
+DELTA_CHANGES = [round(0.10 + 0.01 * k, 2) for k in range(1, 11)] + [0.09, 0.08, 0.07, 0.06]
+ELBOW_CHANGES = [31.0, 32.0, 33.0, 34.0, 35.0, 29.0, 28.0, 27.0]
+
+
+def case_minimum_time_changes() -> list[Row]:
+    """simulate() of the paper preset with the minimum-time reference, each run at a δ (or a
+    target) not planned before in this process, against the same changes with the paper
+    reference (run alternately, so both see the same machine)."""
+    rows = []
+    for what, path, values in (("δ", "maneuver.delta", DELTA_CHANGES),
+                               ("target", "maneuver.target_deg", [
+                                   (45.0, elbow) for elbow in ELBOW_CHANGES])):
+        fast, paper_s = [], []
+        for value in values:
+            changed = fc.replace_path(paper(), path, value)
+            for kind, samples in (("minimum-time", fast), ("paper", paper_s)):
+                config = fc.replace_path(changed, "maneuver.reference", kind)
+                start = time.perf_counter()
+                fc.simulate(config)
+                samples.append(time.perf_counter() - start)
+        row = Row(f"a {what} change with the minimum-time reference: simulate()", "s", fast,
+                  TARGET_MINIMUM_TIME_S, ratio_target=1 / TARGET_MINIMUM_TIME_SHARE)
+        row.baseline_s = float(np.median(paper_s))
+        row.ratio = row.baseline_s / row.median
+        row.note = (f"{row.median / row.baseline_s:.1f}× the same {len(values)} changes with "
+                    f"the paper reference (target ≤ {TARGET_MINIMUM_TIME_SHARE:g}×); ratio: "
+                    "the paper run's time over this one's")
+        rows.append(row)
+    return rows
 
 
 def fresh_process(code: str, env_extra: dict[str, str] | None = None) -> tuple[float, float]:
@@ -647,6 +682,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg300, f"simulate(), 2 modes, output at {PLAYBACK_RATE:g} Hz, not 1 kHz", None,
         reps["sim2"])[0]])
     run_case(rows, "rigid reference", lambda: [case_reference(cfg2, reps["ref"])])
+    run_case(rows, "minimum-time changes", case_minimum_time_changes)
     if "sim2" in runs:
         run_case(rows, "simulate(), uncompiled", lambda: [case_uncompiled(sim2_row.median)])
     run_case(rows, "first run", lambda: [case_first_run(reps["first"])])

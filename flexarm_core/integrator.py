@@ -791,8 +791,8 @@ def rigid_reference_rhs(piece: cython.Py_ssize_t, s: cython.double, y: cython.do
     """Rigid arm under the Eq. 6 computed torque: y = [theta1, theta2, theta1', theta2'] at
     local time s of the profile's piece `piece` (past the last piece: after tf, at rest).
     coefs: the profile's acceleration, rate and position pieces (rows 0-3, 4-8, 9-14);
-    constants: [peaks (2), eta0 (2), kp, kv, m11, m12, m22, l1e20, the final position]. out is
-    y' and then M theta'' = u - N (six entries)."""
+    constants: [peaks (2), eta0 (2), kp, kv, m11, m12, m22, l1e20, the final position, the
+    shoulder's hub inertia]. out is y' and then M theta'' = u - N (six entries)."""
     p_acc: cython.double = 0.0
     p_rate: cython.double = 0.0
     p_pos: cython.double = constants[10]
@@ -842,8 +842,8 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                               coefs: cython.double[:, ::1], constants: cython.double[::1],
                               gauss_c: cython.double[::1]) -> tuple[np.ndarray, np.ndarray]:
     """The Eq. 6 rigid arm from y0 at t0 (see above; coefs and constants as
-    rigid_reference_rhs takes them), returned as [theta, theta', theta'', u] at the times
-    t0 + k h (n_steps+1, 8) and t0 + (k + gauss_c[i]) h (n_steps, 2, 8)."""
+    rigid_reference_rhs takes them), returned as [theta, theta', theta'', u, R, t] at the
+    times t = t0 + k h (n_steps+1, 10) and t0 + (k + gauss_c[i]) h (n_steps, 2, 10)."""
     ends_array, counts_array, interval_pieces_array = _reference_intervals(
         t0, t0 + n_steps * h, np.asarray(breaks), constants[4], constants[5])
     ends: cython.double[::1] = ends_array
@@ -863,10 +863,13 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     Y: cython.double[::1] = np.empty(4)
     f: cython.double[::1] = np.empty(6)
     # the steps and both stages of each step, in time order: rows 3k, 3k + 1, 3k + 2
-    values_array = np.empty((3 * n_steps + 1, 8))
+    values_array = np.empty((3 * n_steps + 1, 10))
     values: cython.double[:, ::1] = values_array
+    quintic: cython.double[:, ::1] = np.empty((2, 6))  # theta's polynomial on one step, in x
+    hermite_step: cython.Py_ssize_t = -1  # the step it is for
     last: cython.Py_ssize_t = breaks.shape[0] - 1
     l1e20: cython.double = constants[9]
+    hub_inertia: cython.double = constants[11]
     j: cython.Py_ssize_t
     i: cython.Py_ssize_t
     m: cython.Py_ssize_t
@@ -877,8 +880,12 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     s: cython.double
     t: cython.double
     x: cython.double
-    x2: cython.double
-    x3: cython.double
+    y_a: cython.double
+    v_a: cython.double
+    a_a: cython.double
+    y_b: cython.double
+    v_b: cython.double
+    a_b: cython.double
     bias: cython.double
     with cython.nogil:
         j = 0
@@ -915,9 +922,7 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
         # reference steps, theta'' from Eq. 6, u = M theta'' + N (Eq. 1).
         j = 0
         for e in range(3 * n_steps + 1):
-            t = t0 + (e // 3) * h
-            if e % 3 > 0:
-                t += gauss_c[e % 3 - 1] * h
+            t = t0 + (e // 3 + (gauss_c[e % 3 - 1] if e % 3 > 0 else 0.0)) * h
             if n_ref == 0:  # no time passes: the start itself
                 for m in range(4):
                     Y[m] = nodes[0, m]
@@ -927,22 +932,26 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                 while j < n_ref - 1 and t >= times[j + 1]:
                     j += 1
                 H = times[j + 1] - times[j]
+                if j != hermite_step:  # the quintic through step j's ends, in powers of x
+                    hermite_step = j
+                    for m in range(2):
+                        y_a, v_a, a_a = (nodes[j, m], H * nodes[j, m + 2],
+                                         H * H * start_acc[j, m])
+                        y_b, v_b, a_b = (nodes[j + 1, m], H * nodes[j + 1, m + 2],
+                                         H * H * end_acc[j, m])
+                        quintic[m, 0] = y_a
+                        quintic[m, 1] = v_a
+                        quintic[m, 2] = 0.5 * a_a
+                        quintic[m, 3] = 10 * (y_b - y_a) - 6 * v_a - 4 * v_b - 1.5 * a_a + 0.5 * a_b
+                        quintic[m, 4] = 15 * (y_a - y_b) + 8 * v_a + 7 * v_b + 1.5 * a_a - a_b
+                        quintic[m, 5] = 6 * (y_b - y_a) - 3 * (v_a + v_b) - 0.5 * (a_a - a_b)
                 x = (t - times[j]) / H
-                x2 = x * x
-                x3 = x2 * x
-                for m in range(2):  # the six quintic Hermite polynomials and their slopes
-                    Y[m] = ((1 - x3 * (10 - 15 * x + 6 * x2)) * nodes[j, m]
-                            + (x - x3 * (6 - 8 * x + 3 * x2)) * H * nodes[j, m + 2]
-                            + 0.5 * (x2 - x3 * (3 - 3 * x + x2)) * H * H * start_acc[j, m]
-                            + x3 * (10 - 15 * x + 6 * x2) * nodes[j + 1, m]
-                            - x3 * (4 - 7 * x + 3 * x2) * H * nodes[j + 1, m + 2]
-                            + 0.5 * x3 * (1 - 2 * x + x2) * H * H * end_acc[j, m])
-                    Y[m + 2] = (-x2 * (30 - 60 * x + 30 * x2) * (nodes[j, m] - nodes[j + 1, m])
-                                / H
-                                + (1 - x2 * (18 - 32 * x + 15 * x2)) * nodes[j, m + 2]
-                                + (x - x2 * (4.5 - 6 * x + 2.5 * x2)) * H * start_acc[j, m]
-                                - x2 * (12 - 28 * x + 15 * x2) * nodes[j + 1, m + 2]
-                                + x2 * (1.5 - 4 * x + 2.5 * x2) * H * end_acc[j, m])
+                for m in range(2):
+                    Y[m] = (((((quintic[m, 5] * x + quintic[m, 4]) * x + quintic[m, 3]) * x
+                              + quintic[m, 2]) * x + quintic[m, 1]) * x + quintic[m, 0])
+                    Y[m + 2] = ((((5 * quintic[m, 5] * x + 4 * quintic[m, 4]) * x
+                                  + 3 * quintic[m, 3]) * x + 2 * quintic[m, 2]) * x
+                                + quintic[m, 1]) / H
                 piece = pieces[j]
                 s = t - breaks[min(piece, last)]
             rigid_reference_rhs(piece, s, Y, coefs, constants, f)
@@ -953,8 +962,10 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
             values[e, 5] = f[3]
             values[e, 6] = f[4] - bias * (2 * Y[2] + Y[3]) * Y[3]
             values[e, 7] = f[5] + bias * Y[2] * Y[2]
+            values[e, 8] = hub_inertia * f[2] - values[e, 6]  # R = I_hub1 theta1'' - u1
+            values[e, 9] = t
     steps_array = values_array[::3]
-    stages_array = values_array[1:].reshape(n_steps, 3, 8)[:, :2]
+    stages_array = values_array[1:].reshape(n_steps, 3, 10)[:, :2]
     return steps_array, stages_array
 
 
@@ -1600,19 +1611,22 @@ def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndar
                                rate_coefficients: np.ndarray,
                                position_coefficients: np.ndarray, peaks: np.ndarray,
                                eta0: np.ndarray, kp: float, kv: float, m11: float, m12: float,
-                               m22: float, l1e20: float) -> tuple[np.ndarray, np.ndarray]:
+                               m22: float, l1e20: float, hub_inertia: float
+                               ) -> tuple[np.ndarray, np.ndarray]:
     """The Eq. 6 computed-torque rigid arm from y0 = [theta, theta'] at t0, tracking
     eta0 + peaks * (the unit Eq. 4 profile given as piecewise polynomials, highest power
     first: breaks and coefficients of its acceleration (4, pieces), rate (5, pieces) and
     position (6, pieces)) with gains kp, kv; the rigid mass matrix is [[m11 + 2 l1e20 cos,
-    m12 + l1e20 cos], [., m22]] in theta2. Returns [theta, theta', theta'', u] (u = M theta''
-    + N, the torque it needs) at the n_steps + 1 times t0 + k h (n_steps + 1, 8) and at the
-    Gauss stages t0 + (k + c_i) h (n_steps, 2, 8)."""
+    m12 + l1e20 cos], [., m22]] in theta2. Returns [theta, theta', theta'', u, R, t] (u = M
+    theta'' + N, the torque it needs, and R = hub_inertia theta1'' - u1, the reference root
+    moment) at the n_steps + 1 times t = t0 + k h (n_steps + 1, 10) and at the Gauss stages
+    t = t0 + (k + c_i) h (n_steps, 2, 10)."""
     coefs = np.concatenate([accel_coefficients, rate_coefficients, position_coefficients])
     if coefs.shape[0] != 15:
         raise ValueError("the profile's pieces must be cubic in acceleration")
     final = position_coefficients[:, -1] @ (profile_breaks[-1] - profile_breaks[-2]) ** np.arange(
         position_coefficients.shape[0] - 1, -1, -1)
-    constants = np.array([*peaks, *eta0, kp, kv, m11, m12, m22, l1e20, final], dtype=float)
+    constants = np.array([*peaks, *eta0, kp, kv, m11, m12, m22, l1e20, final, hub_inertia],
+                         dtype=float)
     return integrate_rigid_reference(t0, h, n_steps, _c(y0), _c(profile_breaks), _c(coefs),
                                      constants, GAUSS_C)

@@ -432,29 +432,28 @@ def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_st
         accel_coefficients=pr.accel.c, rate_coefficients=pr.rate.c,
         position_coefficients=pr.position.c, peaks=plan.peaks, eta0=plan.eta0,
         kp=plan.kp, kv=plan.kv, m11=model.M0[0, 0], m12=model.M0[0, 1], m22=model.M0[1, 1],
-        l1e20=model.alpha[0] * model.beta[0])
+        l1e20=model.alpha[0] * model.beta[0], hub_inertia=model.params.link1.hub_inertia)
 
 
 def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
                         n_steps: int) -> tuple[Reference, Reference]:
     """The reference at the step times k h (n_steps+1,) and at the Gauss stage times
     k h + c_i h (n_steps, 2) used by the arm integrator."""
+    if plan.kind == "paper":
+        steps, stages = _paper_steps(model, plan, 0.0, h, n_steps,
+                                     np.concatenate([plan.theta0, [0.0, 0.0]]))
+        return _paper_reference(steps), _paper_reference(stages)
     t_steps = h * np.arange(n_steps + 1)
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
     if plan.motion is not None:
         return minimum_time_reference(model, plan, t_steps), minimum_time_reference(
             model, plan, t_stages)
-    if plan.kind == "joint":
-        return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
-    y0 = np.concatenate([plan.theta0, [0.0, 0.0]])
-    steps, stages = _paper_steps(model, plan, 0.0, h, n_steps, y0)
-    return _paper_reference(model, t_steps, steps), _paper_reference(model, t_stages, stages)
+    return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
 
 
-def _paper_reference(model: ArmModel, t: np.ndarray, y: np.ndarray) -> Reference:
-    """The reference from the Eq. 6 kernel's [theta, theta', theta'', u] (..., 8) at times t."""
-    root = model.params.link1.hub_inertia * y[..., 4] - y[..., 6]
-    return Reference(t, y[..., :2], y[..., 2:4], y[..., 4:6], y[..., 6:], root)
+def _paper_reference(y: np.ndarray) -> Reference:
+    """The reference from the Eq. 6 kernel's [theta, theta', theta'', u, R, t] (..., 10)."""
+    return Reference(y[..., 9], y[..., :2], y[..., 2:4], y[..., 4:6], y[..., 6:8], y[..., 8])
 
 
 REST_RATE = 1e-7  # [rad/s]: the reference is at rest when both joint rates are below this

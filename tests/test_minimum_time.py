@@ -145,6 +145,34 @@ def test_matches_the_closed_form_when_link2_is_balanced_on_the_elbow(elbow_deg, 
         assert expected == pytest.approx(2 * math.sqrt(d * I2e / U_MAX[1]), rel=1e-15)
 
 
+@pytest.mark.parametrize("target", [(45.0, 30.0), (90.0, 0.0), (60.0, -45.0), (-30.0, 90.0)])
+def test_is_found_for_every_smoothing_and_slows_as_the_smoothing_grows(target):
+    """Across the smoothing slider's range, a maneuver is found for each delta, never slower
+    than the joint reference (which meets the same torque limits), and more smoothing (less
+    time at full torque) always costs time."""
+    deltas = [0.0, 0.02, 0.05, 0.1, 0.14, 0.2]
+    tfs = [plan(target, delta).tf for delta in deltas]
+    assert np.all(np.diff(tfs) > 0), tfs
+    for delta, tf in zip(deltas, tfs, strict=True):
+        joint = plan_reference(MODEL, dataclasses.replace(maneuver(target, delta),
+                                                          reference="joint"))
+        assert tf <= joint.tf
+
+
+def test_a_plan_does_not_depend_on_what_was_planned_before():
+    def fresh() -> None:
+        for cached in (mt._planned, mt._start, mt._candidates_on_grid):
+            cached.cache_clear()
+
+    target = (20.0, 50.0)
+    fresh()
+    alone = plan(target, 0.12).tf
+    fresh()
+    for delta in (0.02, 0.2, 0.05):
+        plan(target, delta)
+    assert plan(target, 0.12).tf == alone
+
+
 def test_refuses_a_maneuver_that_misses_the_target(monkeypatch):
     """A crude shooting (one RK4 step per segment) with no refinement misses the target by
     more than 0.01 deg: the planner raises instead of returning it."""
