@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .roots import bracketed_root
+
 # Gauss-Legendre nodes on [0, 1] for the modal integrals (Eqs. 17, 19); 48 nodes integrate
 # the products of up to six modes to machine precision.
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(48)
@@ -42,10 +44,9 @@ LAMBDA_MAX = 700.0  # the search stops here: cosh(lambda) overflows a double bey
 
 def eigenvalues(mu: float, j: float, n: int) -> np.ndarray:
     """The first n roots lambda of the frequency equation: sign changes on a fine grid
-    (scaled by cosh so it stays well conditioned), each refined by Brent's method. The grid
-    is bounded; ModeSearchError if the roots are not within it or the equation overflows."""
-    from scipy.optimize import brentq  # scipy.optimize: imported where it is used
-
+    (scaled by cosh so it stays well conditioned), each refined within its grid step
+    (roots.bracketed_root). The grid is bounded; ModeSearchError if the roots are not within
+    it or the equation overflows."""
     def g(lam: np.ndarray | float) -> np.ndarray | float:
         return frequency_equation(lam, mu, j) / np.cosh(lam)
 
@@ -62,8 +63,8 @@ def eigenvalues(mu: float, j: float, n: int) -> np.ndarray:
                     f"ratio {j:.3g}): the tip body is out of proportion to the beam")
             change = np.flatnonzero(values[:-1] * values[1:] < 0)
             if len(change) >= n:
-                return np.array([brentq(g, grid[i], grid[i + 1], xtol=1e-14, rtol=1e-15)
-                                 for i in change[:n]])
+                return np.array([bracketed_root(g, grid[i], grid[i + 1], xtol=1e-14,
+                                                rtol=1e-15) for i in change[:n]])
             if top >= LAMBDA_MAX:
                 raise ModeSearchError(f"only {len(change)} of {n} modes found below lambda = "
                                       f"{LAMBDA_MAX:g} (tip mass ratio {mu:.3g}, tip inertia "

@@ -30,6 +30,7 @@ import numpy as np
 from .config import MAX_DURATION_S, ConfigError, Maneuver
 from .integrator import GAUSS_C, rigid_reference_trajectory
 from .model import ArmModel, rigid_bias_forces, rigid_mass_matrix
+from .roots import bracketed_root
 
 REACH_TOLERANCE_RAD = math.radians(0.01)  # the reference must end this close to the target
 # A smoothing time below this is planned as plain bang-bang (delta = 0): it is four decades
@@ -355,12 +356,10 @@ def _unshaped_plan(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
         if not tf <= MAX_DURATION_S:
             raise _too_long(tf)
     else:
-        from scipy.optimize import brentq
-
         if peak_ratio(MAX_DURATION_S) > 1.0:
             raise _too_long(None)
-        tf = brentq(lambda t: peak_ratio(t) - 1.0, 4 * delta, MAX_DURATION_S, xtol=1e-12,
-                    rtol=1e-10)
+        tf = bracketed_root(lambda t: peak_ratio(t) - 1.0, 4 * delta, MAX_DURATION_S,
+                            xtol=1e-12, rtol=1e-10)
     peaks = d_theta / profile_distance(tf, delta)
     return ReferencePlan("joint", smoothed_bang_bang(tf, delta), theta0, target, peaks,
                          theta0, maneuver.kp, maneuver.kv, tuple(warnings))

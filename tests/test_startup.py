@@ -1,6 +1,7 @@
 """A short command imports only what it uses: `flexarm simulate` loads neither the explorer
-(viser) nor the figures (matplotlib) nor the recordings (rerun), and `import flexarm_core`
-loads none of scipy's integrators, optimisers or interpolators until a function needs them."""
+(viser) nor the figures (matplotlib) nor the recordings (rerun) nor scipy's integrators,
+optimisers or interpolators, and `import flexarm_core` loads none of these until a function
+needs them."""
 
 from __future__ import annotations
 
@@ -37,6 +38,8 @@ def test_simulate_imports_no_explorer_figures_or_recordings() -> None:
     assert 0.5 < metrics["tf_s"] < 3.0 and metrics["reference_tf_s"]["minimum-time"] > 0
     assert "tyro" in modules and "scipy.linalg" in modules  # the report sees imports
     assert sorted(modules & {"viser", "matplotlib", "rerun", "rerun_bindings", "rerun_cli"}) == []
+    # nor scipy beyond linalg: the roots it needs are the core's own (roots.py)
+    assert sorted(modules & {"scipy.integrate", "scipy.optimize", "scipy.interpolate"}) == []
 
 
 def test_importing_the_physics_loads_no_integrator_optimiser_or_interpolator() -> None:
