@@ -145,18 +145,21 @@ def test_matches_the_closed_form_when_link2_is_balanced_on_the_elbow(elbow_deg, 
         assert expected == pytest.approx(2 * math.sqrt(d * I2e / U_MAX[1]), rel=1e-15)
 
 
-@pytest.mark.parametrize("target", [(45.0, 30.0), (90.0, 0.0), (60.0, -45.0), (-30.0, 90.0)])
-def test_is_found_for_every_smoothing_and_slows_as_the_smoothing_grows(target):
-    """Across the smoothing slider's range, a maneuver is found for each delta, never slower
-    than the joint reference (which meets the same torque limits), and more smoothing (less
-    time at full torque) always costs time."""
-    deltas = [0.0, 0.02, 0.05, 0.1, 0.14, 0.2]
-    tfs = [plan(target, delta).tf for delta in deltas]
+@pytest.mark.parametrize("preset", ["paper", "paper-lab"])
+@pytest.mark.parametrize("target", [(t1, t2) for t1 in (-90.0, 30.0, 90.0)
+                                    for t2 in (-90.0, 30.0, 90.0)])
+def test_is_found_for_every_smoothing_and_slows_as_the_smoothing_grows(preset, target):
+    """For smoothing times from 0 to 0.5 s and targets all round, on both arms: a maneuver is
+    found every time, never slower than the joint reference (which meets the same torque
+    limits), and more smoothing (less time at full torque) always costs time."""
+    config = fc.load_preset(preset)
+    model = build_model(config.arm)
+    tfs = []
+    for delta in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5):
+        man = dataclasses.replace(config.maneuver, target_deg=target, delta=delta)
+        tfs.append(mt.minimum_time_maneuver(model, man).tf)
+        assert tfs[-1] <= plan_reference(model, dataclasses.replace(man, reference="joint")).tf
     assert np.all(np.diff(tfs) > 0), tfs
-    for delta, tf in zip(deltas, tfs, strict=True):
-        joint = plan_reference(MODEL, dataclasses.replace(maneuver(target, delta),
-                                                          reference="joint"))
-        assert tf <= joint.tf
 
 
 def test_a_plan_does_not_depend_on_what_was_planned_before():
