@@ -157,7 +157,7 @@ class Sweeper(Hostile):
             return False
         for label, value in REAL_ARM.items():
             self.tab.send_update(self.tab.find(label), {"value": str(value)})  # typed
-        self.tab.send_update(self.tab.find("Number of runs"), {"value": 50})
+        self.tab.send_update(self.tab.find("Number of runs"), {"value": "50"})
         self.run_id = self.tab.find("Run sweep")
         return True
 

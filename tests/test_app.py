@@ -765,13 +765,12 @@ def test_phase_portraits_are_xy_curves_drawn_whole() -> None:
 def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    for count in (1, 51):
+    for count in ("1", "51", "2.5", "1e9"):  # typed text, read as typed ("1e9" is not 19)
         sweep.count.value = count
         click(sweep.run)
         assert (f"Number of runs: must be an integer in [2, 50], got {count}"
                 in shown_status(session))
-    assert not session.refusals.screen(sweep.count, 2.5)  # refused before the control takes it
-    sweep.count.value = 5
+    sweep.count.value = "5"
     sweep.stop.value = "12"
     click(sweep.run)
     assert "Sweep not started: maneuver.delta: must be in [0, 10] s, got 12.0" in (
@@ -794,7 +793,7 @@ def test_a_sweep_runs_one_at_a_time_between_the_tabs_own_runs(new_session, run_l
                                                               held_runs) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    sweep.count.value, sweep.start.value, sweep.stop.value = 6, "0", "0,25"
+    sweep.count.value, sweep.start.value, sweep.stop.value = "6", "0", "0,25"
     held_runs.hold()
     click(sweep.run)
     assert held_runs.started.wait(WAIT_S)  # the sweep's first run is in progress...
@@ -824,11 +823,11 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
                                                         held_runs) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    sweep.count.value = 10
+    sweep.count.value = "10"
     held_runs.hold()
     click(sweep.run)
     assert held_runs.started.wait(WAIT_S)
-    sweep.path.value, sweep.count.value = "controller.g13", 3  # a new sweep replaces it
+    sweep.path.value, sweep.count.value = "controller.g13", "3"  # a new sweep replaces it
     click(sweep.run)
     held_runs.release.set()
     wait_idle(session)
@@ -852,15 +851,14 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
 def test_the_tune_panel_checks_what_is_typed(new_session, run_log) -> None:
     session = new_session()
     tune, runs = session.controls.tune, len(run_log.configs)
-    for budget in (9, 501):
+    for budget in ("9", "501", "20.5", "2e9"):
         tune.budget.value = budget
         click(tune.run)
         assert f"Runs: must be an integer in [10, 500], got {budget}" in shown_status(session)
-    assert not session.refusals.screen(tune.budget, 20.5)  # refused before the control takes it
-    tune.budget.value, tune.seed.value = 20, -1
+    tune.budget.value, tune.seed.value = "20", "-1"
     click(tune.run)
     assert "Seed: must be an integer in [0, 4294967295], got -1" in shown_status(session)
-    tune.seed.value = 0
+    tune.seed.value = "0"
     for typed, message in (("1,2,3", "'1,2,3' is not a number"),
                            ("1e3", "must be in [0, 100] (0: no limit), got 1000")):
         tune.ratio_limit.value = typed  # read as typed, not as 1.23 or 13
@@ -880,7 +878,7 @@ def test_a_tune_runs_one_at_a_time_between_the_tabs_own_runs_and_loads_a_point(
     the first run goes next; the front is drawn as it grows; a point of it loads its gains."""
     session = new_session()
     tune, runs = session.controls.tune, len(run_log.configs)
-    tune.budget.value = 20
+    tune.budget.value = "20"
     held_runs.hold()
     click(tune.run)
     assert held_runs.started.wait(WAIT_S)  # the tune's first run is in progress...
@@ -922,7 +920,7 @@ def test_a_new_tune_or_closing_the_tab_stops_the_tune(new_session, run_log,
                                                       held_runs) -> None:
     session = new_session()
     tune, runs = session.controls.tune, len(run_log.configs)
-    tune.budget.value = 40
+    tune.budget.value = "40"
     held_runs.hold()
     click(tune.run)
     assert held_runs.started.wait(WAIT_S)

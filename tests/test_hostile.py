@@ -690,7 +690,7 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
         for tab in attackers:
             for label, value in COSTLIEST_REAL_ARM.items():
                 tab.send_update(tab.find(label), {"value": str(value)})  # typed
-            tab.send_update(tab.find("Number of runs"), {"value": 50})
+            tab.send_update(tab.find("Number of runs"), {"value": "50"})
             tab.send_update(tab.find("Run sweep"), {"value": True})
         for tab in attackers:
             tab.wait_for(lambda tab=tab: "sweep: " in status(tab), "the sweeps under way")

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from app.explorer.typed_numbers import read_number, shown_number
+from app.explorer.typed_numbers import read_number, read_whole_number, shown_number
 
 
 @pytest.mark.parametrize(("text", "value"), [
@@ -43,3 +43,13 @@ def test_a_number_written_any_usual_way_reads_as_python_reads_it(value: float, s
         text = text.replace(".", ",")
     if math.isfinite(expected):
         assert read_number(text) == expected
+
+
+def test_a_count_is_a_whole_number_in_its_range_as_typed():
+    for typed, count in (("20", 20), (" 2e1 ", 20), ("20,0", 20), ("+7", 7)):
+        assert read_whole_number(typed, 2, 50) == count
+    for typed in ("2.5", "1e9", "1", "51", "-0"):
+        with pytest.raises(ValueError, match=r"must be an integer in \[2, 50\], got "):
+            read_whole_number(typed, 2, 50)
+    with pytest.raises(ValueError, match="is not a number"):
+        read_whole_number("1 000", 2, 50)

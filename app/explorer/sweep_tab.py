@@ -19,7 +19,7 @@ from .charts import add_sweep_charts, show_sweep
 from .compare import plain_number
 from .controls import NO_CHOICE, SWEEP_COUNTS, SWEEP_PATHS, sweep_span
 from .run_queue import Batch, RunQueue
-from .typed_numbers import read_number, shown_number
+from .typed_numbers import read_number, read_whole_number, shown_number
 
 
 @dataclass
@@ -30,7 +30,7 @@ class SweepControls:
     path: viser.GuiDropdownHandle
     start: viser.GuiTextHandle  # the range's ends, as typed (typed_numbers.py)
     stop: viser.GuiTextHandle
-    count: viser.GuiNumberHandle
+    count: viser.GuiTextHandle  # as typed too
     run: viser.GuiButtonHandle
     charts: list[viser.GuiUplotHandle]  # tf, residual tip deflections, peak torques
     value: viser.GuiDropdownHandle  # the swept values
@@ -44,9 +44,9 @@ def add_sweep_controls(gui: viser.GuiApi, tab: viser.GuiTabHandle) -> SweepContr
     lo, hi = sweep_span(path.value)
     start = gui.add_text("From", shown_number(lo), hint="The first value.")
     stop = gui.add_text("To", shown_number(hi), hint="The last value.")
-    count = gui.add_number("Number of runs", 7, step=1,
-                           hint="Values from From to To, evenly spaced: an integer in "
-                                f"[{SWEEP_COUNTS[0]}, {SWEEP_COUNTS[1]}].")
+    count = gui.add_text("Number of runs", "7",
+                         hint="Values from From to To, evenly spaced: an integer in "
+                              f"[{SWEEP_COUNTS[0]}, {SWEEP_COUNTS[1]}].")
     run = gui.add_button("Run sweep", icon=viser.Icon.PLAYER_TRACK_NEXT,
                          hint="Simulate every value, one run at a time; a new sweep or "
                               "closing the tab stops it.")
@@ -87,8 +87,7 @@ class SweepTab:
         """Sweep the chosen value over the typed range (each checked: the count an integer in
         SWEEP_COUNTS, the values within the field's range), replacing a sweep in progress."""
         c = self.controls
-        path, count = c.path.value, c.count.value
-        ends = []
+        path, ends = c.path.value, []
         for name, box in (("From", c.start), ("To", c.stop)):
             try:
                 ends.append(read_number(box.value))
@@ -96,15 +95,15 @@ class SweepTab:
                 self.tell("error", f"Sweep not started: {name}: {exc}.")
                 return
         start, stop = ends
-        lo, hi = SWEEP_COUNTS
-        if not lo <= count <= hi:
-            self.tell("error", f"Sweep not started: Number of runs: must be an integer in "
-                               f"[{lo}, {hi}], got {count}.")
+        try:
+            count = read_whole_number(c.count.value, *SWEEP_COUNTS)
+        except ValueError as exc:
+            self.tell("error", f"Sweep not started: Number of runs: {exc}.")
             return
         if start == stop:
             self.tell("error", f"Sweep not started: From and To must differ (both {start:g}).")
             return
-        values = [float(f"{v:.12g}") for v in np.linspace(start, stop, int(count))]
+        values = [float(f"{v:.12g}") for v in np.linspace(start, stop, count)]
         config, _ = self.current()
         try:
             study = fc.Sweep(config, {path: values})

@@ -27,7 +27,7 @@ from .. import style
 from .charts import _fix_ranges, _replace, nice_range
 from .controls import NO_CHOICE
 from .run_queue import Batch, RunQueue
-from .typed_numbers import read_number
+from .typed_numbers import read_number, read_whole_number
 
 # The objectives a tab may tick: metric column -> (checkbox label, chart label, initially on).
 OBJECTIVES = {
@@ -50,8 +50,8 @@ class TuneControls:
     tab: viser.GuiTabHandle  # where the progress bar goes when the first tune starts
     objectives: dict[str, viser.GuiCheckboxHandle]
     ratio_limit: viser.GuiTextHandle  # as typed (typed_numbers.py)
-    budget: viser.GuiNumberHandle
-    seed: viser.GuiNumberHandle
+    budget: viser.GuiTextHandle  # as typed too
+    seed: viser.GuiTextHandle
     run: viser.GuiButtonHandle
     chart: viser.GuiUplotHandle  # the front: the first two ticked objectives
     point: viser.GuiDropdownHandle  # the front's points
@@ -67,10 +67,10 @@ def add_tune_controls(gui: viser.GuiApi, tab: viser.GuiTabHandle) -> TuneControl
         hint="Only gains whose peak torques stay within this many times their bounds (η̈max, "
              "or the motors' limits where set) count: 1 keeps them within η̈max (the paper's "
              "reference alone needs 1.07 at the elbow); 0: no limit.")
-    budget = gui.add_number("Runs", 200, step=10,
-                            hint=f"Runs in all: an integer in [{TUNE_BUDGETS[0]}, "
-                                 f"{TUNE_BUDGETS[1]}].")
-    seed = gui.add_number("Seed", 0, step=1, hint="The same seed, the same runs.")
+    budget = gui.add_text("Runs", "200", hint=f"Runs in all: an integer in [{TUNE_BUDGETS[0]}, "
+                                             f"{TUNE_BUDGETS[1]}].")
+    seed = gui.add_text("Seed", "0", hint="The same seed, the same runs: an integer in "
+                                          f"[{SEED_RANGE[0]}, {SEED_RANGE[1]}].")
     run = gui.add_button("Run tune", icon=viser.Icon.ADJUSTMENTS,
                          hint="Search g11, g12, g13, g21 and g22 (NSGA-II), a generation of "
                               "runs at a time; a new tune or closing the tab stops it.")
@@ -149,27 +149,19 @@ class TuneTab:
         c = self.controls
         objectives = tuple(name for name, box in c.objectives.items() if box.value)
         try:
-            limit = read_number(c.ratio_limit.value)
+            if not objectives:
+                raise ValueError("tick at least one objective")
+            budget = typed_whole("Runs", c.budget, TUNE_BUDGETS)
+            seed = typed_whole("Seed", c.seed, SEED_RANGE)
+            limit = typed_ratio_limit(c.ratio_limit)
         except ValueError as exc:
-            limit, typo = math.nan, f"Peak torque ratio at most: {exc}"
-        else:
-            typo = None
-        problem = (
-            "tick at least one objective" if not objectives else
-            whole_number("Runs", c.budget.value, *TUNE_BUDGETS)
-            or whole_number("Seed", c.seed.value, *SEED_RANGE)
-            or typo
-            or (None if RATIO_LIMITS[0] <= limit <= RATIO_LIMITS[1] else
-                f"Peak torque ratio at most: must be in [{RATIO_LIMITS[0]:g}, "
-                f"{RATIO_LIMITS[1]:g}] (0: no limit), got {limit:g}"))
-        if problem:
-            self.tell("error", f"Tune not started: {problem}.")
+            self.tell("error", f"Tune not started: {exc}.")
             return
         config, shown = self.current()
         try:
             tune = Tune(config, objectives=objectives,
                         constraints=(Constraint("peak_torque_ratio", limit),) if limit else (),
-                        budget=int(c.budget.value), seed=int(c.seed.value))
+                        budget=budget, seed=seed)
         except fc.ConfigError as exc:  # pymoo missing, say
             self.tell("error", f"Tune not started: {exc}.")
             return
@@ -315,8 +307,22 @@ class TuneTab:
                         + ". Keep this run keeps it.")
 
 
-def whole_number(label: str, value: float, lo: int, hi: int) -> str | None:
-    """Why `value` is not a whole number in [lo, hi] (None if it is)."""
-    if float(value).is_integer() and lo <= value <= hi:
-        return None
-    return f"{label}: must be an integer in [{lo}, {hi}], got {value}"
+def typed_whole(label: str, box: viser.GuiTextHandle, span: tuple[int, int]) -> int:
+    """The whole number in span typed into the box labelled `label`; ValueError naming it."""
+    try:
+        return read_whole_number(box.value, *span)
+    except ValueError as exc:
+        raise ValueError(f"{label}: {exc}") from None
+
+
+def typed_ratio_limit(box: viser.GuiTextHandle) -> float:
+    """The peak torque ratio limit typed (in RATIO_LIMITS; 0: none); ValueError naming it."""
+    lo, hi = RATIO_LIMITS
+    try:
+        limit = read_number(box.value)
+    except ValueError as exc:
+        raise ValueError(f"Peak torque ratio at most: {exc}") from None
+    if not lo <= limit <= hi:
+        raise ValueError(f"Peak torque ratio at most: must be in [{lo:g}, {hi:g}] (0: no "
+                         f"limit), got {limit:g}")
+    return limit

@@ -39,6 +39,15 @@ def read_number(text: str) -> float:
     return value
 
 
+def read_whole_number(text: str, lo: int, hi: int) -> int:
+    """The whole number in [lo, hi] that `text` spells (read_number: "20", "2e1", "20,0");
+    ValueError saying what is wrong otherwise."""
+    value = read_number(text)
+    if not (value.is_integer() and lo <= value <= hi):
+        raise ValueError(f"must be an integer in [{lo}, {hi}], got {text.strip()}")
+    return int(value)
+
+
 def shown_number(value: float) -> str:
     """A value as its box shows it: every digit a double needs to read back as itself,
     without an exponent where a person would not write one ("0.2", "1000", "2.5e-07")."""
