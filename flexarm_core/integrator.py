@@ -16,10 +16,12 @@ collocation method (order 4; Hairer and Wanner, Solving ODEs II, Sec. IV.5) is A
 symplectic: |R(i y)| = 1, so it adds no numerical damping to the modes (free-vibration energy
 is kept, see tests/test_model.py), and R(-6) = 1/7 still damps a pole six times faster than
 the step. Its stage equations are solved by simplified Newton with the exact stiff part of the
-Jacobian (-M^-1 (K + B Gq), -M^-1 (D + B Gv)), factored again only when the elbow has turned (M
-depends on theta2) or Newton slows down; the neglected terms are the slow Coriolis and dM/dq
-ones, so 2-3 iterations converge. Where they are not slow (large deflections), a step falls
-back to the full finite-difference Jacobian.
+Jacobian (-M^-1 (K + B Gq), -M^-1 (D + B Gv)), its Newton matrix inverted again only when the
+elbow has turned (M depends on theta2) or Newton slows down; the neglected terms are the slow
+Coriolis and dM/dq ones, so 1-2 iterations converge. Where they are not slow (large
+deflections), a step falls back to the full finite-difference Jacobian. The arrays of the two
+stages hold them side by side (a last axis of 2), so that the two accelerations are computed
+and their mass matrices factored together, in vector instructions.
 
 This file is Cython in pure Python mode: `pip install` compiles it to a C extension (setup.py),
 which Python imports in place of this source. Where no C compiler was available, the same code
@@ -31,7 +33,7 @@ import warnings
 
 import cython
 import numpy as np
-from cython.cimports.libc.math import cos, fabs, isfinite, sin, sqrt
+from cython.cimports.libc.math import cos, fabs, isfinite, sin
 
 if not cython.compiled:
     warnings.warn("flexarm_core.integrator runs as plain Python, about a hundred times slower "
@@ -91,65 +93,73 @@ def dot(x: cython.double[::1], y: cython.double[::1]) -> cython.double:
 @cython.nogil
 @cython.exceptval(check=False)
 def mass_matrix_into(c: cython.double, sg: cython.double, M0: cython.double[:, ::1],
-                     C: cython.double[:, ::1], M: cython.double[:, ::1]) -> cython.void:
-    """M(q) = M0 + cos(theta2) C + sin(theta2) (gamma . q) S0 (docs/model.md), written into M,
-    from c = cos(theta2) and sg = sin(theta2) (gamma . q)."""
+                     C: cython.double[:, ::1], M: cython.double[:, :, ::1],
+                     s: cython.Py_ssize_t) -> cython.void:
+    """The lower triangle of M(q) = M0 + cos(theta2) C + sin(theta2) (gamma . q) S0
+    (docs/model.md), from c = cos(theta2) and sg = sin(theta2) (gamma . q), written into
+    M[:, :, s], one of a pair of matrices (ldlt_pair)."""
     n: cython.Py_ssize_t = M.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
     for i in range(n):
-        for j in range(n):
-            M[i, j] = M0[i, j] + c * C[i, j]
-    M[0, 0] += 2.0 * sg
-    M[0, 1] += sg
-    M[1, 0] += sg
+        for j in range(i + 1):
+            M[i, j, s] = M0[i, j] + c * C[i, j]
+    M[0, 0, s] += 2.0 * sg
+    M[1, 0, s] += sg
 
 
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
-def cholesky_into(M: cython.double[:, ::1], L: cython.double[:, ::1]) -> cython.bint:
-    """Lower Cholesky factor of the symmetric positive definite M, its diagonal stored as
-    reciprocals (cholesky_solve then multiplies instead of dividing); False if M is not."""
-    n: cython.Py_ssize_t = M.shape[0]
+def ldlt_pair(L: cython.double[:, :, ::1]) -> cython.bint:
+    """M = L D L^T in place for two symmetric N x N matrices at once, L[:, :, 0] and
+    L[:, :, 1], given by their lower triangles; False if either is not positive definite.
+    Side by side, the same operation on the two is adjacent in memory (one vector
+    instruction) and the two factorizations' chains of dependent operations interleave.
+    Right-looking: each column updates the rest of the triangle. Each matrix becomes its unit
+    lower L below the diagonal, 1/D on it and (L D)^T above it (read by rows in
+    ldlt_pair_solve)."""
+    n: cython.Py_ssize_t = L.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
     k: cython.Py_ssize_t
-    s: cython.double
+    s: cython.Py_ssize_t
     for j in range(n):
-        s = M[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if s <= 0.0:
+        if L[j, j, 0] <= 0.0 or L[j, j, 1] <= 0.0:
             return False
-        L[j, j] = 1.0 / sqrt(s)
+        for s in range(2):
+            L[j, j, s] = 1.0 / L[j, j, s]
         for i in range(j + 1, n):
-            s = M[i, j]
-            for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s * L[j, j]
+            for s in range(2):
+                L[j, i, s] = L[i, j, s]
+                L[i, j, s] *= L[j, j, s]
+        for i in range(j + 1, n):
+            for k in range(j + 1, i + 1):
+                for s in range(2):
+                    L[i, k, s] -= L[i, j, s] * L[j, k, s]
     return True
 
 
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
-def cholesky_solve(L: cython.double[:, ::1], b: cython.double[::1]) -> cython.void:
-    """Solve L L^T x = b in place (L from cholesky_into)."""
-    n: cython.Py_ssize_t = b.shape[0]
+def ldlt_pair_solve(L: cython.double[:, :, ::1], b: cython.double[:, ::1]) -> cython.void:
+    """Solve L D L^T x = b[:, s] in place with the pair's matrix s, for s = 0, 1 (L from
+    ldlt_pair, b (N, 2)): z = D^-1 L^-1 b from (L D)^T, then x = L^-T z."""
+    n: cython.Py_ssize_t = L.shape[0]
     i: cython.Py_ssize_t
-    k: cython.Py_ssize_t
-    s: cython.double
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * b[k]
-        b[i] = s * L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * b[k]
-        b[i] = s * L[i, i]
+    j: cython.Py_ssize_t
+    s: cython.Py_ssize_t
+    for j in range(n):
+        for s in range(2):
+            b[j, s] *= L[j, j, s]
+        for i in range(j + 1, n):
+            for s in range(2):
+                b[i, s] -= L[j, i, s] * b[j, s]
+    for j in range(n - 1, 0, -1):
+        for i in range(j):
+            for s in range(2):
+                b[i, s] -= L[j, i, s] * b[j, s]
 
 
 @cython.cfunc
@@ -199,48 +209,79 @@ def feedback_jacobian_into(Keff: cython.double[:, ::1], Deff: cython.double[:, :
 @cython.cfunc
 @cython.nogil
 @cython.exceptval(check=False)
-def accelerations_into(q: cython.double[::1], q_dot: cython.double[::1], w: cython.double[::1],
-                       M0: cython.double[:, ::1], C: cython.double[:, ::1],
-                       alpha: cython.double[::1], beta: cython.double[::1],
-                       gamma: cython.double[::1], Keff: cython.double[:, ::1],
-                       Deff: cython.double[:, ::1], B: cython.double[:, ::1],
-                       Gq: cython.double[:, ::1], Gv: cython.double[:, ::1],
-                       u_limit: cython.double[::1], saturate: cython.bint,
-                       M: cython.double[:, ::1], L: cython.double[:, ::1],
-                       a: cython.double[::1]) -> cython.bint:
-    """q'' = M^-1 (B u - Keff q - Deff q' - h(q, q')) into a, u = w, or with `saturate`
-    u = clip(dead zone(w - Gq q - Gv q', u_limit[2:]), +-u_limit[:2]) (a limit or a
-    half-width <= 0: none); False if M is not SPD."""
-    n: cython.Py_ssize_t = q.shape[0]
+def accelerations_into(Q: cython.double[:, ::1], V: cython.double[:, ::1],
+                       w: cython.double[:, ::1], M0: cython.double[:, ::1],
+                       C: cython.double[:, ::1], alpha: cython.double[::1],
+                       beta: cython.double[::1], gamma: cython.double[::1],
+                       Keff: cython.double[:, ::1], Deff: cython.double[:, ::1],
+                       B: cython.double[:, ::1], Gq: cython.double[:, ::1],
+                       Gv: cython.double[:, ::1], u_limit: cython.double[::1],
+                       saturate: cython.bint, L: cython.double[:, :, ::1],
+                       a: cython.double[:, ::1]) -> cython.bint:
+    """q'' = M^-1 (B u - Keff q - Deff q' - h(q, q')) at two states at once, q = Q[:, s]
+    and q' = V[:, s] under w[s] for s = 0, 1 (a step's two stages, or the two sides of a
+    central difference), into a[:, s] (Q, V, a (N, 2)): u = w[s], or with `saturate`
+    u = clip(dead zone(w[s] - Gq q - Gv q', u_limit[2:]), +-u_limit[:2]) (a limit or a
+    half-width <= 0: none). The two mass matrices are factored side by side (ldlt_pair,
+    scratch L (N, N, 2)). False if either M is not SPD."""
+    n: cython.Py_ssize_t = Q.shape[0]
+    s: cython.Py_ssize_t
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
-    u0: cython.double = w[0]
-    u1: cython.double = w[1]
-    if saturate:
-        u0 = saturated(w[0] - dot(Gq[0], q) - dot(Gv[0], q_dot), u_limit[0], u_limit[2])
-        u1 = saturated(w[1] - dot(Gq[1], q) - dot(Gv[1], q_dot), u_limit[1], u_limit[3])
-    c: cython.double = cos(q[1])
-    s: cython.double = sin(q[1])
-    wa: cython.double = dot(alpha, q_dot)
-    wb: cython.double = dot(beta, q_dot)
-    gq: cython.double = dot(gamma, q)
-    gv: cython.double = dot(gamma, q_dot)
-    th1_omega: cython.double = q_dot[0] * (q_dot[0] + q_dot[1])
+    u0: cython.double
+    u1: cython.double
+    c: cython.double
+    sn: cython.double
+    wa: cython.double
+    wb: cython.double
+    gq: cython.double
+    gv: cython.double
+    th1_omega: cython.double
     h: cython.double
-    f: cython.double
-    for i in range(n):
-        # h = (dM/dt) q' - 1/2 q'^T (dM/dq_i) q'  (see model.bias_forces)
-        h = q_dot[1] * (-s * (alpha[i] * wb + beta[i] * wa)) - s * th1_omega * gamma[i]
-        f = B[i, 0] * u0 + B[i, 1] * u1
+    f0: cython.double
+    f1: cython.double
+    for s in range(2):
+        u0 = w[s, 0]
+        u1 = w[s, 1]
+        wa = 0.0
+        wb = 0.0
+        gq = 0.0
+        gv = 0.0
+        for i in range(n):
+            wa += alpha[i] * V[i, s]
+            wb += beta[i] * V[i, s]
+            gq += gamma[i] * Q[i, s]
+            gv += gamma[i] * V[i, s]
+        if saturate:
+            f0 = 0.0
+            f1 = 0.0
+            for i in range(n):
+                f0 += Gq[0, i] * Q[i, s] + Gv[0, i] * V[i, s]
+                f1 += Gq[1, i] * Q[i, s] + Gv[1, i] * V[i, s]
+            u0 = saturated(w[s, 0] - f0, u_limit[0], u_limit[2])
+            u1 = saturated(w[s, 1] - f1, u_limit[1], u_limit[3])
+        c = cos(Q[1, s])
+        sn = sin(Q[1, s])
+        th1_omega = V[0, s] * (V[0, s] + V[1, s])
+        for i in range(n):
+            # h = (dM/dt) q' - 1/2 q'^T (dM/dq_i) q'  (see model.bias_forces)
+            h = V[1, s] * (-sn * (alpha[i] * wb + beta[i] * wa)) - sn * th1_omega * gamma[i]
+            a[i, s] = B[i, 0] * u0 + B[i, 1] * u1 - h
+        a[0, s] -= (V[1, s] * c * gq + sn * gv) * (2.0 * V[0, s] + V[1, s])
+        a[1, s] -= ((V[1, s] * c * gq + sn * gv) * V[0, s]
+                    - (-sn * wa * wb + c * gq * th1_omega))
+        mass_matrix_into(c, sn * gq, M0, C, L, s)
+    for i in range(n):  # - Keff q - Deff q', both states in one pass over the matrices
+        f0 = 0.0
+        f1 = 0.0
         for j in range(n):
-            f -= Keff[i, j] * q[j] + Deff[i, j] * q_dot[j]
-        a[i] = f - h
-    a[0] -= (q_dot[1] * c * gq + s * gv) * (2.0 * q_dot[0] + q_dot[1])
-    a[1] -= (q_dot[1] * c * gq + s * gv) * q_dot[0] - (-s * wa * wb + c * gq * th1_omega)
-    mass_matrix_into(c, s * gq, M0, C, M)
-    if not cholesky_into(M, L):
+            f0 += Keff[i, j] * Q[j, 0] + Deff[i, j] * V[j, 0]
+            f1 += Keff[i, j] * Q[j, 1] + Deff[i, j] * V[j, 1]
+        a[i, 0] -= f0
+        a[i, 1] -= f1
+    if not ldlt_pair(L):
         return False
-    cholesky_solve(L, a)
+    ldlt_pair_solve(L, a)
     return True
 
 
@@ -312,27 +353,28 @@ def lu_solve(LU: cython.double[:, ::1], piv: cython.Py_ssize_t[::1],
 @cython.exceptval(check=False)
 def stiff_jacobian(q: cython.double[::1], M0: cython.double[:, ::1], C: cython.double[:, ::1],
                    gamma: cython.double[::1], Keff: cython.double[:, ::1],
-                   Deff: cython.double[:, ::1], M: cython.double[:, ::1],
-                   L: cython.double[:, ::1], col: cython.double[::1],
-                   Jq: cython.double[:, ::1], Jv: cython.double[:, ::1]) -> cython.bint:
-    """The stiff part of d q''/d(q, q'): Jq = -M^-1 Keff, Jv = -M^-1 Deff at q."""
+                   Deff: cython.double[:, ::1], L: cython.double[:, :, ::1],
+                   cols: cython.double[:, ::1], Jq: cython.double[:, ::1],
+                   Jv: cython.double[:, ::1]) -> cython.bint:
+    """The stiff part of d q''/d(q, q'): Jq = -M^-1 Keff, Jv = -M^-1 Deff at q (both
+    matrices of the pair ldlt_pair factors are M(q), so that each solve takes a column of
+    Keff and one of Deff). L (N, N, 2) and cols (N, 2) are scratch."""
     n: cython.Py_ssize_t = q.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
-    mass_matrix_into(cos(q[1]), sin(q[1]) * dot(gamma, q), M0, C, M)
-    if not cholesky_into(M, L):
+    s: cython.Py_ssize_t
+    for s in range(2):
+        mass_matrix_into(cos(q[1]), sin(q[1]) * dot(gamma, q), M0, C, L, s)
+    if not ldlt_pair(L):
         return False
     for j in range(n):
         for i in range(n):
-            col[i] = Keff[i, j]
-        cholesky_solve(L, col)
+            cols[i, 0] = Keff[i, j]
+            cols[i, 1] = Deff[i, j]
+        ldlt_pair_solve(L, cols)
         for i in range(n):
-            Jq[i, j] = -col[i]
-        for i in range(n):
-            col[i] = Deff[i, j]
-        cholesky_solve(L, col)
-        for i in range(n):
-            Jv[i, j] = -col[i]
+            Jq[i, j] = -cols[i, 0]
+            Jv[i, j] = -cols[i, 1]
     return True
 
 
@@ -346,42 +388,44 @@ def full_jacobian(q: cython.double[::1], q_dot: cython.double[::1], w: cython.do
                   Deff: cython.double[:, ::1], B: cython.double[:, ::1],
                   Gq: cython.double[:, ::1], Gv: cython.double[:, ::1],
                   u_limit: cython.double[::1], saturate: cython.bint,
-                  M: cython.double[:, ::1], L: cython.double[:, ::1],
-                  qp: cython.double[::1], vp: cython.double[::1], ap: cython.double[::1],
-                  am: cython.double[::1], Jq: cython.double[:, ::1],
+                  L: cython.double[:, :, ::1], Qp: cython.double[:, ::1],
+                  Vp: cython.double[:, ::1], w_pair: cython.double[:, ::1],
+                  a: cython.double[:, ::1], Jq: cython.double[:, ::1],
                   Jv: cython.double[:, ::1]) -> cython.bint:
     """d q''/d(q, q') by central differences (for steps where the stiff part is not enough:
-    large deflections make M(q) nearly singular and its q-dependence matters). qp, vp, ap and
-    am are scratch vectors."""
+    large deflections make M(q) nearly singular and its q-dependence matters), both sides of
+    each difference in one call of accelerations_into. Qp, Vp, a (N, 2) and w_pair (2, 2) are
+    scratch."""
     n: cython.Py_ssize_t = q.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
+    s: cython.Py_ssize_t
     which: cython.int
     eps: cython.double
     x0: cython.double
-    ok: cython.bint
-    x: cython.double[::1]
+    x: cython.double[:, ::1]
     J: cython.double[:, ::1]
-    for i in range(n):
-        qp[i] = q[i]
-        vp[i] = q_dot[i]
+    for s in range(2):
+        for i in range(n):
+            Qp[i, s] = q[i]
+            Vp[i, s] = q_dot[i]
+        w_pair[s, 0] = w[0]
+        w_pair[s, 1] = w[1]
     for j in range(n):
         for which in range(2):
-            x = qp if which == 0 else vp
-            x0 = x[j]
+            x = Qp if which == 0 else Vp
+            x0 = x[j, 0]
             eps = 1e-7 * max(1.0, fabs(x0))
-            x[j] = x0 + eps
-            ok = accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B, Gq,
-                                    Gv, u_limit, saturate, M, L, ap)
-            x[j] = x0 - eps
-            ok = ok and accelerations_into(qp, vp, w, M0, C, alpha, beta, gamma, Keff, Deff, B,
-                                           Gq, Gv, u_limit, saturate, M, L, am)
-            x[j] = x0
-            if not ok:
+            x[j, 0] = x0 + eps
+            x[j, 1] = x0 - eps
+            if not accelerations_into(Qp, Vp, w_pair, M0, C, alpha, beta, gamma, Keff, Deff,
+                                      B, Gq, Gv, u_limit, saturate, L, a):
                 return False
+            x[j, 0] = x0
+            x[j, 1] = x0
             J = Jq if which == 0 else Jv
             for i in range(n):
-                J[i, j] = (ap[i] - am[i]) / (2 * eps)
+                J[i, j] = (a[i, 0] - a[i, 1]) / (2 * eps)
     return True
 
 
@@ -390,9 +434,13 @@ def full_jacobian(q: cython.double[::1], q_dot: cython.double[::1], w: cython.do
 @cython.exceptval(check=False)
 def factor_newton_matrix(h: cython.double, gauss_a: cython.double[:, ::1],
                          Jq: cython.double[:, ::1], Jv: cython.double[:, ::1],
-                         W: cython.double[:, ::1], piv: cython.Py_ssize_t[::1]) -> cython.bint:
-    """LU of W = I - h A (x) Jv - h^2 A^2 (x) Jq, the simplified-Newton matrix on the rate
-    increments."""
+                         W: cython.double[:, ::1], piv: cython.Py_ssize_t[::1],
+                         W_inv: cython.double[:, ::1]) -> cython.bint:
+    """The inverse of W = I - h A (x) Jv - h^2 A^2 (x) Jq, the simplified-Newton matrix on
+    the stage rate increments, into W_inv, from the LU of W in place; increment m of stage s
+    is entry 2 m + s (the memory order of solve_stages' Zv). newton_step applies it as a
+    product, whose rows are independent sums, where a triangular solve is a chain of
+    dependent operations."""
     n: cython.Py_ssize_t = Jq.shape[0]
     bi: cython.Py_ssize_t
     bj: cython.Py_ssize_t
@@ -404,11 +452,41 @@ def factor_newton_matrix(h: cython.double, gauss_a: cython.double[:, ::1],
             a2 = gauss_a[bi, 0] * gauss_a[0, bj] + gauss_a[bi, 1] * gauss_a[1, bj]  # (A^2)[bi, bj]
             for i in range(n):
                 for j in range(n):
-                    W[bi * n + i, bj * n + j] = (
+                    W[2 * i + bi, 2 * j + bj] = (
                         -h * gauss_a[bi, bj] * Jv[i, j] - h * h * a2 * Jq[i, j])
                 if bi == bj:
-                    W[bi * n + i, bi * n + i] += 1.0
-    return lu_factor(W, piv)
+                    W[2 * i + bi, 2 * i + bi] += 1.0
+    if not lu_factor(W, piv):
+        return False
+    for j in range(2 * n):  # the columns of W^-1 as the rows of W_inv, then transposed
+        for i in range(2 * n):
+            W_inv[j, i] = 1.0 if i == j else 0.0
+        lu_solve(W, piv, W_inv[j])
+    for j in range(2 * n):
+        for i in range(j):
+            W_inv[i, j], W_inv[j, i] = W_inv[j, i], W_inv[i, j]
+    return True
+
+
+@cython.cfunc
+@cython.nogil
+@cython.exceptval(check=False)
+def newton_step(W_inv: cython.double[:, ::1], residual: cython.double[::1],
+                step: cython.double[::1]) -> cython.void:
+    """step = -W^-1 residual (W_inv from factor_newton_matrix, an even size), each row's sum
+    in two halves, its even and odd terms, that add up side by side."""
+    n: cython.Py_ssize_t = step.shape[0]
+    i: cython.Py_ssize_t
+    j: cython.Py_ssize_t
+    even: cython.double
+    odd: cython.double
+    for i in range(n):
+        even = 0.0
+        odd = 0.0
+        for j in range(0, n, 2):
+            even += W_inv[i, j] * residual[j]
+            odd += W_inv[i, j + 1] * residual[j + 1]
+        step[i] = -(even + odd)
 
 
 @cython.cfunc
@@ -422,15 +500,16 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
                  B: cython.double[:, ::1], Gq: cython.double[:, ::1],
                  Gv: cython.double[:, ::1], u_limit: cython.double[::1],
                  saturate: cython.bint, gauss_a: cython.double[:, ::1],
-                 W: cython.double[:, ::1], piv: cython.Py_ssize_t[::1],
-                 Zv: cython.double[:, ::1], Zq: cython.double[:, ::1],
-                 acc: cython.double[:, ::1], Qs: cython.double[::1], Vs: cython.double[::1],
-                 M: cython.double[:, ::1], L: cython.double[:, ::1],
-                 rhs: cython.double[::1], eta: cython.double[::1]) -> cython.int:
-    """Simplified Newton for the stage rate increments Zv (2, N) of one step, starting from
-    the given Zv; Zq follows from Zv exactly. eta[0] carries the convergence estimate from
-    step to step (NEWTON_TOL; 1 for a step judged afresh). Returns the iterations used, or
-    -1."""
+                 W_inv: cython.double[:, ::1], Zv: cython.double[:, ::1],
+                 Zq: cython.double[:, ::1], acc: cython.double[:, ::1],
+                 Qs: cython.double[:, ::1], Vs: cython.double[:, ::1],
+                 L: cython.double[:, :, ::1], residual: cython.double[::1],
+                 step: cython.double[::1], eta: cython.double[::1]) -> cython.int:
+    """Simplified Newton for the stage rate increments of one step, Zv (N, 2) (Zv[:, s]:
+    stage s), starting from the given Zv, with W_inv from factor_newton_matrix; the position
+    increments Zq (N, 2) follow from Zv exactly. eta[0] carries the convergence estimate from
+    step to step (NEWTON_TOL; 1 for a step judged afresh). acc, Qs, Vs (N, 2), L (N, N, 2),
+    residual and step (2 N) are scratch. Returns the iterations used, or -1."""
     n: cython.Py_ssize_t = q.shape[0]
     i: cython.Py_ssize_t
     m: cython.Py_ssize_t
@@ -443,25 +522,25 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
     for m in range(n):
         scale = max(scale, fabs(q_dot[m]))
     for iteration in range(1, MAX_NEWTON + 1):
-        for i in range(2):
-            for m in range(n):
-                Zq[i, m] = h * (gauss_a[i, 0] * (q_dot[m] + Zv[0, m])
-                                + gauss_a[i, 1] * (q_dot[m] + Zv[1, m]))
-                Qs[m] = q[m] + Zq[i, m]
-                Vs[m] = q_dot[m] + Zv[i, m]
-            if not accelerations_into(Qs, Vs, w_step[i], M0, C, alpha, beta, gamma, Keff, Deff,
-                                      B, Gq, Gv, u_limit, saturate, M, L, acc[i]):
-                return -1
-        for i in range(2):
-            for m in range(n):
-                rhs[i * n + m] = -(Zv[i, m] - h * (gauss_a[i, 0] * acc[0, m]
-                                                    + gauss_a[i, 1] * acc[1, m]))
-        lu_solve(W, piv, rhs)
+        for m in range(n):
+            for i in range(2):
+                Zq[m, i] = h * (gauss_a[i, 0] * (q_dot[m] + Zv[m, 0])
+                                + gauss_a[i, 1] * (q_dot[m] + Zv[m, 1]))
+                Qs[m, i] = q[m] + Zq[m, i]
+                Vs[m, i] = q_dot[m] + Zv[m, i]
+        if not accelerations_into(Qs, Vs, w_step, M0, C, alpha, beta, gamma, Keff, Deff, B, Gq,
+                                  Gv, u_limit, saturate, L, acc):
+            return -1
+        for m in range(n):
+            for i in range(2):
+                residual[2 * m + i] = Zv[m, i] - h * (gauss_a[i, 0] * acc[m, 0]
+                                                      + gauss_a[i, 1] * acc[m, 1])
+        newton_step(W_inv, residual, step)
         change = 0.0
-        for i in range(2):
-            for m in range(n):
-                Zv[i, m] += rhs[i * n + m]
-                change = max(change, fabs(rhs[i * n + m]))
+        for m in range(n):
+            for i in range(2):
+                Zv[m, i] += step[2 * m + i]
+                change = max(change, fabs(step[2 * m + i]))
         if not isfinite(change):
             return -1
         if iteration > 1:
@@ -470,10 +549,10 @@ def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.dou
         previous = change
         if eta_k * change <= NEWTON_TOL * scale:
             eta[0] = eta_k
-            for i in range(2):
-                for m in range(n):
-                    Zq[i, m] = h * (gauss_a[i, 0] * (q_dot[m] + Zv[0, m])
-                                    + gauss_a[i, 1] * (q_dot[m] + Zv[1, m]))
+            for m in range(n):
+                for i in range(2):
+                    Zq[m, i] = h * (gauss_a[i, 0] * (q_dot[m] + Zv[m, 0])
+                                    + gauss_a[i, 1] * (q_dot[m] + Zv[m, 1]))
             return iteration
     return -1
 
@@ -506,10 +585,12 @@ def sub_steps(q: cython.double[::1], q_dot: cython.double[::1], h: cython.double
               u_limit: cython.double[::1], Kj: cython.double[:, ::1],
               Dj: cython.double[:, ::1], gauss_a: cython.double[:, ::1],
               gauss_d: cython.double[::1], W: cython.double[:, ::1],
-              piv: cython.Py_ssize_t[::1], Zv: cython.double[:, ::1],
-              Zq: cython.double[:, ::1], acc: cython.double[:, ::1], Qs: cython.double[::1],
-              Vs: cython.double[::1], M: cython.double[:, ::1], L: cython.double[:, ::1],
-              rhs: cython.double[::1], col: cython.double[::1], Jq: cython.double[:, ::1],
+              piv: cython.Py_ssize_t[::1], W_inv: cython.double[:, ::1],
+              Zv: cython.double[:, ::1], Zq: cython.double[:, ::1],
+              acc: cython.double[:, ::1], Qs: cython.double[:, ::1],
+              Vs: cython.double[:, ::1], L: cython.double[:, :, ::1],
+              residual: cython.double[::1], step: cython.double[::1],
+              cols: cython.double[:, ::1], Jq: cython.double[:, ::1],
               Jv: cython.double[:, ::1], w_sub: cython.double[:, ::1],
               qs: cython.double[::1], vs: cython.double[::1],
               eta: cython.double[::1]) -> cython.bint:
@@ -540,20 +621,20 @@ def sub_steps(q: cython.double[::1], q_dot: cython.double[::1], h: cython.double
                 w_sub[st, r] = w_step[0, r] + f * (w_step[1, r] - w_step[0, r])
         active = saturation_state(qs, vs, w_sub[0], Gq, Gv, u_limit)
         feedback_jacobian_into(Keff, Deff, B, Gq, Gv, active & 1, active & 2, Kj, Dj)
-        if not (stiff_jacobian(qs, M0, C, gamma, Kj, Dj, M, L, col, Jq, Jv)
-                and factor_newton_matrix(hs, gauss_a, Jq, Jv, W, piv)):
+        if not (stiff_jacobian(qs, M0, C, gamma, Kj, Dj, L, cols, Jq, Jv)
+                and factor_newton_matrix(hs, gauss_a, Jq, Jv, W, piv, W_inv)):
             return False
         for st in range(2):
             for m in range(n):
-                Zv[st, m] = 0.0
+                Zv[m, st] = 0.0
         eta[0] = 1.0
         if solve_stages(qs, vs, hs, w_sub, M0, C, alpha, beta, gamma, Keff, Deff, B, Gq, Gv,
-                        u_limit, True, gauss_a, W, piv, Zv, Zq, acc, Qs, Vs, M, L, rhs,
-                        eta) < 0:
+                        u_limit, True, gauss_a, W_inv, Zv, Zq, acc, Qs, Vs, L, residual,
+                        step, eta) < 0:
             return False
         for m in range(n):
-            qs[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
-            vs[m] += gauss_d[0] * Zv[0, m] + gauss_d[1] * Zv[1, m]
+            qs[m] += gauss_d[0] * Zq[m, 0] + gauss_d[1] * Zq[m, 1]
+            vs[m] += gauss_d[0] * Zv[m, 0] + gauss_d[1] * Zv[m, 1]
     for m in range(n):
         q[m] = qs[m]
         q_dot[m] = vs[m]
@@ -602,21 +683,22 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
     u_samples: cython.double[:, ::1] = u_samples_array
     q: cython.double[::1] = np.empty(n)
     q_dot: cython.double[::1] = np.empty(n)
-    M: cython.double[:, ::1] = np.empty((n, n))
-    L: cython.double[:, ::1] = np.zeros((n, n))
+    L: cython.double[:, :, ::1] = np.zeros((n, n, 2))
     Jq: cython.double[:, ::1] = np.empty((n, n))
     Jv: cython.double[:, ::1] = np.empty((n, n))
     W: cython.double[:, ::1] = np.empty((2 * n, 2 * n))
     piv: cython.Py_ssize_t[::1] = np.empty(2 * n, dtype=np.intp)
-    col: cython.double[::1] = np.empty(n)
-    Zq: cython.double[:, ::1] = np.zeros((2, n))
-    Zv: cython.double[:, ::1] = np.zeros((2, n))
-    Zv_old: cython.double[:, ::1] = np.zeros((2, n))
-    acc: cython.double[:, ::1] = np.empty((2, n))
-    Qs: cython.double[::1] = np.empty(n)
-    Vs: cython.double[::1] = np.empty(n)
-    rhs: cython.double[::1] = np.empty(2 * n)
-    w_held: cython.double[:, ::1] = np.zeros((2, 2))
+    W_inv: cython.double[:, ::1] = np.empty((2 * n, 2 * n))
+    cols: cython.double[:, ::1] = np.empty((n, 2))
+    Zq: cython.double[:, ::1] = np.zeros((n, 2))
+    Zv: cython.double[:, ::1] = np.zeros((n, 2))
+    Zv_old: cython.double[:, ::1] = np.zeros((n, 2))
+    acc: cython.double[:, ::1] = np.empty((n, 2))
+    Qs: cython.double[:, ::1] = np.empty((n, 2))
+    Vs: cython.double[:, ::1] = np.empty((n, 2))
+    residual: cython.double[::1] = np.empty(2 * n)
+    step: cython.double[::1] = np.empty(2 * n)
+    w_held: cython.double[:, :, ::1] = np.zeros((1, 2, 2))  # a digital controller's torque
     w_sub: cython.double[:, ::1] = np.zeros((2, 2))
     qs: cython.double[::1] = np.empty(n)
     eta: cython.double[::1] = np.ones(1)  # Newton's convergence estimate (solve_stages)
@@ -629,7 +711,8 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
         Kj = np.empty((n, n))
         Dj = np.empty((n, n))
     sampled: cython.bint = sample_steps > 0
-    w_k: cython.double[:, ::1] = w_held
+    w_all: cython.double[:, :, ::1] = w_held if sampled else w_stages  # w at step kw's stages
+    kw: cython.Py_ssize_t = 0
     infinity: cython.double = math.inf
     theta2_factored: cython.double = infinity
     active_factored: cython.int = -1
@@ -658,12 +741,12 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
                         if j >= delay:
                             u0 = saturated(u_samples[j - delay, i], u_limit[i],
                                            u_limit[2 + i])
-                        w_held[0, i] = u0
-                        w_held[1, i] = u0
+                        w_held[0, 0, i] = u0
+                        w_held[0, 1, i] = u0
             else:
-                w_k = w_stages[k]
+                kw = k
             if saturate:  # which joints are within their limits: the Jacobian's feedback
-                active = saturation_state(q, q_dot, w_k[0], Gq, Gv, u_limit)
+                active = saturation_state(q, q_dot, w_all[kw, 0], Gq, Gv, u_limit)
                 if active != active_factored:
                     feedback_jacobian_into(Keff, Deff, B, Gq, Gv, active & 1, active & 2,
                                            Kj, Dj)
@@ -673,41 +756,41 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
             # Newton slowed down.
             if fabs(q[1] - theta2_factored) > REFACTOR_ANGLE or iterations > REFACTOR_ITERATIONS:
                 theta2_factored = q[1]
-                if not (stiff_jacobian(q, M0, C, gamma, Kj, Dj, M, L, col, Jq, Jv)
-                        and factor_newton_matrix(h, gauss_a, Jq, Jv, W, piv)):
+                if not (stiff_jacobian(q, M0, C, gamma, Kj, Dj, L, cols, Jq, Jv)
+                        and factor_newton_matrix(h, gauss_a, Jq, Jv, W, piv, W_inv)):
                     failed = k
                     break
             # Predictor: extrapolated collocation polynomial of the previous step.
             for i in range(2):
                 for m in range(n):
-                    Zv[i, m] = gauss_p[i, 0] * Zv_old[0, m] + gauss_p[i, 1] * Zv_old[1, m]
-            iterations = solve_stages(q, q_dot, h, w_k, M0, C, alpha, beta, gamma, Keff,
-                                      Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W, piv, Zv,
-                                      Zq, acc, Qs, Vs, M, L, rhs, eta)
+                    Zv[m, i] = gauss_p[i, 0] * Zv_old[m, 0] + gauss_p[i, 1] * Zv_old[m, 1]
+            iterations = solve_stages(q, q_dot, h, w_all[kw], M0, C, alpha, beta, gamma, Keff,
+                                      Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W_inv, Zv,
+                                      Zq, acc, Qs, Vs, L, residual, step, eta)
             if iterations < 0:
                 # Newton failed with the stiff Jacobian: retry with the full one at this
                 # state, then let the next step start afresh.
                 theta2_factored = infinity
-                if not (full_jacobian(q, q_dot, w_k[0], M0, C, alpha, beta, gamma, Keff,
-                                      Deff, B, Gq, Gv, u_limit, saturate, M, L, Qs, Vs, acc[0],
-                                      acc[1], Jq, Jv)
-                        and factor_newton_matrix(h, gauss_a, Jq, Jv, W, piv)):
+                if not (full_jacobian(q, q_dot, w_all[kw, 0], M0, C, alpha, beta, gamma, Keff,
+                                      Deff, B, Gq, Gv, u_limit, saturate, L, Qs, Vs, w_sub,
+                                      acc, Jq, Jv)
+                        and factor_newton_matrix(h, gauss_a, Jq, Jv, W, piv, W_inv)):
                     failed = k
                     break
                 for i in range(2):
                     for m in range(n):
-                        Zv[i, m] = 0.0
+                        Zv[m, i] = 0.0
                 eta[0] = 1.0
-                iterations = solve_stages(q, q_dot, h, w_k, M0, C, alpha, beta, gamma,
-                                          Keff, Deff, B, Gq, Gv, u_limit, saturate, gauss_a, W,
-                                          piv, Zv, Zq, acc, Qs, Vs, M, L, rhs, eta)
+                iterations = solve_stages(q, q_dot, h, w_all[kw], M0, C, alpha, beta, gamma,
+                                          Keff, Deff, B, Gq, Gv, u_limit, saturate, gauss_a,
+                                          W_inv, Zv, Zq, acc, Qs, Vs, L, residual, step, eta)
             advanced = False
             if iterations < 0 and saturate:  # across a saturation kink: substeps
                 for level in range(1, MAX_SUBSTEP_LEVEL + 1):
-                    if sub_steps(q, q_dot, h, 1 << level, w_k, M0, C, alpha, beta, gamma,
+                    if sub_steps(q, q_dot, h, 1 << level, w_all[kw], M0, C, alpha, beta, gamma,
                                  Keff, Deff, B, Gq, Gv, u_limit, Kj, Dj, gauss_a, gauss_d, W,
-                                 piv, Zv, Zq, acc, Qs, Vs, M, L, rhs, col, Jq, Jv, w_sub, qs,
-                                 vs, eta):
+                                 piv, W_inv, Zv, Zq, acc, Qs, Vs, L, residual, step, cols,
+                                 Jq, Jv, w_sub, qs, vs, eta):
                         advanced = True
                         break
                 active_factored = -1  # Kj, Dj and the Newton matrix made afresh next step
@@ -715,7 +798,7 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
                 iterations = 0
                 for i in range(2):
                     for m in range(n):
-                        Zv[i, m] = 0.0
+                        Zv[m, i] = 0.0
                 if not advanced:
                     failed = k
                     break
@@ -724,15 +807,17 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
                 break
             for m in range(n):
                 if not advanced:
-                    q[m] += gauss_d[0] * Zq[0, m] + gauss_d[1] * Zq[1, m]
-                    q_dot[m] += gauss_d[0] * Zv[0, m] + gauss_d[1] * Zv[1, m]
-                Zv_old[0, m] = Zv[0, m]
-                Zv_old[1, m] = Zv[1, m]
-                if (k + 1) % stride == 0:
-                    q_out[(k + 1) // stride, m] = q[m]
-                    q_dot_out[(k + 1) // stride, m] = q_dot[m]
+                    q[m] += gauss_d[0] * Zq[m, 0] + gauss_d[1] * Zq[m, 1]
+                    q_dot[m] += gauss_d[0] * Zv[m, 0] + gauss_d[1] * Zv[m, 1]
+                Zv_old[m, 0] = Zv[m, 0]
+                Zv_old[m, 1] = Zv[m, 1]
                 if sampled and not (fabs(q[m]) < DIVERGED and fabs(q_dot[m]) < DIVERGED):
                     failed = k + 1
+            if (k + 1) % stride == 0:
+                j = (k + 1) // stride
+                for m in range(n):
+                    q_out[j, m] = q[m]
+                    q_dot_out[j, m] = q_dot[m]
             if failed >= 0:
                 break
     return q_out_array, q_dot_out_array, u_samples_array, failed
