@@ -110,7 +110,8 @@ def liapunov(model: ArmModel, gains: ControllerGains, q: np.ndarray, q_dot: np.n
     a2 = 1.0 - gains.g13
     hub = model.params.link1.hub_inertia
     dq = q_dot.copy()
-    dq[:, :2] -= theta_ref_dot
+    dq[:, 0] -= theta_ref_dot[:, 0]  # column by column: the reference's (T, 2) arrays are
+    dq[:, 1] -= theta_ref_dot[:, 1]  # views with rows apart, slow to subtract as a whole
     e1 = q[:, 0] - theta_ref[:, 0]
     e2 = q @ model.encoder_row - theta_ref[:, 1]
     structure = kinetic_energy(model, q, dq)

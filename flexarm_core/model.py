@@ -246,12 +246,13 @@ def bias_forces(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray
 
 def kinetic_energy(model: ArmModel, q: np.ndarray, q_dot: np.ndarray) -> np.ndarray:
     """T = 1/2 q'^T M(q) q' [J]; batched over leading axes, term by term of M(q), so no
-    (..., N, N) array is made."""
+    (..., N, N) array is made: q'^T C q' = 2 (alpha . q')(beta . q') and q'^T S0 q' =
+    2 theta1' (theta1' + theta2')."""
     q, q_dot = np.asarray(q, dtype=float), np.asarray(q_dot, dtype=float)
-    rates = q_dot[..., :2]
+    rate1, rate2 = q_dot[..., 0], q_dot[..., 1]
     quadratic = (quadratic_form(q_dot, model.M0)
-                 + np.cos(q[..., 1]) * quadratic_form(q_dot, model.C)
-                 + np.sin(q[..., 1]) * (q @ model.gamma) * quadratic_form(rates, _S0))
+                 + 2.0 * np.cos(q[..., 1]) * (q_dot @ model.alpha) * (q_dot @ model.beta)
+                 + 2.0 * np.sin(q[..., 1]) * (q @ model.gamma) * rate1 * (rate1 + rate2))
     return 0.5 * quadratic
 
 
@@ -320,9 +321,18 @@ def rigid_bias_forces(model: ArmModel, theta2: np.ndarray, theta_dot: np.ndarray
 def tip_deflections(model: ArmModel, q: np.ndarray) -> np.ndarray:
     """Tip deflections of both beams from their undeformed axes [m]: (..., 2) for q (..., N)."""
     q = np.asarray(q)
-    y1 = q[..., model.link1_slice] @ model.modes1.shape(model.modes1.l)[0]
-    y2 = q[..., model.link2_slice] @ model.modes2.shape(model.modes2.l)[0]
+    y1 = q[..., model.link1_slice] @ tip_shapes(model.modes1)
+    y2 = q[..., model.link2_slice] @ tip_shapes(model.modes2)
     return np.stack([y1, y2], axis=-1)
+
+
+@lru_cache(maxsize=64)
+def tip_shapes(modes: BeamModes) -> np.ndarray:
+    """The mode shapes at the beam's tip, phi_i(l) (n,), read-only (cached: every run's tip
+    deflections are made from them)."""
+    shapes = modes.shape(modes.l)[0]
+    shapes.setflags(write=False)
+    return shapes
 
 
 @lru_cache(maxsize=64)

@@ -259,9 +259,9 @@ def compute_metrics(r: SimResult) -> Metrics:
     """Metrics of a result's arrays."""
     cfg = r.config
     target = np.radians(cfg.maneuver.target_deg)
-    err = np.abs(r.theta - target)
     band = math.radians(SETTLE_BAND_DEG)
-    outside = np.flatnonzero((err[:, 0] > band) | (err[:, 1] > band))  # either joint
+    outside = np.flatnonzero((np.abs(r.theta[:, 0] - target[0]) > band)
+                             | (np.abs(r.theta[:, 1] - target[1]) > band))  # either joint
     if len(outside) == 0:
         settling: float | None = 0.0
     elif outside[-1] == len(r.t) - 1:
@@ -304,8 +304,8 @@ def compute_metrics(r: SimResult) -> Metrics:
         settling_time_s=settling,
         peak_torque_nm=peak.tolist(),
         peak_torque_ratio=float(np.max(peak / torque_bounds(cfg))),
-        max_tracking_error_deg=np.degrees(_max_abs(r.theta - r.theta_ref)).tolist(),
-        max_target_error_after_tf_deg=np.degrees(_max_abs(err[after_tf:])).tolist(),
+        max_tracking_error_deg=np.degrees(_max_abs(r.theta, r.theta_ref)).tolist(),
+        max_target_error_after_tf_deg=np.degrees(_max_abs(r.theta[after_tf:], target)).tolist(),
         max_tip_deflection_m=_max_abs(r.tip_deflection).tolist(),
         residual_tip_deflection_m=_max_abs(r.tip_deflection[last_second:]).tolist(),
         vibration_energy_after_tf_j=float(np.max(energy[after_tf - first:])),
@@ -318,10 +318,15 @@ def compute_metrics(r: SimResult) -> Metrics:
     )
 
 
-def _max_abs(values: np.ndarray) -> np.ndarray:
-    """The largest |value| of each column of values (T, k), column by column: for a narrow
-    array numpy does that many times faster than one reduction over axis 0."""
-    return np.array([np.abs(values[:, j]).max() for j in range(values.shape[1])])
+def _max_abs(values: np.ndarray, minus: np.ndarray | None = None) -> np.ndarray:
+    """The largest |value| (|value - minus|: minus (T, k) or (k,)) of each column of values
+    (T, k), column by column: for a narrow array numpy does that many times faster than one
+    operation over both axes."""
+    columns = range(values.shape[1])
+    if minus is None:
+        return np.array([np.abs(values[:, j]).max() for j in columns])
+    minus = np.broadcast_to(minus, values.shape)
+    return np.array([np.abs(values[:, j] - minus[:, j]).max() for j in columns])
 
 
 def torque_bounds(config: Config) -> np.ndarray:

@@ -205,13 +205,15 @@ def step_coordinate_seconds(config: Config, model: ArmModel, h: float) -> tuple[
     gains = config.controller
     if gains.sample_rate > 0:
         return DIGITAL_STEP_COORDINATE_S, 0.0
-    noisy = np.any(noise_torque(gains, np.diag(sensor_noise_std(config))) != 0,
-                   axis=0)  # [shoulder, elbow]: is its commanded torque noisy?
-    limits, dead_zones = np.split(torque_limits_and_dead_zones(config), 2)
+    noisy = (noise_torque(gains, np.diag(sensor_noise_std(config))) != 0).any(
+        axis=0)  # [shoulder, elbow]: is its commanded torque noisy?
+    limits_and_dead_zones = torque_limits_and_dead_zones(config)
+    limits, dead_zones = limits_and_dead_zones[:2], limits_and_dead_zones[2:]
     kinked = (limits > 0) | (dead_zones > 0)
-    seconds = float(STEP_COORDINATE_S + NOISE_STEP_COORDINATE_S * np.any(noisy)
-                    + KINK_STEP_COORDINATE_S * np.any(kinked))
-    if not (np.any(noisy) and np.any(kinked)):
+    any_noisy, any_kinked = bool(noisy.any()), bool(kinked.any())
+    seconds = (STEP_COORDINATE_S + NOISE_STEP_COORDINATE_S * any_noisy
+               + KINK_STEP_COORDINATE_S * any_kinked)
+    if not (any_noisy and any_kinked):
         return seconds, 0.0
     weight = ((limits > 0) & noisy) + DEAD_ZONE_WEIGHT * (dead_zones > 0) * np.where(
         noisy, 1.0, SHAKEN_WEIGHT)
@@ -288,7 +290,14 @@ NEGLIGIBLE = 1e-150
 
 
 def _flushed(values: np.ndarray) -> np.ndarray:
-    return np.where(np.abs(values) < NEGLIGIBLE, 0.0, values)
+    """values with the NEGLIGIBLE entries zero: a new array, or values itself (as floats)
+    if it has none and can be written to (the integrator's memoryviews need that), the
+    usual case."""
+    values = np.asarray(values, dtype=float)
+    negligible = np.abs(values) < NEGLIGIBLE
+    if negligible.any() or not values.flags.writeable:
+        return np.where(negligible, 0.0, values)
+    return values
 
 
 def _trajectory(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
