@@ -69,7 +69,7 @@ def _beam_integrals(modes: BeamModes) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return mass, first_moment, zeroth_moment, stiffness
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared and hashed by identity: it can key a cache
 class ArmModel:
     """Constant matrices of the discretised arm; N = 2 + n + m coordinates.
 

@@ -308,10 +308,8 @@ def _trajectory(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.nda
     commanded torques; SimulationError if the integrator fails or a sampled loop diverges."""
     q, q_dot, u_samples, failed = arm_trajectory(
         h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
-        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
-        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
-        stiffness=_flushed(stiffness), damping=_flushed(damping),
-        input_matrix=_flushed(model.input_matrix), **loop)
+        w_stages=_flushed(w_stages), stiffness=_flushed(stiffness), damping=_flushed(damping),
+        **flushed_model(model), **loop)
     _check_failed(failed, h, loop.get("sample_steps", 0) > 0)
     return q, q_dot, u_samples
 
@@ -321,7 +319,7 @@ def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarr
               Gv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
     q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
-    B = _flushed(model.input_matrix)
+    B = flushed_model(model)["input_matrix"]
     q, q_dot, _ = _trajectory(model, h, n_steps, stride, q0, q_dot0, w_stages,
                               model.K + B @ Gq, model.damping + B @ Gv)
     return q, q_dot
@@ -385,6 +383,14 @@ REUSED_STEPS = 50_000  # a longer reference is not kept (about 11 MB at this len
 def arm_model(arm: ArmParams) -> ArmModel:
     """build_model(arm), kept for the next runs of the same arm."""
     return build_model(arm)
+
+
+@lru_cache(maxsize=REUSED_RUNS)
+def flushed_model(model: ArmModel) -> dict[str, np.ndarray]:
+    """The model's constant arrays that the integrator takes, flushed (NEGLIGIBLE), by their
+    arm_trajectory names; kept for the next runs of the same model."""
+    return {name: _flushed(getattr(model, name))
+            for name in ("M0", "C", "alpha", "beta", "gamma", "input_matrix")}
 
 
 @lru_cache(maxsize=REUSED_RUNS)
