@@ -205,13 +205,15 @@ def step_coordinate_seconds(config: Config, model: ArmModel, h: float) -> tuple[
     gains = config.controller
     if gains.sample_rate > 0:
         return DIGITAL_STEP_COORDINATE_S, 0.0
-    noisy = np.any(noise_torque(gains, np.diag(sensor_noise_std(config))) != 0,
-                   axis=0)  # [shoulder, elbow]: is its commanded torque noisy?
-    limits, dead_zones = np.split(torque_limits_and_dead_zones(config), 2)
+    noisy = (noise_torque(gains, np.diag(sensor_noise_std(config))) != 0).any(
+        axis=0)  # [shoulder, elbow]: is its commanded torque noisy?
+    limits_and_dead_zones = torque_limits_and_dead_zones(config)
+    limits, dead_zones = limits_and_dead_zones[:2], limits_and_dead_zones[2:]
     kinked = (limits > 0) | (dead_zones > 0)
-    seconds = float(STEP_COORDINATE_S + NOISE_STEP_COORDINATE_S * np.any(noisy)
-                    + KINK_STEP_COORDINATE_S * np.any(kinked))
-    if not (np.any(noisy) and np.any(kinked)):
+    any_noisy, any_kinked = bool(noisy.any()), bool(kinked.any())
+    seconds = (STEP_COORDINATE_S + NOISE_STEP_COORDINATE_S * any_noisy
+               + KINK_STEP_COORDINATE_S * any_kinked)
+    if not (any_noisy and any_kinked):
         return seconds, 0.0
     weight = ((limits > 0) & noisy) + DEAD_ZONE_WEIGHT * (dead_zones > 0) * np.where(
         noisy, 1.0, SHAKEN_WEIGHT)
@@ -288,7 +290,14 @@ NEGLIGIBLE = 1e-150
 
 
 def _flushed(values: np.ndarray) -> np.ndarray:
-    return np.where(np.abs(values) < NEGLIGIBLE, 0.0, values)
+    """values with the NEGLIGIBLE entries zero: a new array, or values itself (as floats)
+    if it has none and can be written to (the integrator's memoryviews need that), the
+    usual case."""
+    values = np.asarray(values, dtype=float)
+    negligible = np.abs(values) < NEGLIGIBLE
+    if negligible.any() or not values.flags.writeable:
+        return np.where(negligible, 0.0, values)
+    return values
 
 
 def _trajectory(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarray,
@@ -299,10 +308,8 @@ def _trajectory(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.nda
     commanded torques; SimulationError if the integrator fails or a sampled loop diverges."""
     q, q_dot, u_samples, failed = arm_trajectory(
         h=h, n_steps=n_steps, stride=stride, q0=_flushed(q0), q_dot0=_flushed(q_dot0),
-        w_stages=_flushed(w_stages), M0=_flushed(model.M0), C=_flushed(model.C),
-        alpha=_flushed(model.alpha), beta=_flushed(model.beta), gamma=_flushed(model.gamma),
-        stiffness=_flushed(stiffness), damping=_flushed(damping),
-        input_matrix=_flushed(model.input_matrix), **loop)
+        w_stages=_flushed(w_stages), stiffness=_flushed(stiffness), damping=_flushed(damping),
+        **flushed_model(model), **loop)
     _check_failed(failed, h, loop.get("sample_steps", 0) > 0)
     return q, q_dot, u_samples
 
@@ -312,7 +319,7 @@ def integrate(model: ArmModel, h: float, n_steps: int, stride: int, q0: np.ndarr
               Gv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The arm under u = w(t) - Gq q - Gv q', w given at the Gauss stages (n_steps, 2, 2):
     q and q' every `stride` steps. Raises SimulationError if the integrator fails."""
-    B = _flushed(model.input_matrix)
+    B = flushed_model(model)["input_matrix"]
     q, q_dot, _ = _trajectory(model, h, n_steps, stride, q0, q_dot0, w_stages,
                               model.K + B @ Gq, model.damping + B @ Gv)
     return q, q_dot
@@ -376,6 +383,14 @@ REUSED_STEPS = 50_000  # a longer reference is not kept (about 11 MB at this len
 def arm_model(arm: ArmParams) -> ArmModel:
     """build_model(arm), kept for the next runs of the same arm."""
     return build_model(arm)
+
+
+@lru_cache(maxsize=REUSED_RUNS)
+def flushed_model(model: ArmModel) -> dict[str, np.ndarray]:
+    """The model's constant arrays that the integrator takes, flushed (NEGLIGIBLE), by their
+    arm_trajectory names; kept for the next runs of the same model."""
+    return {name: _flushed(getattr(model, name))
+            for name in ("M0", "C", "alpha", "beta", "gamma", "input_matrix")}
 
 
 @lru_cache(maxsize=REUSED_RUNS)
