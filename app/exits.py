@@ -1,11 +1,10 @@
-"""Exit statuses of the `flexarm` command and the one way to leave with an error."""
+"""Exit statuses of the `flexarm` command and the one way to leave with an error (standard
+library only at import: app.launch reads them before the physics is imported)."""
 
 from __future__ import annotations
 
 import sys
 from typing import NoReturn
-
-from flexarm_core.config import one_line
 
 EXIT_INVALID = 2  # invalid input: the message names the field and its allowed range
 EXIT_UNREACHABLE = 3  # the reference maneuver cannot reach the target
@@ -18,5 +17,7 @@ MAX_MESSAGE_CHARS = 1000  # a message quoting a huge input value is cut here
 def fail(status: int, message: str) -> NoReturn:
     """Print `flexarm: error: message` on stderr as one line (`one_line`, at most
     MAX_MESSAGE_CHARS: a file name may hold a newline) and exit with `status`."""
+    from flexarm_core.config import one_line
+
     print(f"flexarm: error: {one_line(message, MAX_MESSAGE_CHARS)}", file=sys.stderr)
     raise SystemExit(status)

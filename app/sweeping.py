@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterator, Mapping
 from concurrent.futures import Executor, Future
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -310,10 +310,30 @@ def write_sweep(result: fc.SweepResult, out_dir: Path) -> list[Path]:
     return [csv_path, json_path] + ([plot] if plot is not None else [])
 
 
+class NoProgressBar:
+    """What progress_bar gives when no bar is shown: the part of tqdm's bar used here, without
+    importing tqdm (a tenth of a second)."""
+
+    def __enter__(self) -> NoProgressBar:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def update(self) -> None:
+        pass
+
+    @staticmethod
+    def write(text: str, file: TextIO) -> None:
+        print(text, file=file)
+
+
 def progress_bar(total: int, quiet: bool) -> Any:
-    """A tqdm bar on stderr: off when stderr is not a terminal or when quiet."""
+    """A tqdm bar on stderr; none (NoProgressBar) when stderr is not a terminal or when
+    quiet."""
+    if quiet or not sys.stderr.isatty():
+        return NoProgressBar()
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True,
-                disable=quiet or not sys.stderr.isatty())
+    return tqdm(total=total, unit="run", file=sys.stderr, dynamic_ncols=True)
 

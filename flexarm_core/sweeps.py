@@ -32,6 +32,7 @@ from .simulation import SimulationError, simulate
 
 if TYPE_CHECKING:  # the process pool (multiprocessing): imported by local_executor
     from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing.context import BaseContext
 
 OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that stopped it
 # Runs per task, at most: a task's own cost (pickling, a Dask scheduler's round trip: about as
@@ -281,14 +282,31 @@ def ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def local_executor(workers: int | None = None) -> ProcessPoolExecutor:
-    """A process pool with one worker per core (spawned: safe from a threaded program)."""
+WORKER_PRELOAD = "flexarm_core.worker"  # what the local workers' server imports
+
+
+def worker_context() -> BaseContext:
+    """The start method of the local workers: "forkserver" where there is one (Unix): each
+    worker a fork of one server process that has imported WORKER_PRELOAD (safe from a threaded
+    program, and a new worker imports nothing but the caller's main module, as a spawned one
+    would); "spawn" elsewhere. The server starts with the first worker (or earlier: the
+    `flexarm` command starts it before its own imports) and ends with the calling process."""
     import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([WORKER_PRELOAD])
+    return context
+
+
+def local_executor(workers: int | None = None) -> ProcessPoolExecutor:
+    """A process pool with one worker per core (worker_context: forked from a server that has
+    imported what a run needs; safe from a threaded program)."""
     from concurrent.futures import ProcessPoolExecutor
 
     return ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1,
-                               mp_context=multiprocessing.get_context("spawn"),
-                               initializer=ignore_interrupts)
+                               mp_context=worker_context(), initializer=ignore_interrupts)
 
 
 def sweep(config: Config, vary: Mapping[str, Sequence[Any]], executor: Executor | None = None,

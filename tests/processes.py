@@ -11,6 +11,17 @@ def children(pid: int) -> list[int]:
             for c in (task / "children").read_text().split()]
 
 
+def descendants(pid: int) -> list[int]:
+    """The process ids of a process's children, of theirs and so on (local sweep workers are
+    children of the server they are forked from, itself a child of the command); none of a
+    process that has gone."""
+    try:
+        found = children(pid)
+    except FileNotFoundError:
+        return []
+    return found + [d for child in found for d in descendants(child)]
+
+
 def cpu_ticks(pid: int) -> int:
     """User + system CPU time of a process so far [clock ticks]; 0 once it has gone."""
     try:

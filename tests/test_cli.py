@@ -20,16 +20,15 @@ import matplotlib.image as plt_image
 import numpy as np
 import pytest
 from cli_run import run_flexarm
-from processes import children, cpu_ticks, running
+from processes import cpu_ticks, descendants, running
 from serving import serve_flexarm
 from viser_client import ViserTab
 from waiting import wait_until
 
 import flexarm_core as fc
 from app import cli, files
-from app.exits import one_line
 from app.sweeping import STOPPING
-from flexarm_core.config import PRESETS, dict_to_toml
+from flexarm_core.config import PRESETS, dict_to_toml, one_line
 
 JSON_KEYS = {"tf_s", "link1_frequencies_hz", "link2_frequencies_hz", "reference_final_deg",
              "final_deg", "peak_torque_nm", "max_tracking_error_deg", "max_tip_deflection_m",
@@ -495,12 +494,13 @@ def test_ctrl_c_stops_a_sweep_and_writes_what_finished(presses: int, tmp_path: P
             stdout=out, stderr=err, text=True,
             start_new_session=True)  # a process group of its own, as a terminal's foreground job
     try:
-        # 6 s of the workers' CPU time: past their start (about 1 s each), runs are under way.
+        # 6 s of CPU time of the workers and the server they are forked from: past their
+        # start (about 1 s), runs are under way.
         wait_until(lambda: process.poll() is not None
-                   or sum(cpu_ticks(pid) for pid in children(process.pid)) >= 600,
+                   or sum(cpu_ticks(pid) for pid in descendants(process.pid)) >= 600,
                    "6 s of the workers' CPU time", TIMEOUT_S)
         assert process.poll() is None
-        workers = children(process.pid)
+        workers = descendants(process.pid)
         os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the workers too
         wait_until(lambda: process.poll() is not None or STOPPING in stderr.read_text(),
                    "the promise to write what finished", TIMEOUT_S)

@@ -10,8 +10,11 @@ import subprocess
 import sys
 from pathlib import Path
 
-from app import cli
+import pytest
+
+from app import cli, launch
 from app.explorer import server
+from flexarm_core import sweeps
 
 ROOT = Path(__file__).resolve().parent.parent
 # A fresh interpreter runs the code, then prints the top-level names of every module it
@@ -52,3 +55,24 @@ def test_the_serve_command_takes_the_explorers_options() -> None:
         return [(p.name, p.default) for p in inspect.signature(function).parameters.values()]
 
     assert options(cli.serve) == options(server.serve)
+
+
+def test_the_console_script_imports_only_the_standard_library_before_the_command() -> None:
+    _, modules = modules_after("import app.launch")
+    assert "app.launch" in modules  # the report sees imports
+    assert sorted(modules & {"numpy", "scipy", "flexarm_core", "tyro", "app.cli"}) == []
+    assert launch.WORKER_PRELOAD == sweeps.WORKER_PRELOAD  # the server the workers fork from
+
+
+@pytest.mark.parametrize(("args", "local"), [
+    (["sweep", "--preset", "paper", "--vary", "maneuver.delta=0:0.3:4", "-o", "out"], True),
+    (["tune", "--preset", "paper", "-o", "out"], True),
+    (["sweep", "--vary", "maneuver.delta=0.1", "--scheduler", "tcp://h:8786", "-o", "o"], False),
+    (["tune", "--scheduler=tcp://h:8786", "-o", "out"], False),
+    (["simulate", "--preset", "paper"], False),
+    (["serve"], False),
+    ([], False),
+])
+def test_a_sweep_or_tune_on_local_workers_starts_their_server_first(args: list[str],
+                                                                    local: bool) -> None:
+    assert launch.uses_local_workers(args) == local

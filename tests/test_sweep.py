@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flexarm_core as fc
-from flexarm_core.sweeps import NOT_RUN, OK, Sweep, metric_columns
+from flexarm_core.sweeps import NOT_RUN, OK, Sweep, local_executor, metric_columns, run_point
 
 PAPER = fc.load_preset("paper")
 
@@ -54,6 +54,18 @@ def test_the_default_local_pool_gives_the_same_rows() -> None:
     assert_rows_equal(result, metrics_one_by_one(list(vary), [(0.0,), (0.2,)]))
     # tf = delta + sqrt(0.6 delta^2 + 4 d_eta/u_max) (docs/model.md): longer with smoothing
     assert result.column("tf_s")[0] < 1.2245 < result.column("tf_s")[1]
+
+
+def test_a_local_worker_starts_with_what_a_run_imports_and_no_figures_or_explorer() -> None:
+    modules = "sorted(__import__('sys').modules)"  # evaluated in the worker
+    with local_executor(1) as executor:
+        before = set(executor.submit(eval, modules).result())
+        assert executor.submit(run_point, PAPER).result().status == OK
+        after = set(executor.submit(eval, modules).result())
+    assert {"flexarm_core", "scipy.optimize", "scipy.interpolate"} <= before
+    assert sorted(after - before) == []  # its first run imported nothing
+    assert sorted({name.partition(".")[0] for name in before}
+                  & {"matplotlib", "viser", "rerun", "tyro", "app"}) == []
 
 
 def test_an_unreachable_target_is_a_row_with_its_reason() -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_run import run_flexarm
-from processes import children, cpu_ticks, running
+from processes import cpu_ticks, descendants, running
 from waiting import wait_until
 
 import flexarm_core as fc
@@ -271,12 +271,13 @@ def test_ctrl_c_stops_a_tune_and_writes_what_it_has(tmp_path: Path) -> None:
              "-o", str(tmp_path)], stdin=subprocess.DEVNULL, stdout=out, stderr=err,
             text=True, start_new_session=True)
     try:
-        # 6 s of the workers' CPU time: past their start (about 1 s each), runs are under way.
+        # 6 s of CPU time of the workers and the server they are forked from: past their
+        # start (about 1 s), runs are under way.
         wait_until(lambda: process.poll() is not None
-                   or sum(cpu_ticks(pid) for pid in children(process.pid)) >= 600,
+                   or sum(cpu_ticks(pid) for pid in descendants(process.pid)) >= 600,
                    "6 s of the workers' CPU time", TIMEOUT_S)
         assert process.poll() is None
-        workers = children(process.pid)
+        workers = descendants(process.pid)
         os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the workers too
         wait_until(lambda: process.poll() is not None or STOPPING in stderr.read_text(),
                    "the promise to write what it has", TIMEOUT_S)
