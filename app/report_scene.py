@@ -30,7 +30,7 @@ import flexarm_core as fc
 from .runs import KeptRun
 
 if TYPE_CHECKING:
-    from .explorer.scene import ArmScene
+    from .explorer.scene import ArmFrames, ArmScene
 
 FRAMES_PER_S = 60.0  # frames per simulated second (fewer only to keep MAX_ARM_FRAMES)
 MAX_ARM_FRAMES = 6000  # frames × arms drawn in each, at most
@@ -53,7 +53,7 @@ def scene_page(result: fc.SimResult, kept: Sequence[KeptRun] = (),
     smaller)."""
     import viser  # here only: the page of a report needs it, importing this module does not
 
-    from .explorer.scene import ArmScene, set_initial_view
+    from .explorer.scene import ArmScene, arm_frames, set_initial_view
 
     end = max(float(r.t[-1]) for r in (result, *(k.result for k in kept)))
     times = frame_times(end, 1 + len(kept))
@@ -65,11 +65,12 @@ def scene_page(result: fc.SimResult, kept: Sequence[KeptRun] = (),
         camera = server.initial_camera  # the explorer's starting view, from closer
         set_initial_view(camera, result.config.arm)
         camera.position = camera.look_at + CLOSER * (camera.position - camera.look_at)
-        draw_frame(arm, result, kept, 0.0, magnification)
+        frames = arm_frames(result, times, magnification)
+        draw_frame(arm, frames, 0, kept)
         recording = server.get_scene_serializer()  # the scene as drawn, then each frame
-        for before, t in itertools.pairwise(times):
+        for k, (before, t) in enumerate(itertools.pairwise(times), start=1):
             recording.insert_sleep(float(t - before))
-            draw_frame(arm, result, kept, float(t), magnification)
+            draw_frame(arm, frames, k, kept)
         return recording.as_html()
     finally:
         with quiet_viser():
@@ -91,9 +92,7 @@ def quiet_viser() -> Iterator[None]:
         console.quiet = was_quiet
 
 
-def draw_frame(arm: ArmScene, result: fc.SimResult, kept: Sequence[KeptRun], t: float,
-               magnification: float) -> None:
-    """The arms at time t: the run's (its last sample after its end) and the kept runs'."""
-    index = min(int(np.searchsorted(result.t, t)), len(result.t) - 1)
-    arm.draw(result, index, magnification, ghost=True)
-    arm.draw_kept(kept, t, magnification)
+def draw_frame(arm: ArmScene, frames: ArmFrames, k: int, kept: Sequence[KeptRun]) -> None:
+    """The arms in frame k: the run's (its last sample after its end) and the kept runs'."""
+    arm.draw(frames, k, ghost=True)
+    arm.draw_kept(kept, float(frames.times[k]), frames.magnification)

@@ -19,6 +19,7 @@ import pytest
 import viser
 from cli_run import run_flexarm
 from html_page import Page
+from viser_client import ViserTab
 from waiting import wait_until
 
 import flexarm_core as fc
@@ -28,14 +29,17 @@ from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
+from app.explorer.scene import PLANE_Z
 from app.explorer.session import CHECK_S, SETTLED_S, Session
 from app.explorer.typed_numbers import shown_number
+from app.explorer.unchecked import move_unchecked, set_unchecked
 from app.files import CSV_COLUMNS
 from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
 from app.runs import MAX_KEPT, KeptRun
 from flexarm_core.config import allowed_text, field_metadata
+from flexarm_core.model import beam_points
 
 WAIT_S = 30.0
 
@@ -536,6 +540,74 @@ def test_the_marker_is_a_vertical_stroke_at_the_playback_time() -> None:
     assert np.all(np.diff(x) >= 0) and list(x[at:at + 3]) == [0.35] * 3
     assert np.allclose(y_marked[at:at + 3], 0.7)
     assert marker[at + 1] > 1.0 and np.count_nonzero(marker != OFF_CHART) == 1
+
+
+def test_the_arm_drawn_is_the_run_at_the_time_the_slider_shows(executor) -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    session = Session(server, "paper", executor, HandClock())
+    try:
+        wait_idle(session)
+        result, player, arm = session.result, session.player, session.player.arm
+
+        def tip(index: int) -> np.ndarray:
+            """Where the run has the payload at a sample, its deflections magnified."""
+            q = result.q[index].copy()
+            q[2:] *= player.magnification.value
+            return beam_points(result.model, q)[1][-1]
+
+        def drawn_at(index: int) -> bool:
+            return bool(np.allclose(arm.payload.position, [*tip(index), PLANE_Z], atol=1e-12)
+                        and np.allclose(arm.beams.points[-1, 1], arm.payload.position))
+
+        now, shown = 0.0, []
+        for _ in range(40):  # playing
+            now += FRAME_S
+            session.tick(now, FRAME_S)
+            t = player.time.value  # in whole milliseconds: the sample drawn is one beside it
+            near = int(np.searchsorted(result.t, t)) + np.arange(-1, 2)
+            assert any(drawn_at(i) for i in near if 0 <= i < len(result.t))
+            shown.append(t)
+        assert np.all(np.diff(shown) > 0)
+        player.set_playing(False)
+        for t in (0.0, 0.4567, float(result.t[-1])):  # paused at a time: its sample exactly
+            player.t_now = t
+            player.request_redraw()
+            now += FRAME_S
+            session.tick(now, FRAME_S)
+            assert drawn_at(int(np.searchsorted(result.t, t)))
+    finally:
+        session.close()
+        server.stop()
+
+
+def test_updates_sent_unchecked_reach_the_tab_as_their_setters_send_them() -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    seen: list[dict] = []
+    try:
+        lines = server.scene.add_line_segments("/lines", np.zeros((2, 2, 3)), (0, 0, 0))
+        ball = server.scene.add_icosphere("/ball", 0.1, (0, 0, 0))
+        def positions() -> list[list[float]]:
+            return [m["position"] for m in seen if m["type"] == "SetPositionMessage"
+                    and m["name"] == "/ball"]
+
+        with ViserTab(f"http://127.0.0.1:{server.get_port()}", on_message=seen.append):
+            wait_until(lambda: any(m.get("name") == "/ball" for m in seen), "the scene")
+            lines.points = np.full((2, 2, 3), 0.5)  # the setters
+            ball.position = (0.4, 0.5, 0.6)
+            wait_until(lambda: positions()[-1:] == [[0.4, 0.5, 0.6]], "the setter's position")
+            points = np.ones((2, 2, 3), np.float32)
+            set_unchecked(lines, "points", points)
+            move_unchecked(ball, np.array([0.1, 0.2, 0.3]))
+            wait_until(lambda: positions()[-1:] == [[0.1, 0.2, 0.3]], "the position sent")
+        updates = [m for m in seen if m["type"] == "SceneNodeUpdateMessage"]
+        assert [(m["name"], list(m["updates"])) for m in updates] == [("/lines", ["points"])] * 2
+        assert np.array_equal(lines.points, points)  # the handle holds what the tab was sent
+        assert np.array_equal(ball.position, [0.1, 0.2, 0.3])
+        ball.remove()
+        with pytest.raises(RuntimeError):  # as the setter does for a tab that has closed
+            move_unchecked(ball, np.zeros(3))
+    finally:
+        server.stop()
 
 
 def test_paths_address_pairs_and_nested_fields() -> None:

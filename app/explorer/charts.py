@@ -46,6 +46,7 @@ from ..chart_data import (
     phase_styles,
 )
 from ..runs import KeptRun
+from .unchecked import set_unchecked
 
 # The results panel's width [px]: with the control panel's 320 px (viser's "medium"), a
 # 1024 px projector keeps a third of its width for the 3D arm between them.
@@ -101,12 +102,28 @@ def phase_data(curves: list[tuple[np.ndarray, np.ndarray]],
 def with_marker(t: np.ndarray, curves: list[np.ndarray],
                 t_now: float) -> tuple[np.ndarray, ...]:
     """uPlot data (x, *curves, marker) with the marker's vertical stroke at t_now."""
+    rows = np.vstack([t, *curves])
     at = int(np.searchsorted(t, t_now))
-    x = np.insert(t, at, [t_now] * 3)
-    ys = [np.insert(y, at, [np.interp(t_now, t, y)] * 3) for y in curves]
-    marker = np.full(len(x), OFF_CHART)
+    column = _values_at(t, rows, t_now)
+    column[0] = t_now
+    rows = np.concatenate([rows[:, :at], np.repeat(column[:, None], 3, axis=1), rows[:, at:]],
+                          axis=1)
+    marker = np.full(rows.shape[1], OFF_CHART)
     marker[at + 1] = 2.0  # above the scale: the stroke crosses the whole chart
-    return (x, *ys, marker)
+    return (*rows, marker)
+
+
+def _values_at(t: np.ndarray, rows: np.ndarray, t_now: float) -> np.ndarray:
+    """Each row of values at the ascending times t, linearly interpolated at t_now (as
+    np.interp does, a row at a time: held at either end, NaN next to a NaN)."""
+    j = int(np.searchsorted(t, t_now, side="right"))  # t[j - 1] <= t_now < t[j]
+    if j == 0:
+        return rows[:, 0].copy()
+    if j == len(t):
+        return rows[:, -1].copy()
+    w = (t_now - t[j - 1]) / (t[j] - t[j - 1])
+    left = rows[:, j - 1]
+    return left.copy() if w == 0 else left + w * (rows[:, j] - left)
 
 
 @dataclass
@@ -121,6 +138,7 @@ class Plots:
     t: np.ndarray = field(default_factory=lambda: np.zeros(0))  # the time charts' x
     curves: list[list[np.ndarray]] = field(default_factory=list)  # per time chart
     phase_curves: list[list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=list)
+    marked: float | None = None  # the time the marker is at [s]
 
     def show(self, result: fc.SimResult, kept: Sequence[KeptRun], t_now: float) -> None:
         """Draw the current run and the kept runs, marked at t_now."""
@@ -137,17 +155,20 @@ class Plots:
                 _replace(handle, phase_lines(chart, kept),
                          phase_data(curves, self._now(chart.joint, t_now)))
                 _fix_ranges(handle, *(nice_range([c[i] for c in curves]) for i in (0, 1)))
+            self.marked = t_now
 
     def mark(self, t_now: float) -> None:
-        """Move the marker to the playback time t_now."""
+        """Move the marker to the playback time t_now (each chart's data sent again), unless it
+        is there already."""
         with self.lock:
-            if self.result is None:
+            if self.result is None or t_now == self.marked:
                 return
+            self.marked = t_now
             for handle, curves in zip(self.handles, self.curves, strict=True):
-                handle.data = with_marker(self.t, curves, t_now)
+                set_unchecked(handle, "data", with_marker(self.t, curves, t_now))
             for handle, chart, curves in zip(self.phases, PHASE_CHARTS, self.phase_curves,
                                              strict=True):
-                handle.data = phase_data(curves, self._now(chart.joint, t_now))
+                set_unchecked(handle, "data", phase_data(curves, self._now(chart.joint, t_now)))
 
     def _now(self, joint: int, t_now: float) -> tuple[float, float] | None:
         r = self.result

@@ -1,8 +1,15 @@
 """A tab's playback of its runs: the Playback and View folders, and the arm in the 3D view
-animated on the explorer's playback clock (playback.py), with a marker on the charts."""
+animated on the explorer's playback clock (playback.py), with a marker on the charts.
+
+While playing, the arm is drawn in frames one FRAME_S of the screen's time apart, worked out
+FRAMES_AHEAD at a time for the run, the playback range, the speed and the magnification
+(scene.arm_frames: arrays ready to send), so a frame is the one nearest to the time on screen,
+looked up and sent. Paused, the arm is drawn at the time on screen, and only when something
+changed."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 
@@ -13,9 +20,12 @@ import flexarm_core as fc
 
 from ..runs import KeptRun
 from .charts import Plots
-from .scene import ArmScene, view_from_above
+from .playback import FRAME_S
+from .scene import ArmFrames, ArmScene, arm_frames, view_from_above
 
 MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
+FRAMES_AHEAD = 300  # frames worked out at a time: 10 s of playback (the paper run's 3.2 s at
+# 0.5x, whole), 0.7 MB
 
 
 class Player:
@@ -32,6 +42,9 @@ class Player:
         self.end = 0.0  # the playback range: the longest of the runs shown [s]
         self.redraw = False  # something on screen has changed since the last frame
         self.last_marker = 0.0  # when the chart marker last moved (perf_counter) [s]
+        self.frames: ArmFrames | None = None  # the frames playing, and what they are of: the
+        self.frames_of: tuple[fc.SimResult, float, float, float] | None = None  # run, range,
+        self.first_frame = 0  # step between frames [s] and magnification; the first's number
         with gui.add_folder("Playback"):
             self.play = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
             self.speed = gui.add_slider("Speed [×]", 0.1, 2.0, 0.05, 0.5,
@@ -110,12 +123,33 @@ class Player:
         if not self.redraw:
             return
         self.redraw = False
-        index = min(int(np.searchsorted(result.t, self.t_now)), len(result.t) - 1)
-        magnification = self.magnification.value
+        frames, k = self._frame(result)
+        t = float(frames.times[k])
         with self.updating():
-            self.arm.draw(result, index, magnification, self.ghost.value)
-            self.arm.draw_kept(kept, self.t_now, magnification)
-            self.time.value = round(self.t_now, 3)
+            self.arm.draw(frames, k, self.ghost.value)
+            self.arm.draw_kept(kept, t, frames.magnification)
+            self.time.value = round(t, 3)
             if not self.playing or now - self.last_marker >= MARKER_S:
-                plots.mark(self.t_now)
+                plots.mark(t)
                 self.last_marker = now
+
+    def _frame(self, result: fc.SimResult) -> tuple[ArmFrames, int]:
+        """The arm's frames and the one of them to draw. Playing: the frame nearest to the time
+        on screen of those one FRAME_S of the screen's time apart from 0 to the end of the
+        range (the last at the end), worked out FRAMES_AHEAD at a time and kept while the run,
+        the range, the speed and the magnification stay. Paused: the one at the time on
+        screen."""
+        magnification = float(self.magnification.value)
+        if not self.playing:
+            return arm_frames(result, np.array([self.t_now]), magnification), 0
+        end, step = self.end or float(result.t[-1]), FRAME_S * self.speed.value
+        number = round(self.t_now / step)  # (t_now is within the range)
+        of, frames = self.frames_of, self.frames
+        if (frames is None or of is None or of[0] is not result
+                or of[1:] != (end, step, magnification)
+                or not 0 <= number - self.first_frame < len(frames.times)):
+            last = math.ceil(end / step)
+            numbers = np.arange(number, min(number + FRAMES_AHEAD, last + 1))
+            self.frames = arm_frames(result, np.minimum(numbers * step, end), magnification)
+            self.frames_of, self.first_frame = (result, end, step, magnification), number
+        return self.frames, number - self.first_frame

@@ -3,14 +3,17 @@
 The arm moves in the horizontal x-y plane (z up). Beams are polylines through many points of
 their deflected centre lines (`beam_points`), with the modal coordinates scaled by the
 deflection magnification; the ghost is the rigid arm at the reference angles, two thin lines.
-A frame is four property updates (beams, ghost, elbow motor, payload): each is a message to
-the tab, 30 times a second for every tab. Kept runs' arms, when shown, are one more each:
-translucent ribbons in each run's colour, just below the current arm.
+What a frame draws is worked out for many frames at once (`arm_frames`: arrays ready to send),
+so drawing one is setting four properties (beams, ghost, elbow motor, payload), each a message
+to the tab, in one group of the tab's updates, 30 times a second for every tab. Kept runs' arms,
+when shown, are one more each: translucent ribbons in each run's colour, just below the current
+arm.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import viser
@@ -20,6 +23,7 @@ from flexarm_core.model import beam_points
 
 from ..runs import KeptRun
 from ..style import ELBOW, GHOST, HUB, PAYLOAD, SHOULDER
+from .unchecked import move_unchecked, set_unchecked
 
 BEAM_POINTS = 48  # points along each beam's centre line
 PLANE_Z = 0.03  # height of the arm above the grid [m]
@@ -30,10 +34,63 @@ KEPT_WIDTH = 0.012  # drawn width of a kept run's beams [m]
 KEPT_OPACITY = 0.45
 
 
-def _segments(polyline: np.ndarray) -> np.ndarray:
-    """(P, 2) points in the plane -> (P - 1, 2, 3) line segments at PLANE_Z."""
-    points = np.column_stack([polyline, np.full(len(polyline), PLANE_Z)])
-    return np.stack([points[:-1], points[1:]], axis=1)
+def _segments(polylines: np.ndarray) -> np.ndarray:
+    """Polylines (..., P, 2) in the plane -> their line segments (..., P - 1, 2, 3) at PLANE_Z,
+    as float32 (what the tab is sent)."""
+    points = np.empty((*polylines.shape[:-1], 3), np.float32)
+    points[..., :2] = polylines
+    points[..., 2] = PLANE_Z
+    return np.stack([points[..., :-1, :], points[..., 1:, :]], axis=-2)
+
+
+def _from_axis(axis: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """A polyline (..., P, 2) with its joint axis (..., 2) put before its first point."""
+    return np.concatenate([axis[..., None, :], polyline], axis=-2)
+
+
+@dataclass(frozen=True)
+class ArmFrames:
+    """A run's arm in frames at `times` (F of them), as the tab is sent it: both beams' line
+    segments (F, 2 BEAM_POINTS, 2, 3), the rigid ghost's (F, 2, 2, 3), the elbow motor's and
+    the payload's positions (F, 3)."""
+
+    times: np.ndarray  # [s] (F,)
+    magnification: float
+    beams: np.ndarray
+    ghost: np.ndarray
+    elbow: np.ndarray
+    payload: np.ndarray
+
+    def __post_init__(self) -> None:
+        for array in (self.times, self.beams, self.ghost, self.elbow, self.payload):
+            array.setflags(write=False)  # the tab is sent them as they are (unchecked.py)
+
+
+def sample_at(result: fc.SimResult, times: np.ndarray | float) -> np.ndarray:
+    """The indices of the result's samples drawn at these times [s]: the first at or after
+    each (its last sample after its end)."""
+    return np.minimum(np.searchsorted(result.t, times), len(result.t) - 1)
+
+
+def arm_frames(result: fc.SimResult, times: np.ndarray, magnification: float) -> ArmFrames:
+    """The run's arm at these times [s] (its last sample after its end), its deflections
+    scaled by `magnification`."""
+    index = sample_at(result, times)
+    q = result.q[index]  # (F, N), a copy
+    q[:, 2:] *= magnification
+    rigid = np.zeros_like(q)  # the ghost: the reference angles, no deflection
+    rigid[:, :2] = result.theta_ref[index]
+    link1, link2 = beam_points(result.model, q, BEAM_POINTS)
+    ghost1, ghost2 = beam_points(result.model, rigid, BEAM_POINTS)
+    elbow = link1[:, -1]
+    shoulder = np.zeros_like(elbow)
+    # Each polyline starts at its joint axis, so the rigid hub is drawn too.
+    beams = np.concatenate([_segments(_from_axis(shoulder, link1)),
+                            _segments(_from_axis(elbow, link2))], axis=1)
+    ghost = _segments(np.stack([shoulder, ghost1[:, -1], ghost2[:, -1]], axis=1))
+    height = np.full((len(times), 1), PLANE_Z)
+    return ArmFrames(np.array(times, dtype=float), magnification, beams, ghost,
+                     np.hstack([elbow, height]), np.hstack([link2[:, -1], height]))
 
 
 class ArmScene:
@@ -65,28 +122,18 @@ class ArmScene:
         self.shoulder.radius = max(arm.link1.hub_radius, MIN_HUB_RADIUS)
         self.elbow.radius = max(arm.link2.hub_radius, MIN_HUB_RADIUS, 0.03)
 
-    def draw(self, result: fc.SimResult, index: int, magnification: float,
-             ghost: bool) -> None:
-        """The arm at sample `index` of a result, deflections scaled by `magnification`."""
-        q = np.zeros((2, result.model.n_coords))  # the arm, and the rigid ghost
-        q[0] = result.q[index]
-        q[0, 2:] *= magnification
-        q[1, :2] = result.theta_ref[index]
-        (link1, ghost1), (link2, ghost2) = beam_points(result.model, q, BEAM_POINTS)
-        elbow = link1[-1]
-        # Each polyline starts at its joint axis, so the rigid hub is drawn too.
-        self.beams.points = np.concatenate([_segments(np.vstack([np.zeros(2), link1])),
-                                            _segments(np.vstack([elbow, link2]))])
-        self.elbow.position = (*elbow, PLANE_Z)
-        self.payload.position = (*link2[-1], PLANE_Z)
+    def draw(self, frames: ArmFrames, k: int, ghost: bool) -> None:
+        """Frame k of `frames`, with the rigid ghost or without."""
+        set_unchecked(self.beams, "points", frames.beams[k])
+        move_unchecked(self.elbow, frames.elbow[k])
+        move_unchecked(self.payload, frames.payload[k])
         if ghost != self.ghost_shown:
             self.ghost.visible = self.ghost_shown = ghost
-        if ghost:  # the rigid arm at the reference angles, from the shoulder axis
-            self.ghost.points = _segments(np.vstack([np.zeros(2), ghost1[-1], ghost2[-1]]))
-        label = f"deflections ×{magnification:g}"  # the time is in the GUI's playback panel
+        if ghost:
+            set_unchecked(self.ghost, "points", frames.ghost[k])
+        label = f"deflections ×{frames.magnification:g}"  # the time is in the playback panel
         if self.label.text != label:
             self.label.text = label
-
 
     def draw_kept(self, runs: Sequence[KeptRun], t: float, magnification: float) -> None:
         """The kept runs' arms at time t of their runs (or as they end), or none."""
@@ -98,7 +145,7 @@ class ArmScene:
         for i, run in enumerate(runs):
             vertices = _ribbons(_kept_arm(run.result, t, magnification))
             if i < len(self.kept):
-                self.kept[i].vertices = vertices
+                set_unchecked(self.kept[i], "vertices", vertices)
                 continue
             self.kept.append(self.scene.add_mesh_simple(
                 f"/kept_arms/{i}", vertices, _ribbon_faces(len(vertices) // 4),
@@ -109,8 +156,7 @@ class ArmScene:
 def _kept_arm(result: fc.SimResult, t: float, magnification: float) -> np.ndarray:
     """A run's deflected beams at time t (its last sample after its end): (2, P, 2), each
     from its joint axis."""
-    index = min(int(np.searchsorted(result.t, t)), len(result.t) - 1)
-    q = result.q[index].copy()
+    q = result.q[int(sample_at(result, t))].copy()
     q[2:] *= magnification
     link1, link2 = beam_points(result.model, q, BEAM_POINTS)
     return np.stack([np.vstack([np.zeros(2), link1]), np.vstack([link1[-1], link2])])
