@@ -574,15 +574,16 @@ def explorer_rows(rows: list[Row], sessions: int, seconds: float,
 
 
 def session_rows(rows: list[Row], seconds: float) -> None:
-    """20 websocket clients on a real `flexarm serve` (bench_sessions.py), their playback on
-    (as a new tab starts) and then paused: the animation of 20 tabs is itself a load on the
-    server."""
+    """A class of websocket clients on a real `flexarm serve` (bench_sessions.py, 30 of them),
+    their playback on (as a new tab starts) and then paused: the animation of 30 tabs is itself
+    a load on the server."""
     import bench_sessions
 
+    sessions = bench_sessions.SESSIONS
     for paused in (False, True):
         label = "paused" if paused else "playing"
-        run_case(rows, f"explorer server, 20 sessions, {label}", lambda paused=paused: [
-            Row(**bench_sessions.run(20, seconds, paused=paused))])
+        run_case(rows, f"explorer server, {sessions} sessions, {label}", lambda paused=paused: [
+            Row(**bench_sessions.run(sessions, seconds, paused=paused))])
 
 
 def main(argv: list[str] | None = None) -> int:

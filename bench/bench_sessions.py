@@ -5,22 +5,27 @@ does: it reports a camera (which makes it a connected client, so the server open
 for it), receives and decodes every message the server sends it (GUI updates, and the scene
 updates of its session's playback, up to 30 frames a second), and sets δ with the message the
 slider sends. An update is timed from sending the new δ until the metrics panel's content with
-that δ's tf arrives.
+that δ's tf arrives; a tab's frame rate is the time slider's moves it received a second. A
+playing class passes if the median update takes at most TARGET_S, nothing failed, memory
+stayed flat and every tab got TARGET_FRAMES_PER_S or more.
 
 The server is the explorer itself, one process with its simulation worker processes, and its
-memory is theirs together. What is not here is a browser drawing the scene, which happens on
-the students' machines (bench_explorer.py times one real tab end to end; 20 headless tabs with
-software WebGL would take both cores from the server being measured).
+memory and CPU time are reported for both (from /proc). What is not here is a browser drawing
+the scene, which happens on the students' machines (bench_explorer.py times one real tab end
+to end; 30 headless tabs with software WebGL would take both cores from the server being
+measured).
 
-    .venv/bin/python bench/bench_sessions.py [--sessions 20] [--seconds 60] [--paused]
+    .venv/bin/python bench/bench_sessions.py [--sessions 30] [--seconds 60] [--paused]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import functools
 import json
+import os
 import statistics
 import sys
 import time
@@ -39,6 +44,8 @@ from serving import serve_flexarm
 from viser_client import ViserTab
 
 TARGET_S = 0.500
+TARGET_FRAMES_PER_S = 29.0  # in every playing tab: 30 a second, less one for the clock's sleeps
+SESSIONS = 30  # a class
 MEMORY_GROWTH_LIMIT = 0.10  # "flat": the second half grows by at most 10%
 UPDATE_TIMEOUT_S = 30.0
 CONNECT_TIMEOUT_S = 120.0
@@ -47,19 +54,42 @@ FAILURE_TEXTS = ("The simulation failed", "Invalid configuration", "cannot reach
 TIME_SLIDER = "Time [s]"  # its value moves with each playback frame
 
 
-def server_rss_mb(pid: int) -> float:
-    """Resident memory of a process and its children (the simulation workers) [MB]."""
-    total = 0.0
-    pids = [pid]
+def process_tree(pid: int) -> list[int]:
+    """A process and its children (the server's simulation workers), and theirs."""
+    found, pids = [], [pid]
     while pids:
         p = pids.pop()
         try:
-            total += rss_mb(p)
-            for task in Path(f"/proc/{p}/task").iterdir():
-                pids.extend(int(c) for c in (task / "children").read_text().split())
+            children = [int(c) for task in Path(f"/proc/{p}/task").iterdir()
+                        for c in (task / "children").read_text().split()]
         except (FileNotFoundError, ProcessLookupError):
             continue  # a process that just ended
+        found.append(p)
+        pids.extend(children)
+    return found
+
+
+def server_rss_mb(pid: int) -> float:
+    """Resident memory of a process and its children (the simulation workers) [MB]."""
+    total = 0.0
+    for p in process_tree(pid):
+        with contextlib.suppress(FileNotFoundError, ProcessLookupError):
+            total += rss_mb(p)
     return total
+
+
+def cpu_seconds(pid: int) -> float:
+    """The CPU time a process has used, all its threads together [s] (0 once it has ended)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime + stime
+
+
+def server_cpu_seconds(pid: int) -> tuple[float, float]:
+    """CPU time so far of the server process and of its simulation workers together [s]."""
+    return cpu_seconds(pid), sum(cpu_seconds(p) for p in process_tree(pid)[1:])
 
 
 def student_address(k: int) -> str:
@@ -157,45 +187,56 @@ async def measure(url: str, server_pid: int, sessions: int, seconds: float,
         if seconds_taken is not None:
             latencies.append(seconds_taken)
 
-    frames_before = sum(c.frames for c in clients)
+    frames_before = [c.frames for c in clients]
+    cpu_before = server_cpu_seconds(server_pid)
     started = time.monotonic()
     async with memory_samples(lambda: server_rss_mb(server_pid)) as memory:
         await asyncio.gather(*(  # staggered across the second
             once_a_second(seconds, i / sessions, functools.partial(change, i, c))
             for i, c in enumerate(clients)))
-        frame_rate = (sum(c.frames for c in clients) - frames_before) / (
-            (time.monotonic() - started) * sessions)
+        elapsed = time.monotonic() - started
+        frame_rates = [(c.frames - f0) / elapsed for c, f0 in zip(clients, frames_before,
+                                                                    strict=True)]
+        cpu = [(after - before) / elapsed for before, after in
+               zip(cpu_before, server_cpu_seconds(server_pid), strict=True)]
     for client in clients:
         client.close()
     return {"latencies": latencies, "errors": [e for c in clients for e in c.errors],
-            "memory_mb": memory, "frames_per_s": frame_rate}
+            "memory_mb": memory, "frame_rates": frame_rates, "server_cpu": cpu[0],
+            "workers_cpu": cpu[1]}
 
 
-def run(sessions: int = 20, seconds: float = 60.0, paused: bool = False) -> dict[str, Any]:
+def run(sessions: int = SESSIONS, seconds: float = 60.0,
+        paused: bool = False) -> dict[str, Any]:
     """A bench.Row dict for the concurrent-sessions case."""
     with serve_flexarm() as served:
         m = asyncio.run(measure(served.url, served.pid, sessions, seconds, paused))
-    errors, memory = m["errors"], m["memory_mb"]
+    errors, memory, frame_rates = m["errors"], m["memory_mb"], m["frame_rates"]
     half = len(memory) // 2  # the start includes every session's first run
     growth = (max(memory[half:]) - memory[half]) / memory[half]
-    ok = not errors and growth <= MEMORY_GROWTH_LIMIT
-    playback = "paused" if paused else f"playing ({m['frames_per_s']:.0f} frames/s per tab)"
+    slowest = min(frame_rates)
+    veto = (f"{len(errors)} errors" if errors else f"memory grew {growth:.0%}"
+            if growth > MEMORY_GROWTH_LIMIT else
+            f"playback {slowest:.1f} frames/s in the slowest tab, below {TARGET_FRAMES_PER_S:g}"
+            if not paused and slowest < TARGET_FRAMES_PER_S else None)
+    playback = ("paused" if paused else f"playing ({slowest:.1f} frames/s in the slowest tab, "
+                f"median {statistics.median(frame_rates):.1f})")
     return {
         "case": f"explorer: {sessions} sessions, 1 change/s each for {seconds:g} s, playback "
                 f"{'paused' if paused else 'on'}",
-        "unit": "s", "samples": m["latencies"], "target": TARGET_S,
-        "veto": None if ok else (f"{len(errors)} errors" if errors
-                                 else f"memory grew {growth:.0%}"),
+        "unit": "s", "samples": m["latencies"], "target": TARGET_S, "veto": veto,
         "note": f"websocket clients on flexarm serve, {playback}; {len(m['latencies'])} "
-                f"updates, {len(errors)} errors; server RSS {memory[0]:.0f} → {memory[-1]:.0f} "
-                f"MB ({growth:+.1%} in the second half)",
-        "extra": {"errors": errors[:20], "rss_mb": memory, "frames_per_s": m["frames_per_s"]},
+                f"updates, {len(errors)} errors; server CPU {m['server_cpu']:.0%} of a core, "
+                f"its simulation workers {m['workers_cpu']:.0%}; server RSS {memory[0]:.0f} → "
+                f"{memory[-1]:.0f} MB ({growth:+.1%} in the second half)",
+        "extra": {"errors": errors[:20], "rss_mb": memory, "frames_per_s": frame_rates,
+                  "server_cpu_cores": m["server_cpu"], "workers_cpu_cores": m["workers_cpu"]},
     }
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sessions", type=int, default=20)
+    parser.add_argument("--sessions", type=int, default=SESSIONS)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--paused", action="store_true", help="sessions not playing back")
     args = parser.parse_args()

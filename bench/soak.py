@@ -15,8 +15,8 @@ class:
 - nothing fails: every change shows its tf, every download arrives whole, no run fails, no
   page error, no connection closes;
 - the median update (a new δ to its tf on screen) is at most 500 ms;
-- playback reaches every client at 20 frames a second or more (the time slider's moves it is
-  sent);
+- playback reaches every client at 27 frames a second or more (the time slider's moves it is
+  sent; the clock draws 30);
 - the server's memory (with its simulation workers) is flat after the first minute: it grows
   by at most 10% over the rest.
 
@@ -76,7 +76,7 @@ from viser_client import decode_frame
 from websockets.exceptions import ConnectionClosed
 
 TARGET_MEDIAN_S = 0.500
-TARGET_FRAMES_PER_S = 20.0
+TARGET_FRAMES_PER_S = 27.0
 MEMORY_GROWTH_LIMIT = 0.10
 WARM_UP_S = 60.0  # memory is judged after this
 CHANGE_EVERY, SCRUB_EVERY, DOWNLOAD_EVERY = 5, 30, 60  # [s], for each member of the class
