@@ -24,6 +24,7 @@ from waiting import wait_until
 import flexarm_core as fc
 from app import style
 from app.explorer.lessons_tab import lesson_label
+from app.explorer.results_text import significant
 from app.explorer.tune_tab import point_label
 from app.files import CSV_COLUMNS
 from app.lessons import find_lesson
@@ -50,7 +51,7 @@ PAPER_TF = "tf = 1.2245 s"
 def tip_deflection_row(config: fc.Config) -> str:
     """The Results panel's max tip deflection row, as the page's text shows it, for a run."""
     tip = fc.simulate(config).metrics.max_tip_deflection_m
-    return f"max tip deflection [mm]\t{tip[0] * 1e3:.2f}\t{tip[1] * 1e3:.2f}"
+    return f"max tip deflection [mm]\t{significant(tip[0] * 1e3)}\t{significant(tip[1] * 1e3)}"
 
 
 @pytest.fixture

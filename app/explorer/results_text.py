@@ -1,6 +1,11 @@
 """The text of the results: the status line, the metrics of the run on screen, the comparison
 table of the kept runs and the arm's modal frequencies. Every figure comes from the run's
-Metrics (flexarm_core), formatted here.
+Metrics (flexarm_core), formatted here: a measure that can be small (torques, errors, tip
+deflections, energies, U) and the modal frequencies with SIGNIFICANT_DIGITS significant digits
+by `significant`, so 0.0049 mm reads 0.00490, never 0.000; times with fixed decimals (tf
+1.2245 s, settling 1.629 s) and where the arm ends to a thousandth of a degree. SHOWN_UNITS
+are the units shown that are not a metric's own (tip deflections in mm, the peak torque as a
+share of its limit in %); the lessons quote every number as shown here (app/lessons.py).
 
 Two metrics mislead across runs, so the comparison table says what they are:
 
@@ -14,6 +19,7 @@ Two metrics mislead across runs, so the comparison table says what they are:
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from functools import lru_cache
 from html import escape
@@ -21,10 +27,36 @@ from html import escape
 import flexarm_core as fc
 from flexarm_core.controller import control_law
 from flexarm_core.modes import BeamModes
-from flexarm_core.result import SETTLE_BAND_DEG, describe_metric
+from flexarm_core.result import SETTLE_BAND_DEG, describe_metric, torque_bounds
 
 from ..labels import markdown_text
 from ..runs import KeptRun
+
+SIGNIFICANT_DIGITS = 3  # of a measure that can be small
+MM_PER_M = 1e3
+PERCENT = 1e2
+# The units the results show a metric in where they are not its own (SI): the Metrics field ->
+# (unit, shown value per value of the metric).
+SHOWN_UNITS: dict[str, tuple[str, float]] = {
+    "max_tip_deflection_m": ("mm", MM_PER_M),
+    "residual_tip_deflection_m": ("mm", MM_PER_M),
+    "peak_torque_ratio": ("%", PERCENT),
+}
+
+
+def significant(value: float, digits: int = SIGNIFICANT_DIGITS) -> str:
+    """A value with `digits` significant digits, trailing zeros kept: 0.00490, 9.02, 24.9,
+    170, 1.53e-6 (Python's "g": an exponent below 1e-4 or from 10**digits, written unpadded)."""
+    mantissa, exponent, power = format(value, f"#.{digits}g").partition("e")
+    mantissa = mantissa.rstrip(".")
+    return f"{mantissa}e{int(power)}" if exponent else mantissa
+
+
+def shown_unit(column: str) -> tuple[str, float] | None:
+    """(unit, scale) of SHOWN_UNITS for a metric column ("residual_tip_deflection_m_2"), or
+    None if the results show it in its own unit."""
+    return SHOWN_UNITS.get(re.sub(r"_\d+$", "", column))
+
 
 STATUS_COLORS = {"ok": "#2b8a3e", "running": "#1c7ed6", "warning": "#e67700", "error": "#c92a2a"}
 
@@ -40,7 +72,7 @@ def status_html(kind: str, text: str) -> str:
 def frequencies_markdown(modes1: BeamModes, modes2: BeamModes) -> str:
     """Clamped modal frequencies of both links, from `link_modes(arm)`."""
     def hz(modes: BeamModes) -> str:
-        return ", ".join(f"{f:.3g}" for f in modes.omega / (2 * math.pi))
+        return ", ".join(significant(f) for f in modes.omega / (2 * math.pi))
 
     return f"Modal frequencies: link 1 **{hz(modes1)} Hz**; link 2 **{hz(modes2)} Hz**"
 
@@ -87,18 +119,18 @@ def metrics_markdown(result: fc.SimResult,
     if m.settling_time_s is not None and m.settling_time_s < m.tf_s:
         settle += (f" (before tf: both joints stay within {SETTLE_BAND_DEG:g}° of the target "
                    "from then on, while the reference's last motion is smaller than that)")
-    peak = [f"{p:.3f} ({p / limit:.0%} of the {limit:.3g} peak)"
-            for p, limit in zip(m.peak_torque_nm, result.config.maneuver.eta_ddot_max,
-                                strict=True)]
+    peak = [f"{significant(p)} ({significant(p / bound * PERCENT)}% of the {bound:.3g} limit)"
+            for p, bound in zip(m.peak_torque_nm, torque_bounds(result.config), strict=True)]
     (track, against), tip, residual = (max_error(result), m.max_tip_deflection_m,
                                        m.residual_tip_deflection_m)
     rows = [
         "| | shoulder / link 1 | elbow / link 2 |",
         "|---|---|---|",
+        f"| arm ends at [deg] | {m.final_deg[0]:.3f} | {m.final_deg[1]:.3f} |",
         f"| peak torque [N·m] | {peak[0]} | {peak[1]} |",
-        f"| max error {against} [deg] | {track[0]:.3f} | {track[1]:.3f} |",
-        f"| max tip deflection [mm] | {tip[0] * 1e3:.2f} | {tip[1] * 1e3:.2f} |",
-        f"| residual tip deflection [mm] | {residual[0] * 1e3:.3f} | {residual[1] * 1e3:.3f} |",
+        f"| max error {against} [deg] | {significant(track[0])} | {significant(track[1])} |",
+        f"| max tip deflection [mm] | {_pair(tip, MM_PER_M, ' | ')} |",
+        f"| residual tip deflection [mm] | {_pair(residual, MM_PER_M, ' | ')} |",
     ]
     if any(result.config.controller.torque_limit):
         saturated = m.saturation_time_s
@@ -113,15 +145,17 @@ def metrics_markdown(result: fc.SimResult,
             f"{kind}: {'cannot reach the target' if tf is None else f'{tf:.4f} s'}"
             for kind, tf in others.items()) + ")"
     header = (f"**tf = {m.tf_s:.4f} s**{shaping} · settling time {settle} · vibration energy "
-              f"after tf ≤ {after_tf:.2e} J, in the last 1 s ≤ {last_second:.2e} J · max U "
-              f"{m.max_liapunov:.3e} J (weighted by a2 = 1 − g13 = {1 - gains.g13:g}: compare "
-              "it only at equal g13)")
+              f"after tf ≤ {significant(after_tf)} J, in the last 1 s ≤ "
+              f"{significant(last_second)} J · max U {significant(m.max_liapunov)} J, final U "
+              f"{significant(m.final_liapunov)} J (weighted by a2 = 1 − g13 = "
+              f"{1 - gains.g13:g}: compare it only at equal g13)")
     warnings = [f"⚠️ {w}" for w in m.warnings] or ["No warnings."]
     return "\n\n".join([header, "\n".join(rows), *warnings])
 
 
-def _pair(values: Sequence[float], scale: float, fmt: str) -> str:
-    return " / ".join(format(v * scale, fmt) for v in values)
+def _pair(values: Sequence[float], scale: float = 1.0, between: str = " / ") -> str:
+    """Both joints' values, scaled (to a unit shown: MM_PER_M), to significant digits."""
+    return between.join(significant(v * scale) for v in values)
 
 
 def _column(result: fc.SimResult) -> list[str]:
@@ -132,12 +166,12 @@ def _column(result: fc.SimResult) -> list[str]:
         cfg.controller.kind,
         f"{m.tf_s:.4f}",
         describe_metric("settling_time_s", m.settling_time_s).removesuffix(" s"),
-        _pair(m.peak_torque_nm, 1.0, ".3f"),
-        _pair(m.max_tip_deflection_m, 1e3, ".2f"),
-        _pair(m.residual_tip_deflection_m, 1e3, ".3f"),
-        f"{_pair(error, 1.0, '.3f')} {against}",
-        _pair((m.vibration_energy_after_tf_j, m.residual_vibration_energy_j), 1.0, ".2e"),
-        f"{m.max_liapunov:.3e} (g13 = {cfg.controller.g13:g})",
+        _pair(m.peak_torque_nm),
+        _pair(m.max_tip_deflection_m, MM_PER_M),
+        _pair(m.residual_tip_deflection_m, MM_PER_M),
+        f"{_pair(error)} {against}",
+        _pair((m.vibration_energy_after_tf_j, m.residual_vibration_energy_j)),
+        f"{significant(m.max_liapunov)} (g13 = {cfg.controller.g13:g})",
     ]
 
 
