@@ -14,22 +14,34 @@ the preset with some configuration values set) and the numbers its text quotes:
     values = { "maneuver.delta" = 0.0 }    # configuration paths as flexarm_core names them
     expect = [                              # metric: a key of sweeps.metric_columns
         { metric = "tf_s", value = 1.1218, tolerance = 0.0005 },
+        { metric = "residual_tip_deflection_m_2", value = 0.154, unit = "mm", tolerance = 0.005 },
     ]
     +++
     # The rigid reference: δ and tf
     ...
     ## What you should see
-    ... tf = 1.1218 s ...
+    ... tf = 1.1218 s ... 0.154 mm ...
 
 Steps count from 1; each is the preset with its values set (not the step before it). A step
 whose run fails by design names its error (`fails = "UnreachableTargetError"`); its
 expectations are then the angles the error reports, "reached_deg_1" and "reached_deg_2".
 
+A lesson quotes every number as the explorer shows it, in the same unit and the same digits
+(results_text.py), and so does its front matter: a value and its tolerance are in the unit shown,
+which a metric shown in another unit than its own names (`unit = "mm"` for the tip deflections,
+`"%"` for the peak torque ratio: SHOWN_UNITS). An expectation's `screen` says where the explorer
+shows it (SCREENS): the Results panel's metrics (the default), the comparison table after the
+lesson's last step (the run of each step before it kept, as lesson 7 has them kept), the modal
+frequencies of the Arm tab, or the status line (for a step that fails, and only then; its
+default).
+
 Every lesson is checked when it is read: each step's values on the preset (replace_paths), each
-metric's name, and that the "What you should see" section quotes each expected value as written
-in the front matter, with no digit finer than a tenth of its tolerance. An error names the file
-and the field. tests/test_lessons.py runs every step and checks each quoted number against the
-run, so a change to the physics that changes a lesson's answer fails there.
+metric's name, unit and screen, and that the "What you should see" section quotes each expected
+value as written in the front matter, with no digit finer than a tenth of its tolerance. An
+error names the file and the field. tests/test_lessons.py runs every step and checks each quoted
+number against the run (so a change to the physics that changes a lesson's answer fails there)
+and against the text of its screen; tests/test_lesson_screens.py finds it on that screen in
+the browser.
 """
 
 from __future__ import annotations
@@ -47,11 +59,16 @@ from typing import Any
 import flexarm_core as fc
 from flexarm_core.sweeps import metric_columns, metric_names
 
+from .explorer.results_text import shown_unit
+
 LABS = files("app.labs")  # package data: assets/labs/ in the source tree
 FENCE = "+++"  # the line before and after the front matter
 RESULTS_HEADING = "## What you should see"
 # The errors a step may fail with by design, and the values each reports.
 ERROR_METRICS = {"UnreachableTargetError": ("reached_deg_1", "reached_deg_2")}
+# Where the explorer shows the numbers a lesson quotes (an expectation's `screen`).
+RESULTS, COMPARISON, ARM_TAB, STATUS_LINE = "Results", "comparison", "Arm tab", "status line"
+SCREENS = (RESULTS, COMPARISON, ARM_TAB, STATUS_LINE)
 # A number as the text writes it: 1.2245, -0.75, 8.0e-5 (not the 13 of "g13").
 NUMBER = re.compile(r"(?<![\w.\-])-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
 
@@ -77,17 +94,23 @@ class Step:
 @dataclass(frozen=True)
 class Expectation:
     """A number the lesson quotes: `metric` of the run of step `step` (counted from 1) is
-    `value` within `tolerance`."""
+    `value` within `tolerance`, both in the unit the explorer shows it in (`scale` of them to
+    the metric's own unit: 1e3 for a metric in m shown in mm). The lesson writes it as `quoted`
+    and the explorer shows it on `screen` (one of SCREENS)."""
 
     step: int
     metric: str  # a key of metric_columns, or one of ERROR_METRICS for a step that fails
     value: float
     tolerance: float
+    quoted: str = ""  # as "What you should see" writes it, to the most digits: "0.0491"
+    screen: str = RESULTS
+    scale: float = 1.0
 
     def met_by(self, measured: Mapping[str, float]) -> bool:
-        """Whether a run's measured values (see `measure`) agree with this one."""
+        """Whether a run's measured values (see `measure`, in the metrics' own units) agree
+        with this one."""
         got = measured.get(self.metric)
-        return got is not None and abs(got - self.value) <= self.tolerance
+        return got is not None and abs(got * self.scale - self.value) <= self.tolerance
 
 
 ANSWER_HEADING = "## What you should see"  # what a lesson's answer section begins with
@@ -134,17 +157,22 @@ class Lesson:
     def run(self, step: int) -> dict[str, float]:
         """Simulate a step and return what it measures (see `measure`). A step that fails by
         design gives the values its error reports; any other outcome raises."""
+        return measure(self.outcome(step))
+
+    def outcome(self, step: int) -> fc.SimResult | fc.UnreachableTargetError:
+        """Simulate a step: its result, or the error of a step that fails by design; any
+        other outcome raises."""
         expected_error = self.step(step).fails
         try:
             result = fc.simulate(self.config(step))
         except fc.UnreachableTargetError as exc:
             if expected_error != type(exc).__name__:
                 raise
-            return measure(exc)
+            return exc
         if expected_error is not None:
             raise LessonError(self.source, f"steps[{step}].fails",
                               f"the run should fail with {expected_error}, but it succeeded")
-        return measure(result)
+        return result
 
 
 def measure(outcome: fc.SimResult | fc.UnreachableTargetError) -> dict[str, float]:
@@ -207,7 +235,8 @@ def parse_lesson(text: str, source: str) -> Lesson:
     metrics = [_step_metrics(lesson, i) for i in range(1, len(steps) + 1)]
     section = _results_section(body, source)
     expectations = tuple(
-        _expectation(expect, source, i, metrics[i - 1], section, f"steps[{i}].expect[{j}]")
+        _expectation(expect, source, i, metrics[i - 1], steps[i - 1].fails is not None,
+                     section, f"steps[{i}].expect[{j}]")
         for i, item in enumerate(items, start=1)
         for j, expect in enumerate(_tables(item, "expect", source, f"steps[{i}].expect"),
                                    start=1))
@@ -294,24 +323,37 @@ def _results_section(body: str, source: str) -> str:
 
 
 def _expectation(item: dict[str, Any], source: str, step: int, metrics: set[str],
-                 section: str, field: str) -> Expectation:
-    """One expectation of a step, checked: its metric is one of `metrics` and the results
-    section quotes its value."""
-    _check_keys(item, {"metric", "value", "tolerance"}, source, f"{field}.")
+                 fails: bool, section: str, field: str) -> Expectation:
+    """One expectation of a step, checked: its metric is one of `metrics`, in the unit and on
+    a screen the explorer shows it in (a step that `fails` on the status line, and only such
+    a step), and the results section quotes its value."""
+    _check_keys(item, {"metric", "value", "tolerance", "unit", "screen"}, source, f"{field}.")
     metric = _typed(item, "metric", str, source, f"{field}.metric")
     if metric not in metrics:
         raise LessonError(source, f"{field}.metric", f"no metric {metric!r}; a run of this "
                                                      f"step has {', '.join(sorted(metrics))}")
+    unit, scale = shown_unit(metric) or (None, 1.0)
+    if item.get("unit") != unit:
+        says = "no unit: the explorer shows it in its own" if unit is None else (
+            f"unit = {unit!r}: the explorer shows it in {unit}")
+        raise LessonError(source, f"{field}.unit", f"{metric} needs {says}")
+    screen = item.get("screen", STATUS_LINE if fails else RESULTS)
+    if screen not in SCREENS or (screen == STATUS_LINE) != fails:
+        allowed = [STATUS_LINE] if fails else [s for s in SCREENS if s != STATUS_LINE]
+        raise LessonError(source, f"{field}.screen",
+                          f"must be one of {', '.join(allowed)} for this step, got {screen!r}")
     value = _typed(item, "value", float, source, f"{field}.value")
     tolerance = _typed(item, "tolerance", float, source, f"{field}.tolerance")
     if not tolerance > 0:
         raise LessonError(source, f"{field}.tolerance", f"must be > 0, got {tolerance}")
-    if not any(float(token) == value and last_digit(token) >= tolerance / 10
-               for token in numbers_in(section)):
+    quotes = [token for token in numbers_in(section)
+              if float(token) == value and last_digit(token) >= tolerance / 10]
+    if not quotes:
         raise LessonError(source, f"{field}.value",
                           f"'{RESULTS_HEADING[3:]}' does not quote {value:g} with a last digit "
                           f"of at least a tenth of the tolerance {tolerance:g}")
-    return Expectation(step, metric, value, tolerance)
+    quoted = min(quotes, key=last_digit)  # 90.000 of "arm ends at 90.000", not the target 90
+    return Expectation(step, metric, value, tolerance, quoted, screen, scale)
 
 
 def numbers_in(text: str) -> list[str]:

@@ -1,6 +1,7 @@
 """The lessons in assets/labs/: every number a lesson quotes comes from a run of its step (so
-a change to the physics that changes an answer fails here), every lesson file is checked when
-read, and `flexarm lesson` lists and prints them."""
+a change to the physics that changes an answer fails here) and is in the text of the screen the
+lesson points to as the lesson writes it (tests/test_lesson_screens.py finds it there in the
+browser), every lesson file is checked when read, and `flexarm lesson` lists and prints them."""
 
 from __future__ import annotations
 
@@ -10,7 +11,18 @@ import pytest
 from cli_run import run_flexarm
 
 import flexarm_core as fc
+from app.explorer.results_text import (
+    comparison_markdown,
+    frequencies_markdown,
+    metrics_markdown,
+    other_references,
+)
+from app.explorer.run_queue import describe_failure
 from app.lessons import (
+    ARM_TAB,
+    COMPARISON,
+    RESULTS,
+    STATUS_LINE,
     Lesson,
     LessonError,
     find_lesson,
@@ -21,17 +33,24 @@ from app.lessons import (
     numbers_in,
     parse_lesson,
 )
+from app.runs import KeptRun
 
 LESSONS = lessons()
 STEPS = [(lesson.number, step) for lesson in LESSONS for step in range(1, len(lesson.steps) + 1)]
 
 
 @cache
-def measured(number: int, step: int) -> dict[str, float]:
-    """What the run of a lesson's step shows (each run once per test session)."""
+def outcome(number: int, step: int) -> fc.SimResult | fc.UnreachableTargetError:
+    """The run of a lesson's step, or the error of a step that fails by design (each run once
+    per test session)."""
     lesson = find_lesson(number)
     assert lesson is not None
-    return lesson.run(step)
+    return lesson.outcome(step)
+
+
+def measured(number: int, step: int) -> dict[str, float]:
+    """What the run of a lesson's step shows."""
+    return measure(outcome(number, step))
 
 
 def results_section(lesson: Lesson) -> str:
@@ -72,6 +91,50 @@ def test_what_you_should_see_quotes_every_expected_number(lesson: Lesson) -> Non
         assert shown, f"{lesson.source}: {e.metric} = {e.value:g} is not in the text"
         assert any(last_digit(token) >= e.tolerance / 10 for token in shown), (
             f"{lesson.source}: {e.metric} is quoted with more digits than ± {e.tolerance:g}")
+
+
+def screen_text(lesson: Lesson, step: int, screen: str) -> str:
+    """The text the explorer shows on a screen after a lesson's step, made as the explorer
+    makes it (session.py): the Results panel's metrics, the comparison table (this step's run
+    current, the steps' before it kept), the Arm tab's frequencies or the status line."""
+    shown = outcome(lesson.number, step)
+    if screen == STATUS_LINE:
+        assert isinstance(shown, fc.UnreachableTargetError)
+        return describe_failure(shown)
+    assert isinstance(shown, fc.SimResult)
+    if screen == RESULTS:
+        return metrics_markdown(shown, other_references(shown.config))
+    if screen == ARM_TAB:
+        return frequencies_markdown(shown.model.modes1, shown.model.modes2)
+    assert screen == COMPARISON
+    kept = [KeptRun(f"step {before}", outcome(lesson.number, before), (0, 0, 0))
+            for before in range(1, step)]
+    return comparison_markdown(f"step {step}", shown, kept)
+
+
+@pytest.mark.parametrize("lesson", LESSONS, ids=[lesson.source for lesson in LESSONS])
+def test_every_quoted_number_is_written_as_its_screen_shows_it(lesson: Lesson) -> None:
+    """Each expected value, as the lesson writes it (same unit, same digits), is a number of
+    the text its screen shows; a comparison's numbers are in the table after the last step."""
+    last = len(lesson.steps)
+    missing = [f"step {e.step}: {e.metric} = {e.quoted} on {e.screen}"
+               for e in lesson.expectations
+               if e.quoted not in numbers_in(screen_text(
+                   lesson, last if e.screen == COMPARISON else e.step, e.screen))]
+    assert not missing, f"{lesson.source}: not shown as quoted: " + "; ".join(missing)
+
+
+def test_a_small_value_keeps_its_significant_digits_on_screen() -> None:
+    """The ZVD-shaped minimum-time run leaves 4.9 µm at link 1's tip: the Results panel and the
+    comparison table show 0.00491 mm (not 0.005, or 0.000), as lesson 7 quotes it."""
+    lesson = find_lesson(7)
+    assert lesson is not None
+    (residual,) = [e for e in lesson.expected(4) if e.metric == "residual_tip_deflection_m_1"]
+    assert (residual.quoted, residual.scale) == ("0.00491", 1e3)
+    assert 4.85e-6 < measured(7, 4)["residual_tip_deflection_m_1"] < 4.95e-6
+    assert "| residual tip deflection [mm] | 0.00491 |" in screen_text(lesson, 4, RESULTS)
+    assert "| 0.0802 / 0.109 | 0.141 / " in screen_text(lesson, 4, COMPARISON)
+    assert "| 0.00491 / " in screen_text(lesson, 4, COMPARISON)
 
 
 def test_the_step_that_fails_by_design_reports_where_the_reference_rests() -> None:
@@ -146,6 +209,14 @@ def test_a_valid_lesson_reads_back() -> None:
     ("## What you should see", "## Results", "text", "What you should see"),
     ('preset = "paper"', "preset = ", "front matter", "not valid TOML"),
     ("+++\nnumber", "number", "front matter", "between two '+++' lines"),
+    ('metric = "tf_s"', 'metric = "max_tip_deflection_m_1"', "steps[1].expect[1].unit",
+     "needs unit = 'mm'"),
+    ("tolerance = 0.01", 'tolerance = 0.01, unit = "ms"', "steps[1].expect[1].unit",
+     "tf_s needs no unit"),
+    ("tolerance = 0.01", 'tolerance = 0.01, screen = "Arm"', "steps[1].expect[1].screen",
+     "must be one of Results, comparison, Arm tab for this step, got 'Arm'"),
+    ("tolerance = 0.01", 'tolerance = 0.01, screen = "status line"',
+     "steps[1].expect[1].screen", "must be one of Results, comparison, Arm tab"),
 ])
 def test_a_broken_lesson_file_is_refused_naming_the_file_and_the_field(
         old: str, new: str, field: str, says: str) -> None:
