@@ -2,8 +2,8 @@
 in this process, on a local process pool over every core, and on a Dask cluster of two local
 worker processes started here; one run inside a sweep (metrics only) against a full
 `simulate()` of the same configuration; and the `flexarm sweep` command as a whole process, a
-4-run and the 200-run sweep (with its files and trade-off figure), run in turn with `flexarm
-simulate --preset paper --json`.
+4-run δ sweep, a 2 × 2 and the 200-run δ × g13 grid (with their files and trade-off figures),
+run in turn with `flexarm simulate --preset paper --json`.
 
 A sweep's run keeps only its metrics, and runs that differ only in their gains share the arm's
 model, the reference's plan and the reference (flexarm_core.simulation keeps the last few); a
@@ -12,10 +12,10 @@ lone simulate() has none of them and computes every series.
 Rates are compared within this run: the pool against cores × the one-by-one rate, Dask against
 the pool. Pools are started and warmed up (every worker has run once) before they are timed, as
 a study that runs for minutes would see them; the command starts its own, and its time is the
-process's from start to exit. The command's fixed cost (a 4-run sweep's whole process less its
-runs at the one-by-one rate) is judged against the simulate command's whole process, and its
-runs' rate (the 196 runs the 200-run sweep has beyond the 4-run one, over the difference of
-their processes' times) against cores × the one-by-one rate.
+process's from start to exit. The command's fixed cost (the 4-run sweep's whole process less
+its runs at the one-by-one rate) is judged against the simulate command's whole process, and its
+runs' rate (the 196 runs the 200-run sweep has beyond the 2 × 2 one, whose figure is of the
+same kind, over the difference of their processes' times) against cores × the one-by-one rate.
 
 bench.py calls `run()`; alone:
 
@@ -24,6 +24,7 @@ bench.py calls `run()`; alone:
 
 from __future__ import annotations
 
+import math
 import os
 import statistics
 import subprocess
@@ -95,45 +96,55 @@ def process_seconds(args: list[str]) -> float:
 
 
 def command_rows(cores: int, repeats: int) -> list[dict[str, Any]]:
-    """`flexarm sweep` as a whole process: a 2 x 2 and the 20 x 10 δ x g13 grid (the same
-    trade-off figure, heat maps), run in turn with `flexarm simulate --preset paper --json` and
-    the 200 runs one by one in this process (the rate the command's is judged by: measured in
-    each round, as a shared machine's load drifts), after one untimed round."""
-    small, large = ({"maneuver.delta": [0.0, 0.3], "controller.g13": [-0.5, 0.25]},
-                    grid(quick=False))
-    n_small, n_large = (len(v["maneuver.delta"]) * len(v["controller.g13"])
-                        for v in (small, large))
+    """`flexarm sweep` as a whole process: a 4-run δ sweep (its figure: lines), a 2 x 2 and the
+    20 x 10 δ x g13 grid (both: heat maps), run in turn with `flexarm simulate --preset paper
+    --json` and the 200 runs one by one in this process (the rate the command's is judged by,
+    measured in each round: a shared machine's load drifts), after one untimed round."""
+    vary = {"4-run δ": {"maneuver.delta": [0.0, 0.1, 0.2, 0.3]},
+            "2 x 2 δ x g13": {"maneuver.delta": [0.0, 0.3], "controller.g13": [-0.5, 0.25]},
+            "200-run": grid(quick=False)}
+    n_runs = {name: math.prod(len(v) for v in grid_.values()) for name, grid_ in vary.items()}
     with tempfile.TemporaryDirectory() as tmp:
-        sweeps = [["sweep", "--preset", "paper", *grid_arguments(vary), "--quiet", "-o",
-                   str(Path(tmp) / name)] for name, vary in (("small", small), ("large", large))]
-        times: list[tuple[float, ...]] = []
-        for _ in range(repeats + 1):
-            times.append((*(process_seconds(args) for args in (SIMULATE_ARGS, *sweeps)),
-                          timed_sweep(large, None) / n_large))
-        written = sorted(path.name for path in (Path(tmp) / "large").iterdir())
-    simulate_s, small_s, large_s, one_by_one_s = (list(t) for t in zip(*times[1:], strict=True))
-    one_by_one = statistics.median(one_by_one_s)
-    simulate_median, large_median = statistics.median(simulate_s), statistics.median(large_s)
-    runs_s = large_median - statistics.median(small_s)  # the runs the large sweep has more
+        commands = {"simulate": SIMULATE_ARGS} | {
+            name: ["sweep", "--preset", "paper", *grid_arguments(grid_), "--quiet", "-o",
+                   str(Path(tmp) / str(i))] for i, (name, grid_) in enumerate(vary.items())}
+        times: dict[str, list[float]] = {name: [] for name in [*commands, "one by one"]}
+        for round_ in range(repeats + 1):
+            for name, args in commands.items():
+                times[name].append(process_seconds(args))
+            times["one by one"].append(timed_sweep(vary["200-run"], None) / n_runs["200-run"])
+            if round_ == 0:  # untimed
+                for samples in times.values():
+                    samples.clear()
+        written = sorted(path.name for path in (Path(tmp) / "2").iterdir())
+    median = {name: statistics.median(samples) for name, samples in times.items()}
+    one_by_one, simulate_s = median["one by one"], median["simulate"]
+
+    def fixed_cost(name: str, target: float | None, note: str) -> dict[str, Any]:
+        return {"case": f"`flexarm sweep`, {name} sweep: whole process less its runs",
+                "unit": "s", "samples": [s - n_runs[name] * one_by_one for s in times[name]],
+                "target": target, "baseline_s": simulate_s,
+                "note": f"{note}; its runs at the one-by-one rate; baseline: `flexarm "
+                        f"{' '.join(SIMULATE_ARGS)}`'s whole process, run in turn with it"}
+
+    more = n_runs["200-run"] - n_runs["2 x 2 δ x g13"]
+    runs_s = median["200-run"] - median["2 x 2 δ x g13"]  # the runs the large sweep has more
     return [
-        {"case": f"`flexarm sweep`, {n_small} runs: whole process less its runs", "unit": "s",
-         "samples": [s - n_small * one_by_one for s in small_s],
-         "target": simulate_median + TARGET_COMMAND_EXTRA_S, "baseline_s": simulate_median,
-         "note": f"the command's fixed cost (its runs at the one-by-one rate); target: `flexarm "
-                 f"{' '.join(SIMULATE_ARGS)}`'s whole process (the baseline, run in turn with "
-                 f"it) + {TARGET_COMMAND_EXTRA_S:g} s"},
-        {"case": f"`flexarm sweep`, {n_large} runs on {cores} cores: whole process", "unit": "s",
-         "samples": large_s, "target": None, "baseline_s": n_large * one_by_one,
-         "ratio": n_large * one_by_one / large_median,
+        fixed_cost("4-run δ", simulate_s + TARGET_COMMAND_EXTRA_S,
+                   f"the command's fixed cost; target: the baseline + "
+                   f"{TARGET_COMMAND_EXTRA_S:g} s"),
+        fixed_cost("2 x 2 δ x g13", None, "its figure heat maps, not lines"),
+        {"case": f"`flexarm sweep`, 200 runs on {cores} cores: whole process", "unit": "s",
+         "samples": times["200-run"], "target": None, "baseline_s": 200 * one_by_one,
+         "ratio": 200 * one_by_one / median["200-run"],
          "note": f"writing {', '.join(written)}; baseline: its runs one by one in one process; "
                  "ratio: the process's rate over that (the fixed cost above included)"},
-        {"case": f"`flexarm sweep`, {n_large} runs on {cores} cores: its runs' rate", "unit": "s",
-         "samples": [runs_s / (n_large - n_small)], "target": None, "baseline_s": one_by_one,
-         "ratio": one_by_one * (n_large - n_small) / runs_s,
-         "ratio_target": TARGET_POOL_EFFICIENCY * cores,
-         "note": f"per run: the {n_large}-run process's median time less the {n_small}-run "
-                 f"one's, over the {n_large - n_small} runs more; ratio: their rate over one "
-                 f"process's (target {TARGET_POOL_EFFICIENCY:g} x {cores} cores)"},
+        {"case": f"`flexarm sweep`, 200 runs on {cores} cores: its runs' rate", "unit": "s",
+         "samples": [runs_s / more], "target": None, "baseline_s": one_by_one,
+         "ratio": one_by_one * more / runs_s, "ratio_target": TARGET_POOL_EFFICIENCY * cores,
+         "note": f"per run: the 200-run process's median time less the 2 x 2 one's, over the "
+                 f"{more} runs more; ratio: their rate over one process's (target "
+                 f"{TARGET_POOL_EFFICIENCY:g} x {cores} cores)"},
     ]
 
 
