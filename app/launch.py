@@ -16,10 +16,11 @@ WORKER_PRELOAD = "flexarm_core.worker"  # flexarm_core.sweeps.WORKER_PRELOAD, no
 
 
 def uses_local_workers(args: list[str]) -> bool:
-    """Whether this command line runs a sweep or a tune on local workers (not on a Dask
-    cluster: no --scheduler)."""
+    """Whether this command line runs a sweep or a tune on local workers: not on a Dask
+    cluster (--scheduler), nor only asking for its help."""
     return (args[:1] in ([command] for command in WORKER_COMMANDS)
-            and not any(a == "--scheduler" or a.startswith("--scheduler=") for a in args))
+            and not any(a in ("-h", "--help") or a.partition("=")[0] == "--scheduler"
+                        for a in args))
 
 
 def start_worker_server() -> None:

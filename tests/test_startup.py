@@ -69,6 +69,7 @@ def test_the_console_script_imports_only_the_standard_library_before_the_command
     (["tune", "--preset", "paper", "-o", "out"], True),
     (["sweep", "--vary", "maneuver.delta=0.1", "--scheduler", "tcp://h:8786", "-o", "o"], False),
     (["tune", "--scheduler=tcp://h:8786", "-o", "out"], False),
+    (["sweep", "--help"], False),
     (["simulate", "--preset", "paper"], False),
     (["serve"], False),
     ([], False),
