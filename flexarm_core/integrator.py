@@ -20,8 +20,9 @@ Jacobian (-M^-1 (K + B Gq), -M^-1 (D + B Gv)), its Newton matrix inverted again 
 elbow has turned (M depends on theta2) or Newton slows down; the neglected terms are the slow
 Coriolis and dM/dq ones, so 1-2 iterations converge. Where they are not slow (large
 deflections), a step falls back to the full finite-difference Jacobian. The arrays of the two
-stages hold them side by side (a last axis of 2), so that the two accelerations are computed
-and their mass matrices factored together, in vector instructions.
+stages hold them side by side (a last axis of 2), and their accelerations are computed and
+their mass matrices factored together, so that the two chains of dependent operations
+interleave.
 
 This file is Cython in pure Python mode: `pip install` compiles it to a C extension (setup.py),
 which Python imports in place of this source. Where no C compiler was available, the same code
@@ -114,11 +115,10 @@ def mass_matrix_into(c: cython.double, sg: cython.double, M0: cython.double[:, :
 def ldlt_pair(L: cython.double[:, :, ::1]) -> cython.bint:
     """M = L D L^T in place for two symmetric N x N matrices at once, L[:, :, 0] and
     L[:, :, 1], given by their lower triangles; False if either is not positive definite.
-    Side by side, the same operation on the two is adjacent in memory (one vector
-    instruction) and the two factorizations' chains of dependent operations interleave.
-    Right-looking: each column updates the rest of the triangle. Each matrix becomes its unit
-    lower L below the diagonal, 1/D on it and (L D)^T above it (read by rows in
-    ldlt_pair_solve)."""
+    Side by side, the two factorizations' chains of dependent operations (a division per
+    column, then its updates) interleave. Right-looking: each column updates the rest of the
+    triangle. Each matrix becomes its unit lower L below the diagonal, 1/D on it and (L D)^T
+    above it (read by rows in ldlt_pair_solve)."""
     n: cython.Py_ssize_t = L.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
@@ -240,7 +240,7 @@ def accelerations_into(Q: cython.double[:, ::1], V: cython.double[:, ::1],
     h: cython.double
     f0: cython.double
     f1: cython.double
-    for s in range(2):
+    for s in range(2):  # the terms of each state
         u0 = w[s, 0]
         u1 = w[s, 1]
         wa = 0.0
@@ -252,7 +252,7 @@ def accelerations_into(Q: cython.double[:, ::1], V: cython.double[:, ::1],
             wb += beta[i] * V[i, s]
             gq += gamma[i] * Q[i, s]
             gv += gamma[i] * V[i, s]
-        if saturate:
+        if saturate:  # f = Gq q + Gv q'
             f0 = 0.0
             f1 = 0.0
             for i in range(n):
