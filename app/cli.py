@@ -384,6 +384,7 @@ def serve(
     tabs_per_address: int = 8,
     allow_origin: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
     hide_answers: bool = False,
+    instructor_token: str | None = None,
 ) -> None:
     """Start the explorer and serve it until Ctrl-C.
 
@@ -406,12 +407,16 @@ def serve(
             pages of the explorer's own address may open a tab.
         hide_answers: the lessons' "What you should see" stays hidden in every tab (by default
             a student may show it, once the questions are tried).
+        instructor_token: the instructor secret (12-40 letters, digits, -_.~), for a lab
+            computer to keep one; or set FLEXARM_INSTRUCTOR_TOKEN, which `ps` does not show.
+            By default a random one, printed at the start.
     """
     from .explorer import server  # viser: imported by the one command that uses it
 
     server.serve(host=host, port=port, preset=preset, config=config, rerun=rerun,
                  rerun_url=rerun_url, rerun_port=rerun_port, tabs_per_address=tabs_per_address,
-                 allow_origin=allow_origin, hide_answers=hide_answers)
+                 allow_origin=allow_origin, hide_answers=hide_answers,
+                 instructor_token=instructor_token)
 
 
 def lesson(

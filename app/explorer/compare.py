@@ -193,8 +193,12 @@ class KeptRunsPanel:
     def keep(self) -> None:
         """Keep the current run under its label (made unique), if fewer than MAX_KEPT are."""
         _, result = self.current()
-        if result is None:
-            return
+        if result is not None:
+            self.add(self.label(), result)
+
+    def add(self, label: str, result: fc.SimResult) -> None:
+        """Keep a run under this label (made unique), if fewer than MAX_KEPT are: the current
+        run, or one the instructor shows the class (class_tab.py)."""
         if result_bytes(result) > MAX_KEPT_BYTES:
             self.tell("error", f"This run is too long to keep ({result_bytes(result) / 1e6:.0f} "
                                f"MB of samples; a kept run may take {MAX_KEPT_BYTES / 1e6:.0f} "
@@ -204,7 +208,7 @@ class KeptRunsPanel:
             same = [k.label for k in self.kept if k.result is result]
             full = len(self.kept) >= MAX_KEPT
             if not same and not full:
-                label = unique_label(self.label(), [k.label for k in self.kept])
+                label = unique_label(label, [k.label for k in self.kept])
                 self.kept += (KeptRun(label, result, free_color(self.kept)),)
         if same:
             self.tell("error", f"This run is kept already, as “{same[0]}”.")

@@ -8,7 +8,9 @@ import ctypes
 import ctypes.util
 import gc
 import ipaddress
+import os
 import re
+import secrets
 import signal
 import sys
 import threading
@@ -29,6 +31,8 @@ from ..exits import EXIT_INVALID, fail
 from ..files import resolve_config
 from ..pool import SimulationPool
 from ..ports import MAX_PORT, link_host, network_names, resolve_host
+from .class_tab import PATHS
+from .classroom import Classroom
 from .inbound import (
     TABS_PER_ADDRESS,
     client_address,
@@ -47,6 +51,29 @@ if TYPE_CHECKING:
 
 RUN_TIME_LIMIT_S = 20.0  # a run that takes longer is stopped (budgeted runs take seconds)
 RUN_THREADS = 64  # sessions waiting for a run at once (more wait their turn for a thread)
+TOKEN_VARIABLE = "FLEXARM_INSTRUCTOR_TOKEN"  # the instructor secret, if not --instructor-token
+TOKEN_CHARS = re.compile(r"[A-Za-z0-9_\-.~]{12,40}")  # a secret given: letters, digits, -_.~
+
+
+def instructor_secret(given: str | None) -> tuple[str, bool]:
+    """The instructor secret: --instructor-token, else $FLEXARM_INSTRUCTOR_TOKEN, else a new
+    random one (16 bytes, URL-safe); and whether it was given (then it is not printed). Exits 2
+    for a given one of other than 12-40 letters, digits and -_.~."""
+    given = given if given is not None else os.environ.get(TOKEN_VARIABLE)
+    if given is None:
+        return secrets.token_urlsafe(16), False
+    if not TOKEN_CHARS.fullmatch(given):
+        fail(EXIT_INVALID, f"--instructor-token (or ${TOKEN_VARIABLE}): must be 12 to 40 "
+                           "letters, digits and -_.~")
+    return given, True
+
+
+def instructor_message(secret: str, given: bool) -> str:
+    """What `serve` prints of the instructor secret: the secret itself if it made it."""
+    where = ("the one given (--instructor-token or $" + TOKEN_VARIABLE + ")" if given
+             else secret)
+    return (f"flexarm explorer: instructor secret: {where}  (type it into \"Instructor\" in any "
+            "tab, then \"Become instructor\": that tab runs the class)")
 
 
 def stop_on_signal(signum: int, frame: object) -> None:
@@ -264,6 +291,7 @@ def serve(
     tabs_per_address: int = TABS_PER_ADDRESS,
     allow_origin: tuple[str, ...] = (),
     hide_answers: bool = False,
+    instructor_token: str | None = None,
 ) -> None:
     """Start the explorer and serve it until Ctrl-C (the options: app.cli.serve, the command
     `flexarm serve`)."""
@@ -288,6 +316,8 @@ def serve(
     except ValueError as exc:
         fail(EXIT_INVALID, f"--host: {exc}")
     choice, start = starting_point(preset, config)
+    secret, given = instructor_secret(instructor_token)
+    classroom = Classroom(secret, start or fc.load_preset(choice), PATHS)
     # A tab that closes mid-frame gets a last update or two; that is expected, not a problem.
     warnings.filterwarnings("ignore", message=r"Queued a \w+ on a closed connection")
     simulations = SimulationPool(preset or "paper", time_limit=RUN_TIME_LIMIT_S)
@@ -318,7 +348,7 @@ def serve(
     def new_session(client: viser.ClientHandle) -> Session:
         session = Session(client, choice, executor, playback,
                           None if rerun == "off" else stream, simulations.new_lane(), start,
-                          Connection(server, client.client_id), not hide_answers)
+                          Connection(server, client.client_id), not hide_answers, classroom)
         viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
         if viewer is not None:
             session.downloads.link_viewer(viewer)
@@ -334,6 +364,7 @@ def serve(
 
     # (viser takes the next free port if this one is taken)
     print(startup_message(host, address, server.get_port(), rerun_output), flush=True)
+    print(instructor_message(secret, given), flush=True)
     if shared:
         print(class_address_message(url(first_host, server.get_port())), flush=True)
     signal.signal(signal.SIGTERM, stop_on_signal)  # `kill` stops as cleanly as Ctrl-C

@@ -12,6 +12,8 @@ controls and reach the session through a few callbacks:
 - LessonsTab (lessons_tab.py, "Start here"), the tabs of values (controls.py), SweepTab
   (sweep_tab.py), TuneTab (tune_tab.py);
 - KeptRunsPanel (compare.py): the runs kept to compare, and the comparisons;
+- ClassTab (class_tab.py): the tab's place in the class (classroom.py), and the instructor's
+  "Class" tab;
 - Downloads (downloads.py): the recording, the data and the figures of the run on screen;
 - Player (player.py): playback, the arm in the 3D view and the charts' marker;
 - the results panel (charts.py, its text from results_text.py): metrics, comparison, charts.
@@ -37,6 +39,8 @@ from flexarm_core.simulation import arm_model
 
 from ..runs import KeptRun
 from .charts import add_results_panel
+from .class_tab import PATHS, ClassTab
+from .classroom import Classroom
 from .compare import KeptRunsPanel
 from .controls import PARAMS, add_param_tabs, show_value, widen_to
 from .downloads import Downloads
@@ -82,7 +86,8 @@ class Session:
                  executor: Executor, playback: PlaybackClock,
                  on_result: Callable[[fc.SimResult], None] | None = None,
                  runner: Runner | None = None, config: fc.Config | None = None,
-                 connection: Connection | None = None, answers: bool = True) -> None:
+                 connection: Connection | None = None, answers: bool = True,
+                 classroom: Classroom | None = None) -> None:
         """The tab starts from the shipped preset `preset` or, if `config` is given, from that
         (listed in the preset dropdown as `preset`, before the shipped ones). `on_result` gets
         each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
@@ -90,7 +95,9 @@ class Session:
         to download are made by `runner` on the executor's threads (the server's: the tab's
         pool.Lane, closed with the tab; by default, in this process); `connection` (the
         server's) tells what the tab has yet to read and closes it. `answers` False hides the
-        lessons' answers for good (serve --hide-answers)."""
+        lessons' answers for good (serve --hide-answers) unless the instructor shows them;
+        the tab joins `classroom` (the server's; by default a class of its own, without an
+        instructor)."""
         self.client, self.playback, self.on_result = client, playback, on_result
         self.runner = runner or InProcess()
         self.lock = threading.Lock()
@@ -135,6 +142,10 @@ class Session:
         self.kept_runs = KeptRunsPanel(gui, self.runs, self.runner, self._state,
                                        self.show_runs, self.tell)
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
+        self.class_tab = ClassTab(gui, tabs, client, classroom or Classroom(None, self.config,
+                                                                            PATHS),
+                                  values, self.refusals, self.kept_runs, self.lessons,
+                                  self._state, self.show_config, self.tell, self.updating_tab)
         self.downloads = Downloads(gui, client, self.runs, self.runner.run,
                                    lambda: (self.result, self.kept_runs.label(),
                                             self.kept_runs.kept), self.tell, connection,
@@ -156,6 +167,7 @@ class Session:
                                                  if isinstance(handle.value, int)},
                                   in_range, self.on_typed, self.refuse_typed)
         self.apply_changes({})
+        self.class_tab.start()
         playback.add(self)
 
     # The parts' view of the tab ---------------------------------------------------------
@@ -220,6 +232,7 @@ class Session:
             self.tell("error", f"Not loaded: a tab loads at most {LOADS_PER_S} presets, "
                                "settings files or lesson steps a second.")
             return
+        config = self.class_tab.pinned(config)  # the fields the instructor locked stay
         with self.lock:
             self.config, self.held_back = config, {}
         self.syncing = True
@@ -282,6 +295,7 @@ class Session:
         if self.closed:
             return
         self.result = result
+        self.class_tab.ran(result)
         with self.updating_tab():
             self.kept_runs.new_run(result)
         self.show_runs()
@@ -367,6 +381,7 @@ class Session:
         """The tab is gone: stop animating and drop any run not yet started (the runner's
         waiting ones too)."""
         self.closed = True
+        self.class_tab.close()
         self.runs.close()
         self.runner.close()
         self.playback.remove(self)
