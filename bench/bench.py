@@ -715,6 +715,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print("  Chromium rows skipped (--no-explorer)", file=sys.stderr)
     session_rows(rows, seconds)
+    run_case(rows, "class", lambda: [Row(**__import__("bench_class").run(30, 5))])
 
     print()
     print(machine_line(info))

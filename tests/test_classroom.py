@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, replace
 from functools import cache
 
 import pytest
+from waiting import wait_until
 
 import flexarm_core as fc
 from app.explorer import classroom
@@ -246,3 +247,14 @@ def test_a_run_outside_the_constraint_does_not_count() -> None:
         summary.residual_vibration_energy_j
     with pytest.raises(ValueError):
         Challenge("largest tf")
+
+
+def test_the_instructor_is_told_of_new_runs_and_students_only_with_a_challenge(room) -> None:
+    teacher_tab, student_tab = Tab(), Tab()
+    teacher, student = room.join(teacher_tab), room.join(student_tab)
+    room.claim(teacher, SECRET)
+    room.report(student, run(0.1))
+    wait_until(lambda: teacher_tab.boards > 0, "the instructor told of the run")
+    assert student_tab.boards == 0  # nothing of the board is the student's to see
+    room.set_challenge(teacher, Challenge("shortest tf"))
+    wait_until(lambda: student_tab.boards > 0, "the student told of the challenge")

@@ -236,7 +236,8 @@ class ClassTab:
 
 
 class InstructorTab:
-    """The "Class" tab of the instructor's tab."""
+    """The "Class" tab of the instructor's tab, its controls as the class is (an instructor
+    who reloads the page finds the locks, answers and challenge as they were left)."""
 
     def __init__(self, part: ClassTab) -> None:
         self.part = part
@@ -252,17 +253,21 @@ class InstructorTab:
                                             "(a preset or lesson step loaded here, say) at "
                                             "once; tabs that join later start from them.")
             with gui.add_folder("Locks"):
-                self.lock_boxes = [gui.add_checkbox(label, False, hint="Disabled in the "
-                                                    "students' tabs, at the values sent.")
-                                   for label, _ in LOCKS]
-            self.answers = gui.add_dropdown("Answers", tuple(ANSWERS),
-                                            initial_value="Each student's choice",
+                self.lock_boxes = [gui.add_checkbox(label, bool(classroom.locked) and set(
+                    paths) <= classroom.locked, hint="Disabled in the students' tabs, at the "
+                                                     "values sent.")
+                                   for label, paths in LOCKS]
+            mode = next(k for k, v in ANSWERS.items() if v == classroom.answer_mode)
+            self.answers = gui.add_dropdown("Answers", tuple(ANSWERS), initial_value=mode,
                                             hint="The lessons' “What you should see” in "
                                                  "the students' tabs.")
             with gui.add_folder("Challenge"):
+                challenge = classroom.challenge
                 self.goal = gui.add_dropdown("Goal", (NO_CHALLENGE, *GOALS),
-                                             initial_value=NO_CHALLENGE)
-                self.constraints = {name: gui.add_checkbox(name.capitalize(), False)
+                                             initial_value=NO_CHALLENGE if challenge is None
+                                             else challenge.goal)
+                self.constraints = {name: gui.add_checkbox(
+                    name.capitalize(), challenge is not None and name in challenge.constraints)
                                     for name in CONSTRAINTS}
             self.board = gui.add_html("")
             self.chart = gui.add_uplot(
