@@ -22,7 +22,7 @@ import subprocess
 import threading
 import time
 import uuid
-from collections.abc import Coroutine, Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from types import SimpleNamespace
@@ -360,26 +360,42 @@ def open_count(served: Served, client_log_from: int) -> list[int]:
                                        served.output()[client_log_from:])]
 
 
+def warm_up(served: Served, one_round: Callable[[], None], rounds: int = 8) -> None:
+    """Repeat `one_round` until a round adds no thread to the server: its thread pools (viser's
+    alone grows to 32 threads, each with its own malloc arena) have their working size, so a
+    baseline taken next counts what a tab leaves behind, not what the pools grow by."""
+    for _ in range(rounds):
+        before = served.status()["threads"]
+        one_round()
+        if served.status()["threads"] <= before:
+            return
+    raise AssertionError(f"the server's threads still grow after {rounds} rounds: "
+                         f"{served.status()}")
+
+
 def test_tabs_that_leave_during_setup_leave_no_session_and_no_memory(served: Served) -> None:
-    for i in range(20):  # the thread pools and caches grow to their working size
-        drop_during_setup(served, wait=i % 2 == 1)
-    with open_tab(served):
-        pass
-    wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
-    baseline, log_start = served.status(), len(served.output())
-    for i in range(200):
-        drop_during_setup(served, wait=i % 2 == 1)
-    # The tabs have left, but the server may not have closed the last one's session yet.
-    wait_until(lambda: re.findall(r"(\d+) total\)", served.output())[-1:] == ["0"],
-               "the server to close every connection")
-    log_from = len(served.output())
-    with open_tab(served):  # the only session now open is this one's
-        wait_until(lambda: open_count(served, log_from)[:1] == [1], "this tab's session")
-    wait_until(lambda: open_count(served, log_from)[-1:] == [0], "every session closed")
-    after = served.status()
-    grown = after["rss_kb"] / baseline["rss_kb"] - 1
-    print(f"200 tabs that left during setup: {baseline} -> {after}")
-    assert abs(grown) <= MEMORY_TOLERANCE, f"memory {baseline} -> {after}"
+    """200 tabs that close while their sessions are being set up, twice: each time every
+    session is closed after them, and the second 200 leave the server's memory where the
+    first left it (what a tab left behind would grow both times)."""
+    def tabs_leave(count: int) -> dict[str, int]:
+        for i in range(count):
+            drop_during_setup(served, wait=i % 2 == 1)
+        # The tabs have left, but the server may not have closed the last one's session yet.
+        wait_until(lambda: re.findall(r"(\d+) total\)", served.output())[-1:] == ["0"],
+                   "the server to close every connection")
+        log_from = len(served.output())
+        with open_tab(served):  # the only session now open is this one's
+            wait_until(lambda: open_count(served, log_from)[:1] == [1], "this tab's session")
+        wait_until(lambda: open_count(served, log_from)[-1:] == [0], "every session closed")
+        return served.status()
+
+    warm_up(served, lambda: tabs_leave(50))
+    log_start = len(served.output())
+    first = tabs_leave(200)
+    second = tabs_leave(200)
+    print(f"200 tabs that left during setup, twice: {first} -> {second}")
+    assert second["threads"] <= first["threads"] + 2, f"threads {first} -> {second}"
+    assert second["rss_kb"] <= first["rss_kb"] * (1 + MEMORY_TOLERANCE), (first, second)
     assert "Traceback" not in served.output()[log_start:]
 
 
