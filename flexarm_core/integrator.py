@@ -123,20 +123,28 @@ def ldlt_pair(L: cython.double[:, :, ::1]) -> cython.bint:
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
     k: cython.Py_ssize_t
-    s: cython.Py_ssize_t
+    r0: cython.double
+    r1: cython.double
+    l0: cython.double
+    l1: cython.double
     for j in range(n):
         if L[j, j, 0] <= 0.0 or L[j, j, 1] <= 0.0:
             return False
-        for s in range(2):
-            L[j, j, s] = 1.0 / L[j, j, s]
+        r0 = 1.0 / L[j, j, 0]
+        r1 = 1.0 / L[j, j, 1]
+        L[j, j, 0] = r0
+        L[j, j, 1] = r1
         for i in range(j + 1, n):
-            for s in range(2):
-                L[j, i, s] = L[i, j, s]
-                L[i, j, s] *= L[j, j, s]
+            L[j, i, 0] = L[i, j, 0]
+            L[j, i, 1] = L[i, j, 1]
+            L[i, j, 0] *= r0
+            L[i, j, 1] *= r1
         for i in range(j + 1, n):
+            l0 = L[i, j, 0]
+            l1 = L[i, j, 1]
             for k in range(j + 1, i + 1):
-                for s in range(2):
-                    L[i, k, s] -= L[i, j, s] * L[j, k, s]
+                L[i, k, 0] -= l0 * L[j, k, 0]
+                L[i, k, 1] -= l1 * L[j, k, 1]
     return True
 
 
@@ -149,17 +157,22 @@ def ldlt_pair_solve(L: cython.double[:, :, ::1], b: cython.double[:, ::1]) -> cy
     n: cython.Py_ssize_t = L.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
-    s: cython.Py_ssize_t
+    x0: cython.double
+    x1: cython.double
     for j in range(n):
-        for s in range(2):
-            b[j, s] *= L[j, j, s]
+        x0 = b[j, 0] * L[j, j, 0]
+        x1 = b[j, 1] * L[j, j, 1]
+        b[j, 0] = x0
+        b[j, 1] = x1
         for i in range(j + 1, n):
-            for s in range(2):
-                b[i, s] -= L[j, i, s] * b[j, s]
+            b[i, 0] -= L[j, i, 0] * x0
+            b[i, 1] -= L[j, i, 1] * x1
     for j in range(n - 1, 0, -1):
+        x0 = b[j, 0]
+        x1 = b[j, 1]
         for i in range(j):
-            for s in range(2):
-                b[i, s] -= L[j, i, s] * b[j, s]
+            b[i, 0] -= L[j, i, 0] * x0
+            b[i, 1] -= L[j, i, 1] * x1
 
 
 @cython.cfunc
@@ -237,6 +250,8 @@ def accelerations_into(Q: cython.double[:, ::1], V: cython.double[:, ::1],
     gq: cython.double
     gv: cython.double
     th1_omega: cython.double
+    v0: cython.double
+    v1: cython.double
     h: cython.double
     f0: cython.double
     f1: cython.double
@@ -262,14 +277,15 @@ def accelerations_into(Q: cython.double[:, ::1], V: cython.double[:, ::1],
             u1 = saturated(w[s, 1] - f1, u_limit[1], u_limit[3])
         c = cos(Q[1, s])
         sn = sin(Q[1, s])
-        th1_omega = V[0, s] * (V[0, s] + V[1, s])
+        v0 = V[0, s]
+        v1 = V[1, s]
+        th1_omega = v0 * (v0 + v1)
         for i in range(n):
             # h = (dM/dt) q' - 1/2 q'^T (dM/dq_i) q'  (see model.bias_forces)
-            h = V[1, s] * (-sn * (alpha[i] * wb + beta[i] * wa)) - sn * th1_omega * gamma[i]
+            h = v1 * (-sn * (alpha[i] * wb + beta[i] * wa)) - sn * th1_omega * gamma[i]
             a[i, s] = B[i, 0] * u0 + B[i, 1] * u1 - h
-        a[0, s] -= (V[1, s] * c * gq + sn * gv) * (2.0 * V[0, s] + V[1, s])
-        a[1, s] -= ((V[1, s] * c * gq + sn * gv) * V[0, s]
-                    - (-sn * wa * wb + c * gq * th1_omega))
+        a[0, s] -= (v1 * c * gq + sn * gv) * (2.0 * v0 + v1)
+        a[1, s] -= (v1 * c * gq + sn * gv) * v0 - (-sn * wa * wb + c * gq * th1_omega)
         mass_matrix_into(c, sn * gq, M0, C, L, s)
     for i in range(n):  # - Keff q - Deff q', both states in one pass over the matrices
         f0 = 0.0
