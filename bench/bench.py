@@ -67,8 +67,8 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results.json"
 
 # The speed targets in the README (one core, medians).
-TARGET_SIM2_S = 0.050
-TARGET_RATIO = 300.0
+TARGET_SIM2_S = 0.004
+TARGET_RATIO = 3000.0
 TARGET_SIM4_S = 0.150
 TARGET_REFERENCE_S = 0.010
 TARGET_FIRST_RUN_S = 3.0
