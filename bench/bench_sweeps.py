@@ -1,7 +1,9 @@
 """The sweep rows of the benchmark: a 200-run δ × g13 sweep of the paper preset, run one by one
 in this process, on a local process pool over every core, and on a Dask cluster of two local
-worker processes started here; and one run inside a sweep (metrics only) against a full
-`simulate()` of the same configuration.
+worker processes started here; one run inside a sweep (metrics only) against a full
+`simulate()` of the same configuration; and the `flexarm sweep` command as a whole process, a
+4-run δ sweep, a 2 × 2 and the 200-run δ × g13 grid (with their files and trade-off figures),
+run in turn with `flexarm simulate --preset paper --json`.
 
 A sweep's run keeps only its metrics, and runs that differ only in their gains share the arm's
 model, the reference's plan and the reference (flexarm_core.simulation keeps the last few); a
@@ -9,7 +11,11 @@ lone simulate() has none of them and computes every series.
 
 Rates are compared within this run: the pool against cores × the one-by-one rate, Dask against
 the pool. Pools are started and warmed up (every worker has run once) before they are timed, as
-a study that runs for minutes would see them.
+a study that runs for minutes would see them; the command starts its own, and its time is the
+process's from start to exit. The command's fixed cost (the 4-run sweep's whole process less
+its runs at the one-by-one rate) is judged against the simulate command's whole process, and its
+runs' rate (the 196 runs the 200-run sweep has beyond the 2 × 2 one, whose figure is of the
+same kind, over the difference of their processes' times) against cores × the one-by-one rate.
 
 bench.py calls `run()`; alone:
 
@@ -18,10 +24,15 @@ bench.py calls `run()`; alone:
 
 from __future__ import annotations
 
+import math
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from concurrent.futures import Executor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,7 +44,10 @@ from flexarm_core.sweeps import local_executor, run_point
 TARGET_POOL_EFFICIENCY = 0.8  # the pool's rate >= this x cores x the one-by-one rate
 TARGET_DASK_SHARE = 0.7  # Dask's rate >= this x the pool's
 TARGET_POINT_SHARE = 0.6  # a run inside a sweep takes <= this share of a full simulate()
+TARGET_COMMAND_EXTRA_S = 1.0  # the sweep command's fixed cost <= simulate's process + this
 DASK_WORKERS = 2
+ROOT = Path(__file__).resolve().parent.parent
+SIMULATE_ARGS = ["simulate", "--preset", "paper", "--json"]
 
 
 def grid(quick: bool) -> dict[str, list[float]]:
@@ -63,6 +77,75 @@ def timed_sweep(vary: dict[str, list[float]], executor: Executor | None) -> floa
         result = fc.sweep(paper, vary, executor)
         assert (result.status == "ok").all()
     return time.perf_counter() - start
+
+
+def grid_arguments(vary: dict[str, list[float]]) -> list[str]:
+    """The same grid as `flexarm sweep` options: --vary PATH=V1,V2,... for each path."""
+    return [argument for path, values in vary.items()
+            for argument in ("--vary", f"{path}={','.join(f'{v:g}' for v in values)}")]
+
+
+def process_seconds(args: list[str]) -> float:
+    """Wall seconds of `flexarm ARGS` (the installed console script) from its start to its
+    exit; bytecode is written and read as by an installed flexarm."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    command = [str(Path(sys.executable).with_name("flexarm")), *args]
+    start = time.perf_counter()
+    subprocess.run(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, check=True)
+    return time.perf_counter() - start
+
+
+def command_rows(cores: int, repeats: int) -> list[dict[str, Any]]:
+    """`flexarm sweep` as a whole process: a 4-run δ sweep (its figure: lines), a 2 x 2 and the
+    20 x 10 δ x g13 grid (both: heat maps), run in turn with `flexarm simulate --preset paper
+    --json` and the 200 runs one by one in this process (the rate the command's is judged by,
+    measured in each round: a shared machine's load drifts), after one untimed round."""
+    vary = {"4-run δ": {"maneuver.delta": [0.0, 0.1, 0.2, 0.3]},
+            "2 x 2 δ x g13": {"maneuver.delta": [0.0, 0.3], "controller.g13": [-0.5, 0.25]},
+            "200-run": grid(quick=False)}
+    n_runs = {name: math.prod(len(v) for v in grid_.values()) for name, grid_ in vary.items()}
+    with tempfile.TemporaryDirectory() as tmp:
+        commands = {"simulate": SIMULATE_ARGS} | {
+            name: ["sweep", "--preset", "paper", *grid_arguments(grid_), "--quiet", "-o",
+                   str(Path(tmp) / str(i))] for i, (name, grid_) in enumerate(vary.items())}
+        times: dict[str, list[float]] = {name: [] for name in [*commands, "one by one"]}
+        for round_ in range(repeats + 1):
+            for name, args in commands.items():
+                times[name].append(process_seconds(args))
+            times["one by one"].append(timed_sweep(vary["200-run"], None) / n_runs["200-run"])
+            if round_ == 0:  # untimed
+                for samples in times.values():
+                    samples.clear()
+        written = sorted(path.name for path in (Path(tmp) / "2").iterdir())
+    median = {name: statistics.median(samples) for name, samples in times.items()}
+    one_by_one, simulate_s = median["one by one"], median["simulate"]
+
+    def fixed_cost(name: str, target: float | None, note: str) -> dict[str, Any]:
+        return {"case": f"`flexarm sweep`, {name} sweep: whole process less its runs",
+                "unit": "s", "samples": [s - n_runs[name] * one_by_one for s in times[name]],
+                "target": target, "baseline_s": simulate_s,
+                "note": f"{note}; its runs at the one-by-one rate; baseline: `flexarm "
+                        f"{' '.join(SIMULATE_ARGS)}`'s whole process, run in turn with it"}
+
+    more = n_runs["200-run"] - n_runs["2 x 2 δ x g13"]
+    runs_s = median["200-run"] - median["2 x 2 δ x g13"]  # the runs the large sweep has more
+    return [
+        fixed_cost("4-run δ", simulate_s + TARGET_COMMAND_EXTRA_S,
+                   f"the command's fixed cost; target: the baseline + "
+                   f"{TARGET_COMMAND_EXTRA_S:g} s"),
+        fixed_cost("2 x 2 δ x g13", None, "its figure heat maps, not lines"),
+        {"case": f"`flexarm sweep`, 200 runs on {cores} cores: whole process", "unit": "s",
+         "samples": times["200-run"], "target": None, "baseline_s": 200 * one_by_one,
+         "ratio": 200 * one_by_one / median["200-run"],
+         "note": f"writing {', '.join(written)}; baseline: its runs one by one in one process; "
+                 "ratio: the process's rate over that (the fixed cost above included)"},
+        {"case": f"`flexarm sweep`, 200 runs on {cores} cores: its runs' rate", "unit": "s",
+         "samples": [runs_s / more], "target": None, "baseline_s": one_by_one,
+         "ratio": one_by_one * more / runs_s, "ratio_target": TARGET_POOL_EFFICIENCY * cores,
+         "note": f"per run: the 200-run process's median time less the 2 x 2 one's, over the "
+                 f"{more} runs more; ratio: their rate over one process's (target "
+                 f"{TARGET_POOL_EFFICIENCY:g} x {cores} cores)"},
+    ]
 
 
 def full_simulate_times(repeats: int) -> list[float]:
@@ -114,6 +197,7 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
                      "ratio_target": TARGET_DASK_SHARE,
                      "note": f"per run; ratio: Dask's rate over the local pool's (target "
                              f"{TARGET_DASK_SHARE:g})"})
+    rows.extend(command_rows(cores, 3 if quick else 7))
     full = statistics.median(full_simulate_times(11 if quick else 41))
     rows.append({"case": "sweep: a run inside a sweep (metrics only)", "unit": "s",
                  "samples": [one_by_one], "target": None, "baseline_s": full,

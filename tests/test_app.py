@@ -19,6 +19,7 @@ import pytest
 import viser
 from cli_run import run_flexarm
 from html_page import Page
+from viser_client import ViserTab
 from waiting import wait_until
 
 import flexarm_core as fc
@@ -28,14 +29,17 @@ from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
+from app.explorer.scene import PLANE_Z
 from app.explorer.session import CHECK_S, SETTLED_S, Session
 from app.explorer.typed_numbers import shown_number
+from app.explorer.unchecked import move_unchecked, set_unchecked
 from app.files import CSV_COLUMNS
 from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
 from app.runs import MAX_KEPT, KeptRun
 from flexarm_core.config import allowed_text, field_metadata
+from flexarm_core.model import beam_points
 
 WAIT_S = 30.0
 
@@ -538,6 +542,74 @@ def test_the_marker_is_a_vertical_stroke_at_the_playback_time() -> None:
     assert marker[at + 1] > 1.0 and np.count_nonzero(marker != OFF_CHART) == 1
 
 
+def test_the_arm_drawn_is_the_run_at_the_time_the_slider_shows(executor) -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    session = Session(server, "paper", executor, HandClock())
+    try:
+        wait_idle(session)
+        result, player, arm = session.result, session.player, session.player.arm
+
+        def tip(index: int) -> np.ndarray:
+            """Where the run has the payload at a sample, its deflections magnified."""
+            q = result.q[index].copy()
+            q[2:] *= player.magnification.value
+            return beam_points(result.model, q)[1][-1]
+
+        def drawn_at(index: int) -> bool:
+            return bool(np.allclose(arm.payload.position, [*tip(index), PLANE_Z], atol=1e-12)
+                        and np.allclose(arm.beams.points[-1, 1], arm.payload.position))
+
+        now, shown = 0.0, []
+        for _ in range(40):  # playing
+            now += FRAME_S
+            session.tick(now, FRAME_S)
+            t = player.time.value  # in whole milliseconds: the sample drawn is one beside it
+            near = int(np.searchsorted(result.t, t)) + np.arange(-1, 2)
+            assert any(drawn_at(i) for i in near if 0 <= i < len(result.t))
+            shown.append(t)
+        assert np.all(np.diff(shown) > 0)
+        player.set_playing(False)
+        for t in (0.0, 0.4567, float(result.t[-1])):  # paused at a time: its sample exactly
+            player.t_now = t
+            player.request_redraw()
+            now += FRAME_S
+            session.tick(now, FRAME_S)
+            assert drawn_at(int(np.searchsorted(result.t, t)))
+    finally:
+        session.close()
+        server.stop()
+
+
+def test_updates_sent_unchecked_reach_the_tab_as_their_setters_send_them() -> None:
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    seen: list[dict] = []
+    try:
+        lines = server.scene.add_line_segments("/lines", np.zeros((2, 2, 3)), (0, 0, 0))
+        ball = server.scene.add_icosphere("/ball", 0.1, (0, 0, 0))
+        def positions() -> list[list[float]]:
+            return [m["position"] for m in seen if m["type"] == "SetPositionMessage"
+                    and m["name"] == "/ball"]
+
+        with ViserTab(f"http://127.0.0.1:{server.get_port()}", on_message=seen.append):
+            wait_until(lambda: any(m.get("name") == "/ball" for m in seen), "the scene")
+            lines.points = np.full((2, 2, 3), 0.5)  # the setters
+            ball.position = (0.4, 0.5, 0.6)
+            wait_until(lambda: positions()[-1:] == [[0.4, 0.5, 0.6]], "the setter's position")
+            points = np.ones((2, 2, 3), np.float32)
+            set_unchecked(lines, "points", points)
+            move_unchecked(ball, np.array([0.1, 0.2, 0.3]))
+            wait_until(lambda: positions()[-1:] == [[0.1, 0.2, 0.3]], "the position sent")
+        updates = [m for m in seen if m["type"] == "SceneNodeUpdateMessage"]
+        assert [(m["name"], list(m["updates"])) for m in updates] == [("/lines", ["points"])] * 2
+        assert np.array_equal(lines.points, points)  # the handle holds what the tab was sent
+        assert np.array_equal(ball.position, [0.1, 0.2, 0.3])
+        ball.remove()
+        with pytest.raises(RuntimeError):  # as the setter does for a tab that has closed
+            move_unchecked(ball, np.zeros(3))
+    finally:
+        server.stop()
+
+
 def test_paths_address_pairs_and_nested_fields() -> None:
     config = fc.replace_paths(fc.load_preset("paper"), {"maneuver.target_deg[1]": 12.0,
                                                          "arm.link2.EI": 2.0})
@@ -765,13 +837,12 @@ def test_phase_portraits_are_xy_curves_drawn_whole() -> None:
 def test_the_sweep_panel_checks_what_is_typed(new_session, run_log) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    for count in (1, 51):
+    for count in ("1", "51", "2.5", "1e9"):  # typed text, read as typed ("1e9" is not 19)
         sweep.count.value = count
         click(sweep.run)
         assert (f"Number of runs: must be an integer in [2, 50], got {count}"
                 in shown_status(session))
-    assert not session.refusals.screen(sweep.count, 2.5)  # refused before the control takes it
-    sweep.count.value = 5
+    sweep.count.value = "5"
     sweep.stop.value = "12"
     click(sweep.run)
     assert "Sweep not started: maneuver.delta: must be in [0, 10] s, got 12.0" in (
@@ -794,7 +865,7 @@ def test_a_sweep_runs_one_at_a_time_between_the_tabs_own_runs(new_session, run_l
                                                               held_runs) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    sweep.count.value, sweep.start.value, sweep.stop.value = 6, "0", "0,25"
+    sweep.count.value, sweep.start.value, sweep.stop.value = "6", "0", "0,25"
     held_runs.hold()
     click(sweep.run)
     assert held_runs.started.wait(WAIT_S)  # the sweep's first run is in progress...
@@ -824,11 +895,11 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
                                                         held_runs) -> None:
     session = new_session()
     sweep, runs = session.controls.sweep, len(run_log.configs)
-    sweep.count.value = 10
+    sweep.count.value = "10"
     held_runs.hold()
     click(sweep.run)
     assert held_runs.started.wait(WAIT_S)
-    sweep.path.value, sweep.count.value = "controller.g13", 3  # a new sweep replaces it
+    sweep.path.value, sweep.count.value = "controller.g13", "3"  # a new sweep replaces it
     click(sweep.run)
     held_runs.release.set()
     wait_idle(session)
@@ -852,15 +923,14 @@ def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
 def test_the_tune_panel_checks_what_is_typed(new_session, run_log) -> None:
     session = new_session()
     tune, runs = session.controls.tune, len(run_log.configs)
-    for budget in (9, 501):
+    for budget in ("9", "501", "20.5", "2e9"):
         tune.budget.value = budget
         click(tune.run)
         assert f"Runs: must be an integer in [10, 500], got {budget}" in shown_status(session)
-    assert not session.refusals.screen(tune.budget, 20.5)  # refused before the control takes it
-    tune.budget.value, tune.seed.value = 20, -1
+    tune.budget.value, tune.seed.value = "20", "-1"
     click(tune.run)
     assert "Seed: must be an integer in [0, 4294967295], got -1" in shown_status(session)
-    tune.seed.value = 0
+    tune.seed.value = "0"
     for typed, message in (("1,2,3", "'1,2,3' is not a number"),
                            ("1e3", "must be in [0, 100] (0: no limit), got 1000")):
         tune.ratio_limit.value = typed  # read as typed, not as 1.23 or 13
@@ -880,7 +950,7 @@ def test_a_tune_runs_one_at_a_time_between_the_tabs_own_runs_and_loads_a_point(
     the first run goes next; the front is drawn as it grows; a point of it loads its gains."""
     session = new_session()
     tune, runs = session.controls.tune, len(run_log.configs)
-    tune.budget.value = 20
+    tune.budget.value = "20"
     held_runs.hold()
     click(tune.run)
     assert held_runs.started.wait(WAIT_S)  # the tune's first run is in progress...
@@ -922,7 +992,7 @@ def test_a_new_tune_or_closing_the_tab_stops_the_tune(new_session, run_log,
                                                       held_runs) -> None:
     session = new_session()
     tune, runs = session.controls.tune, len(run_log.configs)
-    tune.budget.value = 40
+    tune.budget.value = "40"
     held_runs.hold()
     click(tune.run)
     assert held_runs.started.wait(WAIT_S)
