@@ -148,7 +148,7 @@ def new_session(executor: ThreadPoolExecutor,
 
 def wait_idle(session: Session) -> None:
     """Until no run is queued or in progress (bounded)."""
-    wait_until(lambda: not session.running and (session.result is not None
+    wait_until(lambda: not session.runs.running and (session.result is not None
                                                 or session.run_error is not None),
                "the session to finish its run")
 
@@ -160,6 +160,11 @@ def status_text(session: Session) -> str:
 def shown_status(session: Session) -> str:
     """The status line as the tab shows it (tags dropped, entities decoded)."""
     return html.unescape(re.sub(r"<[^>]+>", "", session.controls.status.content))
+
+
+def kept_of(session: Session) -> tuple[KeptRun, ...]:
+    """The runs the tab keeps to compare, oldest first."""
+    return session.kept_runs.kept
 
 
 def click(button: viser.GuiButtonHandle) -> None:
@@ -332,7 +337,7 @@ def test_a_dragging_session_does_not_hold_the_pool(new_session, monkeypatch) -> 
         third.controls.params["maneuver.delta"].value = 0.2
         wait_until(lambda: third.result.config.maneuver.delta == 0.2,
                    "a waiting session to get a worker", timeout_s=10.0)
-        assert all(session.running for session in draggers)  # still dragging meanwhile
+        assert all(session.runs.running for session in draggers)  # still dragging meanwhile
     finally:
         dragging.clear()
     for session in draggers:
@@ -472,7 +477,7 @@ def test_other_sessions_keep_playing_while_one_runs(new_session, held_runs) -> N
     assert held_runs.started.wait(WAIT_S)
     before = watcher.player.t_now
     wait_until(lambda: watcher.player.t_now != before, "the other session's playback to move on")
-    assert runner.running and watcher.player.t_now != before
+    assert runner.runs.running and watcher.player.t_now != before
 
 
 class FakeSession:
@@ -637,12 +642,12 @@ def test_a_kept_run_is_labelled_by_what_differs_from_its_preset(new_session) -> 
     wait_idle(session)
     assert compare.label.value == "δ = 0.2, open-loop"
     click(compare.keep)
-    (kept,) = session.kept
+    (kept,) = kept_of(session)
     assert kept.label == "δ = 0.2, open-loop" and kept.result is session.result
     assert "Kept “δ = 0.2, open-loop” (1 of 4)." in shown_status(session)
     assert compare.kept.options == ("δ = 0.2, open-loop",) and not compare.remove.disabled
     click(compare.keep)  # the same run once more
-    assert len(session.kept) == 1 and "kept already" in shown_status(session)
+    assert len(kept_of(session)) == 1 and "kept already" in shown_status(session)
     angles = [line["label"] for line in session.controls.plots.handles[0].series]
     assert "shoulder θ1" in angles and "δ = 0.2, open-loop: shoulder θ1" in angles
     phase = [line["label"] for line in session.controls.plots.phases[0].series]
@@ -662,7 +667,7 @@ def test_a_typed_label_is_cleaned_limited_and_escaped(new_session) -> None:
                                                                                       None)
     label.value = "<img src=x>\n| *mine*\x00"
     click(session.controls.compare.keep)
-    assert session.kept[0].label == "<img src=x> | *mine*"
+    assert kept_of(session)[0].label == "<img src=x> | *mine*"
     table = session.controls.comparison.content
     assert "<img" not in table and "&lt;img src=x&gt; \\| \\*mine\\*" in table
     assert clean_label(" a\n\t b ") == "a b" and len(clean_label("y" * 99)) == MAX_LABEL_CHARS
@@ -682,22 +687,22 @@ def test_a_tab_keeps_at_most_four_runs_removed_one_by_one_or_all(new_session) ->
     for delta in (0.12, 0.14, 0.16, 0.18):
         set_delta(session, delta)
         click(compare.keep)
-    assert [k.label for k in session.kept] == ["δ = 0.12", "δ = 0.14", "δ = 0.16", "δ = 0.18"]
-    assert len({k.color for k in session.kept}) == MAX_KEPT
+    assert [k.label for k in kept_of(session)] == ["δ = 0.12", "δ = 0.14", "δ = 0.16", "δ = 0.18"]
+    assert len({k.color for k in kept_of(session)}) == MAX_KEPT
     angles = session.controls.plots.handles[0]
     assert len(angles.series) == 1 + 4 + 2 * MAX_KEPT + 1  # t, the run, 2 per kept run, now
     set_delta(session, 0.2)
     click(compare.keep)
-    assert len(session.kept) == MAX_KEPT and "Already 4 kept runs" in shown_status(session)
-    removed = session.kept[1]
+    assert len(kept_of(session)) == MAX_KEPT and "Already 4 kept runs" in shown_status(session)
+    removed = kept_of(session)[1]
     compare.kept.value = removed.label
     click(compare.remove)
-    assert removed.label not in compare.kept.options and len(session.kept) == 3
+    assert removed.label not in compare.kept.options and len(kept_of(session)) == 3
     assert f"Removed “{removed.label}”." in shown_status(session)
     click(compare.keep)  # there is room again; the removed run's colour is free again
-    assert session.kept[-1].label == "δ = 0.2" and session.kept[-1].color == removed.color
+    assert kept_of(session)[-1].label == "δ = 0.2" and kept_of(session)[-1].color == removed.color
     click(compare.clear)
-    assert session.kept == () and compare.kept.options == (NO_CHOICE,)
+    assert kept_of(session) == () and compare.kept.options == (NO_CHOICE,)
     assert compare.remove.disabled and compare.clear.disabled
     assert len(angles.series) == 1 + 4 + 1 and session.controls.comparison.content == ""
 
@@ -706,7 +711,7 @@ def test_a_run_too_long_to_keep_is_refused(new_session, monkeypatch) -> None:
     session = new_session()
     monkeypatch.setattr("app.explorer.compare.MAX_KEPT_BYTES", 100_000)
     click(session.controls.compare.keep)
-    assert session.kept == () and "too long to keep (1 MB of samples" in shown_status(session)
+    assert kept_of(session) == () and "too long to keep (1 MB of samples" in shown_status(session)
 
 
 def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
@@ -723,14 +728,14 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
     assert all(c.maneuver == session.config.maneuver and c.arm == session.config.arm
                for c in compared)
     assert run_log.most_at_once == 1  # one after another
-    assert [k.label for k in session.kept] == [  # each with what else differs from the preset
+    assert [k.label for k in kept_of(session)] == [  # each with what else differs from the preset
         "δ = 0.14", "δ = 0.14, open-loop", "δ = 0.14, nontracking", "δ = 0.14, tracking"]
-    assert [k.result.config for k in session.kept[1:]] == compared
+    assert [k.result.config for k in kept_of(session)[1:]] == compared
     assert "replacing “δ = 0.12” to keep at most 4" in shown_status(session)
     assert session.result.config.controller.kind == "tracking"  # the current run stays
     session.controls.compare.show_arms.value = True  # each kept run's arm, on the clock
     wait_until(lambda: len(session.player.arm.kept) == MAX_KEPT, "the kept runs' arms drawn")
-    assert [mesh.color for mesh in session.player.arm.kept] == [k.color for k in session.kept]
+    assert [mesh.color for mesh in session.player.arm.kept] == [k.color for k in kept_of(session)]
     session.controls.compare.show_arms.value = False
     wait_until(lambda: not session.player.arm.kept, "the kept runs' arms gone")
 
@@ -742,9 +747,9 @@ def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log)
     session = new_session()
     click(session.controls.compare.compare[1])  # "Compare references"
     wait_idle(session)
-    assert [k.label for k in session.kept] == ["paper reference", "joint reference",
+    assert [k.label for k in kept_of(session)] == ["paper reference", "joint reference",
                                                "minimum-time reference"]
-    tf = {k.label: k.result.tf for k in session.kept}
+    tf = {k.label: k.result.tf for k in kept_of(session)}
     assert tf["minimum-time reference"] < tf["paper reference"] < tf["joint reference"]
     assert "Compared references: kept paper reference" in shown_status(session)
     assert session.result.config.maneuver.reference == "paper"  # the current run stays
@@ -757,8 +762,8 @@ def test_compare_references_and_shapers_keep_a_run_of_each(new_session, run_log)
     click(session.controls.compare.compare[2])  # "Compare shapers"
     wait_idle(session)
     shaped = {k.label.removeprefix("Reference = minimum-time, "): k.result  # (the run's)
-              for k in session.kept}
-    assert [k.label for k in session.kept] == [
+              for k in kept_of(session)}
+    assert [k.label for k in kept_of(session)] == [
         f"Reference = minimum-time, {label}" for label in ("no shaper", "ZV shaper",
                                                            "ZVD shaper")]
     for label in ("ZV shaper", "ZVD shaper"):
@@ -1011,7 +1016,7 @@ def test_a_new_tune_or_closing_the_tab_stops_the_tune(new_session, run_log,
     assert held_runs.started.wait(WAIT_S)
     session.close()  # the tab goes mid-tune
     held_runs.release.set()
-    wait_until(lambda: not session.running, "the run in progress")
+    wait_until(lambda: not session.runs.running, "the run in progress")
     assert len(run_log.configs) == runs + 1 + 10 + 1  # only the run that was in progress
 
 

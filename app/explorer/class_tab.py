@@ -61,13 +61,15 @@ class ClassTab:
     complete; `close()` leaves it."""
 
     def __init__(self, gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
-                 client: viser.ClientHandle | viser.ViserServer, classroom: Classroom,
+                 client: viser.ClientHandle | viser.ViserServer, classroom: Classroom | None,
                  values: ParamTabs, refusals: RefusedValues, kept_runs: KeptRunsPanel,
                  lessons: LessonsTab, state: Callable[[], tuple[fc.Config, fc.SimResult | None]],
                  load: Callable[[str | None, fc.Config], None],
                  tell: Callable[[str | None, str], None],
                  updating: Callable[[], AbstractContextManager[None]]) -> None:
-        self.gui, self.tabs, self.client, self.classroom = gui, tabs, client, classroom
+        """`classroom` None: a class of the tab's own, without an instructor."""
+        self.gui, self.tabs, self.client = gui, tabs, client
+        self.classroom = classroom or Classroom(None, state()[0], PATHS)
         self.values, self.kept_runs, self.lessons = values, kept_runs, lessons
         self.state, self.load, self.tell, self.updating = state, load, tell, updating
         self.member: int | None = None

@@ -39,7 +39,7 @@ from flexarm_core.simulation import arm_model
 
 from ..runs import KeptRun
 from .charts import add_results_panel
-from .class_tab import PATHS, ClassTab
+from .class_tab import ClassTab
 from .classroom import Classroom
 from .compare import KeptRunsPanel
 from .controls import PARAMS, add_param_tabs, show_value, widen_to
@@ -88,16 +88,13 @@ class Session:
                  runner: Runner | None = None, config: fc.Config | None = None,
                  connection: Connection | None = None, answers: bool = True,
                  classroom: Classroom | None = None) -> None:
-        """The tab starts from the shipped preset `preset` or, if `config` is given, from that
-        (listed in the preset dropdown as `preset`, before the shipped ones). `on_result` gets
-        each result that stayed on screen for SETTLED_S, so a dragged slider streams the value
-        it stopped at rather than every intermediate run. Runs, a sweep's runs and the files
-        to download are made by `runner` on the executor's threads (the server's: the tab's
-        pool.Lane, closed with the tab; by default, in this process); `connection` (the
-        server's) tells what the tab has yet to read and closes it. `answers` False hides the
-        lessons' answers for good (serve --hide-answers) unless the instructor shows them;
-        the tab joins `classroom` (the server's; by default a class of its own, without an
-        instructor)."""
+        """The tab starts from the shipped preset `preset`, or from `config` if given (listed
+        as `preset`). `on_result` gets each result that stayed on screen for SETTLED_S (a
+        dragged slider streams the value it stopped at). `runner` makes the runs and files on
+        the executor's threads (the server's: the tab's pool.Lane; by default, in this
+        process); `connection` tells what the tab has yet to read and closes it. `answers`
+        False hides the lessons' answers (serve --hide-answers) unless the instructor shows
+        them; the tab joins `classroom` (by default a class of its own)."""
         self.client, self.playback, self.on_result = client, playback, on_result
         self.runner = runner or InProcess()
         self.lock = threading.Lock()
@@ -142,10 +139,9 @@ class Session:
         self.kept_runs = KeptRunsPanel(gui, self.runs, self.runner, self._state,
                                        self.show_runs, self.tell)
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
-        self.class_tab = ClassTab(gui, tabs, client, classroom or Classroom(None, self.config,
-                                                                            PATHS),
-                                  values, self.refusals, self.kept_runs, self.lessons,
-                                  self._state, self.show_config, self.tell, self.updating_tab)
+        self.class_tab = ClassTab(gui, tabs, client, classroom, values, self.refusals,
+                                  self.kept_runs, self.lessons, self._state, self.show_config,
+                                  self.tell, self.updating_tab)
         self.downloads = Downloads(gui, client, self.runs, self.runner.run,
                                    lambda: (self.result, self.kept_runs.label(),
                                             self.kept_runs.kept), self.tell, connection,
@@ -177,14 +173,6 @@ class Session:
 
     def _set_value(self, path: str, value: Any) -> None:
         show_value(self.controls.params[path], value)  # its control runs it
-
-    @property
-    def running(self) -> bool:
-        return self.runs.running
-
-    @property
-    def kept(self) -> tuple[KeptRun, ...]:
-        return self.kept_runs.kept
 
     # Values -------------------------------------------------------------------------------
 
