@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
@@ -54,17 +55,20 @@ def tip_deflection_row(config: fc.Config) -> str:
     return f"max tip deflection [mm]\t{significant(tip[0] * 1e3)}\t{significant(tip[1] * 1e3)}"
 
 
-@pytest.fixture
-def open_tab(browser, server_url: str) -> Iterator:
-    """Opens the explorer in a fresh browser context (its own tab and session), paused, in
-    its Maneuver tab."""
+@contextlib.contextmanager
+def page_opener(browser, url: str, init_script: str | None = None) -> Iterator:
+    """A function that opens the explorer at `url` in a fresh browser context (its own tab and
+    session; `init_script` run in it first), paused, in its Maneuver tab; the contexts close
+    on leaving."""
     contexts = []
 
     def open_() -> object:
         contexts.append(browser.new_context(viewport={"width": 1280, "height": 800},
                                             accept_downloads=True))
+        if init_script is not None:
+            contexts[-1].add_init_script(init_script)
         page = contexts[-1].new_page()
-        page.goto(server_url, timeout=FIRST_LOAD_MS)
+        page.goto(url, timeout=FIRST_LOAD_MS)
         wait_for_text(page, PAPER_TF, FIRST_LOAD_MS)
         # Pause: with software WebGL a playing animation leaves Playwright few idle frames.
         page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
@@ -72,9 +76,18 @@ def open_tab(browser, server_url: str) -> Iterator:
         page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)  # (after Start here)
         return page
 
-    yield open_
-    for context in contexts:
-        context.close()
+    try:
+        yield open_
+    finally:
+        for context in contexts:
+            context.close()
+
+
+@pytest.fixture
+def open_tab(browser, server_url: str) -> Iterator:
+    """Opens the explorer in a fresh browser context, paused, in its Maneuver tab."""
+    with page_opener(browser, server_url) as open_:
+        yield open_
 
 
 def wait_for_text(page, text: str, timeout_ms: float = UPDATE_MS) -> None:

@@ -4,7 +4,6 @@ to send what no browser would, tests/viser_client.py's websocket tabs."""
 
 from __future__ import annotations
 
-import html
 import re
 from collections.abc import Iterator
 from pathlib import Path
@@ -13,15 +12,14 @@ import pytest
 from cli_run import run_flexarm
 from serving import Served, serve_flexarm
 from test_browser import (
-    FIRST_LOAD_MS,
-    PAPER_TF,
     UPDATE_MS,
     expected_tf,
+    page_opener,
     type_value,
     value_box,
     wait_for_text,
 )
-from viser_client import ViserTab
+from viser_client import ViserTab, running_tab, status_line
 
 import flexarm_core as fc
 from app.explorer.classroom import ATTEMPTS_PER_TAB
@@ -45,36 +43,10 @@ def served(tmp_path: Path) -> Iterator[Served]:
 
 @pytest.fixture
 def open_page(browser, served: Served) -> Iterator:
-    """Opens the explorer in a fresh browser context (its own tab and session), paused, its
-    3D view hidden, in its Maneuver tab."""
-    contexts = []
-
-    def open_() -> object:
-        contexts.append(browser.new_context(viewport={"width": 1280, "height": 800},
-                                            accept_downloads=True))
-        contexts[-1].add_init_script(NO_3D_VIEW)
-        page = contexts[-1].new_page()
-        page.goto(served.url, timeout=FIRST_LOAD_MS)
-        wait_for_text(page, PAPER_TF, FIRST_LOAD_MS)
-        page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
-        page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
-        page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)  # (after Start here)
-        return page
-
-    yield open_
-    for context in contexts:
-        context.close()
-
-
-def status_of(tab: ViserTab) -> str:
-    """The text of a websocket tab's status line."""
-    return html.unescape(re.sub(r"<[^>]+>", "", tab.text_containing("flexarm-status")))
-
-
-def open_ws_tab(served: Served) -> ViserTab:
-    tab = ViserTab(served.url)
-    tab.wait_for(lambda: "Simulated in" in status_of(tab), "the first run")
-    return tab
+    """Opens the explorer in a fresh browser context, paused, its 3D view hidden, in its
+    Maneuver tab."""
+    with page_opener(browser, served.url, NO_3D_VIEW) as open_:
+        yield open_
 
 
 def claim(page, secret: str) -> None:
@@ -138,7 +110,7 @@ def test_send_to_class_changes_delta_and_the_results_in_a_students_tab(open_page
 @pytest.mark.browser
 def test_a_locked_field_cannot_be_changed_from_a_students_tab(open_page, served) -> None:
     teacher, student = open_page(), open_page()
-    with open_ws_tab(served) as script:  # a student sending the value without a browser
+    with running_tab(served.url) as script:  # a student sending the value without a browser
         claim(teacher, SECRET)
         class_tab(teacher)
         teacher.get_by_text("Lock δ").click(timeout=UPDATE_MS)
@@ -150,7 +122,7 @@ def test_a_locked_field_cannot_be_changed_from_a_students_tab(open_page, served)
         delta = script.find("δ [s]")
         script.wait_for(lambda: script.prop(delta, "disabled") is True, "δ disabled")
         script.send_update(delta, {"value": "0.3"})  # the typed text, as a browser sends it
-        script.wait_for(lambda: "maneuver.delta: locked by the instructor" in status_of(
+        script.wait_for(lambda: "maneuver.delta: locked by the instructor" in status_line(
             script), "the refusal")
         slider = delta_slider(script)
         script.send_update(slider, {"value": 0.3})
@@ -167,7 +139,7 @@ def test_the_board_shows_named_students_and_a_shared_run_reaches_every_tab(
     """Two students in Chromium; the instructor's tab a websocket one (a third Chromium tab
     on this loaded machine is too slow to drive)."""
     ada, bob = open_page(), open_page()
-    with open_ws_tab(served) as teacher:
+    with running_tab(served.url) as teacher:
         claim_ws(teacher, SECRET)
         for page, name, delta in ((ada, "Ada", "0.3"), (bob, "Bob", "0.2")):
             type_value(page, "Your name", name)
@@ -196,8 +168,8 @@ def test_the_board_shows_named_students_and_a_shared_run_reaches_every_tab(
 
 
 def test_the_challenge_ranks_the_students_best_runs(served: Served) -> None:
-    teacher = open_ws_tab(served)
-    students = [open_ws_tab(served) for _ in range(3)]
+    teacher = running_tab(served.url)
+    students = [running_tab(served.url) for _ in range(3)]
     try:
         claim_ws(teacher, SECRET)
         goal = teacher.find("Goal")
@@ -232,6 +204,6 @@ def test_serve_prints_a_random_secret_that_works_and_refuses_a_short_given_one(
     with serve_flexarm(log=tmp_path / "serve.log") as served:
         secret = re.search(r"instructor secret: (\S+)", served.output()).group(1)
         assert len(secret) >= 20  # 16 random bytes, URL-safe
-        with open_ws_tab(served) as tab:
+        with running_tab(served.url) as tab:
             claim_ws(tab, secret)
             tab.find("Send to class")  # its Class tab

@@ -35,7 +35,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from processes import cpu_ticks
 from serving import FLEXARM, START_S, Served, serve_flexarm
-from viser_client import CAMERA, ViserTab
+from viser_client import CAMERA, ViserTab, running_tab, status_line
 from waiting import WAIT_S, wait_until
 from websockets.exceptions import ConnectionClosed
 
@@ -64,18 +64,6 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Served]:
         yield served
 
 
-def status(tab: ViserTab) -> str:
-    """The text of the tab's status line."""
-    return html.unescape(re.sub(r"<[^>]+>", "", tab.text_containing("flexarm-status")))
-
-
-def open_tab(served: Served) -> ViserTab:
-    """A tab whose session has finished its first run."""
-    tab = ViserTab(served.url)
-    tab.wait_for(lambda: "Simulated in" in status(tab), "the first run")
-    return tab
-
-
 def config_message(path: str, value: Any) -> str:
     """What the configuration says of this value at this path (the paper preset's)."""
     with pytest.raises(fc.ConfigError) as refused:
@@ -95,7 +83,7 @@ def pause(tab: ViserTab) -> None:
 
 
 def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) -> None:
-    with open_tab(served) as hostile, open_tab(served) as other:
+    with running_tab(served.url) as hostile, running_tab(served.url) as other:
         pause(hostile)  # so that everything it receives answers what it sends
         log_before, received_before, sent = len(served.output()), hostile.received, 0
         for uuid_, control in hostile.inputs().items():
@@ -115,7 +103,7 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
                     expected = config_message(LABEL_PATHS[label], value)
                 else:
                     expected = f"{label}: must be "
-                hostile.wait_for(lambda expected=expected: expected in status(hostile),
+                hostile.wait_for(lambda expected=expected: expected in status_line(hostile),
                                  f"{label} refusing {value!r}")
                 hostile.wait_for(lambda u=uuid_, n=answers: hostile.value_updates.get(u, 0) > n,
                                  f"{label} set back to the server's value")
@@ -130,7 +118,7 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
             tab.wait_for(lambda tab=tab: expected_tf in tab.text_containing("tf ="),
                          "the run of δ = 0.3")
             # (the status follows once the tab's turn on the pool is over)
-            tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "the run's status")
+            tab.wait_for(lambda tab=tab: "Simulated in" in status_line(tab), "the run's status")
         time_slider = other.find("Time [s]")
         shown = other.value(time_slider)
         other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
@@ -140,13 +128,13 @@ def test_integers_too_big_to_send_back_are_refused_and_the_tab_goes_on(served: S
     """viser sends an integer control's value back as a 64-bit integer: a whole number beyond
     that (or beyond a double's exact integers) is refused with the field's message, not taken
     (which would close the tab when the value could not be sent back)."""
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         for label in ("Modes link 1", "Delay [samples]", "Noise seed"):
             uuid_ = tab.find(label)
             for value in ("1e30", str(2**63), str(-(2**63)), "1152921504606846976"):
                 tab.send_update(uuid_, {"value": value})  # typed into its box
                 expected = config_message(LABEL_PATHS[label], int(float(value)))
-                tab.wait_for(lambda expected=expected: expected in status(tab),
+                tab.wait_for(lambda expected=expected: expected in status_line(tab),
                              f"{label} refusing {value!r}")
         assert tab.close_error is None and not tab.closed.is_set()
         tab.send_update(tab.find("δ [s]"), {"value": "0.3"})
@@ -154,7 +142,7 @@ def test_integers_too_big_to_send_back_are_refused_and_the_tab_goes_on(served: S
 
 
 def test_properties_a_browser_never_sends_are_ignored(served: Served) -> None:
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         for uuid_ in tab.inputs():
             tab.send_update(uuid_, {"update_cb": "x", "sync_cb": 1, "label": "hacked",
                                     "removed": True, "min": math.nan})
@@ -168,7 +156,7 @@ def test_properties_a_browser_never_sends_are_ignored(served: Served) -> None:
 
 def test_an_upload_to_a_control_is_refused_and_not_buffered(served: Served) -> None:
     part, parts = 60 * 1024, 350  # 21 MB in parts under the size limit, sent within the rate
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         delta = tab.find("δ [s]")
         before = served.status()["rss_kb"]
         transfer = str(uuid.uuid4())
@@ -204,12 +192,12 @@ def send_part(tab: ViserTab, button: str, transfer: str, index: int, content: by
 
 def test_an_oversized_upload_is_refused_with_a_message_and_not_buffered(served: Served) -> None:
     part = UPLOAD_PART_BYTES  # as a browser sends a 5 MB file
-    with open_tab(served) as tab, open_tab(served) as other:
+    with running_tab(served.url) as tab, running_tab(served.url) as other:
         button = tab.find("Upload settings", inputs_only=False)
         before, log_from = served.status()["rss_kb"], len(served.output())
         transfer = start_upload(tab, button, "big.rrd", 10 * part, 10)
         tab.wait_for(lambda: "Settings not loaded: big.rrd: larger than 1,000,000 bytes (a "
-                     "preset is 1 KB)." in status(tab), "the refusal")
+                     "preset is 1 KB)." in status_line(tab), "the refusal")
         tab.wait_for(lambda: tab.acks == 1, "the tab told the transfer is over")
         for index in range(10):
             send_part(tab, button, transfer, index, b"x" * part)
@@ -219,8 +207,8 @@ def test_an_oversized_upload_is_refused_with_a_message_and_not_buffered(served: 
         # Declared within the limit, but more sent than declared: dropped, and said.
         transfer = start_upload(tab, button, "liar.toml", 1000, 1)
         send_part(tab, button, transfer, 0, b"#" * 2000)
-        tab.wait_for(lambda: "liar.toml: the upload sent other than it declared" in status(tab),
-                     "the second refusal")
+        tab.wait_for(lambda: "liar.toml: the upload sent other than it declared"
+                     in status_line(tab), "the second refusal")
         assert tab.acks == 1
         # To another control than the upload button: dropped unread.
         transfer = start_upload(tab, tab.find("δ [s]"), "x.toml", 10, 1)
@@ -236,14 +224,14 @@ def test_an_oversized_upload_is_refused_with_a_message_and_not_buffered(served: 
         assert tab.value(tab.find("Preset")) == "mine" and tab.acks == 2
         tab.send_update(button, {"value": {"name": "x", "content": b"x"}})  # not as a file
         tab.wait_for(lambda: "Upload settings: must be a file chosen with the button, got "
-                     in status(tab), "the value refused")
+                     in status_line(tab), "the value refused")
         other.send_update(other.find("δ [s]"), {"value": "0.3"})  # the other tab goes on
         other.wait_for(lambda: tf_text(0.3) in other.text_containing("tf ="), "δ = 0.3")
         assert "Traceback" not in served.output()[log_from:]
 
 
 def test_a_big_message_that_is_not_an_uploaded_part_closes_its_tab(served: Served) -> None:
-    with open_tab(served) as tab, open_tab(served) as other:
+    with running_tab(served.url) as tab, running_tab(served.url) as other:
         tab.send_update(tab.find("Run label"), {"value": "x" * (MAX_MESSAGE_BYTES + 1)})
         assert tab.closed.wait(WAIT_S)
         other.send_update(other.find("δ [s]"), {"value": "0.3"})
@@ -251,7 +239,7 @@ def test_a_big_message_that_is_not_an_uploaded_part_closes_its_tab(served: Serve
 
 
 def test_a_tab_that_floods_the_server_is_closed_and_the_others_go_on(served: Served) -> None:
-    with open_tab(served) as other, open_tab(served) as flooding:
+    with running_tab(served.url) as other, running_tab(served.url) as flooding:
         delta, log_from = flooding.find("δ [s]"), len(served.output())
         for i in range(MAX_BURST + 1000):
             try:
@@ -271,16 +259,16 @@ def test_a_tab_that_floods_the_server_is_closed_and_the_others_go_on(served: Ser
 
 
 def test_preset_names_that_are_paths_are_refused(served: Served) -> None:
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         preset = tab.find("Preset")
         for name in ("../../x", "/etc/passwd", "../assets/presets/paper", "paper.toml"):
             tab.send_update(preset, {"value": name})
             tab.wait_for(lambda name=name: f"Preset: must be one of "
-                         f"{', '.join(fc.preset_names())}, got {name!r}" in status(tab),
+                         f"{', '.join(fc.preset_names())}, got {name!r}" in status_line(tab),
                          f"{name!r} refused")
             assert tab.value(preset) == "paper"
         tab.send_update(preset, {"value": "de-luca-siciliano-1991"})  # a shipped one loads
-        tab.wait_for(lambda: "Simulated in" in status(tab), "the preset's run")
+        tab.wait_for(lambda: "Simulated in" in status_line(tab), "the preset's run")
 
 
 def test_a_session_refuses_a_preset_that_is_not_shipped() -> None:
@@ -384,7 +372,7 @@ def test_tabs_that_leave_during_setup_leave_no_session_and_no_memory(served: Ser
         wait_until(lambda: re.findall(r"(\d+) total\)", served.output())[-1:] == ["0"],
                    "the server to close every connection")
         log_from = len(served.output())
-        with open_tab(served):  # the only session now open is this one's
+        with running_tab(served.url):  # the only session now open is this one's
             wait_until(lambda: open_count(served, log_from)[:1] == [1], "this tab's session")
         wait_until(lambda: open_count(served, log_from)[-1:] == [0], "every session closed")
         return served.status()
@@ -400,7 +388,7 @@ def test_tabs_that_leave_during_setup_leave_no_session_and_no_memory(served: Ser
 
 
 def test_downloads_release_their_recordings(served: Served) -> None:
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         download = tab.find("Download recording (.rrd)")
 
         def one() -> None:
@@ -482,12 +470,12 @@ def simulation_workers(served: Served) -> list[int]:
 
 
 def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         metrics = tab.text_containing("tf =")
         tab.send_update(tab.find("Modes link 1"), {"value": "6"})
         # Its metrics, then the status after them (not the status of the run before).
         tab.wait_for(lambda: tab.text_containing("tf =") != metrics
-                     and "Simulated in" in status(tab), "the six-mode run")
+                     and "Simulated in" in status_line(tab), "the six-mode run")
         workers = simulation_workers(served)
         assert workers, "the simulations run in worker processes"
         tab.send_update(tab.find("Settle time [s]"), {"value": "40"})  # a run of seconds
@@ -496,12 +484,12 @@ def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
                      "a worker to be 0.2 s into the long run")
         for pid in workers:  # as the out-of-memory killer would
             os.kill(pid, signal.SIGKILL)
-        tab.wait_for(lambda: "worker process running this simulation stopped" in status(tab),
+        tab.wait_for(lambda: "worker process running this simulation stopped" in status_line(tab),
                      "the tab to be told")
         tab.send_update(tab.find("Settle time [s]"), {"value": "2"})
-        tab.wait_for(lambda: "Simulated in" in status(tab), "the next run")
+        tab.wait_for(lambda: "Simulated in" in status_line(tab), "the next run")
         assert not set(workers) & set(simulation_workers(served))  # replaced
-    with open_tab(served):  # a new tab works too
+    with running_tab(served.url):  # a new tab works too
         pass
 
 
@@ -510,10 +498,10 @@ def test_tabs_that_never_read_their_downloads_hold_one_each_and_free_it(served: 
     for each, keeps only what it has not sent of it, refuses the others until it has left
     (once the tab reads again, its status says so), and frees it all when the tabs go. The
     server's peak memory over all of it stays within 100 MB of where it began."""
-    with open_tab(served):
+    with running_tab(served.url):
         pass
     wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
-    tabs = [open_tab(served) for _ in range(4)]
+    tabs = [running_tab(served.url) for _ in range(4)]
     try:
         buttons = [tab.find("Download recording (.rrd)") for tab in tabs]
         baseline = served.status()
@@ -526,7 +514,7 @@ def test_tabs_that_never_read_their_downloads_hold_one_each_and_free_it(served: 
         for tab in tabs:
             tab.reading.set()  # reads again: one recording, and the others refused
             tab.wait_for(lambda tab=tab: tab.downloads >= 1 and "Not downloaded: the last "
-                         "download is still on its way" in status(tab), "the refusals")
+                         "download is still on its way" in status_line(tab), "the refusals")
     finally:
         for tab in tabs:
             tab.close()
@@ -554,7 +542,7 @@ def test_a_page_of_another_origin_cannot_open_a_tab(served: Served, origin: str)
     finally:
         tab.close()
     with ViserTab(served.url, origin=served.url) as own:  # the explorer's own page
-        own.wait_for(lambda: "Simulated in" in status(own), "the first run")
+        own.wait_for(lambda: "Simulated in" in status_line(own), "the first run")
 
 
 def test_tabs_over_the_limit_of_an_address_are_told_and_others_served(tmp_path) -> None:
@@ -562,14 +550,14 @@ def test_tabs_over_the_limit_of_an_address_are_told_and_others_served(tmp_path) 
         first = [ViserTab(served.url, source="127.0.0.3") for _ in range(2)]
         try:
             for tab in first:
-                tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "a first run")
+                tab.wait_for(lambda tab=tab: "Simulated in" in status_line(tab), "a first run")
             with ViserTab(served.url, source="127.0.0.3") as third:
                 third.wait_for(lambda: bool(third.text_containing("This tab has no session")),
                                "the refused tab's message")
                 assert "127.0.0.3" in third.text_containing("This tab has no session")
                 assert not third.inputs()  # no controls: nothing to run
             with ViserTab(served.url, source="127.0.0.4") as elsewhere:
-                elsewhere.wait_for(lambda: "Simulated in" in status(elsewhere),
+                elsewhere.wait_for(lambda: "Simulated in" in status_line(elsewhere),
                                    "another address's run")
             extra = [ViserTab(served.url, camera=False, source="127.0.0.3") for _ in range(3)]
             try:  # beyond twice the limit a connection is closed at once
@@ -590,7 +578,7 @@ def test_floods_from_the_tabs_of_one_address_leave_others_their_share(served: Se
     victim = ViserTab(served.url, source="127.0.0.6")
     flooders = [ViserTab(served.url, source="127.0.0.5") for _ in range(5)]
     try:
-        victim.wait_for(lambda: "Simulated in" in status(victim), "the victim's first run")
+        victim.wait_for(lambda: "Simulated in" in status_line(victim), "the victim's first run")
         boxes = [tab.find("δ [s]") for tab in flooders]
         stop = threading.Event()
 
@@ -637,12 +625,12 @@ def test_closed_tabs_free_their_results(served: Served) -> None:
                                                      "simulation.sample_rate": 10_000.0})
     assert fc.run_budget(big).n_samples >= 190_000
     content = fc.config_to_toml(big).encode()
-    with open_tab(served):
+    with running_tab(served.url):
         pass
     wait_until(lambda: open_count(served, 0)[-1:] == [0], "every session closed")
     baseline, left = served.status()["rss_kb"], []
     for _ in range(3):
-        tabs = [open_tab(served) for _ in range(4)]
+        tabs = [running_tab(served.url) for _ in range(4)]
         try:
             for tab in tabs:
                 button = tab.find("Upload settings", inputs_only=False)
@@ -679,14 +667,14 @@ def test_a_shared_explorer_gives_students_its_address_as_a_qr_code(tmp_path) -> 
         wait_until(lambda: "Students open " in served.output(), "the class address message")
         first = re.search(r"flexarm explorer: (http://\S+)", served.output())
         assert first is not None and "Students open " + first[1] in served.output()
-        with open_tab(served) as tab:
+        with running_tab(served.url) as tab:
             tab.send_update(tab.find("Class address (QR)"), {"value": True})
             tab.wait_for(lambda: "<svg" in tab.text_containing(first[1]), "the QR code")
 
 
 def test_a_loopback_explorer_shows_no_class_address(served: Served) -> None:
     assert "Students open" not in served.output()
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         assert tab.uuid_of("Class address (QR)") is None
 
 
@@ -702,14 +690,14 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
     victim = ViserTab(served.url, source="127.0.0.9")
     try:
         for tab in (*attackers, victim):
-            tab.wait_for(lambda tab=tab: "Simulated in" in status(tab), "a first run")
+            tab.wait_for(lambda tab=tab: "Simulated in" in status_line(tab), "a first run")
         for tab in attackers:
             for label, value in COSTLIEST_REAL_ARM.items():
                 tab.send_update(tab.find(label), {"value": str(value)})  # typed
             tab.send_update(tab.find("Number of runs"), {"value": "50"})
             tab.send_update(tab.find("Run sweep"), {"value": True})
         for tab in attackers:
-            tab.wait_for(lambda tab=tab: "sweep: " in status(tab), "the sweeps under way")
+            tab.wait_for(lambda tab=tab: "sweep: " in status_line(tab), "the sweeps under way")
         latencies, delta = [], victim.find("δ [s]")
         for value in (0.15, 0.2, 0.25, 0.3, 0.35):
             expected, started = tf_text(value), time.monotonic()
@@ -718,7 +706,7 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
                             f"the paper tab's run of δ = {value}")
             latencies.append(time.monotonic() - started)
         print(f"paper tab latencies beside two costly sweeps: {[f'{t:.3f}' for t in latencies]}")
-        assert all("sweep: " in status(tab) for tab in attackers)  # still sweeping meanwhile
+        assert all("sweep: " in status_line(tab) for tab in attackers)  # still sweeping meanwhile
         assert sorted(latencies)[len(latencies) // 2] < 1.0
     finally:
         for tab in (victim, *attackers):
@@ -753,7 +741,7 @@ def test_text_typed_into_a_number_box_runs_as_the_number_it_spells_or_is_refused
     """Through the websocket, as a browser sends what is typed into g11's box: the value
     the server then holds (its slider shows it) is the number the text spells, or the text is
     refused with g11's message and the value stays what it was; never another number."""
-    with open_tab(served) as tab:
+    with running_tab(served.url) as tab:
         box = tab.find("g11 [N·m/rad]")
         slider = next(uuid_ for uuid_, element in tab.inputs().items()
                       if element["type"] == "GuiSliderMessage"
@@ -765,7 +753,7 @@ def test_text_typed_into_a_number_box_runs_as_the_number_it_spells_or_is_refused
         if allowed and spelled != before:
             tab.wait_for(lambda: tab.value(slider) == spelled, f"g11 = {spelled} from {text!r}")
         elif not allowed:
-            tab.wait_for(lambda: "controller.g11: " in status(tab), f"{text!r} refused")
+            tab.wait_for(lambda: "controller.g11: " in status_line(tab), f"{text!r} refused")
             assert tab.value(slider) == before
             tab.wait_for(lambda: spelled_number(tab.value(box)) == before,
                          "the box showing the value in effect")

@@ -20,6 +20,8 @@ can await it (`until`) while other tabs or a browser go on in the same event loo
 from __future__ import annotations
 
 import asyncio
+import html
+import re
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -239,3 +241,15 @@ class ViserTab:
         """One property of an element as the server last sent it (None if it sent none)."""
         with self.lock:
             return self.elements[uuid]["props"].get(name)
+
+
+def status_line(tab: ViserTab) -> str:
+    """The text of the explorer's status line in this tab (tags dropped, entities decoded)."""
+    return html.unescape(re.sub(r"<[^>]+>", "", tab.text_containing("flexarm-status")))
+
+
+def running_tab(url: str) -> ViserTab:
+    """A tab on the explorer at `url` once its session has finished its first run."""
+    tab = ViserTab(url)
+    tab.wait_for(lambda: "Simulated in" in status_line(tab), "the first run")
+    return tab
