@@ -82,6 +82,19 @@ def test_no_module_imports_itself_through_others() -> None:
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph) or [])
 
 
+MAX_CLASS_LINES = 300  # a class a newcomer can read in one sitting
+
+
+def test_no_class_in_the_app_is_over_300_lines() -> None:
+    """The explorer's parts stay small: a class that grows past this splits into parts."""
+    long = [f"{path.relative_to(ROOT)}: {node.name}, {node.end_lineno - node.lineno + 1} lines"
+            for path in sorted((ROOT / "app").rglob("*.py"))
+            for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.ClassDef)
+            and node.end_lineno - node.lineno + 1 > MAX_CLASS_LINES]
+    assert not long, long
+
+
 def test_every_controller_kind_has_its_control_law() -> None:
     assert tuple(CONTROL_LAWS) == CONTROLLER_KINDS
 
