@@ -8,9 +8,10 @@ allowed range), 3 the reference maneuver cannot reach the target, 4 the simulati
 from __future__ import annotations
 
 import json
+import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Literal, TypeVar
+from typing import TYPE_CHECKING, Annotated, Literal, Optional, TypeVar
 
 from .exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_INVALID, EXIT_UNREACHABLE, fail
 
@@ -30,6 +31,12 @@ if TYPE_CHECKING:
 
 T = TypeVar("T")
 Output = Annotated[Path, tyro.conf.arg(aliases=("-o",))]
+# typing.Optional rather than `X | None` for the options: tyro checks an option's default
+# against a typing.Union itself, but imports typeguard for a types.UnionType (about 0.1 s of
+# every command's start).
+OptionalText = Optional[str]  # noqa: UP045
+OptionalPath = Optional[Path]  # noqa: UP045
+OptionalWhole = Optional[int]  # noqa: UP045
 
 
 def run_simulation(config: fc.Config) -> fc.SimResult:
@@ -51,10 +58,10 @@ def format_metrics(m: fc.Metrics) -> str:
 
 
 def simulate(
-    preset: str | None = None,
-    config: Path | None = None,
+    preset: OptionalText = None,
+    config: OptionalPath = None,
     json_: Annotated[bool, tyro.conf.arg(name="json")] = False,
-    csv: Path | None = None,
+    csv: OptionalPath = None,
 ) -> None:
     """Simulate a maneuver and print its metrics.
 
@@ -96,7 +103,7 @@ def simulate_and_write(preset: str | None, config: Path | None,
         fail(EXIT_INVALID, f"--output: {cannot}: {reason(exc)}")
 
 
-def record(output: Output, preset: str | None = None, config: Path | None = None,
+def record(output: Output, preset: OptionalText = None, config: OptionalPath = None,
            vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()) -> None:
     """Simulate a maneuver and write its rerun recording (.rrd) to share or open in rerun.
 
@@ -122,8 +129,8 @@ def record(output: Output, preset: str | None = None, config: Path | None = None
     print(f"{output} ({output.stat().st_size / 1e6:.1f} MB): open it with `rerun {output}`")
 
 
-def report(output: Output, preset: str | None = None, config: Path | None = None,
-           lesson: int | None = None, step: int | None = None,
+def report(output: Output, preset: OptionalText = None, config: OptionalPath = None,
+           lesson: OptionalWhole = None, step: OptionalWhole = None,
            vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()) -> None:
     """Simulate a maneuver and write its report: one HTML page that opens in any browser,
     offline, with the arm in 3D, the charts and tables of the explorer's results and every
@@ -214,7 +221,7 @@ def compared_runs(base: fc.Config, vary: list[str]) -> tuple[list[fc.SimResult],
     return [run_simulation(c) for c in study.configs], labels
 
 
-def figures(output: Output, preset: str | None = None, config: Path | None = None,
+def figures(output: Output, preset: OptionalText = None, config: OptionalPath = None,
             units: Literal["si", "paper"] = "si") -> None:
     """Write the paper's Figs. 4-9 of a maneuver (joint angles, phase portraits, torques;
     solid the flexible arm, dashed the reference) and U(t), one PNG each.
@@ -238,10 +245,10 @@ def figures(output: Output, preset: str | None = None, config: Path | None = Non
 def sweep(
     output: Output,
     vary: Annotated[list[str], tyro.conf.UseAppendAction],
-    preset: str | None = None,
-    config: Path | None = None,
-    workers: Annotated[str | None, tyro.conf.arg(metavar="N")] = None,
-    scheduler: str | None = None,
+    preset: OptionalText = None,
+    config: OptionalPath = None,
+    workers: Annotated[OptionalText, tyro.conf.arg(metavar="N")] = None,
+    scheduler: OptionalText = None,
     quiet: bool = False,
 ) -> None:
     """Simulate every combination of some values (a grid) and write sweep.csv, sweep.json and
@@ -291,15 +298,15 @@ def sweep(
 
 def tune(
     output: Output,
-    preset: str | None = None,
-    config: Path | None = None,
+    preset: OptionalText = None,
+    config: OptionalPath = None,
     vary: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
     objective: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
     constraint: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
     budget: Annotated[str, tyro.conf.arg(metavar="N")] = "500",
     seed: Annotated[str, tyro.conf.arg(metavar="S")] = "0",
-    workers: Annotated[str | None, tyro.conf.arg(metavar="N")] = None,
-    scheduler: str | None = None,
+    workers: Annotated[OptionalText, tyro.conf.arg(metavar="N")] = None,
+    scheduler: OptionalText = None,
     quiet: bool = False,
 ) -> None:
     """Search the controller's gains (or other values) for the trade-off between objectives
@@ -376,15 +383,15 @@ def tune(
 def serve(
     host: str = "127.0.0.1",
     port: int = 8080,
-    preset: str | None = None,
-    config: Path | None = None,
+    preset: OptionalText = None,
+    config: OptionalPath = None,
     rerun: Literal["web", "spawn", "connect", "off"] = "web",
-    rerun_url: str | None = None,
-    rerun_port: int | None = None,
+    rerun_url: OptionalText = None,
+    rerun_port: OptionalWhole = None,
     tabs_per_address: int = 8,
     allow_origin: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = (),
     hide_answers: bool = False,
-    instructor_token: str | None = None,
+    instructor_token: OptionalText = None,
 ) -> None:
     """Start the explorer and serve it until Ctrl-C.
 
@@ -421,7 +428,7 @@ def serve(
 
 def lesson(
     action: Annotated[Literal["list", "show"], tyro.conf.Positional],
-    number: Annotated[str | None, tyro.conf.Positional, tyro.conf.arg(metavar="[N]")] = None,
+    number: Annotated[OptionalText, tyro.conf.Positional, tyro.conf.arg(metavar="[N]")] = None,
 ) -> None:
     """List the lessons, or print one (Markdown) to hand out or project.
 
@@ -457,8 +464,12 @@ COMMANDS = {"simulate": simulate, "sweep": sweep, "tune": tune, "serve": serve,
 
 def main(argv: list[str] | None = None) -> None:
     """Run one command; Ctrl-C ends it quietly with status 130 (`serve` stops by itself)."""
+    args = sys.argv[1:] if argv is None else argv
     try:
-        tyro.extras.subcommand_cli_from_dict(COMMANDS, args=argv, prog="flexarm")
+        if args[:1] and args[0] in COMMANDS:  # that command's parser alone: a faster start
+            tyro.cli(COMMANDS[args[0]], args=args[1:], prog=f"flexarm {args[0]}")
+        else:
+            tyro.extras.subcommand_cli_from_dict(COMMANDS, args=args, prog="flexarm")
     except KeyboardInterrupt:
         raise SystemExit(EXIT_INTERRUPTED) from None
 

@@ -1,7 +1,7 @@
 """A short command imports only what it uses: `flexarm simulate` loads neither the explorer
 (viser) nor the figures (matplotlib) nor the recordings (rerun) nor scipy's integrators,
-optimisers or interpolators, and `import flexarm_core` loads none of these until a function
-needs them."""
+optimisers or interpolators nor a type checker, and `import flexarm_core` loads none of these
+until a function needs them."""
 
 from __future__ import annotations
 
@@ -43,6 +43,8 @@ def test_simulate_imports_no_explorer_figures_or_recordings() -> None:
     assert sorted(modules & {"viser", "matplotlib", "rerun", "rerun_bindings", "rerun_cli"}) == []
     # nor scipy beyond linalg: the roots it needs are the core's own (roots.py)
     assert sorted(modules & {"scipy.integrate", "scipy.optimize", "scipy.interpolate"}) == []
+    # nor the type checker tyro reaches for with options typed `X | None` (about 0.1 s)
+    assert "typeguard" not in modules
 
 
 def test_importing_the_physics_loads_no_integrator_optimiser_or_interpolator() -> None:
