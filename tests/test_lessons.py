@@ -57,12 +57,13 @@ def results_section(lesson: Lesson) -> str:
     return lesson.markdown.split("## What you should see", 1)[1].split("\n## ", 1)[0]
 
 
-def test_eight_lessons_in_the_order_a_course_takes_them() -> None:
-    assert [lesson.number for lesson in LESSONS] == [1, 2, 3, 4, 5, 6, 7, 8]
+def test_nine_lessons_in_the_order_a_course_takes_them() -> None:
+    assert [lesson.number for lesson in LESSONS] == [1, 2, 3, 4, 5, 6, 7, 8, 9]
     titles = [lesson.title for lesson in LESSONS]
     assert titles[0].startswith("The rigid reference") and "fails" in titles[5]
     assert "minimum time" in titles[6].lower()
     assert "root-moment feedback" in titles[7].lower()
+    assert "class" in titles[8].lower()  # the one for a class with its instructor
     for lesson in LESSONS:
         assert lesson.preset in fc.preset_names()
         assert lesson.steps and lesson.expectations, lesson.source
@@ -158,7 +159,7 @@ def test_a_step_is_the_preset_with_its_values_set() -> None:
     assert lesson.config(3).simulation.settle == 10.0
     with pytest.raises(IndexError, match="steps 1-3"):
         lesson.config(4)
-    assert find_lesson(9) is None
+    assert find_lesson(10) is None
 
 
 GOOD = """+++
@@ -274,7 +275,7 @@ def test_flexarm_lesson_list_and_show() -> None:
     assert out.startswith("# Root-moment feedback") and "+++" not in out
 
 
-@pytest.mark.parametrize("args", [["lesson", "show", "9"], ["lesson", "show", "x"],
+@pytest.mark.parametrize("args", [["lesson", "show", "10"], ["lesson", "show", "x"],
                                   ["lesson", "show"], ["lesson", "list", "2"]])
 def test_flexarm_lesson_refuses_a_bad_number_in_one_line(args: list[str]) -> None:
     status, out, err = flexarm(args)
