@@ -23,6 +23,7 @@ PHASE_POINTS = 200  # points per phase portrait curve
 
 REF, PEAK, COMMANDED = (6.0, 4.0), (2.0, 3.0), (1.0, 2.0)  # dash patterns: references,
 # actuator peaks, and the torques a controller commands (beyond a motor's limit, say)
+KEPT_SECOND = (4.0, 2.0)  # ... and a kept run's second series (its elbow, its link 2)
 
 # A real-arm series -> its ideal counterpart, which it equals when series() leaves it out.
 IDEAL = {"u1_cmd": "u1", "u2_cmd": "u2"}
@@ -77,10 +78,11 @@ class LineStyle:
 
 
 def _kept_style(run: KeptRun, name: str, first: bool) -> LineStyle:
-    """A kept run's series: its label in the legend, in its colour (the second of a chart's
-    pair thinner)."""
+    """A kept run's series: its label in the legend, in the run's colour; the second of a
+    chart's pair (the elbow's, link 2's) dashed, as the run's joints are told apart by their
+    line, its runs by their colour."""
     return LineStyle(f"{run.label}: {SERIES_INFO[name].label}", style.hex_color(run.color),
-                     width=1.5 if first else 0.75)
+                     None if first else KEPT_SECOND)
 
 
 def chart_styles(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[LineStyle]:

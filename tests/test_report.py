@@ -27,6 +27,7 @@ from app.report import report_html
 from app.report_scene import FRAMES_PER_S, MAX_ARM_FRAMES, frame_times
 from app.runs import KeptRun
 from app.style import KEPT
+from flexarm_core.result import SERIES_INFO
 
 HOSTILE = "<script>alert(1)</script>"
 # The only http:// the page may hold: XML namespace names (a name, never fetched).
@@ -76,6 +77,29 @@ def test_a_report_shows_the_run_and_each_kept_run_with_its_tf_and_label() -> Non
     # The 3D view's legend and the charts' name each kept run
     assert "kept: δ = 0.3" in page.body_text
     assert "δ = 0: shoulder θ1" in page.body_text
+
+
+def test_a_kept_runs_joints_differ_by_line_and_its_runs_by_colour() -> None:
+    """In every chart's legend, as drawn: the two series of a kept run (shoulder and elbow,
+    link 1 and link 2) in the run's one colour, the first solid and the second dashed; two
+    kept runs in two colours."""
+    runs = {"δ = 0": with_delta(0.0), "δ = 0.3": with_delta(0.3)}
+    html = report_html(paper(), "the paper's δ", kept_runs(*runs.items()))
+    items = re.findall(r'<li><svg[^>]*><line [^>]*stroke="(#[0-9a-f]{6})"[^>]*?'
+                       r'(stroke-dasharray="[^"]+")?/></svg>([^<]+)</li>', html)
+    for chart in CHARTS:
+        if len(chart.kept) != 2:
+            continue
+        colours = []
+        for label in runs:
+            (first, second) = [(colour, dash) for colour, dash, name in items
+                               if name.startswith(f"{label}: ")
+                               and name.removeprefix(f"{label}: ") in
+                               {SERIES_INFO[n].label for n in chart.kept}][:2]
+            assert first[0] == second[0], (chart.title, label)
+            assert first[1] == "" and second[1] != "", (chart.title, label)
+            colours.append(first[0])
+        assert colours[0] != colours[1], chart.title
 
 
 def test_a_report_lists_every_parameter_with_its_unit_and_the_version() -> None:
