@@ -9,8 +9,9 @@ of that second's change: 90 changes a member in ten minutes). `--every 1` makes 
 δ each second: 32 runs a second, more than two cores can make, which shows where the server
 saturates. Beside the class, the hostile part of one: 3 clients that make the arm as real
 (and costly) as it gets and sweep it, one sweep after another, and one that asks for a
-recording every 5 s and reads nothing (`--sweepers`, `--non-readers`). It passes when, for the
-class:
+recording every 5 s and reads nothing (`--sweepers`, `--non-readers`). And an instructor's
+tab (websocket, with the secret) sends the class a new δ every 30 s ("Send to class"). It
+passes when, for the class:
 
 - nothing fails: every change shows its tf, every download arrives whole, no run fails, no
   page error, no connection closes;
@@ -19,6 +20,8 @@ class:
   sent; the clock draws 30);
 - the server's memory (with its simulation workers) is flat after the first minute: it grows
   by at most 10% over the rest.
+- every setting the instructor sends reaches every websocket tab of the class (its
+  notification) within 2 s of the click.
 
 The Chromium tabs draw no 3D scene: they hide their canvases (bench_explorer.HIDE_3D) and their
 animation frames come once a second (SLOW_FRAMES_JS). With software WebGL a frame takes ~200 ms
@@ -75,6 +78,8 @@ from serving import Served, serve_flexarm
 from viser_client import decode_frame
 from websockets.exceptions import ConnectionClosed
 
+from app.explorer.class_tab import SENT_TITLE
+
 TARGET_MEDIAN_S = 0.500
 TARGET_FRAMES_PER_S = 27.0
 MEMORY_GROWTH_LIMIT = 0.10
@@ -86,6 +91,9 @@ CLASS_NICENESS = 10  # the clients' and tabs' CPU priority below the server's (s
 SLOW_FRAMES_JS = ("window.requestAnimationFrame = "
                   "callback => setTimeout(() => callback(performance.now()), 1000);")
 RESULTS = Path(__file__).with_name("soak.json")
+SECRET = "soak-instructor-secret"
+SEND_EVERY = 30  # [s] the instructor sends the class a new δ
+TARGET_SEND_S = 2.0  # ... which reaches every tab within this
 
 
 class SoakClient(Client):
@@ -93,6 +101,28 @@ class SoakClient(Client):
 
     DOWNLOAD = "Download recording (.rrd)"
     download_id = ""  # the download button's uuid, from start()
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.sends: list[float] = []  # when the instructor's settings arrived [perf_counter s]
+
+    def _watch(self, message: dict[str, Any]) -> None:
+        super()._watch(message)
+        if (message["type"] == "NotificationShowMessage"
+                and message["props"].get("title") == SENT_TITLE):
+            self.sends.append(time.perf_counter())
+
+    async def set_delta(self, delta: float) -> float | None:
+        """As Client.set_delta, but a setting the instructor sends meanwhile replaces the δ
+        sent: then not timed (None), nor a timeout."""
+        sends = len(self.sends)
+        start = time.perf_counter()
+        self.tab.send_update(self.delta_id, {"value": str(delta)})  # typed text
+        if await self.tab.until(lambda: self.shown_tf() == self.texts[delta]
+                                or len(self.sends) > sends, UPDATE_TIMEOUT_S):
+            return time.perf_counter() - start if len(self.sends) == sends else None
+        self.timeouts.append(f"δ = {delta}: metrics not shown within {UPDATE_TIMEOUT_S:g} s")
+        return None
 
     def ready(self) -> bool:
         return super().ready() and self.tab.uuid_of(self.DOWNLOAD) is not None
@@ -149,20 +179,27 @@ class Hostile(SoakClient):
 
 class Sweeper(Hostile):
     """The costliest student: makes the arm as real as it gets (backlash, rate noise, torque
-    limits) and sweeps it, one 50-run sweep after another. The class's criteria are measured on
-    the others; this one must not spoil them."""
+    limits) and sweeps it, one 50-run sweep after another, making it real again after each
+    setting the instructor sends. The class's criteria are measured on the others; this one
+    must not spoil them."""
 
     async def start(self) -> bool:
         if not await super().start():
             return False
-        for label, value in REAL_ARM.items():
-            self.tab.send_update(self.tab.find(label), {"value": str(value)})  # typed
+        self.make_real()
         self.tab.send_update(self.tab.find("Number of runs"), {"value": "50"})
         self.run_id = self.tab.find("Run sweep")
         return True
 
+    def make_real(self) -> None:
+        self.real_since = len(self.sends)
+        for label, value in REAL_ARM.items():
+            self.tab.send_update(self.tab.find(label), {"value": str(value)})  # typed
+
     async def act(self, k: int) -> None:
         """A new sweep whenever the last is done (the status line no longer runs one)."""
+        if len(self.sends) > self.real_since:
+            self.make_real()
         status = self.tab.text_containing("flexarm-status")
         if "sweep:" not in status:
             self.click(self.run_id)
@@ -180,6 +217,47 @@ class NonReader(Hostile):
     async def act(self, k: int) -> None:
         if k % 5 == 0:
             self.click(self.download_id)
+
+
+class Instructor(SoakClient):
+    """The instructor's tab: with the secret, it sends the class a new δ every SEND_EVERY
+    seconds and times each send from the click until every one of `students` had it."""
+
+    def __init__(self, url: str, texts: dict[float, str], students: list[SoakClient]) -> None:
+        super().__init__(url, texts, "127.0.0.1")
+        self.students = students
+        self.send_seconds: list[float] = []
+        self.missed: list[str] = []
+
+    async def start(self) -> bool:
+        if not await super().start():
+            return False
+        self.tab.send_update(self.tab.find("Instructor"), {"value": SECRET})
+        self.tab.send_update(self.tab.find("Become instructor"), {"value": True})
+        if not await self.tab.until(lambda: self.tab.uuid_of("Send to class") is not None,
+                                    UPDATE_TIMEOUT_S):
+            self.missed.append("the secret did not make a tab the instructor's")
+            return False
+        self.send_id = self.tab.find("Send to class")
+        return True
+
+    async def teach(self, k: int) -> None:
+        if k % SEND_EVERY != SEND_EVERY // 2:
+            return
+        delta = DELTAS[1 + (k // SEND_EVERY) % (len(DELTAS) - 1)]
+        await self.set_delta(delta)
+        before = [len(s.sends) for s in self.students]
+        start = time.perf_counter()
+        self.click(self.send_id)
+        arrived = await asyncio.gather(*(
+            s.tab.until(lambda s=s, n=n: len(s.sends) > n, UPDATE_TIMEOUT_S)
+            for s, n in zip(self.students, before, strict=True)))
+        if not all(arrived):
+            self.missed.append(f"δ = {delta} sent at {k} s reached {sum(arrived)} of "
+                               f"{len(arrived)} tabs within {UPDATE_TIMEOUT_S:g} s")
+            return
+        self.send_seconds.append(max(s.sends[n] for s, n in zip(self.students, before,
+                                                                strict=True)) - start)
 
 
 class PlaybackFrames:
@@ -278,9 +356,10 @@ async def soak(served: Served, clients: int, tabs: int, seconds: float, change_e
     hostile: list[Hostile] = [
         kind(served.url, texts, student_address(clients + k))
         for k, kind in enumerate((*[Sweeper] * sweepers, *[NonReader] * non_readers))]
-    for client in (*members, *hostile):
+    instructor = Instructor(served.url, texts, list(members))
+    for client in (*members, *hostile, instructor):
         client.connect()
-    ready = await asyncio.gather(*(c.start() for c in (*members, *hostile)))
+    ready = await asyncio.gather(*(c.start() for c in (*members, *hostile, instructor)))
     if not all(ready):
         raise RuntimeError(f"{ready.count(False)} of {len(ready)} clients never showed a "
                            "result")
@@ -302,19 +381,22 @@ async def soak(served: Served, clients: int, tabs: int, seconds: float, change_e
                               lambda k, i=i, m=m: act(m, i, k, change_every, latencies,
                                                       errors))
                 for i, m in enumerate(members)), *(
-                once_a_second(seconds, 0.5, h.misbehave) for h in hostile))
+                once_a_second(seconds, 0.5, h.misbehave) for h in hostile),
+                once_a_second(seconds, 0.25, instructor.teach))
         elapsed = time.monotonic() - started
         frame_rates = [(m.frames - f0) / elapsed for m, f0 in zip(members, frames_before,
                                                                     strict=True)]
         priority.cancel()
         await browser.close()
-    for client in (*members[:clients], *hostile):
+    for client in (*members[:clients], *hostile, instructor):
         client.close()
     for m in members:
         errors.extend(m.errors)
+    errors.extend(instructor.missed)
     downloads = sum(m.downloads for m in members)
     return {"latencies": latencies, "errors": errors, "memory_mb": memory,
-            "frame_rates": frame_rates, "downloads": downloads, "seconds": elapsed}
+            "frame_rates": frame_rates, "downloads": downloads, "seconds": elapsed,
+            "sends": instructor.send_seconds}
 
 
 def class_chromium_threads() -> list[int]:
@@ -364,7 +446,7 @@ def main() -> int:
     parser.add_argument("--non-readers", type=int, default=1,
                         help="clients besides the class that download and read nothing")
     args = parser.parse_args()
-    with serve_flexarm() as served:
+    with serve_flexarm("--instructor-token", SECRET) as served:
         # The class runs on this machine too; in a classroom it runs on the students' own. At a
         # lower CPU priority than the server, it measures the server rather than competing
         # with it for the cores (the Chromium tabs, started later, inherit the priority).
@@ -384,6 +466,8 @@ def main() -> int:
             slowest_frames >= TARGET_FRAMES_PER_S,
         f"memory after {WARM_UP_S:g} s grows <= {MEMORY_GROWTH_LIMIT:.0%}":
             growth <= MEMORY_GROWTH_LIMIT,
+        f"every send reaches every tab within {TARGET_SEND_S:g} s":
+            bool(m["sends"]) and max(m["sends"]) <= TARGET_SEND_S,
     }
     figures = {
         "clients": args.clients, "tabs": args.tabs, "sweepers": args.sweepers,
@@ -397,7 +481,10 @@ def main() -> int:
         "median_frames_per_s": statistics.median(m["frame_rates"]),
         "rss_mb_after_warm_up": after_warm_up, "rss_mb_peak_after_warm_up": peak,
         "rss_mb_end": memory[-1],
-        "rss_growth_after_warm_up": growth, "checks": checks,
+        "rss_growth_after_warm_up": growth,
+        "sends": len(m["sends"]), "slowest_send_s": max(m["sends"], default=None),
+        "median_send_s": statistics.median(m["sends"]) if m["sends"] else None,
+        "checks": checks,
         "first_errors": m["errors"][:20], "rss_mb": memory,
     }
     RESULTS.write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
@@ -411,7 +498,8 @@ def main() -> int:
           f"{slowest_frames:.1f} frames/s in the slowest tab (median "
           f"{figures['median_frames_per_s']:.1f}); server RSS {after_warm_up:.0f} MB after "
           f"{WARM_UP_S:g} s, at most {peak:.0f} MB after it ({growth:+.1%}), "
-          f"{memory[-1]:.0f} MB at the end")
+          f"{memory[-1]:.0f} MB at the end; {len(m['sends'])} sends to the class, the slowest "
+          f"reaching every tab in {max(m['sends'], default=float('nan')):.2f} s")
     for name, ok in checks.items():
         print(f"  {'pass' if ok else 'FAIL'}  {name}")
     for error in m["errors"][:10]:

@@ -31,6 +31,7 @@ from .lessons_tab import HIDE_ANSWER, SHOW_ANSWER, LessonsTab
 from .refusals import RefusedValues
 
 CHANGES_SHOWN = 6  # the values a notification or a board row names, at most
+SENT_TITLE = "From the instructor"  # the notification of a setting sent to the class
 PATHS = tuple(param.path for param in PARAMS)
 LOCKS = (  # the lock controls: label, the paths it locks
     ("Lock δ", ("maneuver.delta",)),
@@ -177,7 +178,7 @@ class ClassTab:
         before, _ = self.state()
         changes = differences(config, before, PATHS)
         self.load(None, self.pinned(config))
-        self.notify("From the instructor", f"{what}: {listed(changes) or 'nothing changed'}.")
+        self.notify(SENT_TITLE, f"{what}: {listed(changes) or 'nothing changed'}.")
 
     def locks(self, paths: frozenset[str]) -> None:
         self.locked = paths
