@@ -223,9 +223,10 @@ class Instructor(SoakClient):
     """The instructor's tab: with the secret, it sends the class a new δ every SEND_EVERY
     seconds and times each send from the click until every one of `students` had it."""
 
-    def __init__(self, url: str, texts: dict[float, str], students: list[SoakClient]) -> None:
+    def __init__(self, url: str, texts: dict[float, str], students: list[SoakClient],
+                 every: int = SEND_EVERY) -> None:
         super().__init__(url, texts, "127.0.0.1")
-        self.students = students
+        self.students, self.every = students, every
         self.send_seconds: list[float] = []
         self.missed: list[str] = []
 
@@ -242,9 +243,9 @@ class Instructor(SoakClient):
         return True
 
     async def teach(self, k: int) -> None:
-        if k % SEND_EVERY != SEND_EVERY // 2:
+        if k % self.every != self.every // 2:
             return
-        delta = DELTAS[1 + (k // SEND_EVERY) % (len(DELTAS) - 1)]
+        delta = DELTAS[1 + (k // self.every) % (len(DELTAS) - 1)]
         await self.set_delta(delta)
         before = [len(s.sends) for s in self.students]
         start = time.perf_counter()
@@ -347,7 +348,8 @@ async def act(member: SoakClient | SoakTab, index: int, k: int, change_every: in
 
 
 async def soak(served: Served, clients: int, tabs: int, seconds: float, change_every: int,
-               sweepers: int = 0, non_readers: int = 0) -> dict[str, Any]:
+               sweepers: int = 0, non_readers: int = 0,
+               send_every: int = SEND_EVERY) -> dict[str, Any]:
     from playwright.async_api import async_playwright
 
     texts = tf_texts()
@@ -356,10 +358,10 @@ async def soak(served: Served, clients: int, tabs: int, seconds: float, change_e
     hostile: list[Hostile] = [
         kind(served.url, texts, student_address(clients + k))
         for k, kind in enumerate((*[Sweeper] * sweepers, *[NonReader] * non_readers))]
-    instructor = Instructor(served.url, texts, list(members))
-    for client in (*members, *hostile, instructor):
+    instructors = [Instructor(served.url, texts, list(members), send_every)] if send_every else []
+    for client in (*members, *hostile, *instructors):
         client.connect()
-    ready = await asyncio.gather(*(c.start() for c in (*members, *hostile, instructor)))
+    ready = await asyncio.gather(*(c.start() for c in (*members, *hostile, *instructors)))
     if not all(ready):
         raise RuntimeError(f"{ready.count(False)} of {len(ready)} clients never showed a "
                            "result")
@@ -382,21 +384,22 @@ async def soak(served: Served, clients: int, tabs: int, seconds: float, change_e
                                                       errors))
                 for i, m in enumerate(members)), *(
                 once_a_second(seconds, 0.5, h.misbehave) for h in hostile),
-                once_a_second(seconds, 0.25, instructor.teach))
+                *(once_a_second(seconds, 0.25, i.teach) for i in instructors))
         elapsed = time.monotonic() - started
         frame_rates = [(m.frames - f0) / elapsed for m, f0 in zip(members, frames_before,
                                                                     strict=True)]
         priority.cancel()
         await browser.close()
-    for client in (*members[:clients], *hostile, instructor):
+    for client in (*members[:clients], *hostile, *instructors):
         client.close()
     for m in members:
         errors.extend(m.errors)
-    errors.extend(instructor.missed)
+    for instructor in instructors:
+        errors.extend(instructor.missed)
     downloads = sum(m.downloads for m in members)
     return {"latencies": latencies, "errors": errors, "memory_mb": memory,
             "frame_rates": frame_rates, "downloads": downloads, "seconds": elapsed,
-            "sends": instructor.send_seconds}
+            "sends": [s for i in instructors for s in i.send_seconds]}
 
 
 def class_chromium_threads() -> list[int]:
@@ -445,6 +448,9 @@ def main() -> int:
                         help="clients besides the class that sweep the costliest real arm")
     parser.add_argument("--non-readers", type=int, default=1,
                         help="clients besides the class that download and read nothing")
+    parser.add_argument("--send-every", type=int, default=SEND_EVERY,
+                        help="seconds between the instructor's sends to the class (0: no "
+                             "instructor)")
     args = parser.parse_args()
     with serve_flexarm("--instructor-token", SECRET) as served:
         # The class runs on this machine too; in a classroom it runs on the students' own. At a
@@ -452,7 +458,7 @@ def main() -> int:
         # with it for the cores (the Chromium tabs, started later, inherit the priority).
         os.nice(CLASS_NICENESS)
         m = asyncio.run(soak(served, args.clients, args.tabs, args.minutes * 60, args.every,
-                             args.sweepers, args.non_readers))
+                             args.sweepers, args.non_readers, args.send_every))
     memory = m["memory_mb"]
     after_warm_up = memory[min(len(memory) - 1, int(WARM_UP_S / 5))]  # sampled every 5 s
     peak = max(memory[int(WARM_UP_S / 5):] or memory)
@@ -467,7 +473,7 @@ def main() -> int:
         f"memory after {WARM_UP_S:g} s grows <= {MEMORY_GROWTH_LIMIT:.0%}":
             growth <= MEMORY_GROWTH_LIMIT,
         f"every send reaches every tab within {TARGET_SEND_S:g} s":
-            bool(m["sends"]) and max(m["sends"]) <= TARGET_SEND_S,
+            not args.send_every or (bool(m["sends"]) and max(m["sends"]) <= TARGET_SEND_S),
     }
     figures = {
         "clients": args.clients, "tabs": args.tabs, "sweepers": args.sweepers,
