@@ -49,6 +49,7 @@ def markdown_text(text: str) -> str:
 
 def download_name(preset: str, label: str | None, suffix: str = ".rrd") -> str:
     """"flexarm-paper-delta0.2-open-loop.rrd": the preset, then the label file-safe (none for
-    an unnamed run), then the suffix."""
+    an unnamed run, nor for one labelled with the preset's own name), then the suffix."""
+    name = file_safe(preset) or "run"
     slug = file_safe(label) if label else ""
-    return f"flexarm-{file_safe(preset) or 'run'}{'-' + slug if slug else ''}{suffix}"
+    return f"flexarm-{name}{'-' + slug if slug and slug != name else ''}{suffix}"

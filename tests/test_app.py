@@ -24,6 +24,7 @@ from waiting import wait_until
 
 import flexarm_core as fc
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
+from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
@@ -679,6 +680,9 @@ def test_labels_name_the_downloaded_file() -> None:
     assert file_safe("../<script>") == "script"
     assert download_name("paper", "δ = 0.2, open-loop") == "flexarm-paper-delta0.2-open-loop.rrd"
     assert download_name("paper", None) == "flexarm-paper.rrd"
+    # settings uploaded as "lab week 3" label their run so: the name once, not twice
+    named = fc.replace_paths(fc.load_preset("paper"), {"name": "lab week 3"})
+    assert download_name(named.name, default_label(named)) == "flexarm-lab-week-3.rrd"
 
 
 def test_a_tab_keeps_at_most_four_runs_removed_one_by_one_or_all(new_session) -> None:
