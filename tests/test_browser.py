@@ -210,6 +210,33 @@ def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
         context.close()
 
 
+def test_on_a_phone_the_results_and_charts_are_a_tab(browser, server_url: str) -> None:
+    """At 390 x 844, a phone held upright, there is no room beside the 3D view for a docked
+    results panel: the results are the control panel's "Results" tab, after "Start here",
+    with the metrics and the charts drawn on their data's range."""
+    context = browser.new_context(viewport={"width": 390, "height": 844})
+    try:
+        page = context.new_page()
+        page.goto(server_url, timeout=FIRST_LOAD_MS)
+        tabs = page.get_by_role("tab")
+        tabs.first.wait_for(timeout=FIRST_LOAD_MS)
+        assert [tabs.nth(i).inner_text().strip() for i in range(2)] == ["Start here",
+                                                                         "Results"]
+        page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
+        page.get_by_role("tab", name="Results").click(timeout=UPDATE_MS)
+        metrics = page.get_by_text(PAPER_TF).first
+        metrics.wait_for(timeout=FIRST_LOAD_MS)
+        metrics.scroll_into_view_if_needed(timeout=UPDATE_MS)
+        assert in_view(page, metrics)
+        chart = page.locator(".uplot", has_text="Joint angles [deg]")
+        chart.scroll_into_view_if_needed(timeout=UPDATE_MS)
+        assert in_view(page, chart.locator("canvas").first)
+        columns, rows = drawn_extent(page, "Joint angles [deg]")
+        assert columns > 0.6 and rows > 0.4, f"{columns:.0%} of the width, {rows:.0%} high"
+    finally:
+        context.close()
+
+
 def in_view(page, locator) -> bool:
     """Whether an element is on the screen as it is (not scrolled away, not hidden)."""
     box = locator.bounding_box(timeout=UPDATE_MS)

@@ -221,17 +221,26 @@ class ResultsPanel:
     plots: Plots
 
 
-def add_results_panel(gui: viser.GuiApi) -> ResultsPanel:
+def add_results_panel(gui: viser.GuiApi,
+                      tabs: viser.GuiTabGroupHandle | None = None) -> ResultsPanel:
     """The results panel, docked left, with the control panel docked right: the 3D view fills
-    the space between them."""
+    the space between them. Or, given the control panel's `tabs` (a portrait screen, a
+    phone's, has no room beside the 3D view for a docked panel), a "Results" tab there."""
+    if tabs is not None:
+        with tabs.add_tab("Results", viser.Icon.CHART_LINE):
+            return _results(gui)
     results = gui.add_panel()
     with results.add_tab("Results", viser.Icon.CHART_LINE):
-        panel = ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), gui.add_markdown(""),
-                             add_plots(gui))
+        panel = _results(gui)
     results.dock_left()
     results.set_width(RESULTS_WIDTH_PX)
     gui.main_panel.dock_right()
     return panel
+
+
+def _results(gui: viser.GuiApi) -> ResultsPanel:
+    return ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), gui.add_markdown(""),
+                        add_plots(gui))
 
 
 def add_plots(gui: viser.GuiApi) -> Plots:

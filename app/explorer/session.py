@@ -79,6 +79,16 @@ def in_range(path: str, value: Any) -> bool:
     return True
 
 
+def portrait(client: viser.ClientHandle | viser.ViserServer) -> bool:
+    """Whether the tab's 3D view is taller than it is wide (a phone held upright), as its first
+    camera pose says (the server itself, in tests, has none)."""
+    camera = getattr(client, "camera", None)
+    try:
+        return camera is not None and camera.image_height > camera.image_width
+    except AssertionError:  # (viser's: no camera pose yet)
+        return False
+
+
 class Session:
     """One browser tab. `client` is a viser ClientHandle (or, in tests, the server itself)."""
 
@@ -129,6 +139,7 @@ class Session:
                                    self.tell, self._refused_upload, self.updating_tab)
         tabs = gui.add_tab_group()
         self.lessons = LessonsTab(gui, tabs, self.show_config, self.updating_tab, answers)
+        self.results = add_results_panel(gui, tabs if portrait(client) else None)
         values = add_param_tabs(gui, tabs, self.config)
         self.refusals.param_paths.update({id(h): path for path, h in values.params.items()})
         self.refusals.texts.update(self.presets.texts())
@@ -147,7 +158,6 @@ class Session:
                                             self.kept_runs.kept), self.tell, connection,
                                    lambda: None if self.result is None
                                    else self.lessons.step_shown(self.result.config))
-        self.results = add_results_panel(gui)
         self.status_line.stale = self.results.stale
         p, d = self.player, self.downloads
         self.controls = Controls(
