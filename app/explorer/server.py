@@ -145,6 +145,7 @@ class Collector:
     def __init__(self) -> None:
         self.asked = threading.Event()
         self.trim = release_free_memory()
+        map_large_blocks()
         threading.Thread(target=self._run, name="collect", daemon=True).start()
 
     def soon(self) -> None:
@@ -162,6 +163,25 @@ class Collector:
 
 
 COLLECT_AFTER_S = (1.0, 2.0, 4.0, 8.0)  # pauses between a close's collections [s]
+
+
+MAPPED_BLOCK_BYTES = 1 << 20  # blocks of this size or more come from, and go back to, the system
+
+
+def map_large_blocks() -> None:
+    """glibc's mallopt(M_MMAP_THRESHOLD, MAPPED_BLOCK_BYTES): a block that large (a long run's
+    arrays, a recording) is mapped on its own and unmapped when freed. By default glibc raises
+    this threshold to the largest block freed so far (up to 32 MB), after which such blocks come
+    from the heap, where what is left around them keeps their pages; a no-op where the C
+    library has no mallopt."""
+    try:
+        mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(M_MMAP_THRESHOLD, MAPPED_BLOCK_BYTES)
+
+
+M_MMAP_THRESHOLD = -3  # (glibc's malloc.h)
 
 
 def release_free_memory() -> Callable[[], object]:
