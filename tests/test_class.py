@@ -108,6 +108,29 @@ def test_send_to_class_changes_delta_and_the_results_in_a_students_tab(open_page
 
 
 @pytest.mark.browser
+def test_in_three_browsers_a_send_reaches_both_students_and_the_board_names_them(
+        open_page) -> None:
+    """Three Chromium contexts: the instructor and two named students. A setting sent reaches
+    both students' results, and the instructor's board lists each by name with its tf."""
+    teacher, ada, bob = open_page(), open_page(), open_page()
+    for page, name in ((ada, "Ada"), (bob, "Bob")):
+        type_value(page, "Your name", name)
+    claim(teacher, SECRET)
+    type_value(teacher, "δ [s]", "0.3")
+    wait_for_text(teacher, expected_tf(delta=0.3))
+    class_tab(teacher)
+    teacher.get_by_role("button", name="Send to class").click(timeout=UPDATE_MS)
+    for page in (ada, bob):
+        wait_for_text(page, expected_tf(delta=0.3))
+    board = teacher.locator("table", has_text="differs from the setting sent")
+    tf = expected_tf(delta=0.3).split()[2]
+    for name in ("Ada", "Bob"):
+        row = board.locator("tr", has_text=name)
+        row.locator("td", has_text=tf).wait_for(timeout=UPDATE_MS)
+        assert "as sent" in row.inner_text(timeout=UPDATE_MS)
+
+
+@pytest.mark.browser
 def test_a_locked_field_cannot_be_changed_from_a_students_tab(open_page, served) -> None:
     teacher, student = open_page(), open_page()
     with running_tab(served.url) as script:  # a student sending the value without a browser
