@@ -706,7 +706,8 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
                             f"the paper tab's run of δ = {value}")
             latencies.append(time.monotonic() - started)
         print(f"paper tab latencies beside two costly sweeps: {[f'{t:.3f}' for t in latencies]}")
-        assert all("sweep: " in status_line(tab) for tab in attackers)  # still sweeping meanwhile
+        statuses = [status_line(tab) for tab in attackers]
+        assert all("sweep: " in s for s in statuses), statuses  # still sweeping meanwhile
         assert sorted(latencies)[len(latencies) // 2] < 1.0
     finally:
         for tab in (victim, *attackers):
