@@ -29,6 +29,7 @@ import os
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -154,12 +155,17 @@ class Client:
     def click(self, uuid: str) -> None:
         self.tab.send_update(uuid, {"value": True})
 
-    async def set_delta(self, delta: float) -> float | None:
-        """Send a new δ; seconds until its metrics arrived, or None after UPDATE_TIMEOUT_S."""
+    async def set_delta(self, delta: float,
+                        superseded: Callable[[], bool] | None = None) -> float | None:
+        """Send a new δ; seconds until its metrics arrived, or None after UPDATE_TIMEOUT_S. If
+        `superseded()` turns true meanwhile (something else replaced the δ sent), None, and no
+        timeout."""
         start = time.perf_counter()
         self.tab.send_update(self.delta_id, {"value": str(delta)})  # typed text
-        if await self.tab.until(lambda: self.shown_tf() == self.texts[delta], UPDATE_TIMEOUT_S):
-            return time.perf_counter() - start
+        replaced = superseded or (lambda: False)
+        if await self.tab.until(lambda: self.shown_tf() == self.texts[delta] or replaced(),
+                                UPDATE_TIMEOUT_S):
+            return None if replaced() else time.perf_counter() - start
         self.timeouts.append(f"δ = {delta}: metrics not shown within {UPDATE_TIMEOUT_S:g} s")
         return None
 

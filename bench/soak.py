@@ -112,17 +112,11 @@ class SoakClient(Client):
                 and message["props"].get("title") == SENT_TITLE):
             self.sends.append(time.perf_counter())
 
-    async def set_delta(self, delta: float) -> float | None:
+    async def set_delta(self, delta: float) -> float | None:  # type: ignore[override]
         """As Client.set_delta, but a setting the instructor sends meanwhile replaces the δ
         sent: then not timed (None), nor a timeout."""
         sends = len(self.sends)
-        start = time.perf_counter()
-        self.tab.send_update(self.delta_id, {"value": str(delta)})  # typed text
-        if await self.tab.until(lambda: self.shown_tf() == self.texts[delta]
-                                or len(self.sends) > sends, UPDATE_TIMEOUT_S):
-            return time.perf_counter() - start if len(self.sends) == sends else None
-        self.timeouts.append(f"δ = {delta}: metrics not shown within {UPDATE_TIMEOUT_S:g} s")
-        return None
+        return await super().set_delta(delta, lambda: len(self.sends) > sends)
 
     def ready(self) -> bool:
         return super().ready() and self.tab.uuid_of(self.DOWNLOAD) is not None
