@@ -358,8 +358,12 @@ def _unshaped_plan(model: ArmModel, maneuver: Maneuver) -> ReferencePlan:
     else:
         if peak_ratio(MAX_DURATION_S) > 1.0:
             raise _too_long(None)
-        tf = bracketed_root(lambda t: peak_ratio(t) - 1.0, 4 * delta, MAX_DURATION_S,
-                            xtol=1e-12, rtol=1e-10)
+        # The torques scale nearly as 1/tf^2, so log(peak ratio) is nearly linear in log tf:
+        # a secant search on the logarithms takes a few steps where one on tf takes twenty.
+        log_tf = bracketed_root(lambda s: math.log(peak_ratio(math.exp(s))),
+                                math.log(4 * delta), math.log(MAX_DURATION_S),
+                                xtol=1e-10, rtol=0.0)  # tf to 1e-10 of itself
+        tf = math.exp(log_tf)
     peaks = d_theta / profile_distance(tf, delta)
     return ReferencePlan("joint", smoothed_bang_bang(tf, delta), theta0, target, peaks,
                          theta0, maneuver.kp, maneuver.kv, tuple(warnings))
