@@ -67,6 +67,8 @@ SWITCHES: dict[str, tuple[dict[str, Any], bool]] = {
         {**DIGITAL, "controller.delay_samples": 1, **RATE_NOISE, **LIMITS, **BACKLASH}, False),
     "joint reference": ({"maneuver.reference": "joint"}, False),
     "minimum-time reference": ({"maneuver.reference": "minimum-time"}, False),
+    "minimum-time reference, delta 0.5 s": (
+        {"maneuver.reference": "minimum-time", "maneuver.delta": 0.5}, False),
 }
 
 
@@ -93,7 +95,7 @@ QUICK_SIZES = [SIZES[0], SIZES[3], SIZES[4]]
 def forget_runs() -> None:
     """Drop what flexarm keeps from the runs before: the next run is a new configuration's."""
     for cache in (simulation.arm_model, simulation.reused_plan, simulation.reused_reference,
-                  minimum_time._planned):
+                  minimum_time._planned, minimum_time._start, minimum_time._candidates_on_grid):
         cache.cache_clear()
 
 
@@ -132,7 +134,7 @@ def case_row(size: Size, name: str, switches: dict[str, Any], upper_bound: bool
             "baseline_s": budget.estimated_s, "ratio": ratio, "veto": veto,
             "note": (f"CPU time; baseline: the estimate, {budget.step_coordinates:,} "
                      f"step-coordinates at {budget.step_coordinate_s * 1e6:.3g} µs"
-                     + (f" + {budget.planning_s:g} s planning" if budget.planning_s else "")
+                     + (f" + {budget.planning_s:.3f} s planning" if budget.planning_s else "")
                      + f"; measured {seconds / budget.step_coordinates * 1e6:.3g} µs"
                      + (f" ({judged})" if judged else "")),
             "extra": {"estimated_s": budget.estimated_s, "cpu_s": samples, "wall_s": wall,

@@ -247,6 +247,18 @@ def minimum_time_maneuver(model: ArmModel, maneuver: Maneuver) -> MinimumTimeMan
                     tuple(maneuver.target_deg), tuple(maneuver.eta_ddot_max), delta, joint_tf)
 
 
+def continuation_steps(model: ArmModel, maneuver: Maneuver) -> float:
+    """The continuation's smoothing steps from delta = 0 to maneuver.delta (GRID_GROWTH),
+    estimated from the linear problem's tf instead of the one planned: what the time of a new
+    minimum-time plan grows with (simulation.run_budget costs it so). Nothing is planned."""
+    delta = maneuver.delta if maneuver.delta >= MIN_SMOOTHING_S else 0.0
+    problem = _Problem.of(RigidArm.of(model), tuple(maneuver.initial_deg),
+                          tuple(maneuver.target_deg), tuple(maneuver.eta_ddot_max))
+    if not problem.t_scale > 0:  # no move (plan_reference refuses it)
+        return 0.0
+    return math.log1p(4 * delta / (2 * problem.t_scale)) / math.log(GRID_GROWTH)
+
+
 @lru_cache(maxsize=64)
 def _planned(arm: RigidArm, initial_deg: tuple[float, float], target_deg: tuple[float, float],
              u_max: tuple[float, float], delta: float, joint_tf: float) -> MinimumTimeManeuver:

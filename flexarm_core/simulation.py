@@ -32,7 +32,7 @@ from .controller import (
     noise_torque,
 )
 from .integrator import GAUSS_C, arm_trajectory
-from .minimum_time import minimum_time_plan
+from .minimum_time import continuation_steps, minimum_time_plan
 from .model import ArmModel, build_model, mass_matrix, tip_deflections
 from .reference import (
     Reference,
@@ -66,11 +66,14 @@ STEP_PHASE = 1.0
 # step-coordinates (integrator steps x coordinates) at STEP_COORDINATE_S, plus what the real
 # arm's switches add to each:
 RUN_SETUP_S = 0.010  # [s] the arm's model, the reference's plan, the result's series
-MINIMUM_TIME_PLANNING_S = 0.25  # [s] a minimum-time reference's planning (the paper
-# maneuver's 0.22 s; 0.5-0.6 s when no maneuver is found)
+MINIMUM_TIME_PLANNING_S = 0.027  # [s] a new minimum-time reference's planning at delta = 0
+# (0.014-0.051 s over the presets' arms and targets all round) ...
+MINIMUM_TIME_STEP_S = 0.015  # [s] ... and more per smoothing step of its continuation
+# (minimum_time.continuation_steps: 0.05-0.19 s at delta = 0.5 s, about 5 steps)
 STEP_COORDINATE_S = 0.28e-6  # [s] of the paper's continuous linear loop
-DIGITAL_STEP_COORDINATE_S = 0.45e-6  # [s] of a digital controller's loop, whatever its
-# switches (its limits, dead zone and noise act on the torques held over a period)
+DIGITAL_STEP_COORDINATE_S = 0.3e-6  # [s] of a digital controller's loop, whatever its
+# switches (its limits, dead zone and noise act on the torques held over a period: 0.14-0.31
+# µs measured, the plain loop over a long settle the cheapest)
 # Under continuous control, more:
 NOISE_STEP_COORDINATE_S = 0.45e-6  # [s] with sensor noise: a new draw every step, so the
 # predictor misses and simplified Newton takes 3-4 iterations a step instead of 1-2
@@ -175,7 +178,10 @@ def run_budget(config: Config, model: ArmModel | None = None,
     control_rate = config.controller.sample_rate
     h, n_steps, stride = time_grid(model, duration, rate, control_rate)
     step_s, kinked_s = step_coordinate_seconds(config, model, h)
-    planning_s = MINIMUM_TIME_PLANNING_S if config.maneuver.reference == "minimum-time" else 0.0
+    planning_s = 0.0
+    if config.maneuver.reference == "minimum-time":
+        planning_s = MINIMUM_TIME_PLANNING_S + MINIMUM_TIME_STEP_S * continuation_steps(
+            model, config.maneuver)
     budget = RunBudget(config, tf, duration, h, n_steps, stride, model.n_coords,
                        sample_steps(h, control_rate), step_s, kinked_s, planning_s)
     if budget.step_coordinates > MAX_STEP_COORDINATES and control_rate and (

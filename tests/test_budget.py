@@ -134,7 +134,12 @@ def test_a_minimum_time_reference_is_costed_with_its_planning() -> None:
     joint = fc.run_budget(fc.replace_path(PAPER, "maneuver.reference", "joint"))
     planned = fc.run_budget(fc.replace_path(PAPER, "maneuver.reference", "minimum-time"))
     assert planned.step_coordinates == joint.step_coordinates  # costed at the joint's tf
-    assert planned.estimated_s > joint.estimated_s + 0.1  # planning takes a fifth of a second
+    assert planned.estimated_s > joint.estimated_s  # its planning is costed
+    smoothings = [fc.run_budget(fc.replace_paths(PAPER, {
+        "maneuver.reference": "minimum-time", "maneuver.delta": delta})).planning_s
+        for delta in (0.0, 0.1, 0.3, 0.5)]
+    assert smoothings == sorted(smoothings) and smoothings[0] < smoothings[-1], smoothings
+    # (more smoothing, a longer continuation from the maneuver without)
 
 
 def test_a_run_estimated_too_long_is_refused_by_its_noise() -> None:
