@@ -91,7 +91,8 @@ PLAYBACK_RATE = 300.0  # [Hz] what 30 fps playback needs at the slowest speed, 0
 FIRST_RUN_CODE = ("import time; t=time.perf_counter(); import flexarm_core as fc; "
                   "fc.simulate(fc.load_preset('paper')); print(time.perf_counter()-t)")
 CLI_ARGS = ["simulate", "--preset", "paper", "--json"]
-IMPORT_CODE = "import numpy, scipy.linalg"  # what any run of flexarm needs at the least
+IMPORT_CODE = "import numpy, scipy.linalg"  # the yardstick: a numerical program's usual imports (a
+# run of flexarm imports numpy alone)
 SIMULATE_CODE = ("import time, flexarm_core as fc; c=fc.load_preset('paper'); "
                  "t=time.perf_counter(); fc.simulate(c); print(time.perf_counter()-t)")
 

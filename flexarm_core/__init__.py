@@ -5,8 +5,8 @@
     >>> result = fc.simulate(fc.load_preset("paper"))
     >>> result.metrics.tf_s
 
-Importing it loads numpy and scipy.linalg, all of scipy a run needs (the roots and piecewise
-polynomials it needs are its own).
+Importing it loads numpy and no scipy: a run needs none (its roots, piecewise polynomials and
+generalized eigenvalues are its own).
 
 FLEXARM_PURE_PYTHON=1 in the environment runs the integrator's source as plain Python instead
 of its compiled extension (same results, far slower: for debugging and for comparison).

@@ -19,10 +19,17 @@ from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
 import numpy as np
-from scipy.linalg import eigh
 
 from .config import ArmParams, ConfigError, LinkParams
 from .modes import QUAD_W, QUAD_XI, BeamModes, ModeSearchError, beam_modes
+
+
+def generalized_eigenvalues(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The eigenvalues w of A v = w B v, ascending, for symmetric A and symmetric positive
+    definite B: those of L^-1 A L^-T with B = L L^T (numpy alone, no scipy to import)."""
+    L_inv = np.linalg.inv(np.linalg.cholesky(B))
+    C = L_inv @ A @ L_inv.T
+    return np.linalg.eigvalsh(0.5 * (C + C.T))
 
 
 def link2_mass(link2: LinkParams) -> float:
@@ -99,8 +106,8 @@ class ArmModel:
     def max_frequency(self) -> float:
         """The fastest free vibration of the arm at rest [rad/s]: sqrt of the largest
         eigenvalue of K v = w^2 M(0) v (no gyroscopic or control terms)."""
-        w2 = eigh(self.K, mass_matrix(self, np.zeros(self.n_coords)), eigvals_only=True)
-        return float(np.sqrt(max(w2.max(), 0.0)))
+        return float(np.sqrt(max(generalized_eigenvalues(
+            self.K, mass_matrix(self, np.zeros(self.n_coords))).max(), 0.0)))
 
     @property
     def link1_slice(self) -> slice:

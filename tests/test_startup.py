@@ -1,7 +1,6 @@
 """A short command imports only what it uses: `flexarm simulate` loads neither the explorer
-(viser) nor the figures (matplotlib) nor the recordings (rerun) nor scipy's integrators,
-optimisers or interpolators nor a type checker, and `import flexarm_core` loads none of these
-until a function needs them."""
+(viser) nor the figures (matplotlib) nor the recordings (rerun) nor scipy nor a type checker,
+and `import flexarm_core` loads none of these until a function needs them."""
 
 from __future__ import annotations
 
@@ -39,18 +38,19 @@ def test_simulate_imports_no_explorer_figures_or_recordings() -> None:
         "from app import cli\ncli.main(['simulate', '--preset', 'paper', '--json'])")
     metrics = json.loads(printed[0])  # the command ran to its output
     assert 0.5 < metrics["tf_s"] < 3.0 and metrics["reference_tf_s"]["minimum-time"] > 0
-    assert "tyro" in modules and "scipy.linalg" in modules  # the report sees imports
+    assert "tyro" in modules and "numpy" in modules  # the report sees imports
     assert sorted(modules & {"viser", "matplotlib", "rerun", "rerun_bindings", "rerun_cli"}) == []
-    # nor scipy beyond linalg: the roots it needs are the core's own (roots.py)
-    assert sorted(modules & {"scipy.integrate", "scipy.optimize", "scipy.interpolate"}) == []
+    # nor scipy: the roots and eigenvalues a run needs are the core's own (roots.py, model.py)
+    assert "scipy" not in modules
     # nor the type checker tyro reaches for with options typed `X | None` (about 0.1 s)
     assert "typeguard" not in modules
 
 
-def test_importing_the_physics_loads_no_integrator_optimiser_or_interpolator() -> None:
-    _, modules = modules_after("import flexarm_core")
-    assert "scipy.linalg" in modules  # the model's eigenproblem, needed by every run
-    assert sorted(modules & {"scipy.integrate", "scipy.optimize", "scipy.interpolate"}) == []
+def test_importing_the_physics_or_running_it_loads_no_scipy() -> None:
+    printed, modules = modules_after(
+        "import flexarm_core as fc\nprint(fc.simulate(fc.load_preset('paper')).metrics.tf_s)")
+    assert 0.5 < float(printed[0]) < 3.0 and "numpy" in modules  # it ran; imports are seen
+    assert "scipy" not in modules
 
 
 def test_the_serve_command_takes_the_explorers_options() -> None:

@@ -62,7 +62,7 @@ def test_a_local_worker_starts_with_what_a_run_imports_and_no_figures_or_explore
         before = set(executor.submit(eval, modules).result())
         assert executor.submit(run_point, PAPER).result().status == OK
         after = set(executor.submit(eval, modules).result())
-    assert {"flexarm_core", "scipy.optimize", "scipy.interpolate"} <= before
+    assert "flexarm_core" in before and "scipy" not in before  # a run needs no scipy
     assert sorted(after - before) == []  # its first run imported nothing
     assert sorted({name.partition(".")[0] for name in before}
                   & {"matplotlib", "viser", "rerun", "tyro", "app"}) == []
