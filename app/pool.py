@@ -59,9 +59,18 @@ class LaneClosedError(RuntimeError):
     """A run was still waiting for a worker when its lane closed (its tab has gone)."""
 
 
+def simulated(config: fc.Config, budget: fc.RunBudget) -> fc.SimResult:
+    """fc.simulate(config, budget), the true root moment that the charts draw solved for here,
+    in the worker, and sent with the result (SimResult.__getstate__): the server's own time
+    is the playback and every tab's messages."""
+    result = fc.simulate(config, budget)
+    result.root_moment_true  # noqa: B018  (solved for and kept)
+    return result
+
+
 def serve_simulations(connection: Connection, preset: str) -> None:
-    """A worker process: call each (function, args) received (fc.simulate from
-    SimulationPool.__call__, or whatever SimulationPool.run is given) and send back (True, the
+    """A worker process: call each (function, args) received (`simulated` from
+    Lane.__call__, or whatever SimulationPool.run is given) and send back (True, the
     result) or (False, the exception), until the pool closes the connection."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is for the parent to handle
     if hasattr(os, "nice"):  # the server's own work (playback, every tab's messages) first
@@ -293,7 +302,7 @@ class Lane:
         budget = fc.run_budget(config) if budget is None else budget
         heavy = is_heavy(budget)
         return typing.cast(fc.SimResult,
-                           self.pool._run((fc.simulate, (config, budget)), heavy, self))
+                           self.pool._run((simulated, (config, budget)), heavy, self))
 
     def measure(self, config: fc.Config) -> Outcome:
         """flexarm_core.sweeps.run_point(config) in a worker: a sweep's run, its metrics only

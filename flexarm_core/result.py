@@ -242,10 +242,13 @@ class SimResult:
         return {s.name: s for s in table}
 
     def __getstate__(self) -> dict[str, Any]:
-        """The fields alone: what is derived when first asked for (the series table,
-        root_moment_true) is not pickled, so a result sent from a worker process is no bigger
-        for having been read there."""
-        return {f.name: self.__dict__[f.name] for f in fields(self)}
+        """The fields, and root_moment_true once solved for (a worker process can solve for
+        it, so the process it is sent to need not): the series table, views of these, is
+        built again where it is asked for."""
+        state = {f.name: self.__dict__[f.name] for f in fields(self)}
+        if "root_moment_true" in self.__dict__:
+            state["root_moment_true"] = self.__dict__["root_moment_true"]
+        return state
 
 
 def _read_only(values: np.ndarray) -> np.ndarray:

@@ -212,7 +212,8 @@ def test_the_series_are_built_once_and_cannot_be_changed_through_them() -> None:
             s.values[0] = 1.0
     assert r.theta.flags.writeable  # the result's own arrays stay as they were
     np.testing.assert_array_equal(r.series()["theta2"].values, r.theta[:, 1])
-    assert len(pickle.dumps(r)) == size  # the table (and the true root moment) stay behind
+    # the table stays behind; the true root moment, solved for, goes with the result
+    assert 0 <= len(pickle.dumps(r)) - size - r.root_moment_true.nbytes < 1000
     copy = pickle.loads(pickle.dumps(r))
     assert set(copy.series()) == set(r.series())
     np.testing.assert_array_equal(copy.series()["root_moment_true"].values,

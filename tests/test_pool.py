@@ -10,11 +10,13 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import pytest
 from processes import cpu_ticks
 from waiting import wait_until
 
 import flexarm_core as fc
+import flexarm_core.result
 from app.pool import (
     LaneClosedError,
     RunTimeLimitError,
@@ -58,6 +60,18 @@ def test_a_worker_killed_mid_run_fails_that_run_and_is_replaced(pool) -> None:
             run.result(timeout=WAIT_S)
     assert pool(PAPER).metrics.tf_s == pytest.approx(PAPER_TF_S, abs=1e-4)  # the next run works
     assert pid not in worker_pids(pool)
+
+
+def test_a_run_comes_back_with_its_true_root_moment_solved_for(pool, monkeypatch) -> None:
+    """The worker solves for the root moment the charts draw, so the server need not."""
+    result = pool(PAPER)
+    monkeypatch.setattr(flexarm_core.result, "accelerations", lambda *_: pytest.fail(
+        "the true root moment was solved for again"))
+    values = result.series()["root_moment_true"].values
+    assert values.shape == result.t.shape and np.all(np.isfinite(values))
+    here = fc.simulate(PAPER)
+    monkeypatch.undo()
+    np.testing.assert_allclose(values, here.root_moment_true, rtol=1e-12, atol=1e-12)
 
 
 def test_a_worker_that_died_while_idle_costs_no_run(pool) -> None:
