@@ -290,9 +290,13 @@ def write_plots(result: fc.SweepResult, path: Path) -> Path | None:
     if len(result.paths) > 2 or (result.status != OK).all():
         return None
     one = len(result.paths) == 1
-    fig = Figure(figsize=(12.0, 3.4) if one else (16.0, 3.6), dpi=110, layout="constrained")
+    fig = Figure(figsize=(12.0, 3.4) if one else (16.0, 3.6), dpi=110)
     FigureCanvasAgg(fig)
     (plot_line if one else plot_maps)(fig, result)
+    # Fixed margins: a layout engine would take longer than the sweep's runs and the figure's
+    # drawing together (the labels are the same whatever is swept).
+    fig.subplots_adjust(left=0.055 if one else 0.045, right=0.99, bottom=0.15,
+                        top=0.86 if one else 0.84, wspace=0.3 if one else 0.35)
     fig.suptitle(f"{result.config.name}: sweep of {', '.join(result.paths)} "
                  f"({int((result.status == OK).sum())} of {len(result.status)} runs)",
                  fontsize="medium")
