@@ -11,8 +11,9 @@ import flexarm_core as fc
 
 from .style import Color
 
-MAX_KEPT = 4  # runs kept beside the current one, in a tab or a recording
-MAX_KEPT_BYTES = 25_000_000  # the arrays of one kept run at most (the paper preset's: 0.9 MB)
+MAX_KEPT = 8  # runs kept beside the current one, in a tab or a recording
+MAX_KEPT_BYTES = 12_500_000  # the arrays of one kept run at most, so a tab's kept runs hold
+# 100 MB at most (the paper preset's: 0.9 MB)
 
 
 @dataclass(frozen=True)

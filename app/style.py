@@ -19,7 +19,8 @@ PAYLOAD: Color = (47, 158, 68)
 MARKER: Color = (73, 80, 87)  # the playback time in the charts
 TF: Color = (95, 61, 196)  # the maneuver time tf, in the explorer's sweep charts
 # Runs kept for comparison, one colour each (none of them a joint's or a quantity's above).
-KEPT: tuple[Color, ...] = ((12, 166, 120), (214, 51, 108), (245, 159, 0), (130, 201, 30))
+KEPT: tuple[Color, ...] = ((12, 166, 120), (214, 51, 108), (245, 159, 0), (130, 201, 30),
+                           (0, 190, 230), (120, 0, 60), (128, 128, 0), (240, 0, 200))
 
 WHOLE_ARM = {"liapunov": LIAPUNOV, "dissipation": DISSIPATION, "root_moment": ROOT_MOMENT,
              "root_moment_true": TRUE_MOMENT, "root_moment_ref": ROOT_MOMENT,

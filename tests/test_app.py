@@ -645,7 +645,7 @@ def test_a_kept_run_is_labelled_by_what_differs_from_its_preset(new_session) -> 
     click(compare.keep)
     (kept,) = kept_of(session)
     assert kept.label == "δ = 0.2, open-loop" and kept.result is session.result
-    assert "Kept “δ = 0.2, open-loop” (1 of 4)." in shown_status(session)
+    assert f"Kept “δ = 0.2, open-loop” (1 of {MAX_KEPT})." in shown_status(session)
     assert compare.kept.options == ("δ = 0.2, open-loop",) and not compare.remove.disabled
     click(compare.keep)  # the same run once more
     assert len(kept_of(session)) == 1 and "kept already" in shown_status(session)
@@ -685,23 +685,26 @@ def test_labels_name_the_downloaded_file() -> None:
     assert download_name(named.name, default_label(named)) == "flexarm-lab-week-3.rrd"
 
 
-def test_a_tab_keeps_at_most_four_runs_removed_one_by_one_or_all(new_session) -> None:
+def test_a_tab_keeps_at_most_eight_runs_removed_one_by_one_or_all(new_session) -> None:
     session = new_session()
     compare = session.controls.compare
-    for delta in (0.12, 0.14, 0.16, 0.18):
+    deltas = (0.12, 0.14, 0.16, 0.18, 0.22, 0.24, 0.26, 0.28)
+    assert len(deltas) == MAX_KEPT == 8
+    for delta in deltas:
         set_delta(session, delta)
         click(compare.keep)
-    assert [k.label for k in kept_of(session)] == ["δ = 0.12", "δ = 0.14", "δ = 0.16", "δ = 0.18"]
+    assert [k.label for k in kept_of(session)] == [f"δ = {delta:g}" for delta in deltas]
     assert len({k.color for k in kept_of(session)}) == MAX_KEPT
     angles = session.controls.plots.handles[0]
     assert len(angles.series) == 1 + 4 + 2 * MAX_KEPT + 1  # t, the run, 2 per kept run, now
     set_delta(session, 0.2)
     click(compare.keep)
-    assert len(kept_of(session)) == MAX_KEPT and "Already 4 kept runs" in shown_status(session)
+    assert len(kept_of(session)) == MAX_KEPT
+    assert f"Already {MAX_KEPT} kept runs" in shown_status(session)
     removed = kept_of(session)[1]
     compare.kept.value = removed.label
     click(compare.remove)
-    assert removed.label not in compare.kept.options and len(kept_of(session)) == 3
+    assert removed.label not in compare.kept.options and len(kept_of(session)) == MAX_KEPT - 1
     assert f"Removed “{removed.label}”." in shown_status(session)
     click(compare.keep)  # there is room again; the removed run's colour is free again
     assert kept_of(session)[-1].label == "δ = 0.2" and kept_of(session)[-1].color == removed.color
@@ -721,7 +724,9 @@ def test_a_run_too_long_to_keep_is_refused(new_session, monkeypatch) -> None:
 def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
                                                                    run_log) -> None:
     session = new_session()
-    for delta in (0.12, 0.14):
+    deltas = (0.02, 0.04, 0.06, 0.08, 0.12, 0.14)  # room for two of the three compared
+    assert len(deltas) == MAX_KEPT - 2
+    for delta in deltas:
         set_delta(session, delta)
         click(session.controls.compare.keep)
     runs = len(run_log.configs)
@@ -733,9 +738,10 @@ def test_compare_controllers_runs_each_kind_in_turn_and_keeps_them(new_session,
                for c in compared)
     assert run_log.most_at_once == 1  # one after another
     assert [k.label for k in kept_of(session)] == [  # each with what else differs from the preset
-        "δ = 0.14", "δ = 0.14, open-loop", "δ = 0.14, nontracking", "δ = 0.14, tracking"]
-    assert [k.result.config for k in kept_of(session)[1:]] == compared
-    assert "replacing “δ = 0.12” to keep at most 4" in shown_status(session)
+        *(f"δ = {delta:g}" for delta in deltas[1:]), "δ = 0.14, open-loop",
+        "δ = 0.14, nontracking", "δ = 0.14, tracking"]
+    assert [k.result.config for k in kept_of(session)[-3:]] == compared
+    assert f"replacing “δ = 0.02” to keep at most {MAX_KEPT}" in shown_status(session)
     assert session.result.config.controller.kind == "tracking"  # the current run stays
     session.controls.compare.show_arms.value = True  # each kept run's arm, on the clock
     wait_until(lambda: len(session.player.arm.kept) == MAX_KEPT, "the kept runs' arms drawn")

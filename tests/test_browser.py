@@ -30,7 +30,7 @@ from app.explorer.tune_tab import point_label
 from app.files import CSV_COLUMNS
 from app.lessons import find_lesson
 from app.report import report_html
-from app.runs import KeptRun
+from app.runs import MAX_KEPT, KeptRun
 from flexarm_core.tune import Tune, tune_gains
 
 pytestmark = pytest.mark.browser
@@ -274,7 +274,7 @@ def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_
                                                                          tmp_path) -> None:
     page = open_tab()
     page.get_by_role("button", name="Keep this run").click(timeout=UPDATE_MS)
-    wait_for_text(page, "Kept “paper preset” (1 of 4).")
+    wait_for_text(page, f"Kept “paper preset” (1 of {MAX_KEPT}).")
     type_value(page, "δ [s]", "0.3")
     wait_for_text(page, expected_tf(delta=0.3))
     legend = page.locator(".uplot", has_text="Joint angles [deg]").locator(".u-legend")

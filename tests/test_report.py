@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import math
 import re
 from functools import cache
 from pathlib import Path
@@ -20,12 +21,13 @@ from cli_run import run_flexarm
 from html_page import Page
 
 import flexarm_core as fc
+from app import style
 from app.chart_data import CHARTS
 from app.lessons import find_lesson, lessons
 from app.notebook import show
 from app.report import report_html
 from app.report_scene import FRAMES_PER_S, MAX_ARM_FRAMES, frame_times
-from app.runs import KeptRun
+from app.runs import MAX_KEPT, KeptRun
 from app.style import KEPT
 from flexarm_core.result import SERIES_INFO
 
@@ -60,6 +62,18 @@ def recorded_scene(player: str) -> dict:
                                                                                    "little"))
     length = int.from_bytes(inner[:8], "little")
     return msgspec.msgpack.decode(inner[8:8 + length])
+
+
+def test_each_kept_run_has_a_colour_of_its_own_and_no_quantitys() -> None:
+    """As many colours as a tab keeps runs, each far (in RGB) from the others and from every
+    joint's and quantity's colour, so a kept run is never read as another or as a series."""
+    named = {name: value for name, value in vars(style).items() if name.isupper()
+             and isinstance(value, tuple) and len(value) == 3 and isinstance(value[0], int)}
+    assert {"SHOULDER", "ELBOW", "PEAK", "PAYLOAD"} <= set(named)
+    assert len(set(KEPT)) == MAX_KEPT
+    for i, color in enumerate(KEPT):
+        for other in (*KEPT[i + 1:], *named.values()):
+            assert math.dist(color, other) >= 60, (color, other)
 
 
 def test_a_report_shows_the_run_and_each_kept_run_with_its_tf_and_label() -> None:
@@ -266,8 +280,8 @@ def test_report_of_a_lesson_step(tmp_path: Path) -> None:
     (["--lesson", "1", "--step", "9"], "--step: lesson 1 has steps 1-3, got 9"),
     (["--lesson", "1", "--preset", "paper"], "--lesson: give no --preset or --config"),
     (["--preset", "paper", "--step", "2"], "--step: a lesson's step, given with --lesson N"),
-    (["--preset", "paper", "--vary", "maneuver.delta=0:0.3:6"], "--vary: 6 runs; a "
-                                                                 "recording or a report"),
+    (["--preset", "paper", "--vary", f"maneuver.delta=0:0.3:{2 + MAX_KEPT}"],
+     f"--vary: {2 + MAX_KEPT} runs; a recording or a report compares at most {1 + MAX_KEPT}"),
     (["--preset", "paper", "--vary", "maneuver.delat=0,1"], "maneuver.delat"),
     (["--preset", "nope"], "nope"),
 ])
@@ -299,7 +313,7 @@ def test_show_displays_the_report_inline_and_saves_it(tmp_path: Path) -> None:
     assert "MB" in repr(report) and len(repr(report)) < 100
     saved = report.save(tmp_path / "r.html")
     assert saved.read_text() == report.html
-    with pytest.raises(ValueError, match="up to 5"):
-        show([paper()] * 6)
+    with pytest.raises(ValueError, match=f"up to {1 + MAX_KEPT}"):
+        show([paper()] * (2 + MAX_KEPT))
     with pytest.raises(TypeError):
         show(["not a run"])

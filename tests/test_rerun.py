@@ -23,7 +23,7 @@ from app.cli import main
 from app.ports import free_port, port_is_free
 from app.recording import BEAM_POINTS, recording_bytes, write_recording
 from app.rerun_viewer import RerunOutput
-from app.runs import KeptRun
+from app.runs import MAX_KEPT, KeptRun
 from app.style import KEPT
 from flexarm_core.model import beam_points
 
@@ -238,8 +238,8 @@ def test_record_vary_writes_a_comparison(tmp_path: Path, capsys) -> None:
         np.testing.assert_array_equal(scalars, run.theta[:, 0])
     with pytest.raises(SystemExit) as exit_:
         main(["record", "-o", str(path), "--preset", "paper", "--vary",
-              "maneuver.delta=0:0.3:6"])
-    assert exit_.value.code == 2 and "at most 5" in capsys.readouterr().err
+              f"maneuver.delta=0:0.3:{2 + MAX_KEPT}"])
+    assert exit_.value.code == 2 and f"at most {1 + MAX_KEPT}" in capsys.readouterr().err
 
 
 def test_a_real_arm_run_records_commanded_torques_and_noisy_sensors(tmp_path: Path) -> None:
