@@ -157,18 +157,24 @@ class Plots:
                 _fix_ranges(handle, *(nice_range([c[i] for c in curves]) for i in (0, 1)))
             self.marked = t_now
 
-    def mark(self, t_now: float) -> None:
+    def mark(self, t_now: float) -> bool:
         """Move the marker to the playback time t_now (each chart's data sent again), unless it
-        is there already."""
-        with self.lock:
+        is there already; False, doing nothing, while the charts are being drawn anew (`show`):
+        the playback clock, which calls this for every tab, never waits for one."""
+        if not self.lock.acquire(blocking=False):
+            return False
+        try:
             if self.result is None or t_now == self.marked:
-                return
+                return True
             self.marked = t_now
             for handle, curves in zip(self.handles, self.curves, strict=True):
                 set_unchecked(handle, "data", with_marker(self.t, curves, t_now))
             for handle, chart, curves in zip(self.phases, PHASE_CHARTS, self.phase_curves,
                                              strict=True):
                 set_unchecked(handle, "data", phase_data(curves, self._now(chart.joint, t_now)))
+            return True
+        finally:
+            self.lock.release()
 
     def _now(self, joint: int, t_now: float) -> tuple[float, float] | None:
         r = self.result

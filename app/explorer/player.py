@@ -130,8 +130,10 @@ class Player:
             self.arm.draw_kept(kept, t, frames.magnification)
             self.time.value = round(t, 3)
             if not self.playing or now - self.last_marker >= MARKER_S:
-                plots.mark(t)
-                self.last_marker = now
+                if plots.mark(t):
+                    self.last_marker = now
+                else:  # the charts are being drawn: the marker at the next tick
+                    self.redraw = True
 
     def _frame(self, result: fc.SimResult) -> tuple[ArmFrames, int]:
         """The arm's frames and the one of them to draw. Playing: the frame nearest to the time
