@@ -187,7 +187,8 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
 
 def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
     """At 1024 x 768, a common projector, the arm is drawn between the results panel and the
-    control panel, not hidden behind them: its links' colours fill part of the gap."""
+    control panel, not hidden behind them: its links' colours fill part of the gap, and its
+    hubs are drawn whole within it, clear of both panels' edges."""
     context = browser.new_context(viewport={"width": 1024, "height": 768})
     try:
         page = context.new_page()
@@ -205,7 +206,13 @@ def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
         pixels = matplotlib.image.imread(io.BytesIO(page.screenshot()))
         rgb = (pixels[..., :3] * 255).astype(int)[:, gap[0]:gap[1]]
         coloured = np.count_nonzero(rgb.max(axis=-1) - rgb.min(axis=-1) > 60)
-        assert coloured > 500, f"{coloured} pixels of the arm between the panels"
+        assert coloured > 300, f"{coloured} pixels of the arm between the panels"
+        above_axes = rgb[:-100]  # (the axes' gizmo is drawn in the bottom corner)
+        hub = np.abs(above_axes - np.array(style.HUB)).max(axis=-1) < 25
+        columns = np.flatnonzero(hub.any(axis=0))
+        assert np.count_nonzero(hub) > 50, "no hub drawn between the panels"
+        margin = (int(columns[0]), gap[1] - gap[0] - 1 - int(columns[-1]))
+        assert min(margin) >= 10, f"a hub {margin} px from the panels' edges"
     finally:
         context.close()
 

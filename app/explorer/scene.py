@@ -190,8 +190,39 @@ def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
     camera.look_at = (centre[0], centre[1] + 1e-3 * reach, 0.0)
 
 
-def set_initial_view(camera: viser.InitialCameraConfig, arm: fc.ArmParams) -> None:
-    """The starting view of every new tab: from the front and above, the whole reach in sight."""
+PANELS_PX = 690  # the results and control panels docked beside a landscape 3D view [px]
+FRAMED_GAP_PX = 640  # the width between them that the starting view frames the whole arm in
+
+
+def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
+                       arm: fc.ArmParams) -> None:
+    """Start a tab's view further back from the arm, along the same line of sight, where the
+    3D view between the docked panels is narrower than the starting view is framed for (a
+    projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
+    a panel. (The server itself, in tests, has no camera; a tab, none before its first pose.)"""
+    camera = getattr(client, "camera", None)
+    try:
+        gap = camera.image_width - PANELS_PX if camera is not None else FRAMED_GAP_PX
+    except AssertionError:  # (viser's: no camera pose yet)
+        return
+    scale = min(FRAMED_GAP_PX / max(gap, 1), MAX_STEP_BACK)
+    if camera is not None and scale > 1:
+        position, look_at = starting_view(arm)
+        camera.position = look_at + scale * (position - look_at)
+        camera.look_at = look_at  # (moving the camera moved it along)
+
+
+MAX_STEP_BACK = 2.5  # at most this far back: narrower windows dock no results panel
+
+
+def starting_view(arm: fc.ArmParams) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position, the point it looks at) [m] of a new tab's view: from the front and
+    above, the whole reach in sight."""
     reach = arm.link1.length + arm.link2.length
-    camera.position = (0.45 * reach, -0.9 * reach, 1.3 * reach)
-    camera.look_at = (0.45 * reach, 0.3 * reach, 0.0)
+    return (np.array([0.45 * reach, -0.9 * reach, 1.3 * reach]),
+            np.array([0.45 * reach, 0.3 * reach, 0.0]))
+
+
+def set_initial_view(camera: viser.InitialCameraConfig, arm: fc.ArmParams) -> None:
+    """The starting view of every new tab (starting_view)."""
+    camera.position, camera.look_at = (tuple(v.tolist()) for v in starting_view(arm))

@@ -60,6 +60,7 @@ from .results_text import (
     real_arm_warning,
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
+from .scene import fit_between_panels
 from .status_line import StatusLine, status_text
 from .sweep_tab import SweepTab
 from .tune_tab import TuneTab
@@ -140,6 +141,8 @@ class Session:
         tabs = gui.add_tab_group()
         self.lessons = LessonsTab(gui, tabs, self.show_config, self.updating_tab, answers)
         self.results = add_results_panel(gui, tabs if portrait(client) else None)
+        if not portrait(client):
+            fit_between_panels(client, self.config.arm)
         values = add_param_tabs(gui, tabs, self.config)
         self.refusals.param_paths.update({id(h): path for path, h in values.params.items()})
         self.refusals.texts.update(self.presets.texts())
