@@ -24,6 +24,7 @@ PHASE_POINTS = 200  # points per phase portrait curve
 REF, PEAK, COMMANDED = (6.0, 4.0), (2.0, 3.0), (1.0, 2.0)  # dash patterns: references,
 # actuator peaks, and the torques a controller commands (beyond a motor's limit, say)
 KEPT_SECOND = (4.0, 2.0)  # ... and a kept run's second series (its elbow, its link 2)
+KEPT_SECOND_REF = (6.0, 2.0, 1.0, 2.0)  # ... and the reference of its second series
 
 # A real-arm series -> its ideal counterpart, which it equals when series() leaves it out.
 IDEAL = {"u1_cmd": "u1", "u2_cmd": "u2"}
@@ -38,15 +39,16 @@ class Chart:
     scale: float = 1.0  # display units per SI unit
     peaks: bool = False  # also the actuator peaks ±eta_ddot_max (torque charts)
     kept: tuple[str, ...] = ()  # what it draws of each kept run: its main measured series
+    kept_references: tuple[str, ...] = ()  # and, if asked, the references of those
 
 
 CHARTS = (
     Chart("Joint angles [deg]", ("theta1", "theta2", "theta1_ref", "theta2_ref"),
-          180 / np.pi, kept=("theta1", "theta2")),
+          180 / np.pi, kept=("theta1", "theta2"), kept_references=("theta1_ref", "theta2_ref")),
     Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref", "u1_cmd", "u2_cmd"), peaks=True,
-          kept=("u1", "u2")),
+          kept=("u1", "u2"), kept_references=("u1_ref", "u2_ref")),
     Chart("Root moment [N·m]", ("root_moment", "root_moment_ref", "root_moment_true"),
-          kept=("root_moment",)),
+          kept=("root_moment",), kept_references=("root_moment_ref",)),
     Chart("Liapunov function U [J]", ("liapunov",), kept=("liapunov",)),
     Chart("Tip deflections [mm]", ("tip_deflection1", "tip_deflection2"), 1e3,
           kept=("tip_deflection1", "tip_deflection2")),
@@ -77,17 +79,28 @@ class LineStyle:
     width: float = 1.5  # [px]
 
 
-def _kept_style(run: KeptRun, name: str, first: bool) -> LineStyle:
+def _kept_style(run: KeptRun, name: str, first: bool, reference: bool = False) -> LineStyle:
     """A kept run's series: its label in the legend, in the run's colour; the second of a
     chart's pair (the elbow's, link 2's) dashed, as the run's joints are told apart by their
-    line, its runs by their colour."""
-    return LineStyle(f"{run.label}: {SERIES_INFO[name].label}", style.hex_color(run.color),
-                     None if first else KEPT_SECOND)
+    line, its runs by their colour. A reference: thinner, in a paler shade, dashed (the
+    second's dash-dotted)."""
+    label = f"{run.label}: {SERIES_INFO[name].label}"
+    if reference:
+        return LineStyle(label, style.hex_color(style.paler(run.color, 0.35)),
+                         REF if first else KEPT_SECOND_REF, 1)
+    return LineStyle(label, style.hex_color(run.color), None if first else KEPT_SECOND)
 
 
-def chart_styles(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[LineStyle]:
+def kept_series(chart: Chart, references: bool) -> tuple[str, ...]:
+    """What a chart draws of each kept run: its measured series, then their references if
+    asked for."""
+    return chart.kept + (chart.kept_references if references else ())
+
+
+def chart_styles(chart: Chart, kept: Sequence[KeptRun] = (),
+                 references: bool = False) -> list[LineStyle]:
     """The lines of a chart: each result series in its joint's colour (references dashed and
-    thinner), then the actuator peaks, then each kept run's series."""
+    thinner), then the actuator peaks, then each kept run's series (kept_series)."""
     lines = []
     for name in chart.series:
         info = SERIES_INFO[name]
@@ -100,16 +113,20 @@ def chart_styles(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[LineStyle]:
                       LineStyle(f"−η̈max {joint + 1}", color, PEAK, 1)]
     for run in kept:
         lines += [_kept_style(run, name, i == 0) for i, name in enumerate(chart.kept)]
+        if references:
+            lines += [_kept_style(run, name, i == 0, reference=True)
+                      for i, name in enumerate(chart.kept_references)]
     return lines
 
 
-def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (),
-                 t: np.ndarray | None = None) -> list[list[np.ndarray]]:
-    """The y arrays of each chart in CHARTS (in chart_styles' order) at times t (default: the
-    result's own); a run is NaN past its end."""
+def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (), t: np.ndarray | None = None,
+                 references: bool = False) -> list[list[np.ndarray]]:
+    """The y arrays of each chart in CHARTS (in chart_styles' order, with the kept runs'
+    references if asked for) at times t (default: the result's own); a run is NaN past its
+    end."""
     t = r.t if t is None else t
     series = r.series()
-    kept_series = [(k.result, k.result.series()) for k in kept]
+    kept_tables = [(k.result, k.result.series()) for k in kept]
     charts = []
     for chart in CHARTS:
         curves = [chart.scale * _at(t, r.t, series[IDEAL.get(name, name)].values
@@ -118,9 +135,9 @@ def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (),
         if chart.peaks:
             for limit in r.config.maneuver.eta_ddot_max:
                 curves += [np.full_like(t, limit), np.full_like(t, -limit)]
-        for run, run_series in kept_series:
+        for run, run_series in kept_tables:
             curves += [chart.scale * _at(t, run.t, run_series[name].values)
-                       for name in chart.kept]
+                       for name in kept_series(chart, references)]
         charts.append(curves)
     return charts
 

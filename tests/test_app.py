@@ -23,6 +23,7 @@ from viser_client import ViserTab
 from waiting import wait_until
 
 import flexarm_core as fc
+from app import style
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
 from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
@@ -712,6 +713,39 @@ def test_a_tab_keeps_at_most_eight_runs_removed_one_by_one_or_all(new_session) -
     assert kept_of(session) == () and compare.kept.options == (NO_CHOICE,)
     assert compare.remove.disabled and compare.clear.disabled
     assert len(angles.series) == 1 + 4 + 1 and session.controls.comparison.content == ""
+
+
+def test_kept_references_are_drawn_dashed_and_paler_when_asked_for(new_session) -> None:
+    """"Show kept references": each kept run's reference angles (and torques and reference
+    root moment) beside its measured series, in a paler dashed line of its colour, on the
+    data of that run's reference; unticked, they go."""
+    session = new_session()
+    set_delta(session, 0.3)
+    click(session.controls.compare.keep)
+    kept = kept_of(session)[0]
+    set_delta(session, 0.1)
+    angles, torques, moment = session.controls.plots.handles[:3]
+
+    def labels(chart: viser.GuiUplotHandle) -> list[str]:
+        return [line.get("label") for line in chart.series]  # series 0 is the time axis
+
+    assert "δ = 0.3: shoulder θ1 ref" not in labels(angles)
+    session.controls.compare.show_references.value = True
+    for chart, names in ((angles, ["shoulder θ1 ref", "elbow θ2 ref"]),
+                         (torques, ["u1 ref", "u2 ref"]), (moment, ["root moment ref R_ref"])):
+        for name in names:
+            assert f"δ = 0.3: {name}" in labels(chart), (name, labels(chart))
+    series = angles.series[labels(angles).index("δ = 0.3: shoulder θ1 ref")]
+    assert series["dash"] and series["stroke"] != style.hex_color(kept.color)  # dashed, paler
+    t = np.asarray(angles.data[0])
+    drawn = np.asarray(angles.data[labels(angles).index("δ = 0.3: shoulder θ1 ref")])
+    marker = np.isin(t, t[1:][np.diff(t) == 0])  # (the playback marker's columns)
+    inside = (t <= kept.result.t[-1]) & ~marker
+    np.testing.assert_allclose(drawn[inside], np.degrees(np.interp(
+        t[inside], kept.result.t, kept.result.theta_ref[:, 0])), atol=1e-9)
+    session.controls.compare.show_references.value = False
+    assert not any(label.endswith(" ref") and label.startswith("δ = 0.3")
+                   for label in labels(angles))
 
 
 def test_a_run_too_long_to_keep_is_refused(new_session, monkeypatch) -> None:

@@ -67,9 +67,10 @@ def _styled(line: LineStyle) -> viser.uplot.Series:
     return _line(line.label, line.color, line.dash, line.width)
 
 
-def chart_lines(chart: Chart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.Series]:
+def chart_lines(chart: Chart, kept: Sequence[KeptRun] = (),
+                references: bool = False) -> list[viser.uplot.Series]:
     """The uPlot series of a chart (chart_data.chart_styles)."""
-    return [_styled(line) for line in chart_styles(chart, kept)]
+    return [_styled(line) for line in chart_styles(chart, kept, references)]
 
 
 def phase_lines(chart: PhaseChart, kept: Sequence[KeptRun] = ()) -> list[viser.uplot.Series]:
@@ -140,14 +141,16 @@ class Plots:
     phase_curves: list[list[tuple[np.ndarray, np.ndarray]]] = field(default_factory=list)
     marked: float | None = None  # the time the marker is at [s]
 
-    def show(self, result: fc.SimResult, kept: Sequence[KeptRun], t_now: float) -> None:
-        """Draw the current run and the kept runs, marked at t_now."""
+    def show(self, result: fc.SimResult, kept: Sequence[KeptRun], t_now: float,
+             references: bool = False) -> None:
+        """Draw the current run and the kept runs (with their references, if asked for),
+        marked at t_now."""
         with self.lock:
             self.result, self.t = result, chart_times(result, kept)
-            self.curves = chart_curves(result, kept, self.t)
+            self.curves = chart_curves(result, kept, self.t, references)
             self.phase_curves = [phase_curves(result, kept, c.joint) for c in PHASE_CHARTS]
             for handle, chart, curves in zip(self.handles, CHARTS, self.curves, strict=True):
-                _replace(handle, time_series(chart_lines(chart, kept)),
+                _replace(handle, time_series(chart_lines(chart, kept, references)),
                          with_marker(self.t, curves, t_now))
                 _fix_ranges(handle, (0.0, float(self.t[-1])), nice_range(curves), marker=True)
             for handle, chart, curves in zip(self.phases, PHASE_CHARTS, self.phase_curves,

@@ -119,6 +119,7 @@ class CompareControls:
     keep: viser.GuiButtonHandle
     compare: tuple[viser.GuiButtonHandle, ...]  # one per COMPARISONS
     show_arms: viser.GuiCheckboxHandle
+    show_references: viser.GuiCheckboxHandle
     kept: viser.GuiDropdownHandle  # the kept runs by label
     remove: viser.GuiButtonHandle
     clear: viser.GuiButtonHandle
@@ -139,10 +140,15 @@ def add_compare_controls(gui: viser.GuiApi) -> CompareControls:
         show_arms = gui.add_checkbox("Show kept arms", False,
                                      hint="Draw each kept run's arm too, in its colour, on the "
                                           "same playback clock.")
+        show_references = gui.add_checkbox(
+            "Show kept references", False,
+            hint="Draw each kept run's reference too (joint angles, torques, root moment), "
+                 "dashed in a paler shade of its colour.")
         kept = gui.add_dropdown("Kept run", (NO_CHOICE,), disabled=True)
         remove = gui.add_button("Remove", icon=viser.Icon.TRASH, disabled=True)
         clear = gui.add_button("Clear kept runs", icon=viser.Icon.CLEAR_ALL, disabled=True)
-    return CompareControls(label, keep, compare, show_arms, kept, remove, clear)
+    return CompareControls(label, keep, compare, show_arms, show_references, kept, remove,
+                           clear)
 
 
 class KeptRunsPanel:

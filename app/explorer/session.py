@@ -153,6 +153,7 @@ class Session:
         self.kept_runs = KeptRunsPanel(gui, self.runs, self.runner, self._state,
                                        self.show_runs, self.tell)
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
+        self.kept_runs.controls.show_references.on_update(lambda _: self.show_runs())
         self.class_tab = ClassTab(gui, tabs, client, classroom, values, self.refusals,
                                   self.kept_runs, self.lessons, self._state, self.show_config,
                                   self.tell, self.updating_tab)
@@ -314,7 +315,8 @@ class Session:
                 r.metrics.content = metrics_markdown(result, other_references(result.config))
                 r.comparison.content = comparison_markdown(self.kept_runs.label(), result, kept)
                 self.player.show([result, *(k.result for k in kept)])
-                r.plots.show(result, kept, self.player.t_now)
+                r.plots.show(result, kept, self.player.t_now,
+                             self.kept_runs.controls.show_references.value)
                 self.kept_runs.show()
                 self.sweep.show(result.config)
 
