@@ -192,6 +192,7 @@ def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
 
 PANELS_PX = 690  # the results and control panels docked beside a landscape 3D view [px]
 FRAMED_GAP_PX = 640  # the width between them that the starting view frames the whole arm in
+MAX_STEP_BACK = 2.5  # at most this far back: narrower windows dock no results panel
 
 
 def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
@@ -201,18 +202,17 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
     a panel. (The server itself, in tests, has no camera; a tab, none before its first pose.)"""
     camera = getattr(client, "camera", None)
+    if camera is None:
+        return
     try:
-        gap = camera.image_width - PANELS_PX if camera is not None else FRAMED_GAP_PX
+        gap = camera.image_width - PANELS_PX
     except AssertionError:  # (viser's: no camera pose yet)
         return
     scale = min(FRAMED_GAP_PX / max(gap, 1), MAX_STEP_BACK)
-    if camera is not None and scale > 1:
+    if scale > 1:
         position, look_at = starting_view(arm)
         camera.position = look_at + scale * (position - look_at)
         camera.look_at = look_at  # (moving the camera moved it along)
-
-
-MAX_STEP_BACK = 2.5  # at most this far back: narrower windows dock no results panel
 
 
 def starting_view(arm: fc.ArmParams) -> tuple[np.ndarray, np.ndarray]:
