@@ -394,17 +394,19 @@ def case_recording(result: fc.SimResult, simulate_s: float, repeats: int) -> Row
 
 def case_report(result: fc.SimResult, simulate_s: float, repeats: int) -> list[Row]:
     """The run's report page made (app.report.report_html: its 3D scene recorded on a viser
-    server of its own, its charts and tables), alone and with four kept runs (δ = 0, 0.15,
-    0.2, 0.3), against the simulate() that made the run, timed in this same benchmark."""
+    server of its own, its charts and tables), alone and with as many kept runs as a tab keeps
+    (δ = 0 to 0.4 s), against the simulate() that made the run, timed in this same
+    benchmark."""
     from app.report import report_html
-    from app.runs import KeptRun
+    from app.runs import MAX_KEPT, KeptRun
     from app.style import KEPT
 
+    deltas = (0.0, 0.05, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)[:MAX_KEPT]
     kept = [KeptRun(f"δ = {delta:g}", fc.simulate(fc.replace_path(result.config,
                                                                    "maneuver.delta", delta)),
-                    color) for delta, color in zip((0.0, 0.15, 0.2, 0.3), KEPT, strict=True)]
+                    color) for delta, color in zip(deltas, KEPT, strict=True)]
     rows = []
-    for runs, label in (((), "alone"), (kept, "with 4 kept runs")):
+    for runs, label in (((), "alone"), (kept, f"with {len(kept)} kept runs")):
         samples, page = timed(lambda runs=runs: report_html(result, None, runs), repeats)
         rows.append(Row(f"report page of the paper run, {label}, made", "s", samples, None,
                         baseline_s=simulate_s, ratio=simulate_s / float(np.median(samples)),
