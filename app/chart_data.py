@@ -26,6 +26,13 @@ REF, PEAK, COMMANDED = (6.0, 4.0), (2.0, 3.0), (1.0, 2.0)  # dash patterns: refe
 KEPT_SECOND = (4.0, 2.0)  # ... and a kept run's second series (its elbow, its link 2)
 KEPT_SECOND_REF = (6.0, 2.0, 1.0, 2.0)  # ... and the reference of its second series
 
+# What a kept run's series is called in a legend, after the run's label: the symbol alone (the
+# current run's entries name each in full), so eight kept runs keep a legend short.
+KEPT_LABELS = {"theta1": "θ1", "theta2": "θ2", "u1": "u1", "u2": "u2", "root_moment": "R",
+               "liapunov": "U", "tip_deflection1": "tip 1", "tip_deflection2": "tip 2",
+               "theta1_ref": "θ1 ref", "theta2_ref": "θ2 ref", "u1_ref": "u1 ref",
+               "u2_ref": "u2 ref", "root_moment_ref": "R ref"}
+
 # A real-arm series -> its ideal counterpart, which it equals when series() leaves it out.
 IDEAL = {"u1_cmd": "u1", "u2_cmd": "u2"}
 
@@ -84,7 +91,7 @@ def _kept_style(run: KeptRun, name: str, first: bool, reference: bool = False) -
     chart's pair (the elbow's, link 2's) dashed, as the run's joints are told apart by their
     line, its runs by their colour. A reference: thinner, in a paler shade, dashed (the
     second's dash-dotted)."""
-    label = f"{run.label}: {SERIES_INFO[name].label}"
+    label = f"{run.label}: {KEPT_LABELS[name]}"
     if reference:
         return LineStyle(label, style.hex_color(style.paler(run.color, 0.35)),
                          REF if first else KEPT_SECOND_REF, 1)

@@ -651,7 +651,7 @@ def test_a_kept_run_is_labelled_by_what_differs_from_its_preset(new_session) -> 
     click(compare.keep)  # the same run once more
     assert len(kept_of(session)) == 1 and "kept already" in shown_status(session)
     angles = [line["label"] for line in session.controls.plots.handles[0].series]
-    assert "shoulder θ1" in angles and "δ = 0.2, open-loop: shoulder θ1" in angles
+    assert "shoulder θ1" in angles and "δ = 0.2, open-loop: θ1" in angles  # named in short
     phase = [line["label"] for line in session.controls.plots.phases[0].series]
     assert "δ = 0.2, open-loop: θ1'" in phase
     header = session.controls.comparison.content.splitlines()[2]
@@ -729,16 +729,16 @@ def test_kept_references_are_drawn_dashed_and_paler_when_asked_for(new_session) 
     def labels(chart: viser.GuiUplotHandle) -> list[str]:
         return [line.get("label") for line in chart.series]  # series 0 is the time axis
 
-    assert "δ = 0.3: shoulder θ1 ref" not in labels(angles)
+    assert "δ = 0.3: θ1 ref" not in labels(angles)
     session.controls.compare.show_references.value = True
-    for chart, names in ((angles, ["shoulder θ1 ref", "elbow θ2 ref"]),
-                         (torques, ["u1 ref", "u2 ref"]), (moment, ["root moment ref R_ref"])):
+    for chart, names in ((angles, ["θ1 ref", "θ2 ref"]), (torques, ["u1 ref", "u2 ref"]),
+                         (moment, ["R ref"])):
         for name in names:
             assert f"δ = 0.3: {name}" in labels(chart), (name, labels(chart))
-    series = angles.series[labels(angles).index("δ = 0.3: shoulder θ1 ref")]
+    series = angles.series[labels(angles).index("δ = 0.3: θ1 ref")]
     assert series["dash"] and series["stroke"] != style.hex_color(kept.color)  # dashed, paler
     t = np.asarray(angles.data[0])
-    drawn = np.asarray(angles.data[labels(angles).index("δ = 0.3: shoulder θ1 ref")])
+    drawn = np.asarray(angles.data[labels(angles).index("δ = 0.3: θ1 ref")])
     marker = np.isin(t, t[1:][np.diff(t) == 0])  # (the playback marker's columns)
     inside = (t <= kept.result.t[-1]) & ~marker
     np.testing.assert_allclose(drawn[inside], np.degrees(np.interp(

@@ -285,13 +285,13 @@ def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_
     type_value(page, "δ [s]", "0.3")
     wait_for_text(page, expected_tf(delta=0.3))
     legend = page.locator(".uplot", has_text="Joint angles [deg]").locator(".u-legend")
-    legend.get_by_text("paper preset: shoulder θ1").wait_for(timeout=UPDATE_MS)
-    assert "shoulder θ1" in legend.inner_text().replace("paper preset: shoulder θ1", "")
-    assert "paper preset: shoulder θ1 ref" not in legend.inner_text()
+    legend.get_by_text("paper preset: θ1", exact=True).wait_for(timeout=UPDATE_MS)
+    assert "shoulder θ1" in legend.inner_text()  # the current run's, named in full
+    assert "paper preset: θ1 ref" not in legend.inner_text()
     value_box(page, "Show kept references").check(timeout=UPDATE_MS)  # its reference, too
-    legend.get_by_text("paper preset: shoulder θ1 ref").wait_for(timeout=UPDATE_MS)
+    legend.get_by_text("paper preset: θ1 ref").wait_for(timeout=UPDATE_MS)
     value_box(page, "Show kept references").uncheck(timeout=UPDATE_MS)
-    legend.get_by_text("paper preset: shoulder θ1 ref").wait_for(state="detached",
+    legend.get_by_text("paper preset: θ1 ref").wait_for(state="detached",
                                                                    timeout=UPDATE_MS)
     table = page.locator("table", has_text="vibration energy [J]")
     header = table.locator("thead th")

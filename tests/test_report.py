@@ -22,14 +22,13 @@ from html_page import Page
 
 import flexarm_core as fc
 from app import style
-from app.chart_data import CHARTS
+from app.chart_data import CHARTS, KEPT_LABELS
 from app.lessons import find_lesson, lessons
 from app.notebook import show
 from app.report import report_html
 from app.report_scene import FRAMES_PER_S, MAX_ARM_FRAMES, frame_times
 from app.runs import MAX_KEPT, KeptRun
 from app.style import KEPT
-from flexarm_core.result import SERIES_INFO
 
 HOSTILE = "<script>alert(1)</script>"
 # The only http:// the page may hold: XML namespace names (a name, never fetched).
@@ -90,7 +89,7 @@ def test_a_report_shows_the_run_and_each_kept_run_with_its_tf_and_label() -> Non
     assert every[0] == ["metric", "the paper's δ", "δ = 0", "δ = 0.3"]
     # The 3D view's legend and the charts' name each kept run
     assert "kept: δ = 0.3" in page.body_text
-    assert "δ = 0: shoulder θ1" in page.body_text
+    assert "δ = 0: θ1" in page.body_text
 
 
 def test_a_kept_runs_joints_differ_by_line_and_its_runs_by_colour() -> None:
@@ -109,7 +108,7 @@ def test_a_kept_runs_joints_differ_by_line_and_its_runs_by_colour() -> None:
             (first, second) = [(colour, dash) for colour, dash, name in items
                                if name.startswith(f"{label}: ")
                                and name.removeprefix(f"{label}: ") in
-                               {SERIES_INFO[n].label for n in chart.kept}][:2]
+                               {KEPT_LABELS[n] for n in chart.kept}][:2]
             assert first[0] == second[0], (chart.title, label)
             assert first[1] == "" and second[1] != "", (chart.title, label)
             colours.append(first[0])
