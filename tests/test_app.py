@@ -10,9 +10,11 @@ import json
 import re
 import threading
 import time
+import types
 import zipfile
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 import pytest
@@ -31,7 +33,7 @@ from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
-from app.explorer.scene import PLANE_Z
+from app.explorer.scene import PLANE_Z, fit_between_panels, starting_view
 from app.explorer.session import CHECK_S, SETTLED_S, Session
 from app.explorer.typed_numbers import shown_number
 from app.explorer.unchecked import move_unchecked, set_unchecked
@@ -866,6 +868,63 @@ def test_the_comparison_says_what_each_measure_compares() -> None:
     table = comparison_markdown("tracking", runs["tracking"], kept)
     assert "max U [J] (weights depend on g13)" in table and "a2 = 1 − g13" in table
     assert "vs the held target, t ≥ tf" in table
+
+
+class ReportedCamera:
+    """A tab's camera as the server sees it: no pose (viser's AssertionError) until the tab
+    reports one with its view's size, then its callbacks run."""
+
+    def __init__(self) -> None:
+        self.size: tuple[int, int] | None = None
+        self.position, self.look_at = np.zeros(3), np.zeros(3)
+        self.callbacks: list[Any] = []
+
+    @property
+    def image_width(self) -> int:
+        assert self.size is not None
+        return self.size[0]
+
+    @property
+    def image_height(self) -> int:
+        assert self.size is not None
+        return self.size[1]
+
+    def on_update(self, callback: Any) -> None:
+        self.callbacks.append(callback)
+
+    def report(self, width: int, height: int) -> None:
+        self.size = (width, height)
+        for callback in self.callbacks:
+            callback(self)
+
+
+@pytest.mark.parametrize("reported_first", [True, False])
+def test_a_narrow_landscape_view_starts_further_back_whenever_its_size_comes(
+        reported_first: bool) -> None:
+    """At 1024 x 768 the view starts further back on the starting line of sight, whether the
+    tab reported its view's size before its session was built or after; at 1400 x 900 and on
+    an upright phone it starts where every tab does (the browser test sees the arm)."""
+    arm = fc.load_preset("paper").arm
+    position, look_at = starting_view(arm)
+    for (width, height), stepped_back in (((1024, 768), True), ((1400, 900), False),
+                                          ((390, 844), False)):
+        camera = ReportedCamera()
+        client = types.SimpleNamespace(camera=camera)
+        if reported_first:
+            camera.report(width, height)
+        fit_between_panels(client, arm)
+        if not reported_first:
+            assert not camera.position.any()  # nothing yet
+            camera.report(width, height)
+            camera.report(width, height)  # (a second pose changes nothing more)
+        if stepped_back:
+            np.testing.assert_allclose(camera.look_at, look_at)
+            away = camera.position - look_at
+            scale = np.linalg.norm(away) / np.linalg.norm(position - look_at)
+            assert 1.5 < scale <= 2.5
+            np.testing.assert_allclose(away / scale, position - look_at)  # the same direction
+        else:
+            assert not camera.position.any(), (width, height)
 
 
 def test_phase_portraits_are_xy_curves_drawn_whole() -> None:

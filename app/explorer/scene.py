@@ -12,6 +12,7 @@ arm.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -200,15 +201,29 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     """Start a tab's view further back from the arm, along the same line of sight, where the
     3D view between the docked panels is narrower than the starting view is framed for (a
     projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
-    a panel. (The server itself, in tests, has no camera; a tab, none before its first pose.)"""
+    a panel. Done at once if the tab has reported its view's size, else when it first does.
+    (The server itself, in tests, has no camera.)"""
     camera = getattr(client, "camera", None)
     if camera is None:
         return
     try:
-        gap = camera.image_width - PANELS_PX
+        _step_back(camera, arm)
     except AssertionError:  # (viser's: no camera pose yet)
+        fitted = threading.Event()
+
+        def first_pose(camera: viser.CameraHandle) -> None:
+            if not fitted.is_set():
+                fitted.set()
+                _step_back(camera, arm)
+
+        camera.on_update(first_pose)
+
+
+def _step_back(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
+    width, height = camera.image_width, camera.image_height
+    if height > width:  # a phone held upright: no docked results panel
         return
-    scale = min(FRAMED_GAP_PX / max(gap, 1), MAX_STEP_BACK)
+    scale = min(FRAMED_GAP_PX / max(width - PANELS_PX, 1), MAX_STEP_BACK)
     if scale > 1:
         position, look_at = starting_view(arm)
         camera.position = look_at + scale * (position - look_at)

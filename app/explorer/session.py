@@ -141,8 +141,7 @@ class Session:
         tabs = gui.add_tab_group()
         self.lessons = LessonsTab(gui, tabs, self.show_config, self.updating_tab, answers)
         self.results = add_results_panel(gui, tabs if portrait(client) else None)
-        if not portrait(client):
-            fit_between_panels(client, self.config.arm)
+        fit_between_panels(client, self.config.arm)
         values = add_param_tabs(gui, tabs, self.config)
         self.refusals.param_paths.update({id(h): path for path, h in values.params.items()})
         self.refusals.texts.update(self.presets.texts())
