@@ -12,6 +12,7 @@ arm.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -201,22 +202,22 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     """Start a tab's view further back from the arm, along the same line of sight, where the
     3D view between the docked panels is narrower than the starting view is framed for (a
     projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
-    a panel. Done at once if the tab has reported its view's size, else when it first does.
-    (The server itself, in tests, has no camera.)"""
+    a panel. Done at once if the tab has reported its view's size, and again at the next
+    pose it reports (its first, or the one its page's start sets after this). (The server
+    itself, in tests, has no camera.)"""
     camera = getattr(client, "camera", None)
     if camera is None:
         return
-    try:
+    with contextlib.suppress(AssertionError):  # (viser's: no camera pose yet)
         _step_back(camera, arm)
-    except AssertionError:  # (viser's: no camera pose yet)
-        fitted = threading.Event()
+    fitted = threading.Event()
 
-        def first_pose(camera: viser.CameraHandle) -> None:
-            if not fitted.is_set():
-                fitted.set()
-                _step_back(camera, arm)
+    def next_pose(camera: viser.CameraHandle) -> None:
+        if not fitted.is_set():
+            fitted.set()
+            _step_back(camera, arm)
 
-        camera.on_update(first_pose)
+    camera.on_update(next_pose)
 
 
 def _step_back(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
