@@ -256,7 +256,7 @@ def continuation_steps(model: ArmModel, maneuver: Maneuver) -> float:
                           tuple(maneuver.target_deg), tuple(maneuver.eta_ddot_max))
     if not problem.t_scale > 0:  # no move (plan_reference refuses it)
         return 0.0
-    return math.log1p(4 * delta / (2 * problem.t_scale)) / math.log(GRID_GROWTH)
+    return _steps_to(delta, 2 * problem.t_scale)
 
 
 @lru_cache(maxsize=64)
@@ -639,6 +639,11 @@ def _fastest(found: list[_Candidate]) -> tuple[_Candidate, ...]:
     return tuple(kept)
 
 
+def _steps_to(delta: float, tf0: float) -> float:
+    """j with _grid's delta_j = delta, for a fastest tf without smoothing tf0 (not rounded)."""
+    return math.log1p(4 * delta / tf0) / math.log(GRID_GROWTH)
+
+
 def _grid(problem: _Problem, j: int) -> float:
     """The continuation's j-th smoothing time [s]: delta_j = tf0/4 (GRID_GROWTH^j - 1), tf0
     the fastest tf without smoothing (steps of about a fifth of tf/4 in tf's scale)."""
@@ -658,8 +663,7 @@ def _candidates_at(problem: _Problem, delta: float) -> tuple[_Candidate, ...]:
     """The candidates at delta: continued from the grid's last smoothing time before it."""
     if not _start(problem):
         return ()
-    tf0 = _start(problem)[0].p[0]
-    j = int(math.log1p(4 * delta / tf0) / math.log(GRID_GROWTH) + 1e-9)
+    j = int(_steps_to(delta, _start(problem)[0].p[0]) + 1e-9)
     while _grid(problem, j + 1) <= delta:  # (rounding in the logarithm)
         j += 1
     if delta == _grid(problem, j):
