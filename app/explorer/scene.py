@@ -220,11 +220,24 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     camera.on_update(next_pose)
 
 
+def portrait(client: viser.ClientHandle | viser.ViserServer) -> bool:
+    """Whether the tab's 3D view is taller than it is wide (a phone held upright), as its first
+    camera pose says (the server itself, in tests, has none)."""
+    camera = getattr(client, "camera", None)
+    try:
+        return camera is not None and _upright(camera)
+    except AssertionError:  # (viser's: no camera pose yet)
+        return False
+
+
+def _upright(camera: viser.CameraHandle) -> bool:
+    return camera.image_height > camera.image_width
+
+
 def _step_back(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
-    width, height = camera.image_width, camera.image_height
-    if height > width:  # a phone held upright: no docked results panel
+    if _upright(camera):  # a phone held upright: no docked results panel
         return
-    scale = min(FRAMED_GAP_PX / max(width - PANELS_PX, 1), MAX_STEP_BACK)
+    scale = min(FRAMED_GAP_PX / max(camera.image_width - PANELS_PX, 1), MAX_STEP_BACK)
     if scale > 1:
         position, look_at = starting_view(arm)
         camera.position = look_at + scale * (position - look_at)

@@ -60,7 +60,7 @@ from .results_text import (
     real_arm_warning,
 )
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
-from .scene import fit_between_panels
+from .scene import fit_between_panels, portrait
 from .status_line import StatusLine, status_text
 from .sweep_tab import SweepTab
 from .tune_tab import TuneTab
@@ -78,16 +78,6 @@ def in_range(path: str, value: Any) -> bool:
     except fc.ConfigError:
         return False
     return True
-
-
-def portrait(client: viser.ClientHandle | viser.ViserServer) -> bool:
-    """Whether the tab's 3D view is taller than it is wide (a phone held upright), as its first
-    camera pose says (the server itself, in tests, has none)."""
-    camera = getattr(client, "camera", None)
-    try:
-        return camera is not None and camera.image_height > camera.image_width
-    except AssertionError:  # (viser's: no camera pose yet)
-        return False
 
 
 class Session:
