@@ -46,6 +46,7 @@ from app.explorer.join import class_address_message
 from app.explorer.playback import PlaybackClock
 from app.explorer.server import Tabs, startup_message
 from app.explorer.session import Session
+from app.pool import START_TIMEOUT_S
 from app.ports import free_port, stop_process
 
 LABEL_PATHS = {p.label: p.path for p in PARAMS}
@@ -487,7 +488,9 @@ def test_a_worker_killed_mid_run_costs_that_run_only(served: Served) -> None:
         tab.wait_for(lambda: "worker process running this simulation stopped" in status_line(tab),
                      "the tab to be told")
         tab.send_update(tab.find("Settle time [s]"), {"value": "2"})
-        tab.wait_for(lambda: "Simulated in" in status_line(tab), "the next run")
+        # on new workers, which start as the pool allows them to (seconds on a loaded machine)
+        tab.wait_for(lambda: "Simulated in" in status_line(tab), "the next run",
+                     START_TIMEOUT_S)
         assert not set(workers) & set(simulation_workers(served))  # replaced
     with running_tab(served.url):  # a new tab works too
         pass
