@@ -17,6 +17,7 @@ from flexarm_core.result import SERIES_INFO
 
 from . import style
 from .runs import KeptRun
+from .units import SI, Units, on_screen
 
 PLOT_POINTS = 400  # samples per time chart curve
 PHASE_POINTS = 200  # points per phase portrait curve
@@ -39,27 +40,34 @@ IDEAL = {"u1_cmd": "u1", "u2_cmd": "u2"}
 
 @dataclass(frozen=True)
 class Chart:
-    """One chart: result series by name (SimResult.series), shown in display units."""
+    """One chart: result series by name (SimResult.series), all in one SI unit, shown in the
+    screen's units (units.on_screen)."""
 
-    title: str
+    title: str  # without its unit (`chart_title`)
     series: tuple[str, ...]
-    scale: float = 1.0  # display units per SI unit
+    unit: str  # the series' SI unit, as SERIES_INFO names it
     peaks: bool = False  # also the actuator peaks ±eta_ddot_max (torque charts)
     kept: tuple[str, ...] = ()  # what it draws of each kept run: its main measured series
     kept_references: tuple[str, ...] = ()  # and, if asked, the references of those
 
 
 CHARTS = (
-    Chart("Joint angles [deg]", ("theta1", "theta2", "theta1_ref", "theta2_ref"),
-          180 / np.pi, kept=("theta1", "theta2"), kept_references=("theta1_ref", "theta2_ref")),
-    Chart("Torques [N·m]", ("u1", "u2", "u1_ref", "u2_ref", "u1_cmd", "u2_cmd"), peaks=True,
+    Chart("Joint angles", ("theta1", "theta2", "theta1_ref", "theta2_ref"), "rad",
+          kept=("theta1", "theta2"), kept_references=("theta1_ref", "theta2_ref")),
+    Chart("Torques", ("u1", "u2", "u1_ref", "u2_ref", "u1_cmd", "u2_cmd"), "N m", peaks=True,
           kept=("u1", "u2"), kept_references=("u1_ref", "u2_ref")),
-    Chart("Root moment [N·m]", ("root_moment", "root_moment_ref", "root_moment_true"),
+    Chart("Root moment", ("root_moment", "root_moment_ref", "root_moment_true"), "N m",
           kept=("root_moment",), kept_references=("root_moment_ref",)),
-    Chart("Liapunov function U [J]", ("liapunov",), kept=("liapunov",)),
-    Chart("Tip deflections [mm]", ("tip_deflection1", "tip_deflection2"), 1e3,
+    Chart("Liapunov function U", ("liapunov",), "J", kept=("liapunov",)),
+    Chart("Tip deflections", ("tip_deflection1", "tip_deflection2"), "m",
           kept=("tip_deflection1", "tip_deflection2")),
 )
+assert all(SERIES_INFO[name].unit == chart.unit for chart in CHARTS for name in chart.series)
+
+
+def chart_title(chart: Chart, units: Units = SI) -> str:
+    """A chart's title with its unit: "Torques [N·m]"."""
+    return f"{chart.title} [{on_screen(units, chart.unit)[0]}]"
 
 
 @dataclass(frozen=True)
@@ -127,23 +135,24 @@ def chart_styles(chart: Chart, kept: Sequence[KeptRun] = (),
 
 
 def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (), t: np.ndarray | None = None,
-                 references: bool = False) -> list[list[np.ndarray]]:
+                 references: bool = False, units: Units = SI) -> list[list[np.ndarray]]:
     """The y arrays of each chart in CHARTS (in chart_styles' order, with the kept runs'
-    references if asked for) at times t (default: the result's own); a run is NaN past its
-    end."""
+    references if asked for) at times t (default: the result's own), in the screen's `units`;
+    a run is NaN past its end."""
     t = r.t if t is None else t
     series = r.series()
     kept_tables = [(k.result, k.result.series()) for k in kept]
     charts = []
     for chart in CHARTS:
-        curves = [chart.scale * _at(t, r.t, series[IDEAL.get(name, name)].values
+        scale = on_screen(units, chart.unit)[1]
+        curves = [scale * _at(t, r.t, series[IDEAL.get(name, name)].values
                                     if name not in series else series[name].values)
                   for name in chart.series]
         if chart.peaks:
             for limit in r.config.maneuver.eta_ddot_max:
-                curves += [np.full_like(t, limit), np.full_like(t, -limit)]
+                curves += [np.full_like(t, scale * limit), np.full_like(t, -scale * limit)]
         for run, run_series in kept_tables:
-            curves += [chart.scale * _at(t, run.t, run_series[name].values)
+            curves += [scale * _at(t, run.t, run_series[name].values)
                        for name in kept_series(chart, references)]
         charts.append(curves)
     return charts

@@ -62,6 +62,7 @@ def simulate(
     config: OptionalPath = None,
     json_: Annotated[bool, tyro.conf.arg(name="json")] = False,
     csv: OptionalPath = None,
+    units: Literal["si", "paper"] = "si",
 ) -> None:
     """Simulate a maneuver and print its metrics.
 
@@ -70,7 +71,9 @@ def simulate(
         config: path of a TOML configuration (copy a preset and edit it).
         json_: print the metrics as one JSON object; its "reference_tf_s" gives tf of
             every reference kind for this arm and maneuver (null: none reaches the target).
-        csv: write the time series at 1 kHz to this file.
+        csv: write the time series at 1 kHz to this file: a row of column names, a row of
+            their units, then a row per sample.
+        units: of the CSV: si (rad, rad/s, N m) or paper (deg, deg/s, oz-in).
     """
     cfg = resolve_config(preset, config)
     if csv is not None:
@@ -78,7 +81,7 @@ def simulate(
     result = run_simulation(cfg)
     if csv is not None:
         try:
-            write_csv(result, csv)
+            write_csv(result, csv, units)
         except OSError as exc:
             fail(EXIT_INVALID, f"--csv: cannot write {csv}: {reason(exc)}")
     times = fc.reference_times(cfg)

@@ -2,16 +2,14 @@
 
 Figs. 4-5 are the joint angles against time, 6-7 the joint phase portraits, 8-9 the joint
 torques; in each the solid line is the flexible arm and the dashed line the rigid reference.
-Units are SI (rad, rad/s, N m) or, with `units="paper"`, those the paper quotes its numbers
-in (deg, deg/s, oz-in, gains in oz-in/rad). Drawn with matplotlib's Agg canvas (no display,
-no pyplot state).
+Units are SI (rad, rad/s, N·m) or, with `units="paper"`, those the paper quotes its numbers in
+(deg, deg/s, oz-in, gains in oz-in/rad): app/units.py. Drawn with matplotlib's Agg canvas (no
+display, no pyplot state).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 from matplotlib.axes import Axes
@@ -21,8 +19,8 @@ from matplotlib.figure import Figure
 import flexarm_core as fc
 
 from . import style
+from .units import UNITS, Units
 
-OZ_IN = 7.0615518e-3  # [N m] one ounce-inch (docs/model.md)
 FIGSIZE_IN = (6.4, 4.0)
 DPI = 110
 JOINTS = (("θ1", "u1", style.hex_color(style.SHOULDER)),
@@ -30,30 +28,11 @@ JOINTS = (("θ1", "u1", style.hex_color(style.SHOULDER)),
 REFERENCE = {"color": "0.25", "linestyle": "--", "linewidth": 1.3}
 
 
-@dataclass(frozen=True)
-class Units:
-    """How quantities are shown: a unit name and the factor from SI for each."""
-
-    angle: tuple[str, float]
-    rate: tuple[str, float]
-    torque: tuple[str, float]
-    angle_gain: tuple[str, float]  # g11, g21
-    rate_gain: tuple[str, float]  # g12, g22
-
-
-UNITS = {
-    "si": Units(("rad", 1.0), ("rad/s", 1.0), ("N m", 1.0), ("N m/rad", 1.0),
-                ("N m/(rad/s)", 1.0)),
-    "paper": Units(("deg", 180 / math.pi), ("deg/s", 180 / math.pi), ("oz-in", 1 / OZ_IN),
-                   ("oz-in/rad", 1 / OZ_IN), ("oz-in/(rad/s)", 1 / OZ_IN)),
-}
-
-
 def gains_text(config: fc.Config, units: Units) -> str:
     """The controller and reference peaks in these units, for a figure's subtitle."""
     g = config.controller
-    (angle_gain, ka), (rate_gain, kr), (torque, kt) = (units.angle_gain, units.rate_gain,
-                                                       units.torque)
+    (angle_gain, ka), (rate_gain, kr), (torque, kt) = (units.of("N m/rad"),
+                                                       units.of("N m/(rad/s)"), units.of("N m"))
     peaks = ", ".join(f"{p * kt:.4g}" for p in config.maneuver.eta_ddot_max)
     return (f"{config.name}, {g.kind}: g11 = {g.g11 * ka:.4g}, g21 = {g.g21 * ka:.4g} "
             f"{angle_gain}; g12 = {g.g12 * kr:.4g}, g22 = {g.g22 * kr:.4g} {rate_gain}; "
@@ -67,7 +46,7 @@ def mark_maneuver_end(ax: Axes, tf: float) -> None:
 def joint_angle(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
     """Figs. 4-5: a joint angle against time."""
     symbol, _, color = JOINTS[joint]
-    unit, k = units.angle
+    unit, k = units.of("rad")
     ax.plot(r.t, k * r.theta[:, joint], color=color, label=f"{symbol}, flexible arm")
     ax.plot(r.t, k * r.theta_ref[:, joint], **REFERENCE, label=f"{symbol}, rigid reference")
     mark_maneuver_end(ax, r.tf)
@@ -78,7 +57,7 @@ def joint_angle(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
 def phase_portrait(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
     """Figs. 6-7: a joint's rate against its angle."""
     symbol, _, color = JOINTS[joint]
-    (unit, k), (rate_unit, kr) = units.angle, units.rate
+    (unit, k), (rate_unit, kr) = units.of("rad"), units.of("rad/s")
     ax.plot(k * r.theta[:, joint], kr * r.theta_dot[:, joint], color=color,
             label="flexible arm")
     ax.plot(k * r.theta_ref[:, joint], kr * r.theta_ref_dot[:, joint], **REFERENCE,
@@ -90,7 +69,7 @@ def phase_portrait(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
 def joint_torque(ax: Axes, r: fc.SimResult, joint: int, units: Units) -> None:
     """Figs. 8-9: a joint's torque with the open-loop reference torque and the peak."""
     _, symbol, color = JOINTS[joint]
-    unit, k = units.torque
+    unit, k = units.of("N m")
     ax.plot(r.t, k * r.torque[:, joint], color=color, label=f"{symbol}, feedback control")
     ax.plot(r.t, k * r.torque_ref[:, joint], **REFERENCE, label=f"{symbol}, reference")
     peak = k * r.config.maneuver.eta_ddot_max[joint]

@@ -17,9 +17,11 @@ import numpy as np
 
 import flexarm_core as fc
 from flexarm_core.config import config_text, one_line
+from flexarm_core.result import SERIES_INFO
 
 from .exits import EXIT_INVALID, fail
 from .runs import KeptRun
+from .units import UNITS
 
 # The series of a result (SimResult.series) that the CSV holds, after the time t.
 CSV_SERIES = ("theta1", "theta2", "theta1_ref", "theta2_ref", "theta1_dot", "theta2_dot", "u1",
@@ -64,22 +66,31 @@ def config_from_bytes(content: bytes, source: str) -> fc.Config:
     return fc.config_from_toml(config_text(content, source), source)
 
 
-def result_table(result: fc.SimResult) -> np.ndarray:
-    """The CSV columns of a result (CSV_COLUMNS), shape (T, 16), SI units and radians."""
-    series = result.series()
-    return np.column_stack([result.t, *(series[name].values for name in CSV_SERIES)])
+def csv_units(units: str = "si") -> str:
+    """The CSV's second row: each column's unit, in "si" or "paper" units (app/units.py)."""
+    shown = UNITS[units]
+    return ",".join(("s", *(shown.of(SERIES_INFO[name].unit)[0] for name in CSV_SERIES)))
 
 
-def write_csv(result: fc.SimResult, file: str | Path | TextIO) -> None:
-    """The time series of a result as CSV: a header of CSV_COLUMNS, then a row per sample."""
-    np.savetxt(file, result_table(result), delimiter=",", header=CSV_COLUMNS, comments="",
-               fmt="%.10g")
+def result_table(result: fc.SimResult, units: str = "si") -> np.ndarray:
+    """The CSV columns of a result (CSV_COLUMNS), shape (T, 16), in "si" (radians) or "paper"
+    units."""
+    series, shown = result.series(), UNITS[units]
+    return np.column_stack([result.t, *(shown.of(SERIES_INFO[name].unit)[1] * series[name].values
+                                        for name in CSV_SERIES)])
 
 
-def csv_bytes(result: fc.SimResult) -> bytes:
+def write_csv(result: fc.SimResult, file: str | Path | TextIO, units: str = "si") -> None:
+    """The time series of a result as CSV: a header of CSV_COLUMNS, a row of their units
+    (csv_units), then a row per sample."""
+    np.savetxt(file, result_table(result, units), delimiter=",", comments="",
+               header=f"{CSV_COLUMNS}\n{csv_units(units)}", fmt="%.10g")
+
+
+def csv_bytes(result: fc.SimResult, units: str = "si") -> bytes:
     """`write_csv` as the bytes of a file (UTF-8)."""
     text = io.StringIO()
-    write_csv(result, text)
+    write_csv(result, text, units)
     return text.getvalue().encode()
 
 

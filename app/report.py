@@ -36,6 +36,7 @@ from .report_scene import MAGNIFICATION, scene_page
 from .runs import KeptRun
 from .style import ELBOW, GHOST, SHOULDER, hex_color
 from .tables import metric_table, parameter_table
+from .units import UNITS
 
 QUESTIONS_HEADING = "## Questions"
 QUESTION = re.compile(r"^(\d+)\. ", re.MULTILINE)  # a question of the list, and its number
@@ -60,19 +61,20 @@ def markdown_html(text: str) -> str:
 
 
 def report_html(result: fc.SimResult, label: str | None = None, kept: Sequence[KeptRun] = (),
-                lesson: tuple[Lesson, int] | None = None) -> str:
+                lesson: tuple[Lesson, int] | None = None, units: str = "si") -> str:
     """The report page of a run (named `label`, if given), the runs kept beside it and, for a
-    lesson step (lesson, step number from 1), the lesson's text and questions above them."""
-    cfg = result.config
+    lesson step (lesson, step number from 1), the lesson's text and questions above them; its
+    results and charts in "si" or "paper" units (app/units.py)."""
+    cfg, shown = result.config, UNITS[units]
     name = label or cfg.name
     title = f"flexarm: {cfg.name}" + (f" · {label}" if label else "")
     sections = [
         _header(result, label, kept),
         *([] if lesson is None else [lesson_section(*lesson)]),
         _player_section(result, kept),
-        _section("Results", markdown_html(metrics_markdown(result, other_references(cfg)))
-                 + markdown_html(comparison_markdown(name, result, kept))),
-        _section("Charts", f'<div class="charts">{charts_html(result, kept)}</div>'),
+        _section("Results", markdown_html(metrics_markdown(result, other_references(cfg), shown))
+                 + markdown_html(comparison_markdown(name, result, kept, shown))),
+        _section("Charts", f'<div class="charts">{charts_html(result, kept, shown)}</div>'),
         _section("Parameters", markdown_html("\n".join(parameter_table(cfg)))
                  + _differences(result, kept)),
         _section("Every metric", markdown_html("\n".join(metric_table(
@@ -91,9 +93,9 @@ def report_html(result: fc.SimResult, label: str | None = None, kept: Sequence[K
 
 
 def report_file(result: fc.SimResult, label: str | None = None, kept: Sequence[KeptRun] = (),
-                lesson: tuple[Lesson, int] | None = None) -> bytes:
+                lesson: tuple[Lesson, int] | None = None, units: str = "si") -> bytes:
     """The report page as the bytes of a file (UTF-8): the explorer's download."""
-    return report_html(result, label, kept, lesson).encode()
+    return report_html(result, label, kept, lesson, units).encode()
 
 
 def _section(heading: str, body: str) -> str:

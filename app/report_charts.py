@@ -26,11 +26,13 @@ from .chart_data import (
     chart_curves,
     chart_styles,
     chart_times,
+    chart_title,
     nice_range,
     phase_curves,
     phase_styles,
 )
 from .runs import KeptRun
+from .units import SI, Units
 
 WIDTH, HEIGHT = 640.0, 260.0  # a chart's SVG view box
 LEFT, RIGHT, TOP, BOTTOM = 58.0, 12.0, 10.0, 30.0  # its margins around the plot area
@@ -168,11 +170,12 @@ def phase_chart(title: str, curves: Sequence[tuple[np.ndarray, np.ndarray]],
     return _figure(title, frame, body, lines, x_label)
 
 
-def charts_html(result: fc.SimResult, kept: Sequence[KeptRun]) -> str:
-    """Every chart of the Results panel, for the run and its kept runs."""
+def charts_html(result: fc.SimResult, kept: Sequence[KeptRun], units: Units = SI) -> str:
+    """Every chart of the Results panel, for the run and its kept runs, in `units`."""
     t = chart_times(result, kept)
-    figures = [time_chart(chart.title, t, curves, chart_styles(chart, kept))
-               for chart, curves in zip(CHARTS, chart_curves(result, kept, t), strict=True)]
+    figures = [time_chart(chart_title(chart, units), t, curves, chart_styles(chart, kept))
+               for chart, curves in zip(CHARTS, chart_curves(result, kept, t, units=units),
+                                        strict=True)]
     figures += [phase_chart(chart.title, phase_curves(result, kept, chart.joint),
                             phase_styles(chart, kept), f"θ{chart.joint + 1} [deg]")
                 for chart in PHASE_CHARTS]

@@ -26,6 +26,7 @@ from waiting import wait_until
 
 import flexarm_core as fc
 from app import style
+from app.chart_data import CHARTS
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
 from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
@@ -42,6 +43,7 @@ from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
 from app.ports import free_port
 from app.runs import MAX_KEPT, KeptRun
+from app.units import PAPER, SI
 from flexarm_core.config import allowed_text, field_metadata
 from flexarm_core.model import beam_points
 
@@ -1331,11 +1333,53 @@ def test_the_data_download_is_the_csv_of_simulate(new_session, monkeypatch, tmp_
     assert files[0][1] == path.read_bytes()  # the paper preset runs at 1 kHz, as --csv does
     lines = content.decode().splitlines()
     assert lines[0] == CSV_COLUMNS == path.read_text().splitlines()[0]
-    table = np.loadtxt(lines[1:], delimiter=",")
+    table = np.loadtxt(lines[2:], delimiter=",")
     np.testing.assert_allclose(table[:, 0], session.result.t, rtol=1e-9)
     theta1 = CSV_COLUMNS.split(",").index("theta1")
     np.testing.assert_allclose(table[:, theta1], session.result.theta[:, 0], rtol=1e-9,
                                atol=1e-12)
+
+
+def test_the_papers_units_show_its_numbers_and_the_downloads_are_in_them(
+        new_session, monkeypatch, tmp_path) -> None:
+    """Units, "The paper's (oz-in)": the results and the torque chart in ounce-inches, where
+    the paper's numbers read as it quotes them (η̈max = (180, 21) oz-in, the peak torques'
+    limits), and the data download is `simulate --csv --units paper`'s: the joint angles in
+    degrees (ending at the target, 45° and 30°), the torques in ounce-inches (1 oz-in =
+    7.0615518e-3 N·m). Back in SI, the same limits read 1.27 and 0.148 N·m."""
+    session = new_session()
+    files = sent_files(session, monkeypatch)
+    c = session.controls
+    assert c.units.value == SI.label and "of the 1.27 limit" in c.metrics.content
+    c.units.value = PAPER.label
+    assert "| peak torque [oz-in] |" in c.metrics.content
+    assert re.search(r"of the 180 limit\).*of the 21 limit\)", c.metrics.content)
+    torques = c.plots.handles[[chart.title for chart in CHARTS].index("Torques")]
+    assert torques.title == "Torques [oz-in]"
+    peak_oz_in = session.result.metrics.peak_torque_nm[0] / 7.0615518e-3
+    assert np.nanmax(np.abs(torques.data[1])) == pytest.approx(peak_oz_in, rel=0.05)
+    click(c.data)
+    wait_idle(session)
+    (name, content), = files
+    assert name == "flexarm-paper.csv"
+    path = tmp_path / "cli.csv"
+    assert run_flexarm(["simulate", "--preset", "paper", "--csv", str(path),
+                        "--units", "paper"]).returncode == 0
+    assert content == path.read_bytes()
+    names, units, *rows = content.decode().splitlines()
+    unit = dict(zip(names.split(","), units.split(","), strict=True))
+    assert (unit["t"], unit["theta1"], unit["theta2_dot"], unit["u1"], unit["root_moment"]) == (
+        "s", "deg", "deg/s", "oz-in", "oz-in")
+    table = np.loadtxt(rows, delimiter=",")
+    column = names.split(",")
+    np.testing.assert_allclose(table[-1, [column.index("theta1"), column.index("theta2")]],
+                               [45.0, 30.0], atol=0.05)
+    np.testing.assert_allclose(table[:, column.index("u2")] * 7.0615518e-3,
+                               session.result.torque[:, 1], rtol=1e-8, atol=1e-12)
+    c.units.value = SI.label
+    assert "| peak torque [N·m] |" in c.metrics.content
+    assert re.search(r"of the 1\.27 limit\).*of the 0\.148 limit\)", c.metrics.content)
+    assert torques.title == "Torques [N·m]"
 
 
 def test_the_report_download_holds_the_run_and_the_kept_runs(new_session,

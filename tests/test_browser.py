@@ -31,6 +31,7 @@ from app.files import CSV_COLUMNS
 from app.lessons import find_lesson
 from app.report import report_html
 from app.runs import MAX_KEPT, KeptRun
+from app.units import PAPER
 from flexarm_core.tune import Tune, tune_gains
 
 pytestmark = pytest.mark.browser
@@ -231,6 +232,7 @@ def test_on_a_phone_the_results_and_charts_are_a_tab(browser, server_url: str) -
                                                                          "Results"]
         page.get_by_role("button", name="Pause").click(timeout=UPDATE_MS)
         page.get_by_role("tab", name="Results").click(timeout=UPDATE_MS)
+        assert in_view(page, value_box(page, "Units"))
         metrics = page.get_by_text(PAPER_TF).first
         metrics.wait_for(timeout=FIRST_LOAD_MS)
         metrics.scroll_into_view_if_needed(timeout=UPDATE_MS)
@@ -438,10 +440,28 @@ def test_the_data_download_has_the_columns_of_simulate_csv(open_tab, tmp_path) -
     path = downloaded(open_tab(), "Download data (.csv)", tmp_path)
     assert path.name == "flexarm-paper.csv"
     assert path.read_text().splitlines()[0] == CSV_COLUMNS
-    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    table = np.loadtxt(path, delimiter=",", skiprows=2)
     paper = fc.simulate(fc.load_preset("paper"))
     assert table.shape == (len(paper.t), 16)
     np.testing.assert_allclose(table[:, 1], paper.theta[:, 0], rtol=1e-8, atol=1e-10)
+
+
+def test_the_papers_units_are_chosen_in_the_results_and_reach_the_data(open_tab,
+                                                                       tmp_path) -> None:
+    """Units, at the top of the Results panel: "The paper's (oz-in)" shows the torques as the
+    paper quotes them (their limits η̈max = (180, 21) oz-in), titles the torque chart in oz-in
+    and draws it on its data's range, and the data download has the units in its second
+    row."""
+    page = open_tab()
+    choose(page, "Units", PAPER.label)
+    wait_for_text(page, "peak torque [oz-in]")
+    text = page.locator("body").inner_text()
+    assert "of the 180 limit" in text and "of the 21 limit" in text, text
+    columns, rows = drawn_extent(page, "Torques [oz-in]")
+    assert columns > 0.6 and rows > 0.4, f"{columns:.0%} of the width, {rows:.0%} high"
+    names, units = downloaded(page, "Download data (.csv)", tmp_path).read_text().splitlines()[:2]
+    unit = dict(zip(names.split(","), units.split(","), strict=True))
+    assert (unit["theta1"], unit["u1"]) == ("deg", "oz-in")
 
 
 def test_the_figures_download_is_drawn_by_a_worker(open_tab, tmp_path) -> None:

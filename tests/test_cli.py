@@ -72,7 +72,7 @@ def test_csv_time_series_at_one_kilohertz(tmp_path, capsys):
     assert code == 0
     header = path.read_text().splitlines()[0]
     assert header == files.CSV_COLUMNS
-    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    data = np.loadtxt(path, delimiter=",", skiprows=2)
     assert data.shape[1] == 16
     np.testing.assert_allclose(np.diff(data[:, 0]), 1e-3, atol=1e-9)
     reference = fc.simulate(fc.load_preset("paper"))

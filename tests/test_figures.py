@@ -57,7 +57,7 @@ def test_paper_units_give_the_papers_numbers() -> None:
     assert "g11 = 800, g21 = 800 oz-in/rad" in text
     assert "g12 = 1500, g22 = 200 oz-in/(rad/s)" in text
     assert "η̈max = (180, 21) oz-in" in text
-    assert UNITS["paper"].angle[1] * np.pi == pytest.approx(180.0)
+    assert UNITS["paper"].of("rad")[1] * np.pi == pytest.approx(180.0)
 
 
 def test_paper_units_draw_other_figures(figure_dir: Path, tmp_path: Path) -> None:

@@ -41,11 +41,14 @@ from ..chart_data import (
     chart_curves,
     chart_styles,
     chart_times,
+    chart_title,
     nice_range,
     phase_curves,
     phase_styles,
 )
 from ..runs import KeptRun
+from ..units import SI, UNITS, Units, on_screen
+from .results_text import comparison_markdown, metrics_markdown, other_references
 from .unchecked import set_unchecked
 
 # The results panel's width [px]: with the control panel's 320 px (viser's "medium"), a
@@ -142,14 +145,15 @@ class Plots:
     marked: float | None = None  # the time the marker is at [s]
 
     def show(self, result: fc.SimResult, kept: Sequence[KeptRun], t_now: float,
-             references: bool = False) -> None:
-        """Draw the current run and the kept runs (with their references, if asked for),
-        marked at t_now."""
+             references: bool = False, units: Units = SI) -> None:
+        """Draw the current run and the kept runs (with their references, if asked for) in
+        `units`, marked at t_now."""
         with self.lock:
             self.result, self.t = result, chart_times(result, kept)
-            self.curves = chart_curves(result, kept, self.t, references)
+            self.curves = chart_curves(result, kept, self.t, references, units)
             self.phase_curves = [phase_curves(result, kept, c.joint) for c in PHASE_CHARTS]
             for handle, chart, curves in zip(self.handles, CHARTS, self.curves, strict=True):
+                handle.title = chart_title(chart, units)
                 _replace(handle, time_series(chart_lines(chart, kept, references)),
                          with_marker(self.t, curves, t_now))
                 _fix_ranges(handle, (0.0, float(self.t[-1])), nice_range(curves), marker=True)
@@ -221,13 +225,27 @@ def time_series(lines: list[viser.uplot.Series]) -> list[viser.uplot.Series]:
 
 @dataclass
 class ResultsPanel:
-    """The results panel (left): a note while they are stale (status_line.py), the metrics,
-    the comparison of the kept runs, the charts."""
+    """The results panel (left): the units its numbers are in (and the downloads'), a note
+    while they are stale (status_line.py), the metrics, the comparison of the kept runs, the
+    charts."""
 
+    units: viser.GuiDropdownHandle  # a Units' label (app/units.py)
     stale: viser.GuiMarkdownHandle
     metrics: viser.GuiMarkdownHandle
     comparison: viser.GuiMarkdownHandle
     plots: Plots
+
+    def shown_units(self) -> Units:
+        return next(u for u in UNITS.values() if u.label == self.units.value)
+
+    def show(self, result: fc.SimResult, kept: Sequence[KeptRun], label: str, t_now: float,
+             references: bool) -> None:
+        """The run on screen (called `label`) and the kept runs, in the units chosen: the
+        metrics, the comparison and the charts, marked at t_now (within the tab's update)."""
+        units = self.shown_units()
+        self.metrics.content = metrics_markdown(result, other_references(result.config), units)
+        self.comparison.content = comparison_markdown(label, result, kept, units)
+        self.plots.show(result, kept, t_now, references, units)
 
 
 def add_results_panel(gui: viser.GuiApi,
@@ -248,8 +266,13 @@ def add_results_panel(gui: viser.GuiApi,
 
 
 def _results(gui: viser.GuiApi) -> ResultsPanel:
-    return ResultsPanel(gui.add_markdown(""), gui.add_markdown(""), gui.add_markdown(""),
-                        add_plots(gui))
+    units = gui.add_dropdown(
+        "Units", [u.label for u in UNITS.values()], initial_value=SI.label,
+        hint="Torques and moments in N·m or in the paper's ounce-inches, here, on the charts "
+             "and in the downloads (the data's and figures' angles: radians in SI, degrees in "
+             "the paper's). On screen angles are in degrees either way.")
+    return ResultsPanel(units, gui.add_markdown(""), gui.add_markdown(""),
+                        gui.add_markdown(""), add_plots(gui))
 
 
 def add_plots(gui: viser.GuiApi) -> Plots:
@@ -260,7 +283,7 @@ def add_plots(gui: viser.GuiApi) -> Plots:
         handles.append(gui.add_uplot(
             data=tuple(np.zeros(2) for _ in series),
             series=tuple(series),
-            title=chart.title,
+            title=chart_title(chart),
             scales={"x": viser.uplot.Scale(time=False),
                     "marker": viser.uplot.Scale(auto=False, range=(0.0, 1.0))},
             legend=viser.uplot.Legend(live=False),
@@ -283,24 +306,24 @@ def add_plots(gui: viser.GuiApi) -> Plots:
     return Plots(handles, phases)
 
 
-SWEEP_CHARTS = (  # title, (metric column, legend, colour, scale) per line
-    ("tf [s]", (("tf_s", "tf", style.TF, 1.0),)),
-    ("residual tip deflection [mm]",
-     (("residual_tip_deflection_m_1", "link 1", style.SHOULDER, 1e3),
-      ("residual_tip_deflection_m_2", "link 2", style.ELBOW, 1e3))),
-    ("peak torque [N·m]", (("peak_torque_nm_1", "u1", style.SHOULDER, 1.0),
-                           ("peak_torque_nm_2", "u2", style.ELBOW, 1.0))),
+SWEEP_CHARTS = (  # title, SI unit, (metric column, legend, colour) per line
+    ("tf", "s", (("tf_s", "tf", style.TF),)),
+    ("residual tip deflection", "m",
+     (("residual_tip_deflection_m_1", "link 1", style.SHOULDER),
+      ("residual_tip_deflection_m_2", "link 2", style.ELBOW))),
+    ("peak torque", "N m", (("peak_torque_nm_1", "u1", style.SHOULDER),
+                           ("peak_torque_nm_2", "u2", style.ELBOW))),
 )
 
 
-def sweep_lines(path: str, lines: tuple[tuple[str, str, style.Color, float], ...],
+def sweep_lines(path: str, lines: tuple[tuple[str, str, style.Color], ...],
                 peaks: bool) -> list[viser.uplot.Series]:
     """A sweep chart's uPlot series: the swept value, each metric with a dot per run, the
     actuator peaks on the torque chart, the marker."""
     dots = viser.uplot.Series_Points(show=True, size=5)
     series = [viser.uplot.Series(label=path)]
     series += [viser.uplot.Series(label=label, stroke=style.hex_color(color), width=1.5,
-                                  points=dots) for _, label, color, _ in lines]
+                                  points=dots) for _, label, color in lines]
     if peaks:
         flat = viser.uplot.Series_Points(show=False)
         series += [{**_line(f"η̈max {joint + 1}", style.hex_color(color), PEAK, 1),
@@ -312,10 +335,11 @@ def sweep_lines(path: str, lines: tuple[tuple[str, str, style.Color, float], ...
 def add_sweep_charts(gui: viser.GuiApi) -> list[viser.GuiUplotHandle]:
     """The Sweep tab's charts, hidden until a sweep has run (`show_sweep`)."""
     handles = []
-    for title, lines in SWEEP_CHARTS:
+    for title, si_unit, lines in SWEEP_CHARTS:
         series = sweep_lines("value", lines, peaks=title.startswith("peak"))
         handles.append(gui.add_uplot(
-            data=tuple(np.zeros(2) for _ in series), series=tuple(series), title=title,
+            data=tuple(np.zeros(2) for _ in series), series=tuple(series),
+            title=f"{title} [{on_screen(SI, si_unit)[0]}]",
             scales={"x": viser.uplot.Scale(time=False),
                     "marker": viser.uplot.Scale(auto=False, range=(0.0, 1.0))},
             legend=viser.uplot.Legend(live=False), aspect=2.2, visible=False))
@@ -323,25 +347,26 @@ def add_sweep_charts(gui: viser.GuiApi) -> list[viser.GuiUplotHandle]:
 
 
 def show_sweep(handles: list[viser.GuiUplotHandle], result: fc.SweepResult,
-               current: float) -> None:
-    """tf, the residual tip deflections and the peak torques of a one-value sweep against that
-    value (its runs that failed left out), the current value marked."""
+               current: float, units: Units = SI) -> None:
+    """tf, the residual tip deflections and the peak torques (in `units`) of a one-value sweep
+    against that value (its runs that failed left out), the current value marked."""
     (path,) = result.paths
     ok = result.status == "ok"
     x = result.column(path).astype(float)[ok]
     order = np.argsort(x, kind="stable")
     columns = result.columns()
     peaks = result.config.maneuver.eta_ddot_max
-    for handle, (title, lines) in zip(handles, SWEEP_CHARTS, strict=True):
+    for handle, (title, si_unit, lines) in zip(handles, SWEEP_CHARTS, strict=True):
         is_peak = title.startswith("peak")
-        curves = [scale * columns[name].astype(float)[ok][order] for name, _, _, scale in lines]
+        unit, scale = on_screen(units, si_unit)
+        curves = [scale * columns[name].astype(float)[ok][order] for name, _, _ in lines]
         if is_peak:
-            curves += [np.full(len(x), limit) for limit in peaks]
+            curves += [np.full(len(x), scale * limit) for limit in peaks]
         series = sweep_lines(path, lines, is_peak)
         data = (with_marker(x[order], curves, current) if len(x) else
                 tuple(np.zeros(0) for _ in series))
         _replace(handle, series, data)
         if len(x):
             _fix_ranges(handle, nice_range([x]), nice_range(curves), marker=True)
-        handle.title = f"{title} against {path}"
+        handle.title = f"{title} [{unit}] against {path}"
         handle.visible = True

@@ -19,6 +19,7 @@ from ..labels import download_name
 from ..lessons import Lesson
 from ..report import report_file
 from ..runs import KeptRun
+from ..units import SI, Units
 from .compare import PRESET_LABEL
 from .outbound import MAX_UNREAD_BYTES, SENT_BYTES, Connection
 from .run_queue import Batch, RunQueue, describe_failure
@@ -30,18 +31,19 @@ class Downloads:
     process, sparing its other tabs a second of rerun's or matplotlib's time and memory), then
     sent; one at a time, the next only once the last has left for the tab (`connection`'s
     unread bytes: outbound.py). It reaches the tab through `current()` (the run on screen, its
-    label and the kept runs), `lesson_step()` (the lesson and step on screen, for the report)
-    and `tell(kind, text)`."""
+    label and the kept runs), `lesson_step()` (the lesson and step on screen, for the report),
+    `units()` (the units the files are in) and `tell(kind, text)`."""
 
     def __init__(self, gui: viser.GuiApi, client: viser.ClientHandle | viser.ViserServer,
                  runs: RunQueue, make: Callable[..., bytes],
                  current: Callable[[], tuple[fc.SimResult | None, str, Sequence[KeptRun]]],
                  tell: Callable[[str | None, str], None],
                  connection: Connection | None = None,
-                 lesson_step: Callable[[], tuple[Lesson, int] | None] = lambda: None) -> None:
+                 lesson_step: Callable[[], tuple[Lesson, int] | None] = lambda: None,
+                 units: Callable[[], Units] = lambda: SI) -> None:
         self.client, self.runs, self.make = client, runs, make
         self.current, self.tell, self.connection = current, tell, connection
-        self.lesson_step = lesson_step
+        self.lesson_step, self.units = lesson_step, units
         self.busy = False  # a file is being made or sent for the tab
         self.sent = 0  # the size of the last file sent [bytes]
         self.lock = threading.Lock()
@@ -56,31 +58,34 @@ class Downloads:
         self.data = gui.add_button(
             "Download data (.csv)", icon=viser.Icon.TABLE_EXPORT,
             hint="The current run's time series, with the columns of `flexarm simulate "
-                 "--csv` (SI units, radians).")
+                 "--csv` and a row of their units (the Results panel's Units: SI, in radians, "
+                 "or the paper's).")
         self.figures = gui.add_button(
             "Download figures (.zip)", icon=viser.Icon.PHOTO,
             hint="The paper's Figs. 4-9 and U(t) of the current run, as `flexarm figures` "
-                 "draws them (PNG, SI units).")
+                 "draws them (PNG, in the Results panel's Units).")
         self.rerun_link = gui.add_html("", visible=False)
         self.recording.on_click(lambda event: event.client is not None and self.download(
             ".rrd", "The recording was not made", recording_file, with_kept=True))
         self.report.on_click(lambda _: self.download(
-            ".html", "The report was not made", report_file, True, self.lesson_step()))
+            ".html", "The report was not made", report_file, self.lesson_step(),
+            self.units().name, with_kept=True))
         self.data.on_click(lambda _: self.download(".csv", "The data were not written",
-                                                   csv_bytes))
+                                                   csv_bytes, self.units().name))
         self.figures.on_click(lambda _: self.download(".zip", "The figures were not drawn",
-                                                      figures_zip))
+                                                      figures_zip, self.units().name))
 
     def unread(self) -> int:
         """What the tab has yet to read of what it was sent [bytes]."""
         return 0 if self.connection is None else self.connection.unread()
 
-    def download(self, suffix: str, failed: str, content: Callable[..., bytes],
-                 with_kept: bool = False, *more: object) -> None:
-        """Make a file of the run on screen, `content(result)` (or with its label and the kept
-        runs, `content(result, label, kept)`), and send it to the tab, named by the run's
-        name and label (none when the label is only the name); not while the last is being made or
-        sent (each costs the server the file). A failure is said in the status line."""
+    def download(self, suffix: str, failed: str, content: Callable[..., bytes], *more: object,
+                 with_kept: bool = False) -> None:
+        """Make a file of the run on screen, `content(result, *more)` (or with its label and
+        the kept runs, `content(result, label, kept, *more)`), and send it to the tab, named by
+        the run's name and label (none when the label is only the name); not while the last is
+        being made or sent (each costs the server the file). A failure is said in the status
+        line."""
         result, label, kept = self.current()
         if result is None:
             return
@@ -96,7 +101,7 @@ class Downloads:
                                f"{on_its_way}; try again once it has arrived.")
             return
         name = download_name(result.config.name, label, suffix)
-        args = (result, label, tuple(kept), *more) if with_kept else (result,)
+        args = (result, label, tuple(kept), *more) if with_kept else (result, *more)
         self.runs.add("download", Batch([args], lambda args: self.make(content, *args),
                                         partial(self._made, name, failed)))
 

@@ -36,6 +36,7 @@ class Controls:
     data: viser.GuiButtonHandle  # the current run's time series as CSV
     figures: viser.GuiButtonHandle  # the current run's figures as a zip of PNGs
     rerun_link: viser.GuiHtmlHandle
+    units: viser.GuiDropdownHandle  # the Results panel's and the downloads' (app/units.py)
     metrics: viser.GuiMarkdownHandle
     plots: Plots
     compare: CompareControls

@@ -31,9 +31,9 @@ from flexarm_core.result import SETTLE_BAND_DEG, describe_metric, torque_bounds
 
 from ..labels import markdown_text
 from ..runs import KeptRun
+from ..units import MM_PER_M, SI, Units, on_screen
 
 SIGNIFICANT_DIGITS = 3  # of a measure that can be small
-MM_PER_M = 1e3
 PERCENT = 1e2
 # The units the results show a metric in where they are not its own (SI): the Metrics field ->
 # (unit, shown value per value of the metric).
@@ -110,16 +110,19 @@ def max_error(result: fc.SimResult) -> tuple[list[float], str]:
     return m.max_tracking_error_deg, "vs the reference"
 
 
-def metrics_markdown(result: fc.SimResult,
-                     others: dict[str, float | None] | None = None) -> str:
-    """The metrics panel: a table of the run's summaries and its warnings; `others`, the tf of
-    other reference kinds on the same arm and maneuver (fc.reference_times), beside tf."""
+def metrics_markdown(result: fc.SimResult, others: dict[str, float | None] | None = None,
+                     units: Units = SI) -> str:
+    """The metrics panel: a table of the run's summaries (torques in `units`) and its
+    warnings; `others`, the tf of other reference kinds on the same arm and maneuver
+    (fc.reference_times), beside tf."""
     m, gains = result.metrics, result.config.controller
+    torque, per_nm = on_screen(units, "N m")
     settle = describe_metric("settling_time_s", m.settling_time_s)
     if m.settling_time_s is not None and m.settling_time_s < m.tf_s:
         settle += (f" (before tf: both joints stay within {SETTLE_BAND_DEG:g}° of the target "
                    "from then on, while the reference's last motion is smaller than that)")
-    peak = [f"{significant(p)} ({significant(p / bound * PERCENT)}% of the {bound:.3g} limit)"
+    peak = [f"{significant(p * per_nm)} ({significant(p / bound * PERCENT)}% of the "
+            f"{bound * per_nm:.3g} limit)"
             for p, bound in zip(m.peak_torque_nm, torque_bounds(result.config), strict=True)]
     (track, against), tip, residual = (max_error(result), m.max_tip_deflection_m,
                                        m.residual_tip_deflection_m)
@@ -127,7 +130,7 @@ def metrics_markdown(result: fc.SimResult,
         "| | shoulder / link 1 | elbow / link 2 |",
         "|---|---|---|",
         f"| arm ends at [deg] | {m.final_deg[0]:.3f} | {m.final_deg[1]:.3f} |",
-        f"| peak torque [N·m] | {peak[0]} | {peak[1]} |",
+        f"| peak torque [{torque}] | {peak[0]} | {peak[1]} |",
         f"| max error {against} [deg] | {significant(track[0])} | {significant(track[1])} |",
         f"| max tip deflection [mm] | {_pair(tip, MM_PER_M, ' | ')} |",
         f"| residual tip deflection [mm] | {_pair(residual, MM_PER_M, ' | ')} |",
@@ -158,15 +161,15 @@ def _pair(values: Sequence[float], scale: float = 1.0, between: str = " / ") -> 
     return between.join(significant(v * scale) for v in values)
 
 
-def _column(result: fc.SimResult) -> list[str]:
-    """One run's cells, in the order of ROWS."""
+def _column(result: fc.SimResult, units: Units) -> list[str]:
+    """One run's cells, in the order of ROWS (torques in `units`)."""
     m, cfg = result.metrics, result.config
     error, against = max_error(result)
     return [
         cfg.controller.kind,
         f"{m.tf_s:.4f}",
         describe_metric("settling_time_s", m.settling_time_s).removesuffix(" s"),
-        _pair(m.peak_torque_nm),
+        _pair(m.peak_torque_nm, on_screen(units, "N m")[1]),
         _pair(m.max_tip_deflection_m, MM_PER_M),
         _pair(m.residual_tip_deflection_m, MM_PER_M),
         f"{_pair(error)} {against}",
@@ -175,7 +178,7 @@ def _column(result: fc.SimResult) -> list[str]:
     ]
 
 
-ROWS = ("controller", "tf [s]", "settling time [s]", "peak torque u1 / u2 [N·m]",
+ROWS = ("controller", "tf [s]", "settling time [s]", "peak torque u1 / u2 [{torque}]",
         "max tip deflection 1 / 2 [mm]", "residual tip deflection 1 / 2 [mm] (last 1 s)",
         "max error θ1 / θ2 [deg]", "vibration energy [J]: max after tf / in the last 1 s",
         "max U [J] (weights depend on g13)")
@@ -189,15 +192,18 @@ CAPTION = (
     "leaves) and in the last second (what is left of it).")
 
 
-def comparison_markdown(label: str, result: fc.SimResult, kept: Sequence[KeptRun]) -> str:
-    """The metrics of the current run and the kept runs side by side, one column each; empty
-    with nothing kept."""
+def comparison_markdown(label: str, result: fc.SimResult, kept: Sequence[KeptRun],
+                        units: Units = SI) -> str:
+    """The metrics of the current run and the kept runs side by side, one column each
+    (torques in `units`); empty with nothing kept."""
     if not kept:
         return ""
     names = [f"current: {markdown_text(label)}", *(markdown_text(k.label) for k in kept)]
-    columns = [_column(result), *(_column(k.result) for k in kept)]
+    columns = [_column(result, units), *(_column(k.result, units) for k in kept)]
+    torque = on_screen(units, "N m")[0]
     lines = ["**Compared runs**", "", "| | " + " | ".join(names) + " |",
              "|---" * (len(names) + 1) + "|"]
     for i, row in enumerate(ROWS):
-        lines.append(f"| {row} | " + " | ".join(column[i] for column in columns) + " |")
+        lines.append(f"| {row.format(torque=torque)} | "
+                     + " | ".join(column[i] for column in columns) + " |")
     return "\n".join([*lines, "", CAPTION])

@@ -52,13 +52,7 @@ from .playback import PlaybackClock
 from .player import Player
 from .preset_panel import PresetPanel
 from .refusals import RefusedValues
-from .results_text import (
-    comparison_markdown,
-    frequencies_markdown,
-    metrics_markdown,
-    other_references,
-    real_arm_warning,
-)
+from .results_text import frequencies_markdown, real_arm_warning
 from .run_queue import InProcess, Runner, RunQueue, describe_failure
 from .scene import fit_between_panels, portrait
 from .status_line import StatusLine, status_text
@@ -150,14 +144,16 @@ class Session:
                                    lambda: (self.result, self.kept_runs.label(),
                                             self.kept_runs.kept), self.tell, connection,
                                    lambda: None if self.result is None
-                                   else self.lessons.step_shown(self.result.config))
+                                   else self.lessons.step_shown(self.result.config),
+                                   self.results.shown_units)
+        self.results.units.on_update(lambda _: self.show_runs())
         self.status_line.stale = self.results.stale
         p, d = self.player, self.downloads
         self.controls = Controls(
             self.status_line.html, self.presets.preset, self.presets.reset, self.presets.settings,
             p.play, p.speed, p.time, p.loop, p.magnification, p.ghost, p.top_down,
             values.params, values.typed, values.frequencies, d.recording, d.data, d.figures,
-            d.rerun_link,
+            d.rerun_link, self.results.units,
             self.results.metrics, self.results.plots, self.kept_runs.controls,
             self.results.comparison, self.sweep.controls, self.tune.controls, values.tabs)
         for path, handle in values.params.items():
@@ -293,21 +289,19 @@ class Session:
         self.installed_at = time.perf_counter()
 
     def show_runs(self) -> None:
-        """Draw the current run with the kept runs: metrics, comparison, charts, playback
-        range, the kept runs' controls, and the current value on the sweep charts."""
+        """Draw the current run with the kept runs, in the units chosen: metrics, comparison,
+        charts, playback range, the kept runs' controls, and the current value on the sweep
+        charts."""
         with self.view_lock:
             result, kept = self.result, self.kept_runs.kept
             if result is None or self.closed:
                 return
-            r = self.results
             with self.updating_tab():
-                r.metrics.content = metrics_markdown(result, other_references(result.config))
-                r.comparison.content = comparison_markdown(self.kept_runs.label(), result, kept)
                 self.player.show([result, *(k.result for k in kept)])
-                r.plots.show(result, kept, self.player.t_now,
-                             self.kept_runs.controls.show_references.value)
+                self.results.show(result, kept, self.kept_runs.label(), self.player.t_now,
+                                  self.kept_runs.controls.show_references.value)
                 self.kept_runs.show()
-                self.sweep.show(result.config)
+                self.sweep.show(result.config, self.results.shown_units())
 
     # The status line --------------------------------------------------------------------
 

@@ -15,6 +15,7 @@ import viser
 import flexarm_core as fc
 from flexarm_core.sweeps import Outcome
 
+from ..units import SI, Units
 from .charts import add_sweep_charts, show_sweep
 from .compare import plain_number
 from .controls import NO_CHOICE, SWEEP_COUNTS, SWEEP_PATHS, sweep_span
@@ -72,6 +73,7 @@ class SweepTab:
         self.gui, self.runs, self.measure, self.current = gui, runs, measure, current
         self.set_value, self.tell, self.updating = set_value, tell, updating
         self.result: fc.SweepResult | None = None  # the last sweep that finished
+        self.units = SI  # the units its charts show
         with tabs.add_tab("Sweep") as tab:
             self.controls = c = add_sweep_controls(gui, tab)
         c.path.on_update(lambda _: self._new_path())
@@ -138,7 +140,7 @@ class SweepTab:
             for handle in (c.value, c.use):
                 handle.disabled, handle.visible = False, True
             if shown is not None:
-                self.show(shown.config)
+                self.show(shown.config, self.units)
         failed = result.failed
         text = f"Sweep of {path}: {len(result.outcomes)} runs"
         if failed:
@@ -147,12 +149,13 @@ class SweepTab:
                      f"{message})")
         self.tell("error" if failed else "ok", text + ".")
 
-    def show(self, config: fc.Config) -> None:
-        """The last sweep's charts with the value of `config` (the run on screen) marked
-        (within the tab's update)."""
+    def show(self, config: fc.Config, units: Units) -> None:
+        """The last sweep's charts in `units` with the value of `config` (the run on screen)
+        marked (within the tab's update)."""
+        self.units = units
         if self.result is not None:
             show_sweep(self.controls.charts, self.result,
-                       fc.get_path(config, self.result.paths[0]))
+                       fc.get_path(config, self.result.paths[0]), units)
 
     def use_value(self) -> None:
         """Set the swept value to the one chosen among the last sweep's."""
