@@ -52,7 +52,7 @@ UPDATE_TIMEOUT_S = 30.0
 CONNECT_TIMEOUT_S = 120.0
 PRESET_DELTA = 0.1  # the paper preset's δ, which a new session shows first [s]
 FAILURE_TEXTS = ("The simulation failed", "Invalid configuration", "cannot reach")
-TIME_SLIDER = "Time [s]"  # its value moves with each playback frame
+TIME_BOX = "Time [s]"  # the time's box; the slider below it moves with each playback frame
 
 
 def process_tree(pid: int) -> list[int]:
@@ -131,7 +131,7 @@ class Client:
         """The session's first run is shown, with the controls this client uses."""
         return (self.shown_tf() == self.texts[PRESET_DELTA]
                 and None not in (self.tab.uuid_of("δ [s]"), self.tab.uuid_of("Pause"),
-                                 self.tab.uuid_of(TIME_SLIDER)))
+                                 self.tab.uuid_of(TIME_BOX)))
 
     async def start(self) -> bool:
         """Until `ready()` (False after CONNECT_TIMEOUT_S); then note the controls' uuids."""
@@ -139,7 +139,7 @@ class Client:
             return False
         self.delta_id = self.tab.find("δ [s]")
         self.pause_id = self.tab.find("Pause")  # (its label turns to Play; its uuid stays)
-        self.time_id = self.tab.find(TIME_SLIDER)
+        self.time_id = self.tab.slider_below(TIME_BOX)
         return True
 
     @property

@@ -68,7 +68,7 @@ from bench_explorer import (
 )
 from bench_sessions import (
     PRESET_DELTA,
-    TIME_SLIDER,
+    TIME_BOX,
     UPDATE_TIMEOUT_S,
     Client,
     server_rss_mb,
@@ -257,15 +257,19 @@ class Instructor(SoakClient):
 
 class PlaybackFrames:
     """The playback frames a page is sent, counted from its messages: each moves the time
-    slider (websocket frames also carry results, downloads and status lines)."""
+    slider, the first slider after the time's box (websocket frames also carry results,
+    downloads and status lines)."""
 
     def __init__(self) -> None:
+        self.box_seen = False  # the time's box has come
         self.slider: str | None = None  # the time slider's uuid, once the page has it
         self.count = 0
 
     def see(self, message: dict[str, Any]) -> None:
         kind = message["type"]
-        if kind == "GuiSliderMessage" and message["props"].get("label") == TIME_SLIDER:
+        if kind == "GuiTextMessage" and message["props"].get("label") == TIME_BOX:
+            self.box_seen = True
+        elif kind == "GuiSliderMessage" and self.box_seen and self.slider is None:
             self.slider = message["uuid"]
         elif (kind == "GuiUpdateMessage" and message["uuid"] == self.slider
               and "value" in message["updates"]):
@@ -303,7 +307,8 @@ class SoakTab(Tab):
         """Move the time slider to the start (which pauses playback), then press Play."""
         # The slider's keys, as a student's arrow keys would (playback keeps rewriting its box):
         # two, so that one moves it even if playback had just put it at the start.
-        slider = self.row("Time [s]").get_by_role("slider")
+        slider = self.page.locator("label", has_text=TIME_BOX).locator(
+            "xpath=following::*[@role='slider'][1]")
         for key in ("Home", "ArrowRight"):
             await slider.press(key, timeout=UPDATE_MS)
         play = self.page.get_by_role("button", name="Play")

@@ -33,6 +33,7 @@ from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
+from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
 from app.explorer.scene import PLANE_Z, fit_between_panels, starting_view
 from app.explorer.session import CHECK_S, SETTLED_S, Session
@@ -451,6 +452,42 @@ def test_closing_a_session_mid_run_drops_its_result(new_session, held_runs,
     wait_idle(session)
     assert session.result is good
     assert session not in playback.sessions  # no longer animated
+
+
+@pytest.mark.parametrize(("label", "text", "value"), [
+    (SPEED_LABEL, "1e0", 1.0), (SPEED_LABEL, "0,25", 0.25), (MAGNIFICATION_LABEL, "5E1", 50),
+    (TIME_LABEL, ".5", 0.5)])
+def test_a_playback_number_is_taken_as_typed(new_session, label: str, text: str,
+                                             value: float) -> None:
+    """The speed, the time and the magnification are typed into boxes read as typed, not as a
+    browser's number box reads them; the time typed pauses playback there."""
+    session = new_session()
+    session.player.typed.boxes[label].value = text
+    assert session.player.sliders[label].value == value
+    assert session.player.typed.boxes[label].value == text  # as typed: it spells the value
+    if label == TIME_LABEL:
+        assert session.player.t_now == 0.5 and not session.player.playing
+
+
+@pytest.mark.parametrize(("label", "text", "message"), [
+    (SPEED_LABEL, "1e9", "Speed [×]: must be a number in [0.1, 2], got 1e+09"),
+    (SPEED_LABEL, "abc", "Speed [×]: 'abc' is not a number"),
+    (MAGNIFICATION_LABEL, "2.5", "Deflection ×: must be an integer in [1, 100], got 2.5"),
+    (TIME_LABEL, "-1", "Time [s]: must be a number in [0, 3.2"),  # the run's 3.225 s
+])
+def test_playback_text_that_is_no_allowed_number_is_refused_and_the_box_shows_the_value(
+        new_session, label: str, text: str, message: str) -> None:
+    session = new_session()
+    player = session.player
+    player.set_playing(False)  # (the time's box moves while playing)
+    slider, box = player.sliders[label], player.typed.boxes[label]
+    wait_until(lambda: not player.redraw and player.time.value == round(player.t_now, 3),
+               "the pause drawn")
+    before = slider.value
+    box.value = text
+    wait_until(lambda: message in shown_status(session), f"{text!r} refused")
+    assert slider.value == before
+    wait_until(lambda: box.value == shown_number(before), "the box showing the value in effect")
 
 
 def test_playback_advances_loops_and_pauses(new_session, playback) -> None:

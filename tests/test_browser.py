@@ -186,6 +186,22 @@ def test_an_invalid_value_shows_the_error_and_the_page_goes_on(open_tab) -> None
     assert message not in status(page)
 
 
+def test_the_playback_boxes_read_what_is_typed(open_tab) -> None:
+    """Speed, time and deflection are typed as every number is: "1e0" is a speed of 1 (its
+    slider at 1, not at 10, as a browser's number box would read it), "1e9" a magnification
+    refused naming the box and its range, the box back at the value in effect."""
+    page = open_tab()
+    type_value(page, "Speed [×]", "1e0")
+    speed = page.locator("label", has_text="Speed [×]").locator(
+        "xpath=following::*[@role='slider'][1]")
+    wait_until(lambda: speed.get_attribute("aria-valuenow", timeout=UPDATE_MS) == "1",
+               "the speed slider at 1")
+    type_value(page, "Deflection ×", "1e9")
+    wait_for_text(page, "Deflection ×: must be an integer in [1, 100], got 1e+09")
+    box = value_box(page, "Deflection ×")
+    wait_until(lambda: box.input_value(timeout=UPDATE_MS) == "20", "the box back at 20")
+
+
 def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
     """At 1024 x 768, a common projector, the arm is drawn between the results panel and the
     control panel, not hidden behind them: its links' colours fill part of the gap, and its

@@ -44,16 +44,18 @@ from app.explorer.controls import PARAMS
 from app.explorer.inbound import MAX_BURST, MAX_MESSAGE_BYTES, UPLOAD_PART_BYTES
 from app.explorer.join import class_address_message
 from app.explorer.playback import PlaybackClock
+from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.server import Tabs, startup_message
 from app.explorer.session import Session
 from app.pool import START_TIMEOUT_S
 from app.ports import free_port, stop_process
 
 LABEL_PATHS = {p.label: p.path for p in PARAMS}
+PLAYBACK = (SPEED_LABEL, TIME_LABEL, MAGNIFICATION_LABEL)  # numbers typed, not configuration
 BAD_VALUES = (math.nan, math.inf, -math.inf, "abc", [1, 2], {"a": 1}, None)
 MEMORY_TOLERANCE = 0.10  # "back to baseline": within 10%
-# One control of each kind: parameter slider, integer slider, number box and dropdown; the
-# other sliders, checkboxes, buttons and dropdowns.
+# One control of each kind: a parameter's box (a number, an integer, one with no slider) and
+# dropdown; the playback's boxes, a checkbox, a button and the preset's dropdown.
 EACH_MESSAGE_SHOWN = ("δ [s]", "Modes link 1", "EI1 [N·m²]", "Controller", "Speed [×]",
                       "Deflection ×", "Loop", "Play", "Preset")
 
@@ -97,8 +99,8 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
                 sent += 1
                 if label not in EACH_MESSAGE_SHOWN and i < len(BAD_VALUES) - 1:
                     continue
-                if label in LABEL_PATHS and control["type"] == "GuiTextMessage":
-                    expected = (f"{LABEL_PATHS[label]}: 'abc' is not a number"
+                if control["type"] == "GuiTextMessage" and label in (*LABEL_PATHS, *PLAYBACK):
+                    expected = (f"{LABEL_PATHS.get(label, label)}: 'abc' is not a number"
                                 if value == "abc" else f"{label}: must be text")
                 elif label in LABEL_PATHS:  # the configuration's message: field and range
                     expected = config_message(LABEL_PATHS[label], value)
@@ -120,7 +122,7 @@ def test_values_no_control_takes_are_refused_in_that_tab_only(served: Served) ->
                          "the run of δ = 0.3")
             # (the status follows once the tab's turn on the pool is over)
             tab.wait_for(lambda tab=tab: "Simulated in" in status_line(tab), "the run's status")
-        time_slider = other.find("Time [s]")
+        time_slider = other.slider_below(TIME_LABEL)
         shown = other.value(time_slider)
         other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
 
@@ -253,7 +255,7 @@ def test_a_tab_that_floods_the_server_is_closed_and_the_others_go_on(served: Ser
         expected_tf = tf_text(0.3)
         other.send_update(other.find("δ [s]"), {"value": "0.3"})
         other.wait_for(lambda: expected_tf in other.text_containing("tf ="), "the run of δ = 0.3")
-        time_slider = other.find("Time [s]")
+        time_slider = other.slider_below(TIME_LABEL)
         shown = other.value(time_slider)
         other.wait_for(lambda: other.value(time_slider) != shown, "the other tab playing")
         assert "Traceback" not in served.output()[log_from:]
@@ -640,7 +642,7 @@ def test_closed_tabs_free_their_results(served: Served) -> None:
                 send_part(tab, button, start_upload(tab, button, "big.toml", len(content), 1),
                           0, content)
             for tab in tabs:  # the big run on screen: its 19 s on the time slider
-                slider = tab.find("Time [s]")
+                slider = tab.slider_below(TIME_LABEL)
                 tab.wait_for(lambda tab=tab, slider=slider: tab.prop(slider, "max") > 19.0,
                              "the big run")
             holding = served.status()["rss_kb"]

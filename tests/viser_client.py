@@ -216,6 +216,26 @@ class ViserTab:
         self.wait_for(present, f"a control labelled {label!r}")
         return str(found[0])
 
+    def slider_below(self, label: str) -> str:
+        """The uuid of the slider below the text box labelled `label` (a number is typed into
+        the box or dragged on the slider): the first slider the server sent after the box
+        (waits until it has)."""
+        found: list[str | None] = [None]
+
+        def present() -> bool:
+            with self.lock:
+                after = False
+                for uuid, element in self.elements.items():
+                    if element["input"] and element["props"].get("label") == label:
+                        after = True
+                    elif after and element["type"] == "GuiSliderMessage":
+                        found[0] = uuid
+                        return True
+            return False
+
+        self.wait_for(present, f"the slider below {label!r}")
+        return str(found[0])
+
     def inputs(self) -> dict[str, dict[str, Any]]:
         """Every control (an element with a value: inputs and buttons), by uuid (a snapshot)."""
         with self.lock:

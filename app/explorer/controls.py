@@ -205,9 +205,11 @@ def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
     return True
 
 
-def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> str:
-    """Why `accepts` refused a value: the control's label, what it takes and what came, e.g.
-    "Speed [×]: must be a number in [0.1, 2], got nan"."""
+def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True,
+            label: str | None = None) -> str:
+    """Why `accepts` refused a value: the control's label (or `label`, for a slider shown
+    below the box that names it), what it takes and what came, e.g. "Speed [×]: must be a
+    number in [0.1, 2], got nan"."""
     if isinstance(handle, GuiProgressBarHandle):
         return f"The progress bar shows progress and takes no value, got {reprlib.repr(value)}"
     if isinstance(handle, viser.GuiButtonHandle):
@@ -224,7 +226,7 @@ def refusal(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) 
         kind = "an integer" if isinstance(handle.value, int) else "a number"
         spanned = within_span and isinstance(handle, viser.GuiSliderHandle)
         takes = f"{kind} in [{handle.min:g}, {handle.max:g}]" if spanned else f"{kind}, finite"
-    return f"{handle.label}: must be {takes}, got {reprlib.repr(value)}"
+    return f"{label or handle.label}: must be {takes}, got {reprlib.repr(value)}"
 
 
 @dataclass

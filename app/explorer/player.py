@@ -20,23 +20,34 @@ import flexarm_core as fc
 
 from ..runs import KeptRun
 from .charts import Plots
+from .controls import hide_slider_boxes
 from .playback import FRAME_S
 from .scene import ArmFrames, ArmScene, arm_frames, view_from_above
+from .typed_numbers import TypedNumbers
 
-MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
+MARKER_S = 0.4  # while playing, the chart marker and the time's box move this often [s]
+SPEED_LABEL, TIME_LABEL, MAGNIFICATION_LABEL = "Speed [×]", "Time [s]", "Deflection ×"
+SPEED, MAGNIFICATION = (0.1, 2.0), (1, 100)  # what the speed and the magnification take
+SPEED_HINT = "Playback speed: 1 is real time. A number in [0.1, 2]."
+TIME_HINT = "The time on screen (typing or dragging it pauses playback)."
+MAGNIFICATION_HINT = ("Magnification of the beam deflections in the 3D view (real deflections "
+                      "are millimetres). An integer in [1, 100].")
 FRAMES_AHEAD = 300  # frames worked out at a time: 10 s of playback (the paper run's 3.2 s at
 # 0.5x, whole), 0.7 MB
 
 
 class Player:
     """The playback of one tab: the time on screen (`t_now`, over the longest of the runs
-    shown), play and pause, the speed, the deflection magnification and the rigid ghost. It
-    reaches the tab through `shown()` (the run on screen) and `updating()`."""
+    shown), play and pause, the speed, the deflection magnification and the rigid ghost. The
+    speed, the time and the magnification are each typed into a text box (read as typed:
+    typed_numbers.py) above a slider. It reaches the tab through `shown()` (the run on screen),
+    `updating()` and `refuse(message)` (what was typed is not a value it takes)."""
 
     def __init__(self, gui: viser.GuiApi, scene: viser.SceneApi,
                  shown: Callable[[], fc.SimResult | None],
-                 updating: Callable[[], AbstractContextManager[None]]) -> None:
-        self.shown, self.updating = shown, updating
+                 updating: Callable[[], AbstractContextManager[None]],
+                 refuse: Callable[[str], None] = lambda message: None) -> None:
+        self.shown, self.updating, self.refuse = shown, updating, refuse
         self.playing = True
         self.t_now = 0.0  # the time on screen [s]
         self.end = 0.0  # the playback range: the longest of the runs shown [s]
@@ -47,24 +58,63 @@ class Player:
         self.first_frame = 0  # step between frames [s] and magnification; the first's number
         with gui.add_folder("Playback"):
             self.play = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE)
-            self.speed = gui.add_slider("Speed [×]", 0.1, 2.0, 0.05, 0.5,
+            boxes = {SPEED_LABEL: gui.add_text(SPEED_LABEL, "0.5", hint=SPEED_HINT)}
+            self.speed = gui.add_slider("", *SPEED, 0.05, 0.5, hint=SPEED_HINT,
                                         marks=((0.1, "0.1"), (1.0, "1"), (2.0, "2")))
-            self.time = gui.add_slider("Time [s]", 0.0, 1.0, 0.001, 0.0)
+            boxes[TIME_LABEL] = gui.add_text(TIME_LABEL, "0", hint=TIME_HINT)
+            self.time = gui.add_slider("", 0.0, 1.0, 0.001, 0.0, hint=TIME_HINT)
             self.loop = gui.add_checkbox("Loop", True)
         with gui.add_folder("View"):
+            boxes[MAGNIFICATION_LABEL] = gui.add_text(MAGNIFICATION_LABEL, "20",
+                                                      hint=MAGNIFICATION_HINT)
             self.magnification = gui.add_slider(
-                "Deflection ×", 1, 100, 1, 20, marks=((1, "×1"), (50, "×50"), (100, "×100")),
-                hint="Magnification of the beam deflections in the 3D view (real deflections "
-                     "are millimetres).")
+                "", *MAGNIFICATION, 1, 20, marks=((1, "×1"), (50, "×50"), (100, "×100")),
+                hint=MAGNIFICATION_HINT)
             self.ghost = gui.add_checkbox("Rigid ghost", True,
                                           hint="Translucent rigid arm following the reference.")
             self.top_down = gui.add_button("Top-down view", icon=viser.Icon.ARROW_DOWN)
         self.arm = ArmScene(scene)
+        self.sliders = {TIME_LABEL: self.time, SPEED_LABEL: self.speed,
+                        MAGNIFICATION_LABEL: self.magnification}  # by their boxes' labels
+        hide_slider_boxes(gui, list(self.sliders.values()))
+        self.typed = TypedNumbers(boxes, {MAGNIFICATION_LABEL}, self._allowed, self._take,
+                                  self._refused)
         self.play.on_click(lambda _: self.toggle_play())
         self.time.on_update(self._on_time)
-        for handle in (self.magnification, self.ghost):
-            handle.on_update(lambda _: self.request_redraw())
+        self.speed.on_update(lambda event: self._on_slider(SPEED_LABEL, event))
+        self.magnification.on_update(lambda event: self._on_slider(MAGNIFICATION_LABEL, event))
+        self.ghost.on_update(lambda _: self.request_redraw())
         self.top_down.on_click(self._on_top_down)
+
+    def _range(self, label: str) -> tuple[float, float]:
+        return {SPEED_LABEL: SPEED, TIME_LABEL: (0.0, self.end),
+                MAGNIFICATION_LABEL: MAGNIFICATION}[label]
+
+    def _allowed(self, label: str, value: float | int) -> bool:
+        lo, hi = self._range(label)
+        return lo <= value <= hi and (label != MAGNIFICATION_LABEL or isinstance(value, int))
+
+    def _take(self, label: str, value: float | int) -> None:
+        """A number typed into a box: its slider set to it, or refused if out of range (and
+        the box showing the value in effect)."""
+        if not self._allowed(label, value):
+            lo, hi = self._range(label)
+            kind = "an integer" if label == MAGNIFICATION_LABEL else "a number"
+            self._refused(label, f"{label}: must be {kind} in [{lo:g}, {hi:g}], got {value:g}")
+            return
+        self.sliders[label].value = value
+        if label == TIME_LABEL:
+            self.t_now = float(value)
+            self.set_playing(False)  # as scrubbing does
+        self.request_redraw()
+
+    def _refused(self, label: str, message: str) -> None:
+        self.refuse(message)
+        self.typed.show(label, self.sliders[label].value)
+
+    def _on_slider(self, label: str, event: viser.GuiEvent) -> None:
+        self.typed.show(label, event.target.value)
+        self.request_redraw()
 
     def show(self, runs: Sequence[fc.SimResult]) -> None:
         """New runs on screen, the current one first (within the tab's update): the range
@@ -90,9 +140,10 @@ class Player:
         self.request_redraw()
 
     def _on_time(self, event: viser.GuiEvent) -> None:
-        if event.client is None:  # set by the animation itself
+        if event.client is None:  # set by the animation itself, or from its box
             return
         self.t_now = float(self.time.value)
+        self.typed.show(TIME_LABEL, self.time.value)
         if self.playing:
             self.set_playing(False)  # scrubbing pauses
         self.request_redraw()
@@ -117,7 +168,9 @@ class Player:
     def tick(self, result: fc.SimResult, kept: Sequence[KeptRun], plots: Plots, now: float,
              dt: float) -> None:
         """One step of the playback clock, dt seconds after the last (at `now`,
-        perf_counter): advance, and draw the run and the kept arms if anything changed."""
+        perf_counter): read what was typed and left, advance, and draw the run and the kept
+        arms if anything changed."""
+        self.typed.tick(now)
         if self.playing:
             self._advance(result, dt)
         if not self.redraw:
@@ -130,6 +183,7 @@ class Player:
             self.arm.draw_kept(kept, t, frames.magnification)
             self.time.value = round(t, 3)
             if not self.playing or now - self.last_marker >= MARKER_S:
+                self.typed.show(TIME_LABEL, round(t, 3))
                 if plots.mark(t):
                     self.last_marker = now
                 else:  # the charts are being drawn: the marker at the next tick

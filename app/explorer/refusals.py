@@ -17,7 +17,8 @@ from .controls import accepts, refusal
 class RefusedValues:
     """The screen of one tab's controls and the last value it refused. The tab fills in, once
     its controls exist, `param_paths` (a parameter control's id -> its configuration path) and
-    `texts` (the ids of the text boxes the configuration checks); `config()` gives the
+    `texts` (the ids of the text boxes the configuration checks) and `labels` (the label of
+    a slider shown below the box that names it, by its id); `config()` gives the
     configuration in effect, and `changed()` is called when the status line has more to say.
     The class (class_tab.py) fills in `typed_paths` (a number's text box's id -> its path) and
     `locked(path)`: whether the instructor has locked that field for this tab."""
@@ -26,6 +27,7 @@ class RefusedValues:
         self.config, self.changed = config, changed
         self.param_paths: dict[int, str] = {}
         self.texts: set[int] = set()
+        self.labels: dict[int, str] = {}
         self.typed_paths: dict[int, str] = {}
         self.locked: Callable[[str], bool] = lambda path: False
         self.refused: tuple[viser.GuiInputHandle, Any] | None = None  # (control, value)
@@ -61,7 +63,8 @@ class RefusedValues:
                 fc.replace_path(self.config(), path, value)
             except fc.ConfigError as exc:
                 return str(exc)
-        return refusal(handle, value, within_span=not self._checked_by_config(handle))
+        return refusal(handle, value, within_span=not self._checked_by_config(handle),
+                       label=self.labels.get(id(handle)))
 
     def _locked(self, handle: viser.GuiInputHandle) -> bool:
         path = self.param_paths.get(id(handle)) or self.typed_paths.get(id(handle))

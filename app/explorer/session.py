@@ -117,7 +117,9 @@ class Session:
         screen_values(gui, self.refusals.screen, self.refusals.refuse)  # before any control
         gui.add_markdown("**Flexible two-link arm** — near-minimum-time maneuver")
         self.status_line = StatusLine(gui, client, self.updating_tab)
-        self.player = Player(gui, client.scene, lambda: self.result, self.updating_tab)
+        self.player = Player(gui, client.scene, lambda: self.result, self.updating_tab,
+                             lambda message: self.tell("error", message))
+        self.refusals.labels.update({id(h): label for label, h in self.player.sliders.items()})
         self.presets = PresetPanel(gui, client, preset, self.config,
                                    {} if config is None else {preset: config},
                                    lambda: (self.config, self.input_error), self.show_config,
