@@ -295,6 +295,55 @@ def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_ar
     assert "Showing the last good run" not in page.locator("body").inner_text()
 
 
+SCREENS = {"desktop": (1400, 900), "projector": (1024, 768), "phone": (390, 844)}
+
+
+@pytest.mark.parametrize("screen", SCREENS)
+def test_on_every_screen_numbers_read_as_typed_errors_in_view_and_charts_drawn(
+        browser, server_url: str, screen: str) -> None:
+    """On a desktop, a projector and a phone: δ typed with a decimal comma, "0,3", runs
+    δ = 0.3 (its tf in the results); "abc" is refused in a notification in view naming the
+    field, the box back at the value in effect; the joint angles are drawn on their range;
+    and in the paper's units the torques read in oz-in. (On a phone the results are a tab.)"""
+    width, height = SCREENS[screen]
+    context = browser.new_context(viewport={"width": width, "height": height})
+    try:
+        page = context.new_page()
+        page.goto(server_url, timeout=FIRST_LOAD_MS)
+        page.get_by_role("button", name="Pause").click(timeout=FIRST_LOAD_MS)
+        page.get_by_role("button", name="Play").wait_for(timeout=UPDATE_MS)
+
+        def results() -> None:  # in view
+            if screen == "phone":
+                page.get_by_role("tab", name="Results").click(timeout=UPDATE_MS)
+
+        page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
+        type_value(page, "δ [s]", "0,3")
+        results()
+        wait_for_text(page, metrics_tf(fc.simulate(fc.replace_path(
+            fc.load_preset("paper"), "maneuver.delta", 0.3)).metrics.tf_s))
+        page.get_by_role("tab", name="Maneuver").click(timeout=UPDATE_MS)
+        type_value(page, "δ [s]", "abc")
+        notification = page.locator(".mantine-Notification-root",
+                                    has_text="maneuver.delta: 'abc' is not a number")
+        notification.first.wait_for(timeout=UPDATE_MS)
+        assert in_view(page, notification.first)
+        box = value_box(page, "δ [s]")
+        wait_until(lambda: box.input_value(timeout=UPDATE_MS) == "0.3", "δ's box back at 0.3")
+        page.evaluate("document.activeElement.blur()")  # no hint left over the chart: one
+        page.mouse.move(width / 2, 10)  # comes as the slider loses focus, and goes on a move
+        page.wait_for_selector("[role=tooltip]", state="detached", timeout=UPDATE_MS)
+        results()
+        page.locator(".uplot", has_text="Joint angles [deg]").evaluate(
+            "chart => chart.scrollIntoView({block: 'center'})")
+        columns, rows = drawn_extent(page, "Joint angles [deg]")
+        assert columns > 0.6 and rows > 0.4, f"{columns:.0%} of the width, {rows:.0%} high"
+        choose(page, "Units", PAPER.label)
+        wait_for_text(page, "peak torque [oz-in]")
+    finally:
+        context.close()
+
+
 def test_a_kept_run_is_drawn_beside_the_current_one_and_downloaded_with_it(open_tab,
                                                                          tmp_path) -> None:
     page = open_tab()
