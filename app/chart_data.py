@@ -62,7 +62,6 @@ CHARTS = (
     Chart("Tip deflections", ("tip_deflection1", "tip_deflection2"), "m",
           kept=("tip_deflection1", "tip_deflection2")),
 )
-assert all(SERIES_INFO[name].unit == chart.unit for chart in CHARTS for name in chart.series)
 
 
 def chart_title(chart: Chart, units: Units = SI) -> str:

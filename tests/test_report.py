@@ -29,6 +29,7 @@ from app.report import report_html
 from app.report_scene import FRAMES_PER_S, MAX_ARM_FRAMES, frame_times
 from app.runs import MAX_KEPT, KeptRun
 from app.style import KEPT
+from flexarm_core.result import SERIES_INFO
 
 HOSTILE = "<script>alert(1)</script>"
 # The only http:// the page may hold: XML namespace names (a name, never fetched).
@@ -90,6 +91,12 @@ def test_a_report_shows_the_run_and_each_kept_run_with_its_tf_and_label() -> Non
     # The 3D view's legend and the charts' name each kept run
     assert "kept: δ = 0.3" in page.body_text
     assert "δ = 0: θ1" in page.body_text
+
+
+def test_every_series_of_a_chart_is_in_the_charts_unit() -> None:
+    """A chart converts its series with one factor (units.on_screen of its unit)."""
+    for chart in CHARTS:
+        assert {SERIES_INFO[name].unit for name in chart.series} == {chart.unit}, chart.title
 
 
 def test_a_kept_runs_joints_differ_by_line_and_its_runs_by_colour() -> None:
