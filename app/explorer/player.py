@@ -25,11 +25,12 @@ from .playback import FRAME_S
 from .scene import ArmFrames, ArmScene, arm_frames, view_from_above
 from .typed_numbers import TypedNumbers
 
-MARKER_S = 0.4  # while playing, the chart marker and the time's box move this often [s]
+MARKER_S = 0.4  # while playing, the chart marker moves this often [s]
 SPEED_LABEL, TIME_LABEL, MAGNIFICATION_LABEL = "Speed [×]", "Time [s]", "Deflection ×"
 SPEED, MAGNIFICATION = (0.1, 2.0), (1, 100)  # what the speed and the magnification take
 SPEED_HINT = "Playback speed: 1 is real time. A number in [0.1, 2]."
-TIME_HINT = "The time on screen (typing or dragging it pauses playback)."
+TIME_HINT = ("The time on screen, in the box once paused (typing or dragging it pauses "
+             "playback).")
 MAGNIFICATION_HINT = ("Magnification of the beam deflections in the 3D view (real deflections "
                       "are millimetres). An integer in [1, 100].")
 FRAMES_AHEAD = 300  # frames worked out at a time: 10 s of playback (the paper run's 3.2 s at
@@ -182,8 +183,9 @@ class Player:
             self.arm.draw(frames, k, self.ghost.value)
             self.arm.draw_kept(kept, t, frames.magnification)
             self.time.value = round(t, 3)
-            if not self.playing or now - self.last_marker >= MARKER_S:
+            if not self.playing:  # (its box while playing would cost every tab frames)
                 self.typed.show(TIME_LABEL, round(t, 3))
+            if not self.playing or now - self.last_marker >= MARKER_S:
                 if plots.mark(t):
                     self.last_marker = now
                 else:  # the charts are being drawn: the marker at the next tick

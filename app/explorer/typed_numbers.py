@@ -100,6 +100,8 @@ class TypedNumbers:
     def tick(self, now: float) -> None:
         """Refuse what has been typed, is no allowed number and was left for TYPING_PAUSE_S
         by `now` (perf_counter)."""
+        if not self.pending:  # (nothing typed: every tab, at every tick of the clock)
+            return
         with self.lock:
             due = [(path, text) for path, (text, at) in self.pending.items()
                    if now - at >= TYPING_PAUSE_S]
