@@ -1038,6 +1038,25 @@ def test_a_sweep_runs_one_at_a_time_between_the_tabs_own_runs(new_session, run_l
     assert session.result.config.maneuver.delta == 0.15
 
 
+def test_the_sweep_charts_are_in_the_units_chosen(new_session) -> None:
+    """The Sweep tab's peak torques in N·m, then in the paper's oz-in (1 oz-in = 7.0615518e-3
+    N·m), redrawn when the units change; the residual deflections in mm either way."""
+    session = new_session()
+    sweep = session.controls.sweep
+    sweep.count.value, sweep.start.value, sweep.stop.value = "3", "0", "0,2"
+    click(sweep.run)
+    wait_until(lambda: "Sweep of maneuver.delta: 3 runs." in shown_status(session),
+               "the sweep")
+    _, residual, peaks = sweep.charts
+    peak_nm = session.sweep.result.column("peak_torque_nm_1").astype(float).max()
+    assert peaks.title == "peak torque [N·m] against maneuver.delta"
+    assert np.nanmax(peaks.data[1]) == pytest.approx(peak_nm)
+    session.controls.units.value = PAPER.label
+    assert peaks.title == "peak torque [oz-in] against maneuver.delta"
+    assert np.nanmax(peaks.data[1]) == pytest.approx(peak_nm / 7.0615518e-3)
+    assert residual.title == "residual tip deflection [mm] against maneuver.delta"
+
+
 def test_a_new_sweep_or_closing_the_tab_stops_the_sweep(new_session, run_log,
                                                         held_runs) -> None:
     session = new_session()
