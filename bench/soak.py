@@ -305,8 +305,8 @@ class SoakTab(Tab):
 
     async def scrub(self) -> None:
         """Move the time slider to the start (which pauses playback), then press Play."""
-        # The slider's keys, as a student's arrow keys would (playback keeps rewriting its box):
-        # two, so that one moves it even if playback had just put it at the start.
+        # The slider's keys, as a student's arrow keys would (playback keeps moving it): two,
+        # so that one moves it even if playback had just put it at the start.
         slider = self.page.locator("label", has_text=TIME_BOX).locator(
             "xpath=following::*[@role='slider'][1]")
         for key in ("Home", "ArrowRight"):
