@@ -490,6 +490,19 @@ def test_playback_text_that_is_no_allowed_number_is_refused_and_the_box_shows_th
     wait_until(lambda: box.value == shown_number(before), "the box showing the value in effect")
 
 
+def test_the_times_box_shows_the_time_once_paused_and_is_empty_while_playing(
+        new_session) -> None:
+    session = new_session()
+    player, box = session.player, session.player.typed.boxes[TIME_LABEL]
+    assert player.playing and box.value == ""
+    player.set_playing(False)
+    wait_until(lambda: not player.redraw and box.value == shown_number(player.time.value),
+               "the box showing the time paused at")
+    assert float(box.value) == pytest.approx(player.t_now, abs=5e-4)
+    player.set_playing(True)
+    wait_until(lambda: box.value == "", "the box emptied as playback goes on")
+
+
 def test_playback_advances_loops_and_pauses(new_session, playback) -> None:
     session = new_session()
     c = session.controls

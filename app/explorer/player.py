@@ -30,7 +30,7 @@ SPEED_LABEL, TIME_LABEL, MAGNIFICATION_LABEL = "Speed [×]", "Time [s]", "Deflec
 SPEED, MAGNIFICATION = (0.1, 2.0), (1, 100)  # what the speed and the magnification take
 SPEED_HINT = "Playback speed: 1 is real time. A number in [0.1, 2]."
 TIME_HINT = ("The time on screen, in the box once paused (typing or dragging it pauses "
-             "playback).")
+             "playback; the box is empty while playing).")
 MAGNIFICATION_HINT = ("Magnification of the beam deflections in the 3D view (real deflections "
                       "are millimetres). An integer in [1, 100].")
 FRAMES_AHEAD = 300  # frames worked out at a time: 10 s of playback (the paper run's 3.2 s at
@@ -62,7 +62,7 @@ class Player:
             boxes = {SPEED_LABEL: gui.add_text(SPEED_LABEL, "0.5", hint=SPEED_HINT)}
             self.speed = gui.add_slider("", *SPEED, 0.05, 0.5, hint=SPEED_HINT,
                                         marks=((0.1, "0.1"), (1.0, "1"), (2.0, "2")))
-            boxes[TIME_LABEL] = gui.add_text(TIME_LABEL, "0", hint=TIME_HINT)
+            boxes[TIME_LABEL] = gui.add_text(TIME_LABEL, "", hint=TIME_HINT)  # (playing)
             self.time = gui.add_slider("", 0.0, 1.0, 0.001, 0.0, hint=TIME_HINT)
             self.loop = gui.add_checkbox("Loop", True)
         with gui.add_folder("View"):
@@ -185,6 +185,8 @@ class Player:
             self.time.value = round(t, 3)
             if not self.playing:  # (its box while playing would cost every tab frames)
                 self.typed.show(TIME_LABEL, round(t, 3))
+            elif self.typed.shown[TIME_LABEL]:  # empty while playing, not a time long gone
+                self.typed.clear(TIME_LABEL)
             if not self.playing or now - self.last_marker >= MARKER_S:
                 if plots.mark(t):
                     self.last_marker = now

@@ -130,6 +130,16 @@ class TypedNumbers:
         box.value = text
 
 
+    def clear(self, path: str) -> None:
+        """Empty the box of `path` (it shows no value for now), unless it is being typed
+        into."""
+        with self.lock:
+            if path in self.pending:
+                return
+            self.shown[path] = ""
+        self.boxes[path].value = ""
+
+
 def _spells(text: str, value: Any) -> bool:
     try:
         return read_number(text) == value
