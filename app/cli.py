@@ -255,7 +255,7 @@ def sweep(
     quiet: bool = False,
 ) -> None:
     """Simulate every combination of some values (a grid) and write sweep.csv, sweep.json and
-    a trade-off figure (tradeoffs.png, for one or two varied values).
+    a trade-off figure (tradeoffs.svg, for one or two varied values).
 
     Args:
         output: directory for the files (created if missing).
@@ -269,7 +269,7 @@ def sweep(
             (needs pip install 'flexarm[cluster]').
         quiet: no progress bar (there is none either when stderr is not a terminal).
     """
-    from .sweeping import (  # matplotlib and tqdm are imported by the command that uses them
+    from .sweeping import (  # tqdm is imported by the command that uses it
         SweepArgumentError,
         later_interrupts_ignored,
         run_on_workers,

@@ -63,9 +63,10 @@ def tick_text(value: float, step: float) -> str:
 class Frame:
     """A chart's plot area and its data ranges: maps data to view-box coordinates."""
 
-    def __init__(self, x_range: tuple[float, float], y_range: tuple[float, float]) -> None:
+    def __init__(self, x_range: tuple[float, float], y_range: tuple[float, float],
+                 right: float = RIGHT) -> None:
         self.x_range, self.y_range = x_range, y_range
-        self.box = (LEFT, TOP, WIDTH - RIGHT, HEIGHT - BOTTOM)
+        self.box = (LEFT, TOP, WIDTH - right, HEIGHT - BOTTOM)  # (its right margin: `right`)
 
     def x(self, values: np.ndarray) -> np.ndarray:
         lo, hi = self.x_range
@@ -76,15 +77,24 @@ class Frame:
         return self.box[3] - (values - lo) / (hi - lo) * (self.box[3] - self.box[1])
 
 
-def _axes(frame: Frame, x_label: str) -> str:
-    """The grid, the tick labels and the x axis's name."""
+Ticks = Sequence[tuple[float, str]]  # an axis's ticks: (value, label) pairs
+
+
+def round_ticks(lo: float, hi: float) -> list[tuple[float, str]]:
+    """Ticks at round values from lo to hi (tick_values), labelled with tick_text."""
+    ticks = tick_values(lo, hi)
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else hi - lo
+    return [(value, tick_text(value, step)) for value in ticks]
+
+
+def axes_svg(frame: Frame, x_label: str, x_ticks: Ticks | None = None,
+             y_ticks: Ticks | None = None) -> str:
+    """The grid, the tick labels and the x axis's name; ticks at round values unless given."""
     x0, y0, x1, y1 = frame.box
     parts = [f'<rect class="plot" x="{x0}" y="{y0}" width="{x1 - x0}" height="{y1 - y0}"/>']
-    for axis, (lo, hi) in (("x", frame.x_range), ("y", frame.y_range)):
-        ticks = tick_values(lo, hi)
-        step = ticks[1] - ticks[0] if len(ticks) > 1 else hi - lo
-        for value in ticks:
-            text = escape(tick_text(value, step))
+    for axis, (lo, hi), given in (("x", frame.x_range, x_ticks), ("y", frame.y_range, y_ticks)):
+        for value, label in round_ticks(lo, hi) if given is None else given:
+            text = escape(label)
             if axis == "x":
                 at = float(frame.x(np.array(value)))
                 parts.append(f'<line class="grid" x1="{at:.1f}" y1="{y0}" x2="{at:.1f}" '
@@ -100,7 +110,7 @@ def _axes(frame: Frame, x_label: str) -> str:
     return "".join(parts)
 
 
-def _polylines(frame: Frame, x: np.ndarray, y: np.ndarray, line: LineStyle) -> str:
+def polylines(frame: Frame, x: np.ndarray, y: np.ndarray, line: LineStyle) -> str:
     """A curve as SVG polylines, broken where it is NaN (a run past its end), clipped to the
     plot area."""
     px, py = frame.x(x), frame.y(y)
@@ -136,7 +146,7 @@ def _figure(title: str, frame: Frame, body: str, lines: Sequence[LineStyle], x_l
         hover = (f'<line class="cursor" x1="{x0}" y1="{y0}" x2="{x0}" y2="{y1}" '
                  f'visibility="hidden"/>')
     svg = (f'<svg viewBox="0 0 {WIDTH:g} {HEIGHT:g}" role="img" aria-label="{escape(title)}">'
-           f'{_axes(frame, x_label)}<g class="lines">{body}</g>{hover}</svg>')
+           f'{axes_svg(frame, x_label)}<g class="lines">{body}</g>{hover}</svg>')
     script = ""
     if data is not None:  # "<" written as \u003c: no text can end the script element
         script = ('<script type="application/json" class="chart-data">'
@@ -155,7 +165,7 @@ def time_chart(title: str, t: np.ndarray, curves: Sequence[np.ndarray],
                lines: Sequence[LineStyle]) -> str:
     """One time chart: the curves against t, and their values as JSON for the pointer."""
     frame = Frame((0.0, float(t[-1])), nice_range(list(curves)))
-    body = "".join(_polylines(frame, t, y, line) for y, line in zip(curves, lines, strict=True))
+    body = "".join(polylines(frame, t, y, line) for y, line in zip(curves, lines, strict=True))
     data = {"x": _rounded(t), "box": frame.box, "range": frame.x_range,
             "labels": [line.label for line in lines], "y": [_rounded(y) for y in curves]}
     return _figure(title, frame, body, lines, "t [s]", data)
@@ -165,7 +175,7 @@ def phase_chart(title: str, curves: Sequence[tuple[np.ndarray, np.ndarray]],
                 lines: Sequence[LineStyle], x_label: str) -> str:
     """One phase portrait: each curve's rate against its angle."""
     frame = Frame(nice_range([x for x, _ in curves]), nice_range([y for _, y in curves]))
-    body = "".join(_polylines(frame, x, y, line)
+    body = "".join(polylines(frame, x, y, line)
                    for (x, y), line in zip(curves, lines, strict=True))
     return _figure(title, frame, body, lines, x_label)
 

@@ -1,5 +1,6 @@
 """`flexarm sweep`: the values to vary as the command line gives them, the executor the runs
-go to (local processes or a Dask cluster), and what a sweep writes (CSV, JSON, trade-off PNGs).
+go to (local processes or a Dask cluster), and what a sweep writes (CSV, JSON and its trade-off
+figure, app/sweep_figure.py).
 """
 
 from __future__ import annotations
@@ -16,14 +17,12 @@ from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 import flexarm_core as fc
 from flexarm_core.config import allowed_text, check_value, element_metadata, field_metadata, shown
-from flexarm_core.sweeps import OK, local_executor
+from flexarm_core.sweeps import local_executor
 
-from . import style
+from .sweep_figure import tradeoff_svg
 
 MAX_COUNT = 10_000  # values in one START:STOP:COUNT range
 MAX_RUNS = 100_000  # runs in one sweep
@@ -230,88 +229,18 @@ def write_json(result: fc.SweepResult, path: Path) -> None:
     path.write_text(json.dumps(data, indent=1) + "\n")
 
 
-TRADEOFFS = (("tf_s", "tf [s]"), ("residual_tip_deflection_m", "residual tip deflection [m]"),
-             ("peak_torque_nm", "peak torque [N m]"))
-JOINT_COLORS = tuple(style.hex_color(c) for c in style.JOINTS)
-
-
-def _axis_positions(axis: tuple[Any, ...]) -> tuple[np.ndarray, list[str] | None]:
-    """Numeric values as they are; choices at 0, 1, ... with their names as tick labels."""
-    if all(isinstance(v, int | float) for v in axis):
-        return np.array(axis, dtype=float), None
-    return np.arange(len(axis), dtype=float), [str(v) for v in axis]
-
-
-def plot_line(fig: Figure, result: fc.SweepResult) -> None:
-    """One varied value: tf, the residual tip deflections and the peak torques against it."""
-    (path,), (axis,) = result.paths, result.axes
-    x, labels = _axis_positions(axis)
-    for ax, (name, ylabel) in zip(fig.subplots(1, 3), TRADEOFFS, strict=True):
-        if name == "tf_s":
-            ax.plot(x, result.column(name), "o-", color="0.2")
-        else:
-            for joint, color in enumerate(JOINT_COLORS, start=1):
-                ax.plot(x, result.column(f"{name}_{joint}"), "o-", color=color,
-                        label=("link" if "deflection" in name else "joint") + f" {joint}")
-            ax.legend(fontsize="small")
-        if name == "peak_torque_nm":
-            for joint, (limit, color) in enumerate(zip(result.config.maneuver.eta_ddot_max,
-                                                       JOINT_COLORS, strict=True), start=1):
-                ax.axhline(limit, color=color, linestyle="--", linewidth=0.8, alpha=0.6,
-                           label=f"η̈max {joint}")
-            ax.legend(fontsize="small")
-        if name == "residual_tip_deflection_m":
-            ax.set_yscale("log")
-        ax.set(xlabel=path, ylabel=ylabel)
-        if labels is not None:
-            ax.set_xticks(x, labels)
-        ax.grid(alpha=0.3)
-
-
-def plot_maps(fig: Figure, result: fc.SweepResult) -> None:
-    """Two varied values: heat maps of tf, the payload's residual deflection and the peaks."""
-    (path_y, path_x), (axis_y, axis_x) = result.paths, result.axes
-    x, x_labels = _axis_positions(axis_x)
-    y, y_labels = _axis_positions(axis_y)
-    maps = (("tf_s", "tf [s]"), ("residual_tip_deflection_m_2", "residual tip 2 [m]"),
-            ("peak_torque_nm_1", "peak u1 [N m]"), ("peak_torque_nm_2", "peak u2 [N m]"))
-    for ax, (name, title) in zip(fig.subplots(1, 4).flat, maps, strict=True):
-        image = ax.pcolormesh(x, y, result.grid(name), shading="nearest", cmap="viridis")
-        fig.colorbar(image, ax=ax)
-        ax.set(title=title, xlabel=path_x, ylabel=path_y)
-        if x_labels is not None:
-            ax.set_xticks(x, x_labels)
-        if y_labels is not None:
-            ax.set_yticks(y, y_labels)
-
-
-def write_plots(result: fc.SweepResult, path: Path) -> Path | None:
-    """The trade-off figure for a sweep of one or two values (None for more)."""
-    if len(result.paths) > 2 or (result.status != OK).all():
-        return None
-    one = len(result.paths) == 1
-    fig = Figure(figsize=(12.0, 3.4) if one else (16.0, 3.6), dpi=110)
-    FigureCanvasAgg(fig)
-    (plot_line if one else plot_maps)(fig, result)
-    # Fixed margins: a layout engine would take longer than the sweep's runs and the figure's
-    # drawing together (the labels are the same whatever is swept).
-    fig.subplots_adjust(left=0.055 if one else 0.045, right=0.99, bottom=0.15,
-                        top=0.86 if one else 0.84, wspace=0.3 if one else 0.35)
-    fig.suptitle(f"{result.config.name}: sweep of {', '.join(result.paths)} "
-                 f"({int((result.status == OK).sum())} of {len(result.status)} runs)",
-                 fontsize="medium")
-    fig.savefig(path)
-    return path
-
-
 def write_sweep(result: fc.SweepResult, out_dir: Path) -> list[Path]:
-    """sweep.csv, sweep.json and tradeoffs.png (for one or two varied values) in out_dir."""
+    """sweep.csv, sweep.json and tradeoffs.svg (for one or two varied values) in out_dir."""
     out_dir.mkdir(parents=True, exist_ok=True)
     csv_path, json_path = out_dir / "sweep.csv", out_dir / "sweep.json"
     result.to_csv(csv_path)
     write_json(result, json_path)
-    plot = write_plots(result, out_dir / "tradeoffs.png")
-    return [csv_path, json_path] + ([plot] if plot is not None else [])
+    figure = tradeoff_svg(result)
+    if figure is None:
+        return [csv_path, json_path]
+    figure_path = out_dir / "tradeoffs.svg"
+    figure_path.write_text(figure, encoding="utf-8")
+    return [csv_path, json_path, figure_path]
 
 
 class NoProgressBar:

@@ -14,9 +14,9 @@ import subprocess
 import sys
 import time
 import tomllib
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import matplotlib.image as plt_image
 import numpy as np
 import pytest
 from cli_run import run_flexarm
@@ -400,8 +400,9 @@ def test_sweep_writes_a_row_per_run_with_the_paths_status_and_metrics(tmp_path: 
                                                                                     abs=1e-4)
     data = json.loads((out / "sweep.json").read_text())
     assert data["shape"] == [3, 2] and data["vary"]["maneuver.delta"] == [0.0, 0.1, 0.2]
-    image = plt_image.imread(out / "tradeoffs.png")
-    assert image.shape[1] > 1000 and image[..., :3].std() > 0.05  # drawn, not blank
+    figure = ET.parse(out / "tradeoffs.svg").getroot()  # four heat maps of the 3 x 2 runs
+    cells = figure.findall(".//{http://www.w3.org/2000/svg}g[@class='cells']")
+    assert [len(map_cells) for map_cells in cells] == [6] * 4
     assert "6 of 6 runs done, 0 failed" in done.stdout
 
 
