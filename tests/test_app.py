@@ -597,8 +597,9 @@ def test_the_marker_is_a_vertical_stroke_at_the_playback_time() -> None:
     t = np.linspace(0.0, 1.0, 11)
     y = 2 * t
     x, y_marked, marker = with_marker(t, [y], 0.35)
-    at = int(np.searchsorted(x, 0.35))
-    assert np.all(np.diff(x) >= 0) and list(x[at:at + 3]) == [0.35] * 3
+    at = int(np.searchsorted(x, np.float32(0.35)))
+    assert x.dtype == np.float32  # (what the browser is sent: half of float64's bytes)
+    assert np.all(np.diff(x) >= 0) and list(x[at:at + 3]) == [np.float32(0.35)] * 3
     assert np.allclose(y_marked[at:at + 3], 0.7)
     assert marker[at + 1] > 1.0 and np.count_nonzero(marker != OFF_CHART) == 1
 
@@ -796,7 +797,7 @@ def test_kept_references_are_drawn_dashed_and_paler_when_asked_for(new_session) 
     marker = np.isin(t, t[1:][np.diff(t) == 0])  # (the playback marker's columns)
     inside = (t <= kept.result.t[-1]) & ~marker
     np.testing.assert_allclose(drawn[inside], np.degrees(np.interp(
-        t[inside], kept.result.t, kept.result.theta_ref[:, 0])), atol=1e-9)
+        t[inside], kept.result.t, kept.result.theta_ref[:, 0])), rtol=1e-6, atol=1e-9)  # float32
     session.controls.compare.show_references.value = False
     assert not any(label.endswith(" ref") and label.startswith("δ = 0.3")
                    for label in labels(angles))
@@ -984,7 +985,8 @@ def test_phase_portraits_are_xy_curves_drawn_whole() -> None:
     curves = phase_curves(result, [], 0)
     x, current, reference, marker = phase_data(curves, (20.0, 30.0))
     n = len(curves[0][0])
-    np.testing.assert_array_equal(x[:n], curves[0][0])  # θ1 [deg] as x, not time
+    assert x.dtype == np.float32  # (what the browser is sent: half of float64's bytes)
+    np.testing.assert_array_equal(x[:n], curves[0][0].astype(np.float32))  # θ1 [deg] as x
     assert np.all(np.isfinite(current[:n])) and np.all(np.isnan(current[n:]))
     assert np.all(np.isnan(reference[:n])) and np.all(np.isfinite(reference[n:2 * n]))
     assert (x[-1], marker[-1]) == (20.0, 30.0) and np.count_nonzero(np.isfinite(marker)) == 1

@@ -55,6 +55,9 @@ from .unchecked import set_unchecked
 # 1024 px projector keeps a third of its width for the 3D arm between them.
 RESULTS_WIDTH_PX = 360
 OFF_CHART = -1.0  # marker value below its [0, 1] scale
+# The charts' data as the tab is sent them: seven digits are finer than any chart draws, and the
+# data, sent again each time the marker moves, are most of what a playing tab receives.
+CHART_DTYPE = np.float32
 MARKER = style.hex_color(style.MARKER)
 
 
@@ -88,7 +91,8 @@ def phase_lines(chart: PhaseChart, kept: Sequence[KeptRun] = ()) -> list[viser.u
 def phase_data(curves: list[tuple[np.ndarray, np.ndarray]],
                now: tuple[float, float] | None) -> tuple[np.ndarray, ...]:
     """uPlot data (x, one y per curve, marker) of a phase portrait: the curves' points one
-    after another, each series NaN outside its own curve, then the marker's point."""
+    after another, each series NaN outside its own curve, then the marker's point (float32,
+    CHART_DTYPE)."""
     x = np.concatenate([cx for cx, _ in curves] + [[now[0] if now else np.nan]])
     ys, start = [], 0
     for cx, cy in curves:
@@ -100,12 +104,13 @@ def phase_data(curves: list[tuple[np.ndarray, np.ndarray]],
     marker[-1] = now[1] if now else np.nan
     if now is None:  # no marker: its point at the first curve's start, undrawn
         x[-1] = x[0]
-    return (x, *ys, marker)
+    return tuple(np.vstack([x, *ys, marker]).astype(CHART_DTYPE))
 
 
 def with_marker(t: np.ndarray, curves: list[np.ndarray],
                 t_now: float) -> tuple[np.ndarray, ...]:
-    """uPlot data (x, *curves, marker) with the marker's vertical stroke at t_now."""
+    """uPlot data (x, *curves, marker) with the marker's vertical stroke at t_now, as float32
+    (CHART_DTYPE)."""
     rows = np.vstack([t, *curves])
     at = int(np.searchsorted(t, t_now))
     column = _values_at(t, rows, t_now)
@@ -114,7 +119,7 @@ def with_marker(t: np.ndarray, curves: list[np.ndarray],
                           axis=1)
     marker = np.full(rows.shape[1], OFF_CHART)
     marker[at + 1] = 2.0  # above the scale: the stroke crosses the whole chart
-    return (*rows, marker)
+    return tuple(np.vstack([rows, marker]).astype(CHART_DTYPE))
 
 
 def _values_at(t: np.ndarray, rows: np.ndarray, t_now: float) -> np.ndarray:
@@ -207,14 +212,17 @@ def _fix_ranges(handle: viser.GuiUplotHandle, x_range: tuple[float, float],
 
 def _replace(handle: viser.GuiUplotHandle, series: list[viser.uplot.Series],
              data: tuple[np.ndarray, ...]) -> None:
-    """New series and data for a chart. In between, the browser may draw either alone: it
-    copes with more data arrays than series, not fewer, so the longer goes first."""
+    """New series and data (as CHART_DTYPE, sent as they are) for a chart. In between, the
+    browser may draw either alone: it copes with more data arrays than series, not fewer, so
+    the longer goes first."""
     if list(handle.series) == series:
-        handle.data = data
+        set_unchecked(handle, "data", data)
     elif len(series) > len(handle.series):
-        handle.data, handle.series = data, tuple(series)
+        set_unchecked(handle, "data", data)
+        handle.series = tuple(series)
     else:
-        handle.series, handle.data = tuple(series), data
+        handle.series = tuple(series)
+        set_unchecked(handle, "data", data)
 
 
 def time_series(lines: list[viser.uplot.Series]) -> list[viser.uplot.Series]:

@@ -6,7 +6,7 @@ np.allclose for a position): 30-60 µs a property on this 2-core machine, where 
 itself takes 5. A frame of the arm is four of them and the charts' marker seven large ones, for
 every tab, 30 times a second. `set_unchecked` and `move_unchecked` keep the handle's value and
 queue the update message its setter would, for values that are already what the tab is sent
-(float32 points, float64 chart data, a position as three floats) and that are never changed
+(float32 points and chart data, a position as three floats) and that are never changed
 afterwards (viser sends the array itself, later, from its event loop). A node or control that
 has been removed (its tab has closed) raises RuntimeError, as its setter does.
 
