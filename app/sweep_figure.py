@@ -113,8 +113,10 @@ def legend_svg(frame: Frame, lines: Sequence[LineStyle]) -> str:
 def line_panel(x: np.ndarray, x_ticks: Ticks | None, x_label: str,
                curves: Sequence[np.ndarray], lines: Sequence[LineStyle],
                limits: Sequence[tuple[float, LineStyle]] = (), log: bool = False) -> str:
-    """Curves against x, a dot at each run, and horizontal lines at `limits`; log: on a log
-    scale (values <= 0 left out)."""
+    """Curves against x (in the order of x, whatever the order the values were given in), a dot
+    at each run, and horizontal lines at `limits`; log: on a log scale (values <= 0 left out)."""
+    order = np.argsort(x, kind="stable")
+    x, curves = x[order], [y[order] for y in curves]
     if log:
         with np.errstate(divide="ignore", invalid="ignore"):
             curves = [np.where(y > 0, np.log10(np.where(y > 0, y, 1.0)), np.nan)

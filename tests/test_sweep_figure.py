@@ -58,6 +58,14 @@ def test_a_one_value_sweep_draws_each_measure_against_it() -> None:
     assert values[0] / 10 < deflections.min() and deflections.max() < values[-1] * 10
 
 
+def test_a_line_joins_the_runs_in_the_order_of_the_value_swept() -> None:
+    svg = tradeoff_svg(swept({"maneuver.delta": [0.3, 0.0, 0.2]}))  # given out of order
+    assert svg is not None
+    line = panels(svg)["tf [s]"].find(f".//{SVG}polyline")
+    xs = [float(point.split(",")[0]) for point in line.get("points").split()]
+    assert len(xs) == 3 and xs == sorted(xs)
+
+
 def test_a_two_value_sweep_colours_each_cell_by_its_run() -> None:
     result = swept({"maneuver.delta": [0.0, 0.1, 0.2], "maneuver.target_deg[0]": [45.0, 60.0]})
     svg = tradeoff_svg(result)
