@@ -1,7 +1,8 @@
 """The report page's charts as inline SVG: the Results panel's time charts and phase portraits
 (app/chart_data.py) of a run and its kept runs, each with its legend; a time chart also holds
 its curves as JSON, from which the page's script shows the values under the pointer. And the
-arm seen from above at a few instants, which the page prints in place of the 3D player.
+arm seen from above at a few instants, which the page prints in place of the 3D player. A
+sweep's trade-off figure (app/sweep_figure.py) is drawn with the same frames, axes and lines.
 
 Every text is escaped here (labels are the user's); numbers are written by this module.
 """
