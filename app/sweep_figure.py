@@ -52,15 +52,12 @@ MAPS = (("tf_s", "tf [s]"), ("residual_tip_deflection_m_2", "residual tip 2 [m]"
 
 def viridis(fraction: np.ndarray) -> list[str]:
     """"#rrggbb" of each fraction in [0, 1] on the viridis scale (NaN: NO_RUN)."""
+    f = np.asarray(fraction, dtype=float).ravel()
     stops = np.linspace(0.0, 1.0, len(VIRIDIS))
-    out = []
-    for f in np.asarray(fraction, dtype=float).ravel():
-        if not math.isfinite(f):
-            out.append(NO_RUN)
-            continue
-        rgb = [np.interp(min(max(f, 0.0), 1.0), stops, VIRIDIS[:, i]) for i in range(3)]
-        out.append("#{:02x}{:02x}{:02x}".format(*(round(c) for c in rgb)))
-    return out
+    at = np.clip(np.nan_to_num(f), 0.0, 1.0)
+    rgb = np.rint([np.interp(at, stops, channel) for channel in VIRIDIS.T]).astype(int).T
+    return [NO_RUN if not math.isfinite(v) else "#{:02x}{:02x}{:02x}".format(*c)
+            for v, c in zip(f.tolist(), rgb.tolist(), strict=True)]
 
 
 def axis_positions(axis: tuple[Any, ...]) -> tuple[np.ndarray, Ticks | None]:
@@ -118,9 +115,7 @@ def line_panel(x: np.ndarray, x_ticks: Ticks | None, x_label: str,
     order = np.argsort(x, kind="stable")
     x, curves = x[order], [y[order] for y in curves]
     if log:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            curves = [np.where(y > 0, np.log10(np.where(y > 0, y, 1.0)), np.nan)
-                      for y in curves]
+        curves = [np.where(y > 0, np.log10(np.where(y > 0, y, 1.0)), np.nan) for y in curves]
     y_range = value_range(*curves, np.array([value for value, _ in limits]))
     frame = Frame(value_range(x), y_range)
     y_ticks = log_ticks(*y_range) if log else None
@@ -178,10 +173,11 @@ def map_panel(values: np.ndarray, x: np.ndarray, x_ticks: Ticks | None, x_label:
     lo, hi = (float(finite.min()), float(finite.max())) if len(finite) else (0.0, 1.0)
     span = hi - lo if hi > lo else 1.0
     colors = viridis((values - lo) / span)
+    px, py = frame.x(x_edges).tolist(), frame.y(y_edges).tolist()  # every cell's edges, once
     cells = []
     for k, color in enumerate(colors):
         i, j = divmod(k, len(x))
-        (ax, bx), (ay, by) = frame.x(x_edges[j:j + 2]), frame.y(y_edges[i:i + 2])
+        (ax, bx), (ay, by) = px[j:j + 2], py[i:i + 2]
         cells.append(f'<rect x="{min(ax, bx):.1f}" y="{min(ay, by):.1f}" '
                      f'width="{abs(bx - ax):.1f}" height="{abs(by - ay):.1f}" fill="{color}"/>')
     _, y0, x1, y1 = frame.box

@@ -26,8 +26,8 @@ from .scene import ArmFrames, ArmScene, arm_frames, view_from_above
 from .typed_numbers import TypedNumbers
 
 MARKER_S = 1.0  # while playing, the chart marker moves this often [s]: each move sends every
-# chart's data again (about 50 kB), which at 0.4 s took a class of 30 playing tabs from 25 to 20
-# frames a second (bench_sessions.py), and a classroom's network 60 Mbit/s
+# chart's data again, which at 0.4 s took 30 playing tabs from 24.9 to 20.3 frames a second
+# (bench/bench_sessions.py)
 SPEED_LABEL, TIME_LABEL, MAGNIFICATION_LABEL = "Speed [×]", "Time [s]", "Deflection ×"
 SPEED, MAGNIFICATION = (0.1, 2.0), (1, 100)  # what the speed and the magnification take
 SPEED_HINT = "Playback speed: 1 is real time. A number in [0.1, 2]."

@@ -129,7 +129,6 @@ class TypedNumbers:
             self.shown[path] = text = shown_number(value)
         box.value = text
 
-
     def clear(self, path: str) -> None:
         """Empty the box of `path` (it shows no value for now), unless it is being typed
         into."""
