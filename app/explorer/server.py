@@ -45,6 +45,7 @@ from .playback import PlaybackClock
 from .preset_panel import choice_label
 from .scene import set_initial_view
 from .session import Session
+from .tab_callbacks import run_tab_callbacks_in_order
 
 if TYPE_CHECKING:
     from ..rerun_viewer import RerunOutput
@@ -349,6 +350,7 @@ def serve(
     shared = not ipaddress.ip_address(address).is_loopback  # students open it
     log_connection_failures_in_one_line()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
+    run_tab_callbacks_in_order(server)
     server.gui.configure_theme(control_width="medium", show_share_button=False)
     set_initial_view(server.initial_camera, (start or fc.load_preset(choice)).arm)
     # A thread per session waiting for its run: the pool decides who runs next.
