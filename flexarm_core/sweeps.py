@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # the process pool (multiprocessing): imported by local_execu
 OK, NOT_RUN = "ok", "not run"  # a row's status, or the class of the error that stopped it
 # Runs per task, at most: a task's own cost (pickling, a Dask scheduler's round trip: about as
 # long as a paper-preset run) is then small beside its runs', and a sweep still has at least
-# TASKS_AT_LEAST tasks to share among the workers.
+# TASKS_AT_LEAST tasks to share among the workers (task_slices).
 MAX_RUNS_PER_TASK, TASKS_AT_LEAST = 8, 16
 RUN_ERRORS = (ConfigError, UnreachableTargetError, SimulationError)  # a row, not a crash
 METRIC_FIELDS = frozenset(f.name for f in fields(Metrics))
@@ -235,7 +235,7 @@ class Sweep:
         """Submit every run to the executor (run_all) and yield the index of each run as it
         finishes (its outcome is then in `outcomes`). Closing the iterator early cancels the
         rest."""
-        for index, outcome in run_all(executor, self.configs):
+        for index, outcome in run_all(executor, self.configs, key=shared_reference):
             self.outcomes[index] = outcome
             yield index
 
@@ -260,15 +260,47 @@ def run_changed_points(runs: Sequence[tuple[Config, Mapping[str, Any]]]) -> list
     return [run_changed(config, changes) for config, changes in runs]
 
 
+def shared_reference(config: Config) -> tuple[Any, ...]:
+    """What a run's rigid reference depends on: runs with the same (the same arm and maneuver,
+    other gains) share it in a worker (flexarm_core.simulation keeps the last few), where it
+    costs about half a paper-preset run."""
+    return config.arm, config.maneuver
+
+
+def task_slices(items: Sequence[Any], key: Callable[[Any], Any] | None = None) -> list[slice]:
+    """Where run_all cuts the items into tasks: runs of consecutive items, at most `size` of
+    them (MAX_RUNS_PER_TASK, and fewer in a sweep too small for TASKS_AT_LEAST tasks). With a
+    `key`, consecutive items of the same key stay in one task, as long as there are no more of
+    them than a sweep of TASKS_AT_LEAST tasks would give one (a δ × gain grid's gains, say):
+    the runs of a task are made in order by one worker, which then makes their shared part
+    once; a longer such run of items is cut into tasks of `size`, and items of different
+    keys share a task only within `size`."""
+    balance = max(1, len(items) // TASKS_AT_LEAST)
+    size = min(MAX_RUNS_PER_TASK, balance)
+    if key is None:
+        return [slice(i, i + size) for i in range(0, len(items), size)]
+    keys = [key(item) for item in items]
+    groups = [i for i in range(1, len(items)) if keys[i] != keys[i - 1]]
+    tasks: list[slice] = []
+    for start, stop in itertools.pairwise([0, *groups, len(items)]):
+        if stop - start > balance:
+            tasks += [slice(i, min(i + size, stop)) for i in range(start, stop, size)]
+        elif tasks and tasks[-1].stop == start and stop - tasks[-1].start <= size:
+            tasks[-1] = slice(tasks[-1].start, stop)  # with the group before, within size
+        else:
+            tasks.append(slice(start, stop))
+    return tasks
+
+
 def run_all(executor: Executor, items: Sequence[Any],
             task: Callable[[Sequence[Any]], list[Outcome]] = run_points,
-            ) -> Iterator[tuple[int, Outcome]]:
+            key: Callable[[Any], Any] | None = None) -> Iterator[tuple[int, Outcome]]:
     """`task` (run_points: items are configurations; run_changed_points) of every item on the
-    executor, a few consecutive items per task (MAX_RUNS_PER_TASK), yielding (index, outcome)
-    of each run as it finishes. Closing the iterator early cancels the tasks not started."""
-    size = max(1, min(MAX_RUNS_PER_TASK, len(items) // TASKS_AT_LEAST))
-    futures: dict[Future, int] = {executor.submit(task, items[i:i + size]): i
-                                  for i in range(0, len(items), size)}
+    executor, a few consecutive items per task (task_slices, with `key`), yielding (index,
+    outcome) of each run as it finishes. Closing the iterator early cancels the tasks not
+    started."""
+    futures: dict[Future, int] = {executor.submit(task, items[part]): part.start
+                                  for part in task_slices(items, key)}
     try:
         for future in as_completed(futures):
             yield from enumerate(future.result(), start=futures[future])

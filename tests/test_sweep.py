@@ -4,15 +4,28 @@ finish in, failed runs as rows with their reason, on any executor (a Dask cluste
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import flexarm_core as fc
-from flexarm_core.sweeps import NOT_RUN, OK, Sweep, local_executor, metric_columns, run_point
+from flexarm_core.sweeps import (
+    NOT_RUN,
+    OK,
+    TASKS_AT_LEAST,
+    Sweep,
+    local_executor,
+    metric_columns,
+    run_point,
+    shared_reference,
+    task_slices,
+)
 
 PAPER = fc.load_preset("paper")
 
@@ -139,3 +152,27 @@ def test_a_dask_cluster_gives_the_same_rows() -> None:
             distributed.Client(cluster) as client:
         result = fc.sweep(PAPER, vary, client.get_executor())
     assert_rows_equal(result, metrics_one_by_one(list(vary), [(0.0,), (0.2,)]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 3), min_size=1, max_size=300))
+def test_tasks_cover_the_runs_in_order_and_keep_a_shared_reference_together(keys) -> None:
+    """Every run in exactly one task, in order; enough tasks to share among workers; and runs
+    of one key (one arm and maneuver: one reference) no more than a share of the sweep make
+    their reference once, in one task."""
+    tasks = task_slices(keys, key=lambda k: k)
+    assert [i for task in tasks for i in range(len(keys))[task]] == list(range(len(keys)))
+    share = max(1, len(keys) // TASKS_AT_LEAST)
+    assert all(0 < task.stop - task.start <= share for task in tasks)
+    assert len(tasks) >= min(len(keys), TASKS_AT_LEAST)
+    starts = [0, *(i for i in range(1, len(keys)) if keys[i] != keys[i - 1]), len(keys)]
+    for start, stop in itertools.pairwise(starts):
+        if stop - start <= share:
+            assert any(task.start <= start and stop <= task.stop for task in tasks)
+
+
+def test_a_delta_by_gain_grid_runs_each_delta_in_one_task() -> None:
+    study = Sweep(PAPER, {"maneuver.delta": [0.1 + 0.01 * k for k in range(20)],
+                          "controller.g13": [-0.5 + 0.05 * k for k in range(10)]})
+    tasks = task_slices(study.configs, key=shared_reference)
+    assert [(task.start, task.stop) for task in tasks] == [(10 * k, 10 * k + 10) for k in range(20)]
