@@ -943,8 +943,9 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                               coefs: cython.double[:, ::1], constants: cython.double[::1],
                               gauss_c: cython.double[::1]) -> tuple[np.ndarray, np.ndarray]:
     """The Eq. 6 rigid arm from y0 at t0 (see above; coefs and constants as
-    rigid_reference_rhs takes them), returned as [theta, theta', theta'', u, R, t] at the
-    times t = t0 + k h (n_steps+1, 10) and t0 + (k + gauss_c[i]) h (n_steps, 2, 10)."""
+    rigid_reference_rhs takes them) at the P = n_steps + 1 times t = t0 + k h and at the
+    P = 2 n_steps times t0 + (k + gauss_c[i]) h: for each, one buffer (10 P,) of
+    [theta, theta', theta'', u] (P, 2) each, then R and t (P,) each, every one contiguous."""
     ends_array, counts_array, interval_pieces_array = _reference_intervals(
         t0, t0 + n_steps * h, np.asarray(breaks), constants[4], constants[5])
     ends: cython.double[::1] = ends_array
@@ -963,9 +964,13 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     k_stages: cython.double[:, ::1] = np.zeros((7, 6))
     Y: cython.double[::1] = np.empty(4)
     f: cython.double[::1] = np.empty(6)
-    # the steps and both stages of each step, in time order: rows 3k, 3k + 1, 3k + 2
-    values_array = np.empty((3 * n_steps + 1, 10))
-    values: cython.double[:, ::1] = values_array
+    # the steps' and the stages' values (see above), written in time order: the step k, then
+    # its stages
+    values_array = np.empty(10 * (n_steps + 1) + 20 * n_steps)  # the steps', the stages'
+    values: cython.double[::1] = values_array
+    base: cython.Py_ssize_t  # where the step's or stage's buffer starts in it
+    n_points: cython.Py_ssize_t
+    point: cython.Py_ssize_t
     quintic: cython.double[:, ::1] = np.empty((2, 6))  # theta's polynomial on one step, in x
     hermite_step: cython.Py_ssize_t = -1  # the step it is for
     last: cython.Py_ssize_t = breaks.shape[0] - 1
@@ -988,6 +993,7 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     v_b: cython.double
     a_b: cython.double
     bias: cython.double
+    u1: cython.double
     with cython.nogil:
         j = 0
         for i in range(counts.shape[0]):
@@ -1057,17 +1063,20 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                 s = t - breaks[min(piece, last)]
             rigid_reference_rhs(piece, s, Y, coefs, constants, f)
             bias = l1e20 * sin(Y[1])
-            for m in range(4):
-                values[e, m] = Y[m]
-            values[e, 4] = f[2]
-            values[e, 5] = f[3]
-            values[e, 6] = f[4] - bias * (2 * Y[2] + Y[3]) * Y[3]
-            values[e, 7] = f[5] + bias * Y[2] * Y[2]
-            values[e, 8] = hub_inertia * f[2] - values[e, 6]  # R = I_hub1 theta1'' - u1
-            values[e, 9] = t
-    steps_array = values_array[::3]
-    stages_array = values_array[1:].reshape(n_steps, 3, 10)[:, :2]
-    return steps_array, stages_array
+            if e % 3 == 0:
+                base, n_points, point = 0, n_steps + 1, e // 3
+            else:
+                base, n_points, point = 10 * (n_steps + 1), 2 * n_steps, e - e // 3 - 1
+            for m in range(2):
+                values[base + 2 * point + m] = Y[m]
+                values[base + 2 * n_points + 2 * point + m] = Y[m + 2]
+                values[base + 4 * n_points + 2 * point + m] = f[2 + m]
+            u1 = f[4] - bias * (2 * Y[2] + Y[3]) * Y[3]
+            values[base + 6 * n_points + 2 * point] = u1
+            values[base + 6 * n_points + 2 * point + 1] = f[5] + bias * Y[2] * Y[2]
+            values[base + 8 * n_points + point] = hub_inertia * f[2] - u1  # R = I1 theta1'' - u1
+            values[base + 9 * n_points + point] = t
+    return values_array[:10 * (n_steps + 1)], values_array[10 * (n_steps + 1):]
 
 
 # The rigid arm under smoothed bang-bang torques (flexarm_core.minimum_time) -----------------
@@ -1720,8 +1729,8 @@ def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndar
     position (6, pieces)) with gains kp, kv; the rigid mass matrix is [[m11 + 2 l1e20 cos,
     m12 + l1e20 cos], [., m22]] in theta2. Returns [theta, theta', theta'', u, R, t] (u = M
     theta'' + N, the torque it needs, and R = hub_inertia theta1'' - u1, the reference root
-    moment) at the n_steps + 1 times t = t0 + k h (n_steps + 1, 10) and at the Gauss stages
-    t = t0 + (k + c_i) h (n_steps, 2, 10)."""
+    moment) at the n_steps + 1 times t = t0 + k h and at the Gauss stages t = t0 + (k + c_i) h,
+    as integrate_rigid_reference lays them out."""
     coefs = np.concatenate([accel_coefficients, rate_coefficients, position_coefficients])
     if coefs.shape[0] != 15:
         raise ValueError("the profile's pieces must be cubic in acceleration")

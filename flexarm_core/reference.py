@@ -445,7 +445,7 @@ def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
     if plan.kind == "paper":
         steps, stages = _paper_steps(model, plan, 0.0, h, n_steps,
                                      np.concatenate([plan.theta0, [0.0, 0.0]]))
-        return _paper_reference(steps), _paper_reference(stages)
+        return _paper_reference(steps, (n_steps + 1,)), _paper_reference(stages, (n_steps, 2))
     t_steps = h * np.arange(n_steps + 1)
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
     if plan.motion is not None:
@@ -454,9 +454,12 @@ def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
     return joint_reference(model, plan, t_steps), joint_reference(model, plan, t_stages)
 
 
-def _paper_reference(y: np.ndarray) -> Reference:
-    """The reference from the Eq. 6 kernel's [theta, theta', theta'', u, R, t] (..., 10)."""
-    return Reference(y[..., 9], y[..., :2], y[..., 2:4], y[..., 4:6], y[..., 6:8], y[..., 8])
+def _paper_reference(values: np.ndarray, shape: tuple[int, ...]) -> Reference:
+    """The reference at times of this shape from the Eq. 6 kernel's buffer of them (P times:
+    theta, theta', theta'', u as (P, 2) each, then R and t as (P,), one after the other)."""
+    n = math.prod(shape)
+    pairs = [values[2 * n * i:2 * n * (i + 1)].reshape(*shape, 2) for i in range(4)]
+    return Reference(values[9 * n:].reshape(shape), *pairs, values[8 * n:9 * n].reshape(shape))
 
 
 REST_RATE = 1e-7  # [rad/s]: the reference is at rest when both joint rates are below this
@@ -476,7 +479,8 @@ def resting_angles(model: ArmModel, plan: ReferencePlan, t: float, theta: np.nda
         if t > plan.tf + REST_HORIZON or not np.all(np.isfinite(y)):
             return None
         steps, _ = _paper_steps(model, plan, t, REST_CHUNK, 1, y)  # (only its end is used)
-        y, t = steps[-1, :4], t + REST_CHUNK
+        end = _paper_reference(steps, (2,))
+        y, t = np.concatenate([end.theta[-1], end.theta_dot[-1]]), t + REST_CHUNK
     return y[:2]
 
 

@@ -409,20 +409,13 @@ def reused_plan(arm: ArmParams, maneuver: Maneuver, shaper: Shaper | None) -> Re
 def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
                      shaper: Shaper | None, h: float, n_steps: int) -> tuple[Reference, Reference]:
     """followed_reference for the arm, maneuver and shaper (law: only the controller's kind
-    matters), kept read-only for the next runs, each of its arrays a contiguous copy (they
-    are views into one array of the reference integrator's, with rows far apart, which numpy
-    works with several times slower)."""
+    matters), kept read-only for the next runs."""
     references = followed_reference(arm_model(arm), law, reused_plan(arm, maneuver, shaper),
                                     h, n_steps)
-    return tuple(Reference(**{f.name: _read_only_copy(getattr(reference, f.name))
-                              for f in dataclasses.fields(reference)})
-                 for reference in references)
-
-
-def _read_only_copy(values: np.ndarray) -> np.ndarray:
-    copy = np.array(values, order="C")
-    copy.setflags(write=False)
-    return copy
+    for reference in references:
+        for f in dataclasses.fields(reference):
+            getattr(reference, f.name).setflags(write=False)
+    return references
 
 
 def sensor_noise_std(config: Config) -> np.ndarray:
