@@ -719,6 +719,27 @@ def test_tabs_sweeping_the_costliest_runs_leave_a_paper_tab_its_turn(served: Ser
             tab.close()
 
 
+def test_a_tabs_messages_are_acted_on_in_the_order_it_sent_them(served: Served) -> None:
+    """A δ typed and at once "Download settings (.toml)": the file has the δ typed, the click
+    being acted on after the number, as they were sent. (viser runs each callback as soon as
+    a thread of its pool is free: the click's could otherwise run before the number's.)"""
+    files: dict[str, list[bytes]] = {}
+
+    def keep_parts(message: dict[str, Any]) -> None:
+        if message.get("type") == "FileTransferPart":
+            files.setdefault(message["transfer_uuid"], []).append(message["content"])
+
+    with ViserTab(served.url, on_message=keep_parts) as tab:
+        tab.wait_for(lambda: "Simulated in" in status_line(tab), "the first run")
+        delta, download = tab.find("δ [s]"), tab.find("Download settings (.toml)")
+        for count, value in enumerate(("0.25", "0.3", "0.35", "0.2"), start=1):
+            tab.send_update(delta, {"value": value})
+            tab.send_update(download, {"value": True})
+            tab.wait_for(lambda count=count: tab.downloads == count, f"settings file {count}")
+            settings = b"".join(list(files.values())[-1]).decode()  # the newest file
+            assert f"delta = {value}\n" in settings, settings
+
+
 def spelled_number(text: str) -> float | None:
     """The number a person means by `text`, by Python's own float() (a comma read as the
     decimal point): None for text that is no plain decimal number (letters, two separators,
