@@ -262,8 +262,8 @@ def run_changed_points(runs: Sequence[tuple[Config, Mapping[str, Any]]]) -> list
 
 def shared_reference(config: Config) -> tuple[Any, ...]:
     """What a run's rigid reference depends on: runs with the same (the same arm and maneuver,
-    other gains) share it in a worker (flexarm_core.simulation keeps the last few), where it
-    costs about half a paper-preset run."""
+    other gains) share it in a worker (flexarm_core.simulation keeps the last few); it is
+    1.9 ms of a 7 ms paper-preset run made afresh on this 2-core machine."""
     return config.arm, config.maneuver
 
 
@@ -277,7 +277,7 @@ def task_slices(items: Sequence[Any], key: Callable[[Any], Any] | None = None) -
     keys share a task only within `size`."""
     balance = max(1, len(items) // TASKS_AT_LEAST)
     size = min(MAX_RUNS_PER_TASK, balance)
-    if key is None:
+    if key is None or not items:
         return [slice(i, i + size) for i in range(0, len(items), size)]
     keys = [key(item) for item in items]
     groups = [i for i in range(1, len(items)) if keys[i] != keys[i - 1]]
@@ -285,7 +285,7 @@ def task_slices(items: Sequence[Any], key: Callable[[Any], Any] | None = None) -
     for start, stop in itertools.pairwise([0, *groups, len(items)]):
         if stop - start > balance:
             tasks += [slice(i, min(i + size, stop)) for i in range(start, stop, size)]
-        elif tasks and tasks[-1].stop == start and stop - tasks[-1].start <= size:
+        elif tasks and stop - tasks[-1].start <= size:
             tasks[-1] = slice(tasks[-1].start, stop)  # with the group before, within size
         else:
             tasks.append(slice(start, stop))

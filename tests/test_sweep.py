@@ -155,7 +155,7 @@ def test_a_dask_cluster_gives_the_same_rows() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.integers(0, 3), min_size=1, max_size=300))
+@given(st.lists(st.integers(0, 3), max_size=300))
 def test_tasks_cover_the_runs_in_order_and_keep_a_shared_reference_together(keys) -> None:
     """Every run in exactly one task, in order; enough tasks to share among workers; and runs
     of one key (one arm and maneuver: one reference) no more than a share of the sweep make
