@@ -165,7 +165,8 @@ def test_tasks_cover_the_runs_in_order_and_keep_a_shared_reference_together(keys
     share = max(1, len(keys) // TASKS_AT_LEAST)
     assert all(0 < task.stop - task.start <= share for task in tasks)
     assert len(tasks) >= min(len(keys), TASKS_AT_LEAST)
-    starts = [0, *(i for i in range(1, len(keys)) if keys[i] != keys[i - 1]), len(keys)]
+    changes = [i for i in range(1, len(keys)) if keys[i] != keys[i - 1]]
+    starts = [0, *changes, len(keys)] if keys else []
     for start, stop in itertools.pairwise(starts):
         if stop - start <= share:
             assert any(task.start <= start and stop <= task.stop for task in tasks)
