@@ -740,6 +740,20 @@ def test_a_tabs_messages_are_acted_on_in_the_order_it_sent_them(served: Served) 
             assert f"delta = {value}\n" in settings, settings
 
 
+def test_a_value_typed_right_after_a_reset_is_the_one_taken(served: Served) -> None:
+    """"Reset to preset" (which sets every control) and at once a δ typed: the δ runs and its
+    box shows it, the reset having set the box meanwhile without undoing what was typed."""
+    with running_tab(served.url) as tab:
+        delta, reset = tab.find("δ [s]"), tab.find("Reset to preset")
+        for value in (0.25, 0.3, 0.2):
+            tab.send_update(reset, {"value": True})
+            tab.send_update(delta, {"value": str(value)})
+            tab.wait_for(lambda value=value: tf_text(value) in tab.text_containing("tf ="),
+                         f"the run of δ = {value}, typed after the reset")
+            tab.wait_for(lambda: "Simulated in" in status_line(tab), "the run's status")
+            assert tab.value(delta) == str(value)
+
+
 def spelled_number(text: str) -> float | None:
     """The number a person means by `text`, by Python's own float() (a comma read as the
     decimal point): None for text that is no plain decimal number (letters, two separators,

@@ -81,3 +81,41 @@ def test_a_server_gives_each_tab_the_pool() -> None:
         assert server.scene._thread_executor is server._thread_executor
     finally:
         server.stop()
+
+
+def test_a_callback_reads_the_value_its_message_carried() -> None:
+    """As viser's handler does, each message stores its value in the control and then queues
+    the callback; the tab's earlier callback (a preset loaded, say) sets the control meanwhile.
+    The callback still reads what its message carried, and the control keeps it; with a newer
+    message for the control waiting, it reads the newest."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        run_tab_callbacks_in_order(server)
+        callbacks, box = server._thread_executor, server.gui.add_text("δ", "0.1")
+        reset = server.gui.add_button("Reset to preset")
+        tab, read, loading = SimpleNamespace(client_id=1), [], threading.Event()
+
+        def sent(value: str) -> viser.GuiEvent:
+            box._impl.value = value
+            return viser.GuiEvent(client=tab, client_id=1, target=box)
+
+        def load(_: object) -> None:
+            assert loading.wait(WAIT_S)
+            box.value = "0.1"  # what a preset loaded sets
+
+        first = callbacks.submit(load, viser.GuiEvent(client=tab, client_id=1, target=reset))
+        then = callbacks.submit(lambda event: read.append(event.target.value), sent("0.25"))
+        loading.set()
+        first.result(WAIT_S)
+        then.result(WAIT_S)
+        assert read == ["0.25"] and box.value == "0.25"
+
+        loading.clear()
+        callbacks.submit(load, viser.GuiEvent(client=tab, client_id=1, target=reset))
+        last = [callbacks.submit(lambda event: read.append(event.target.value), sent(value))
+                for value in ("0.3", "0.35")][-1]
+        loading.set()
+        last.result(WAIT_S)
+        assert read == ["0.25", "0.35", "0.35"] and box.value == "0.35"
+    finally:
+        server.stop()

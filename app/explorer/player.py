@@ -105,10 +105,10 @@ class Player:
             kind = "an integer" if label == MAGNIFICATION_LABEL else "a number"
             self._refused(label, f"{label}: must be {kind} in [{lo:g}, {hi:g}], got {value:g}")
             return
-        self.sliders[label].value = value
-        if label == TIME_LABEL:
+        if label == TIME_LABEL:  # paused first, so that the clock moves it on no more
+            self.set_playing(False)  # (as scrubbing does)
             self.t_now = float(value)
-            self.set_playing(False)  # as scrubbing does
+        self.sliders[label].value = value
         self.request_redraw()
 
     def _refused(self, label: str, message: str) -> None:
@@ -145,10 +145,10 @@ class Player:
     def _on_time(self, event: viser.GuiEvent) -> None:
         if event.client is None:  # set by the animation itself, or from its box
             return
+        if self.playing:  # scrubbing pauses (first, so that the clock moves it on no more)
+            self.set_playing(False)
         self.t_now = float(self.time.value)
         self.typed.show(TIME_LABEL, self.time.value)
-        if self.playing:
-            self.set_playing(False)  # scrubbing pauses
         self.request_redraw()
 
     def _on_top_down(self, event: viser.GuiEvent) -> None:

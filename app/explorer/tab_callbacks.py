@@ -7,7 +7,15 @@ order, or at once: the sweep could run without the number. `TabCallbacks` takes 
 viser's pool (its private `_thread_executor`, which each tab's GUI and scene are given when
 the tab connects): a callback for a tab (its event, camera or client handle says which) waits
 for that tab's one before it, and tabs take turns on the pool, so a tab sending many
-messages holds one thread, not all of them. Anything else runs on the pool as before."""
+messages holds one thread, not all of them. Anything else runs on the pool as before.
+
+viser stores a new value in its control as the message comes and a callback reads the control
+when it runs, so the explorer's own work in between (a preset loaded, a number taken, the time
+slider moved by playback) could overwrite what the tab sent: "1.2" typed after "1" is read as
+1, a scrub as the playback's time. So a callback for a control's new value runs with the
+control holding the value its message carried, or a newer one's if the tab has sent it
+another since (and the tab shown it). This also uses viser 1.1's private state (a handle's
+`_impl`); tests/test_tab_callbacks.py fails if an upgrade moves it."""
 
 from __future__ import annotations
 
@@ -18,8 +26,10 @@ from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import Any
 
 import viser
+from viser import _messages
 
-Call = tuple[Future, Callable[..., Any], tuple[Any, ...], dict[str, Any]]
+Sent = tuple[viser.GuiInputHandle, Any]  # a control and the value a message of the tab set
+Call = tuple[Future, Callable[..., Any], tuple[Any, ...], dict[str, Any], Sent | None]
 
 
 def tab_of(args: tuple[Any, ...]) -> int | None:
@@ -32,6 +42,29 @@ def tab_of(args: tuple[Any, ...]) -> int | None:
         first = first.client
     client_id = getattr(first, "client_id", None)
     return client_id if isinstance(client_id, int) else None
+
+
+def sent_value(args: tuple[Any, ...]) -> Sent | None:
+    """The control and the value a tab's message has just set in it, if a callback's first
+    argument is the event of a new value from a tab (not a click)."""
+    event = args[0] if args else None
+    if not isinstance(event, viser.GuiEvent) or event.client is None:
+        return None
+    state = getattr(event.target, "_impl", None)
+    if state is None or state.is_button:
+        return None
+    return event.target, state.value
+
+
+def restore(sent: Sent) -> None:
+    """Put the value back into its control, and into the tab, if it has changed since."""
+    handle, value = sent
+    state = handle._impl
+    if state.removed or state.value == value:
+        return
+    state.value = value  # (as viser's handler does: no callbacks)
+    state.gui_api._websock_interface.queue_message(
+        _messages.GuiUpdateMessage(state.uuid, {"value": value}))
 
 
 class TabCallbacks(Executor):
@@ -50,7 +83,7 @@ class TabCallbacks(Executor):
         future: Future = Future()
         with self.lock:
             calls = self.waiting.setdefault(tab, deque())
-            calls.append((future, fn, args, kwargs))
+            calls.append((future, fn, args, kwargs, sent_value(args)))
             first = len(calls) == 1
         if first:
             self.pool.submit(self._run_first, tab)
@@ -60,9 +93,14 @@ class TabCallbacks(Executor):
         """Run the tab's first call, then put its next (if any) at the back of the pool's
         queue, behind the other tabs'."""
         with self.lock:
-            future, fn, args, kwargs = self.waiting[tab][0]
+            calls = self.waiting[tab]
+            future, fn, args, kwargs, sent = calls[0]
+            if sent is not None:  # the newest value the tab has sent the control
+                sent = [c[4] for c in calls if c[4] is not None and c[4][0] is sent[0]][-1]
         if future.set_running_or_notify_cancel():
             try:
+                if sent is not None:
+                    restore(sent)
                 future.set_result(fn(*args, **kwargs))
             except BaseException as exc:  # (the future carries it: viser prints it)
                 future.set_exception(exc)
