@@ -11,8 +11,8 @@ messages holds one thread, not all of them. Anything else runs on the pool as be
 
 viser stores a new value in its control as the message comes and a callback reads the control
 when it runs, so the explorer's own work in between (a preset loaded, a number taken, the time
-slider moved by playback) could overwrite what the tab sent: "1.2" typed after "1" is read as
-1, a scrub as the playback's time. So a callback for a control's new value runs with the
+slider moved by playback) could overwrite what the tab sent: "1.2" typed after "1" could be
+read as 1, a scrub as the playback's time. So a callback for a control's new value runs with the
 control holding the value its message carried, or a newer one's if the tab has sent it
 another since (and the tab shown it). This also uses viser 1.1's private state (a handle's
 `_impl`); tests/test_tab_callbacks.py fails if an upgrade moves it."""
@@ -50,10 +50,8 @@ def sent_value(args: tuple[Any, ...]) -> Sent | None:
     event = args[0] if args else None
     if not isinstance(event, viser.GuiEvent) or event.client is None:
         return None
-    state = getattr(event.target, "_impl", None)
-    if state is None or state.is_button:
-        return None
-    return event.target, state.value
+    state = event.target._impl
+    return None if state.is_button else (event.target, state.value)
 
 
 def restore(sent: Sent) -> None:
