@@ -10,9 +10,11 @@ from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
 
 import viser
-from waiting import WAIT_S
+from viser_client import ViserTab
+from waiting import WAIT_S, wait_until
 
-from app.explorer.tab_callbacks import TabCallbacks, run_tab_callbacks_in_order, tab_of
+from app.explorer.inbound import screen_values
+from app.explorer.tab_callbacks import TabCallbacks, carry, run_tab_callbacks_in_order, tab_of
 from app.ports import free_port
 
 
@@ -85,10 +87,11 @@ def test_a_server_gives_each_tab_the_pool() -> None:
 
 
 def test_a_callback_reads_the_value_its_message_carried() -> None:
-    """As viser's handler does, each message stores its value in the control and then queues
-    the callback; the tab's earlier callback (a preset loaded, say) sets the control meanwhile.
-    The callback still reads what its message carried, and the control keeps it; with a newer
-    message for the control waiting, it reads the newest."""
+    """As the explorer's screen and viser's handler do, each message's value is noted and
+    stored in the control, and then the callback queued; the tab's earlier callback (a preset
+    loaded, say) sets the control meanwhile, even before the callback is queued. The callback
+    still reads what its message carried, and the control keeps it; with a newer message for
+    the control waiting, it reads the newest."""
     server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
     try:
         run_tab_callbacks_in_order(server)
@@ -96,8 +99,11 @@ def test_a_callback_reads_the_value_its_message_carried() -> None:
         reset = server.gui.add_button("Reset to preset")
         tab, read, loading = SimpleNamespace(client_id=1), [], threading.Event()
 
-        def sent(value: str) -> viser.GuiEvent:
+        def sent(value: str, set_meanwhile: str | None = None) -> viser.GuiEvent:
+            carry(box, value)
             box._impl.value = value
+            if set_meanwhile is not None:
+                box.value = set_meanwhile
             return viser.GuiEvent(client=tab, client_id=1, target=box)
 
         def load(_: object) -> None:
@@ -118,5 +124,51 @@ def test_a_callback_reads_the_value_its_message_carried() -> None:
         loading.set()
         last.result(WAIT_S)
         assert read == ["0.25", "0.35", "0.35"] and box.value == "0.35"
+
+        callbacks.submit(lambda event: read.append(event.target.value),
+                         sent("0.4", set_meanwhile="0.1")).result(WAIT_S)
+        assert read[-1] == "0.4" and box.value == "0.4"
+    finally:
+        server.stop()
+
+
+def test_a_tab_that_may_show_what_was_set_as_it_sent_a_value_is_sent_its_own() -> None:
+    """The explorer sets a box while the tab's own value for it is on its way (the tab reads
+    nothing meanwhile): the tab is shown the explorer's value, then, once it has left the box
+    alone for a moment, its own, which the server holds."""
+    port = free_port()
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    run_tab_callbacks_in_order(server)
+    boxes: list[viser.GuiTextHandle] = []
+    taken: list[str] = []
+
+    @server.on_client_connect
+    def _(client: viser.ClientHandle) -> None:
+        screen_values(client.gui, lambda handle, value: True, lambda handle, value: None)
+        box = client.gui.add_text("δ", "0.1")
+        box.on_update(lambda event: event.client is None or taken.append(event.target.value))
+        boxes.append(box)  # (taken: what the tab sent; None is the box set by the server)
+
+    sent: list[str] = []  # the values the server sent the box
+
+    def keep_value(message: dict) -> None:
+        if "value" in message.get("updates", {}):
+            sent.append(message["updates"]["value"])
+
+    try:
+        with ViserTab(f"http://127.0.0.1:{port}", on_message=keep_value) as tab:
+            uuid = tab.find("δ")
+            tab.send_update(uuid, {"value": "0.2"})
+            wait_until(lambda: taken == ["0.2"], "the tab's first value taken")
+            tab.stop_reading()
+            frames = tab.frames
+            boxes[0].value = "0.1"  # (a preset's value, say)
+            tab.wait_for(lambda: tab.frames > frames, "the explorer's value on its way")
+            tab.send_update(uuid, {"value": "0.3"})
+            wait_until(lambda: taken[-1:] == ["0.3"], "the tab's own value taken")
+            tab.reading.set()
+            tab.wait_for(lambda: sent[-2:] == ["0.1", "0.3"], "the explorer's value, then the "
+                         "tab's own")
+            assert tab.value(uuid) == "0.3" == boxes[0].value
     finally:
         server.stop()

@@ -52,11 +52,11 @@ class ViserTab:
     """One connected tab: the GUI elements the server created for it, kept up to date.
 
     `elements` maps each GUI element's uuid to {"type": message type, "value": ..., "props":
-    {...}}; `received` counts the messages the server sent, `value_updates` the new values it
-    sent for each control (by uuid: the time slider's are the playback frames), `downloads`
-    the files it sent whole, `acks` its acknowledgements of uploaded parts, `close_error` why
-    the connection ended if it did not end normally. Use as a context manager, or call
-    `close()`."""
+    {...}} (the value the server or, since, the tab itself last set); `received` counts the
+    messages the server sent, `value_updates` the new values it sent for each control (by
+    uuid: the time slider's are the playback frames), `downloads` the files it sent whole,
+    `acks` its acknowledgements of uploaded parts, `close_error` why the connection ended if
+    it did not end normally. Use as a context manager, or call `close()`."""
 
     def __init__(self, url: str, camera: bool = True,
                  on_message: Callable[[dict[str, Any]], None] | None = None,
@@ -76,6 +76,7 @@ class ViserTab:
         self.reading.set()
         self.on_message = on_message
         self.elements: dict[str, dict[str, Any]] = {}
+        self.frames = 0  # frames that have come, read or not (`stop_reading`)
         self.received = 0
         self.value_updates: dict[str, int] = {}
         self.downloads = 0
@@ -106,7 +107,11 @@ class ViserTab:
         self.ws.send(msgspec.msgpack.encode(message))
 
     def send_update(self, uuid: str, updates: dict[str, Any]) -> None:
-        """A GuiUpdateMessage, what a browser sends when a control changes."""
+        """A GuiUpdateMessage, what a browser sends when a control changes; the control holds
+        the new value, as a browser's does, until the server sends it another."""
+        with self.lock:
+            if uuid in self.elements and "value" in updates:
+                self.elements[uuid]["value"] = updates["value"]
         self.send({"type": "GuiUpdateMessage", "uuid": uuid, "updates": updates})
 
     def stop_reading(self) -> None:
@@ -117,6 +122,7 @@ class ViserTab:
     def _receive(self) -> None:
         try:
             for frame in self.ws:  # ends quietly when the connection closes normally
+                self.frames += 1
                 self.reading.wait()
                 if isinstance(frame, bytes):
                     for message in decode_frame(frame):

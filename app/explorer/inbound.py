@@ -47,6 +47,8 @@ from viser import _messages
 from viser.infra import WebsockClientConnection, WebsockMessageHandler
 from websockets.asyncio.server import ServerConnection
 
+from .tab_callbacks import carry
+
 MAX_MESSAGE_BYTES = 64 * 1024  # a tab's messages are a few hundred bytes; a bigger one closes it
 UPLOAD_PART_BYTES = 512 * 1024  # viser's browser client sends an uploaded file in such parts
 MAX_UPLOAD_MESSAGE_BYTES = UPLOAD_PART_BYTES + 4096  # a part with its fields; a bigger one closes
@@ -304,7 +306,8 @@ def screen_values(gui: viser.GuiApi, accepts: Accepts, refused: Refused) -> None
     """Before viser takes a tab's new value for one of `gui`'s controls, ask
     `accepts(handle, value)`. A refused value is not taken: the tab's control is set back to
     the value the server holds and `refused(handle, value)` is called. Both run on viser's
-    event loop, so they must be quick; call this before adding the controls."""
+    event loop, so they must be quick; call this before adding the controls. A value taken is
+    noted for its callback (`tab_callbacks.carry`)."""
     interface = gui._websock_interface
     handlers = interface._incoming_handlers[_messages.GuiUpdateMessage]
     (index,) = [i for i, h in enumerate(handlers) if getattr(h, "__self__", None) is gui]
@@ -318,6 +321,8 @@ def screen_values(gui: viser.GuiApi, accepts: Accepts, refused: Refused) -> None
                                                                {"value": handle.value}))
             refused(handle, value)
             return
+        if handle is not None and "value" in message.updates:
+            carry(handle, value)  # (the value its callback reads, whatever is set meanwhile)
         await take(client_id, message)
 
     handlers[index] = screened

@@ -14,12 +14,22 @@ when it runs, so the explorer's own work in between (a preset loaded, a number t
 slider moved by playback) could overwrite what the tab sent: "1.2" typed after "1" could be
 read as 1, a scrub as the playback's time. So a callback for a control's new value runs with the
 control holding the value its message carried, or a newer one's if the tab has sent it
-another since (and the tab shown it). This also uses viser 1.1's private state (a handle's
-`_impl`); tests/test_tab_callbacks.py fails if an upgrade moves it."""
+another since (and the tab shown it). The value is the message's own, noted by `carry` before
+viser stores it: the explorer may set the control between viser storing the value and queueing
+the callback (a thread of the pool can run in between).
+
+A value the explorer sets in a control can also cross one the tab sends it (a preset's δ on its
+way to the tab as a δ typed leaves it): the tab then shows the preset's while the server holds
+the one typed. So once a tab that sent a control a value after the explorer set it has left the
+control alone for ECHO_AFTER_S, it is sent the value the server holds, if that is still its own
+(not while the tab is typing: each message would overwrite what is typed since). This also
+uses viser 1.1's private state (a handle's `_impl`); tests/test_tab_callbacks.py fails if an
+upgrade moves it."""
 
 from __future__ import annotations
 
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -30,6 +40,7 @@ from viser import _messages
 
 Sent = tuple[viser.GuiInputHandle, Any]  # a control and the value a message of the tab set
 Call = tuple[Future, Callable[..., Any], tuple[Any, ...], dict[str, Any], Sent | None]
+ECHO_AFTER_S = 0.6  # [s] a tab left a control this long is sent its value, if it may not show it
 
 
 def tab_of(args: tuple[Any, ...]) -> int | None:
@@ -44,14 +55,62 @@ def tab_of(args: tuple[Any, ...]) -> int | None:
     return client_id if isinstance(client_id, int) else None
 
 
+def carry(handle: viser.GuiInputHandle, value: Any) -> None:
+    """Note the value a tab's message brings a control (not a button), as viser will cast
+    it, for the callback of that message (`sent_value`), and if the explorer has set the
+    control since the tab's last value, send the tab the value held once it has left the
+    control (`echo_when_left`). Call it on viser's event loop, before viser's handler takes
+    the message; a value viser cannot cast is left for viser to refuse."""
+    state = handle._impl
+    if state.is_button:
+        return
+    try:
+        held = as_held(state.value, value)
+    except (TypeError, ValueError):
+        state.__dict__.pop("carried", None)
+        return
+    last = state.__dict__.get("from_tab", carry)  # (carry: the tab has sent it nothing yet)
+    set_since = last is carry or state.value != last
+    state.carried = state.from_tab = held
+    state.from_tab_at = time.monotonic()
+    if set_since and not state.__dict__.get("echo_due", False):
+        state.echo_due = True
+        loop = state.gui_api._event_loop
+        loop.call_soon_threadsafe(loop.call_later, ECHO_AFTER_S, echo_when_left, handle)
+
+
+def echo_when_left(handle: viser.GuiInputHandle) -> None:
+    """Once the tab has sent `handle` nothing for ECHO_AFTER_S, send it the value held if that
+    is the tab's own last one (on viser's event loop)."""
+    state = handle._impl
+    left_for = time.monotonic() - state.from_tab_at
+    if left_for < ECHO_AFTER_S:
+        state.gui_api._event_loop.call_later(ECHO_AFTER_S - left_for, echo_when_left, handle)
+        return
+    state.echo_due = False
+    tab = state.gui_api._websock_interface
+    if not (state.removed or tab.get_message_buffer().done) and state.value == state.from_tab:
+        tab.queue_message(_messages.GuiUpdateMessage(state.uuid, {"value": state.value}))
+
+
+def as_held(current: Any, value: Any) -> Any:
+    """A value a tab sent, cast as viser's handler casts it for a control holding `current`."""
+    if isinstance(current, tuple):
+        return tuple(type(current[0])(v) for v in value) if current else tuple(value)
+    return type(current)(value)
+
+
 def sent_value(args: tuple[Any, ...]) -> Sent | None:
-    """The control and the value a tab's message has just set in it, if a callback's first
-    argument is the event of a new value from a tab (not a click)."""
+    """The control and the value a tab's message has just brought it (noted by `carry`, or
+    else as viser stored it), if a callback's first argument is the event of a new value from
+    a tab (not a click)."""
     event = args[0] if args else None
     if not isinstance(event, viser.GuiEvent) or event.client is None:
         return None
     state = event.target._impl
-    return None if state.is_button else (event.target, state.value)
+    if state.is_button:
+        return None
+    return event.target, state.__dict__.pop("carried", state.value)
 
 
 def restore(sent: Sent) -> None:
