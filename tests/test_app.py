@@ -927,6 +927,9 @@ class ReportedCamera:
     """A tab's camera as the server sees it: no pose (viser's AssertionError) until the tab
     reports one with its view's size, then its callbacks run."""
 
+    position: np.ndarray
+    look_at: np.ndarray
+
     def __init__(self) -> None:
         self.size: tuple[int, int] | None = None
         self.position, self.look_at = np.zeros(3), np.zeros(3)
@@ -945,8 +948,9 @@ class ReportedCamera:
     def on_update(self, callback: Any) -> None:
         self.callbacks.append(callback)
 
-    def report(self, width: int, height: int) -> None:
+    def report(self, width: int, height: int, pose: tuple[np.ndarray, np.ndarray]) -> None:
         self.size = (width, height)
+        self.position, self.look_at = (np.array(v, dtype=np.float32) for v in pose)
         for callback in self.callbacks:
             callback(self)
 
@@ -955,29 +959,31 @@ class ReportedCamera:
 def test_a_narrow_landscape_view_starts_further_back_whenever_its_size_comes(
         reported_first: bool) -> None:
     """At 1024 x 768 the view starts further back on the starting line of sight, whether the
-    tab reported its view's size before its session was built or after; at 1400 x 900 and on
-    an upright phone it starts where every tab does (the browser test sees the arm)."""
+    tab reported its starting view before its session was built or after, and again if its
+    page sets the starting view once more; at 1400 x 900 and on an upright phone it starts
+    where every tab does (the browser test sees the arm). A view the tab has turned stays."""
     arm = fc.load_preset("paper").arm
     position, look_at = starting_view(arm)
+    turned = (position + np.array([0.3, 0.0, 0.0]), look_at)
     for (width, height), stepped_back in (((1024, 768), True), ((1400, 900), False),
                                           ((390, 844), False)):
         camera = ReportedCamera()
         client = types.SimpleNamespace(camera=camera)
         if reported_first:
-            camera.report(width, height)
+            camera.report(width, height, (position, look_at))
         fit_between_panels(client, arm)
         if not reported_first:
-            assert not camera.position.any()  # nothing yet
-            camera.report(width, height)
-            camera.report(width, height)  # (a second pose changes nothing more)
-        if stepped_back:
-            np.testing.assert_allclose(camera.look_at, look_at)
+            assert camera.size is None  # nothing yet
+            camera.report(width, height, (position, look_at))
+        for pose in ((camera.position, camera.look_at), (position, look_at)):
+            camera.report(width, height, pose)  # (its new pose; the page's start once more)
             away = camera.position - look_at
             scale = np.linalg.norm(away) / np.linalg.norm(position - look_at)
-            assert 1.5 < scale <= 2.5
-            np.testing.assert_allclose(away / scale, position - look_at)  # the same direction
-        else:
-            assert not camera.position.any(), (width, height)
+            np.testing.assert_allclose(camera.look_at, look_at, atol=1e-6)
+            np.testing.assert_allclose(away / scale, position - look_at, atol=1e-6)
+            assert 1.5 < scale <= 2.5 if stepped_back else scale == pytest.approx(1.0)
+        camera.report(width, height, turned)
+        np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
 
 
 def test_phase_portraits_are_xy_curves_drawn_whole() -> None:

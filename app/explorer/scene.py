@@ -13,7 +13,6 @@ arm.
 from __future__ import annotations
 
 import contextlib
-import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -202,22 +201,24 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     """Start a tab's view further back from the arm, along the same line of sight, where the
     3D view between the docked panels is narrower than the starting view is framed for (a
     projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
-    a panel. Done at once if the tab has reported its view's size, and again at the next
-    pose it reports (its first, or the one its page's start sets after this). (The server
-    itself, in tests, has no camera.)"""
+    a panel. Done whenever the tab reports the starting view itself (its first pose, one its
+    page's start sets later, a view reset), whichever comes first, and at once if it already
+    has; a view the tab has turned is left as it is. (The server itself, in tests, has no
+    camera.)"""
     camera = getattr(client, "camera", None)
     if camera is None:
         return
-    with contextlib.suppress(AssertionError):  # (viser's: no camera pose yet)
-        _step_back(camera, arm)
-    fitted = threading.Event()
+    start = starting_view(arm)
+    near = 1e-3 * (arm.link1.length + arm.link2.length)  # [m] (what a browser sends back)
 
-    def next_pose(camera: viser.CameraHandle) -> None:
-        if not fitted.is_set():
-            fitted.set()
+    def at_start(camera: viser.CameraHandle) -> None:
+        if all(np.allclose(now, then, atol=near)
+               for now, then in zip((camera.position, camera.look_at), start, strict=True)):
             _step_back(camera, arm)
 
-    camera.on_update(next_pose)
+    camera.on_update(at_start)
+    with contextlib.suppress(AssertionError):  # (viser's: no camera pose yet)
+        at_start(camera)
 
 
 def portrait(client: viser.ClientHandle | viser.ViserServer) -> bool:
