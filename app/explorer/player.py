@@ -10,6 +10,7 @@ changed."""
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
 
@@ -55,6 +56,7 @@ class Player:
         self.t_now = 0.0  # the time on screen [s]
         self.end = 0.0  # the playback range: the longest of the runs shown [s]
         self.redraw = False  # something on screen has changed since the last frame
+        self.lock = threading.RLock()  # a frame drawn, a time or number taken: one at a time
         self.last_marker = 0.0  # when the chart marker last moved (perf_counter) [s]
         self.frames: ArmFrames | None = None  # the frames playing, and what they are of: the
         self.frames_of: tuple[fc.SimResult, float, float, float] | None = None  # run, range,
@@ -105,11 +107,12 @@ class Player:
             kind = "an integer" if label == MAGNIFICATION_LABEL else "a number"
             self._refused(label, f"{label}: must be {kind} in [{lo:g}, {hi:g}], got {value:g}")
             return
-        if label == TIME_LABEL:  # paused first, so that the clock moves it on no more
-            self.set_playing(False)  # (as scrubbing does)
-            self.t_now = float(value)
-        self.sliders[label].value = value
-        self.request_redraw()
+        with self.lock:  # (not in the middle of a frame worked out for the time before)
+            if label == TIME_LABEL:
+                self.set_playing(False)  # (as scrubbing does)
+                self.t_now = float(value)
+            self.sliders[label].value = value
+            self.request_redraw()
 
     def _refused(self, label: str, message: str) -> None:
         self.refuse(message)
@@ -145,11 +148,12 @@ class Player:
     def _on_time(self, event: viser.GuiEvent) -> None:
         if event.client is None:  # set by the animation itself, or from its box
             return
-        if self.playing:  # scrubbing pauses (first, so that the clock moves it on no more)
-            self.set_playing(False)
-        self.t_now = float(self.time.value)
-        self.typed.show(TIME_LABEL, self.time.value)
-        self.request_redraw()
+        with self.lock:  # (not in the middle of a frame worked out for the time before)
+            if self.playing:  # scrubbing pauses
+                self.set_playing(False)
+            self.t_now = float(self.time.value)
+            self.typed.show(TIME_LABEL, self.time.value)
+            self.request_redraw()
 
     def _on_top_down(self, event: viser.GuiEvent) -> None:
         result = self.shown()
@@ -172,7 +176,17 @@ class Player:
              dt: float) -> None:
         """One step of the playback clock, dt seconds after the last (at `now`,
         perf_counter): read what was typed and left, advance, and draw the run and the kept
-        arms if anything changed."""
+        arms if anything changed. Not while a time or number is being taken: the clock, which
+        calls this for every tab, waits for none (the frame comes at the next tick)."""
+        if not self.lock.acquire(blocking=False):
+            return
+        try:
+            self._tick(result, kept, plots, now, dt)
+        finally:
+            self.lock.release()
+
+    def _tick(self, result: fc.SimResult, kept: Sequence[KeptRun], plots: Plots, now: float,
+              dt: float) -> None:
         self.typed.tick(now)
         if self.playing:
             self._advance(result, dt)
