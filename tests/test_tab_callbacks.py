@@ -1,6 +1,7 @@
 """The explorer's callback pool: one tab's callbacks one at a time in the order they came,
 other tabs' meanwhile, a failure carried by its own future, a callback reading the value its
-message carried; and a real server uses it."""
+message carried, a tab shown a value that crossed its own sent its own after; and a real
+server uses it."""
 
 from __future__ import annotations
 
