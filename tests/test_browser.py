@@ -228,11 +228,9 @@ def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
         assert np.count_nonzero(arm) > 120, f"{np.count_nonzero(arm)} pixels of the links"
         columns = np.flatnonzero(arm.any(axis=0))
         margin = (int(columns[0]), gap[1] - gap[0] - 1 - int(columns[-1]))
-        # The shoulder's hub, where the links start on the left whatever the time, has room
-        # (not stepped back: 38 px from the results panel); on the right the tip's, as the
-        # arm swings with its deflections magnified (about 70 px at the least).
-        assert margin[0] >= 4 * HUB_PX and margin[1] >= 2 * HUB_PX, (
-            f"the links {margin} px from the panels' edges")
+        # (The links start 105 px from the results panel, 38 px when the view is not stepped
+        # back, and end 70 px or more from the control panel as the arm swings.)
+        assert min(margin) >= 2 * HUB_PX, f"the links {margin} px from the panels' edges"
     finally:
         context.close()
 

@@ -742,7 +742,8 @@ def test_a_tabs_messages_are_acted_on_in_the_order_it_sent_them(served: Served) 
 
 def test_a_value_typed_right_after_a_reset_is_the_one_taken(served: Served) -> None:
     """"Reset to preset" (which sets every control) and at once a δ typed: the δ runs and its
-    box shows it, the reset having set the box meanwhile without undoing what was typed."""
+    box shows it, the reset having set the box meanwhile (even in the tab, the reset's value
+    crossing the one typed) without undoing what was typed."""
     with running_tab(served.url) as tab:
         delta, reset = tab.find("δ [s]"), tab.find("Reset to preset")
         for value in (0.25, 0.3, 0.2):
@@ -751,7 +752,8 @@ def test_a_value_typed_right_after_a_reset_is_the_one_taken(served: Served) -> N
             tab.wait_for(lambda value=value: tf_text(value) in tab.text_containing("tf ="),
                          f"the run of δ = {value}, typed after the reset")
             tab.wait_for(lambda: "Simulated in" in status_line(tab), "the run's status")
-            assert tab.value(delta) == str(value)
+            tab.wait_for(lambda value=value: tab.value(delta) == str(value),
+                         f"the box showing δ = {value}")
 
 
 def spelled_number(text: str) -> float | None:
