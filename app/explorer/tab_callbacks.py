@@ -88,9 +88,8 @@ def echo_when_left(handle: viser.GuiInputHandle) -> None:
         state.gui_api._event_loop.call_later(ECHO_AFTER_S - left_for, echo_when_left, handle)
         return
     state.echo_due = False
-    tab = state.gui_api._websock_interface
-    if not (state.removed or tab.get_message_buffer().done) and state.value == state.from_tab:
-        tab.queue_message(_messages.GuiUpdateMessage(state.uuid, {"value": state.value}))
+    if state.value == state.from_tab:
+        send_held(handle)
 
 
 def as_held(current: Any, value: Any) -> Any:
@@ -120,8 +119,15 @@ def restore(sent: Sent) -> None:
     if state.removed or state.value == value:
         return
     state.value = value  # (as viser's handler does: no callbacks)
-    state.gui_api._websock_interface.queue_message(
-        _messages.GuiUpdateMessage(state.uuid, {"value": value}))
+    send_held(handle)
+
+
+def send_held(handle: viser.GuiInputHandle) -> None:
+    """Send the tab the value its control holds, unless the control or the tab is gone."""
+    state = handle._impl
+    tab = state.gui_api._websock_interface
+    if not (state.removed or tab.get_message_buffer().done):
+        tab.queue_message(_messages.GuiUpdateMessage(state.uuid, {"value": state.value}))
 
 
 class TabCallbacks(Executor):
