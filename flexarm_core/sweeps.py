@@ -20,6 +20,7 @@ import typing
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import Executor, Future, as_completed
 from dataclasses import dataclass, fields
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -180,14 +181,22 @@ class SweepResult:
 
     def columns(self) -> dict[str, np.ndarray]:
         """Every column: the varied paths (a pair as path[0], path[1]), status, message,
-        then the metrics."""
+        then the metrics (read-only arrays, made once: a result's files and figure read them
+        several times)."""
+        return dict(self._table)
+
+    @cached_property
+    def _table(self) -> dict[str, np.ndarray]:
         table: dict[str, np.ndarray] = {}
         for path, values in self.values.items():
             if values.ndim == 1:
                 table[path] = values
             else:
                 table.update({f"{path}[{j}]": values[:, j] for j in range(values.shape[1])})
-        return table | outcome_columns(self.outcomes)
+        table |= outcome_columns(self.outcomes)
+        for column in table.values():
+            column.flags.writeable = False
+        return table
 
     def column(self, name: str) -> np.ndarray:
         """One column by name, e.g. "tf_s", "peak_torque_nm_1" or "maneuver.delta"."""
