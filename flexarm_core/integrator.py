@@ -884,13 +884,15 @@ def piece_value(s: cython.double, piece: cython.Py_ssize_t, coefs: cython.double
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def rigid_reference_rhs(piece: cython.Py_ssize_t, s: cython.double, y: cython.double[::1],
-                        coefs: cython.double[:, ::1], constants: cython.double[::1],
-                        out: cython.double[::1]) -> cython.void:
+                        c: cython.double, coefs: cython.double[:, ::1],
+                        constants: cython.double[::1], out: cython.double[::1]) -> cython.void:
     """Rigid arm under the Eq. 6 computed torque: y = [theta1, theta2, theta1', theta2'] at
-    local time s of the profile's piece `piece` (past the last piece: after tf, at rest).
+    local time s of the profile's piece `piece` (past the last piece: after tf, at rest), c
+    = cos(theta2) (the caller's: where it needs sin(theta2) too, both come from one sincos).
     coefs: the profile's acceleration, rate and position pieces (rows 0-3, 4-8, 9-14);
     constants: [peaks (2), eta0 (2), kp, kv, m11, m12, m22, l1e20, the final position, the
     shoulder's hub inertia]. out is y' and then M theta'' = u - N (six entries)."""
@@ -904,10 +906,9 @@ def rigid_reference_rhs(piece: cython.Py_ssize_t, s: cython.double, y: cython.do
     kp: cython.double = constants[4]
     kv: cython.double = constants[5]
     m22: cython.double = constants[8]
-    c: cython.double = cos(y[1])
     M11: cython.double = constants[6] + 2 * constants[9] * c
     M12: cython.double = constants[7] + constants[9] * c
-    det: cython.double = M11 * m22 - M12 * M12
+    inverse_det: cython.double = 1.0 / (M11 * m22 - M12 * M12)
     # Eq. 6: M theta'' + N = u + Kp (eta - M theta) + Kv (eta' - M theta') + N
     r1: cython.double = (constants[0] * p_acc
                          + kp * (constants[2] + constants[0] * p_pos - M11 * y[0] - M12 * y[1])
@@ -917,8 +918,8 @@ def rigid_reference_rhs(piece: cython.Py_ssize_t, s: cython.double, y: cython.do
                          + kv * (constants[1] * p_rate - M12 * y[2] - m22 * y[3]))
     out[0] = y[2]
     out[1] = y[3]
-    out[2] = (m22 * r1 - M12 * r2) / det
-    out[3] = (M11 * r2 - M12 * r1) / det
+    out[2] = (m22 * r1 - M12 * r2) * inverse_det
+    out[3] = (M11 * r2 - M12 * r1) * inverse_det
     out[4] = r1
     out[5] = r2
 
@@ -994,6 +995,8 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     a_b: cython.double
     bias: cython.double
     u1: cython.double
+    cos2: cython.double
+    sin2: cython.double
     with cython.nogil:
         j = 0
         for i in range(counts.shape[0]):
@@ -1014,13 +1017,14 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                     Y[m] = nodes[j, m]
                     for k in range(i):
                         Y[m] += H * a[i, k] * k_stages[k, m]
-                rigid_reference_rhs(piece, s + c[i] * H, Y, coefs, constants, k_stages[i])
+                rigid_reference_rhs(piece, s + c[i] * H, Y, cos(Y[1]), coefs, constants,
+                                    k_stages[i])
             for m in range(4):
                 Y[m] = nodes[j, m]
                 for i in range(7):
                     Y[m] += H * b[i] * k_stages[i, m]
                 nodes[j + 1, m] = Y[m]
-            rigid_reference_rhs(piece, s + H, Y, coefs, constants, f)
+            rigid_reference_rhs(piece, s + H, Y, cos(Y[1]), coefs, constants, f)
             start_acc[j, 0] = k_stages[0, 2]
             start_acc[j, 1] = k_stages[0, 3]
             end_acc[j, 0] = f[2]
@@ -1061,8 +1065,9 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                                 + quintic[m, 1]) / H
                 piece = pieces[j]
                 s = t - breaks[min(piece, last)]
-            rigid_reference_rhs(piece, s, Y, coefs, constants, f)
-            bias = l1e20 * sin(Y[1])
+            cos2, sin2 = cos(Y[1]), sin(Y[1])
+            rigid_reference_rhs(piece, s, Y, cos2, coefs, constants, f)
+            bias = l1e20 * sin2
             if e % 3 == 0:
                 base, n_points, point = 0, n_steps + 1, e // 3
             else:
