@@ -7,6 +7,7 @@ import html
 import io
 import itertools
 import json
+import math
 import re
 import threading
 import time
@@ -949,6 +950,7 @@ class ReportedCamera:
         self.size: tuple[int, int] | None = None
         self.position, self.look_at = np.zeros(3), np.zeros(3)
         self.callbacks: list[Any] = []
+        self.fov = math.radians(75.0)  # viser's vertical field of view
 
     @property
     def image_width(self) -> int:
@@ -975,13 +977,12 @@ def test_a_narrow_landscape_view_starts_further_back_whenever_its_size_comes(
         reported_first: bool) -> None:
     """At 1024 x 768 the view starts further back on the starting line of sight, whether the
     tab reported its starting view before its session was built or after, and again if its
-    page sets the starting view once more; at 1400 x 900 and on an upright phone it starts
-    where every tab does (the browser test sees the arm). A view the tab has turned stays."""
+    page sets the starting view once more; at 1400 x 900 it starts where every tab does (the
+    browser test sees the arm). A view the tab has turned stays."""
     arm = fc.load_preset("paper").arm
     position, look_at = starting_view(arm)
     turned = (position + np.array([0.3, 0.0, 0.0]), look_at)
-    for (width, height), stepped_back in (((1024, 768), True), ((1400, 900), False),
-                                          ((390, 844), False)):
+    for (width, height), stepped_back in (((1024, 768), True), ((1400, 900), False)):
         camera = ReportedCamera()
         client = types.SimpleNamespace(camera=camera)
         if reported_first:
@@ -999,6 +1000,33 @@ def test_a_narrow_landscape_view_starts_further_back_whenever_its_size_comes(
             assert 1.5 < scale <= 2.5 if stepped_back else scale == pytest.approx(1.0)
         camera.report(width, height, turned)
         np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
+
+
+@pytest.mark.parametrize("size", [(390, 844), (360, 740), (768, 1024)])
+def test_an_upright_view_starts_further_back_on_the_same_line_of_sight(size) -> None:
+    """A phone's or an upright tablet's view looks at the arm from the starting direction,
+    from further back and aimed lower (the arm above a phone's control panel, left of a
+    tablet's: the browser test sees it there), whenever the tab reports the starting view; a
+    view the tab has turned stays."""
+    arm = fc.load_preset("paper").arm
+    position, look_at = starting_view(arm)
+    camera = ReportedCamera()
+    fit_between_panels(types.SimpleNamespace(camera=camera), arm)
+    for _ in range(2):  # its first pose, and the page's start once more
+        camera.report(*size, (position, look_at))
+        line = camera.look_at - camera.position
+        start_line = look_at - position
+        np.testing.assert_allclose(line / np.linalg.norm(line),
+                                   start_line / np.linalg.norm(start_line), atol=1e-5)
+        assert np.linalg.norm(line) > 1.2 * np.linalg.norm(start_line)
+        assert not np.allclose(camera.look_at, look_at, atol=0.05)  # aimed elsewhere
+    camera.report(*size, (camera.position, camera.look_at))  # its new pose: no change
+    framed = camera.position.copy()
+    camera.report(*size, (camera.position, camera.look_at))
+    np.testing.assert_allclose(camera.position, framed, atol=1e-6)
+    turned = (position + np.array([0.3, 0.0, 0.0]), look_at)
+    camera.report(*size, turned)
+    np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
 
 
 def test_phase_portraits_are_xy_curves_drawn_whole() -> None:

@@ -235,6 +235,44 @@ def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
         context.close()
 
 
+def test_the_arm_is_in_view_above_a_phones_control_panel(browser, server_url: str) -> None:
+    """At 390 x 844, a phone held upright, the control panel is a sheet over the bottom of the
+    3D view: the arm is drawn above it, whole, with room for the hubs at the links' ends, and
+    none of it beside the sheet below its top."""
+    context = browser.new_context(viewport={"width": 390, "height": 844})
+    try:
+        page = context.new_page()
+        page.goto(server_url, timeout=FIRST_LOAD_MS)
+        page.get_by_role("button", name="Pause").click(timeout=FIRST_LOAD_MS)
+        for close in page.locator(".mantine-Notification-closeButton").all():
+            close.click(timeout=UPDATE_MS)  # (Chromium's note on software WebGL)
+        page.locator(".mantine-Notification-root").first.wait_for(state="detached",
+                                                                   timeout=UPDATE_MS)
+        sheet = page.locator(".mantine-Paper-root", has_text="Flexible two-link arm").first
+        box = sheet.bounding_box(timeout=UPDATE_MS)
+        top, left = int(box["y"]), int(box["x"])
+        assert 200 < top < 500, f"the control panel's top at {top} px"
+
+        def links() -> np.ndarray:
+            pixels = matplotlib.image.imread(io.BytesIO(page.screenshot()))
+            rgb = (pixels[..., :3] * 255).astype(int)
+            return rgb.max(axis=-1) - rgb.min(axis=-1) > 40  # the links (the rest is grey)
+
+        shots: list[np.ndarray] = []
+        wait_until(lambda: shots.append(links()) or np.count_nonzero(shots[-1][:top]) > 120,
+                   "the links drawn above the control panel", UPDATE_MS / 1000)
+        drawn = shots[-1]
+        above = drawn[:top]
+        rows, columns = np.flatnonzero(above.any(axis=1)), np.flatnonzero(above.any(axis=0))
+        margins = {"left": int(columns[0]), "right": 389 - int(columns[-1]),
+                   "above the panel": top - 1 - int(rows[-1])}
+        assert min(margins.values()) >= HUB_PX, f"the links' margins {margins} px"
+        beside = drawn[top:-100, :left]  # (the axes' gizmo is drawn in the bottom corner)
+        assert np.count_nonzero(beside) == 0, "the arm reaches below the panel's top"
+    finally:
+        context.close()
+
+
 def test_on_a_phone_the_results_and_charts_are_a_tab(browser, server_url: str) -> None:
     """At 390 x 844, a phone held upright, there is no room beside the 3D view for a docked
     results panel: the results are the control panel's "Results" tab, after "Start here",

@@ -114,4 +114,4 @@ class LessonsTab:
 SHOW_ANSWER, HIDE_ANSWER = "Show what you should see", "Hide what you should see"
 START_HERE = ("**New here?** Choose a lesson: each step sets up a maneuver and runs it, and the "
               "lesson asks what you see. Or change any value in the *Maneuver*, *Controller* "
-              "or *Arm* tab: every change runs at once, and the results are on the left.")
+              "or *Arm* tab: every change runs at once, and its results are under *Results*.")

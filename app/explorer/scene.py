@@ -201,10 +201,11 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     """Start a tab's view further back from the arm, along the same line of sight, where the
     3D view between the docked panels is narrower than the starting view is framed for (a
     projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
-    a panel. Done whenever the tab reports the starting view itself (its first pose, one its
-    page's start sets later, a view reset), whichever comes first, and at once if it already
-    has; a view the tab has turned is left as it is. (The server itself, in tests, has no
-    camera.)"""
+    a panel. An upright tab's view (a phone's, a tablet's) is framed, on the same line of
+    sight, in what its control panel leaves free (`upright_free_area`). Done whenever the tab
+    reports the starting view itself (its first pose, one its page's start sets later, a view
+    reset), whichever comes first, and at once if it already has; a view the tab has turned
+    is left as it is. (The server itself, in tests, has no camera.)"""
     camera = getattr(client, "camera", None)
     if camera is None:
         return
@@ -236,13 +237,89 @@ def _upright(camera: viser.CameraHandle) -> bool:
 
 
 def _step_back(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
-    if _upright(camera):  # a phone held upright: no docked results panel
-        return
-    scale = min(FRAMED_GAP_PX / max(camera.image_width - PANELS_PX, 1), MAX_STEP_BACK)
-    if scale > 1:
+    if _upright(camera):  # no docked results panel, and the control panel over the view
+        width, height = camera.image_width, camera.image_height
+        position, look_at = framed_view(starting_view(arm), workspace(arm), camera.fov,
+                                        (width, height), upright_free_area(width, height))
+    else:
+        scale = min(FRAMED_GAP_PX / max(camera.image_width - PANELS_PX, 1), MAX_STEP_BACK)
+        if scale <= 1:
+            return
         position, look_at = starting_view(arm)
-        camera.position = look_at + scale * (position - look_at)
-        camera.look_at = look_at  # (moving the camera moved it along)
+        position = look_at + scale * (position - look_at)
+    camera.position = position
+    camera.look_at = look_at  # (moving the camera moved it along)
+
+
+MOBILE_VIEW_PX = 576  # viser's layout for a view this wide or less (Mantine's "xs"): the
+SHEET_TOP = 0.4  # control panel is a sheet over the bottom 60 % of the view, and wider,
+FLOATING_PANEL_PX = 335  # a panel floating at the right (320 px and its margin)
+FRAME_MARGIN_PX = 24  # the workspace framed this far inside the free area [px]
+
+
+def upright_free_area(width: float, height: float) -> tuple[float, float, float, float]:
+    """(left, top, right, bottom) [px] of an upright tab's 3D view not behind its control
+    panel (the results are one of the panel's tabs): above a phone's sheet, or left of a
+    tablet's floating panel (all of the view if that leaves too little)."""
+    if width <= MOBILE_VIEW_PX:
+        return 0.0, 0.0, width, SHEET_TOP * height
+    if width - FLOATING_PANEL_PX < 0.4 * width:
+        return 0.0, 0.0, width, height
+    return 0.0, 0.0, width - FLOATING_PANEL_PX, height
+
+
+def workspace(arm: fc.ArmParams) -> np.ndarray:
+    """(4, 3) corners [m] of where the arm usually moves, at its height: what a view framed for
+    a small screen keeps in sight (the starting view looks at its middle)."""
+    reach = arm.link1.length + arm.link2.length
+    x, y = (-0.15 * reach, 1.05 * reach), (-0.15 * reach, 0.75 * reach)
+    return np.array([(a, b, PLANE_Z) for a in x for b in y])
+
+
+def projected(points: np.ndarray, position: np.ndarray, look_at: np.ndarray, fov: float,
+              size: tuple[float, float]) -> np.ndarray:
+    """(n, 2) pixel coordinates (x right, y down from the top left) of world points [m] in a
+    pinhole view of vertical field of view `fov` [rad] and `size` (width, height) [px] from
+    `position` towards `look_at`, z up (viser's camera)."""
+    forward, right, up = _view_axes(position, look_at)
+    relative = points - position
+    depth = relative @ forward
+    focal = 0.5 * size[1] / np.tan(0.5 * fov)
+    return np.column_stack([0.5 * size[0] + focal * (relative @ right) / depth,
+                            0.5 * size[1] - focal * (relative @ up) / depth])
+
+
+def _view_axes(position: np.ndarray, look_at: np.ndarray) -> tuple[np.ndarray, ...]:
+    forward = (look_at - position) / np.linalg.norm(look_at - position)
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    return forward, right, np.cross(right, forward)
+
+
+def framed_view(start: tuple[np.ndarray, np.ndarray], points: np.ndarray, fov: float,
+                size: tuple[float, float], area: tuple[float, float, float, float],
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position, look-at point) [m] along the line of sight of the view `start`
+    (position, look-at point) that draws the points as large as fits in `area` (left, top,
+    right, bottom [px]) less FRAME_MARGIN_PX, centred in it: moved back or forward and across
+    (a few rounds of fitting the points' projected box, each a nearer guess)."""
+    position, look_at = (np.asarray(v, dtype=float) for v in start)
+    forward, right, up = _view_axes(position, look_at)
+    distance = float(np.linalg.norm(look_at - position))
+    left, top, right_edge, bottom = area
+    room = (max(right_edge - left - 2 * FRAME_MARGIN_PX, 1.0),
+            max(bottom - top - 2 * FRAME_MARGIN_PX, 1.0))
+    focal = 0.5 * size[1] / np.tan(0.5 * fov)
+    for _ in range(FRAMING_ROUNDS):
+        pixels = projected(points, look_at - distance * forward, look_at, fov, size)
+        low, high = pixels.min(axis=0), pixels.max(axis=0)
+        distance *= max((high[0] - low[0]) / room[0], (high[1] - low[1]) / room[1])
+        off = (low + high) / 2 - ((left + right_edge) / 2, (top + bottom) / 2)  # [px]
+        look_at = look_at + distance / focal * (off[0] * right - off[1] * up)
+    return look_at - distance * forward, look_at
+
+
+FRAMING_ROUNDS = 12  # (the box's size and place are within a pixel after 6 on a phone)
 
 
 def starting_view(arm: fc.ArmParams) -> tuple[np.ndarray, np.ndarray]:
