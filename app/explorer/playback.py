@@ -1,9 +1,9 @@
 """One playback clock for every session of the explorer.
 
-A single thread ticks every registered session FRAME_S apart, on a schedule: 30 rounds a second
-however late each wakes. When drawing all of them takes longer than PLAYBACK_SHARE of the
-time, frames come further apart (playback stays in real time, with fewer frames) instead of
-simulations and GUI updates waiting.
+A single thread ticks every registered session FRAME_S apart, on a schedule (`next_round`): a
+round that wakes a little late does not make the next one late too. When drawing all of them
+takes longer than PLAYBACK_SHARE of the time, frames come further apart (playback stays in real
+time, with fewer frames) instead of simulations and GUI updates waiting.
 """
 
 from __future__ import annotations
