@@ -1029,6 +1029,30 @@ def test_an_upright_view_starts_further_back_on_the_same_line_of_sight(size) -> 
     np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
 
 
+def test_a_framed_view_is_framed_again_for_its_new_size() -> None:
+    """A tab whose first report has a size it soon leaves (a page still laying itself out, a
+    phone turned, a window resized) gets the view for each new size while it shows the view
+    framed for the last; once turned, it is left as it is."""
+    arm = fc.load_preset("paper").arm
+    position, look_at = starting_view(arm)
+    camera = ReportedCamera()
+    fit_between_panels(types.SimpleNamespace(camera=camera), arm)
+    camera.report(300, 400, (position, look_at))  # upright at first
+    upright = camera.position.copy()
+    camera.report(1024, 768, (camera.position, camera.look_at))  # the same view, now wide
+    np.testing.assert_allclose(camera.look_at, look_at, atol=1e-6)
+    scale = np.linalg.norm(camera.position - look_at) / np.linalg.norm(position - look_at)
+    assert 1.5 < scale <= 2.5  # as a projector's view starts
+    camera.report(1400, 900, (camera.position, camera.look_at))
+    np.testing.assert_allclose(camera.position, position, atol=1e-6)  # the starting view
+    camera.report(300, 400, (camera.position, camera.look_at))
+    np.testing.assert_allclose(camera.position, upright, atol=1e-5)
+    turned = (camera.position + np.array([0.3, 0.0, 0.0]), camera.look_at)
+    camera.report(300, 400, turned)
+    camera.report(1024, 768, turned)
+    np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
+
+
 def test_phase_portraits_are_xy_curves_drawn_whole() -> None:
     result = fc.simulate(fc.load_preset("paper"))
     curves = phase_curves(result, [], 0)

@@ -204,22 +204,34 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
     a panel. An upright tab's view (a phone's, a tablet's) is framed, on the same line of
     sight, in what its control panel leaves free (`upright_free_area`). Done whenever the tab
     reports the starting view itself (its first pose, one its page's start sets later, a view
-    reset), whichever comes first, and at once if it already has; a view the tab has turned
-    is left as it is. (The server itself, in tests, has no camera.)"""
+    reset), whichever comes first, and at once if it already has, and again for a new size of
+    a view still as framed (a window resized or turned); a view the tab has turned is left as
+    it is. (The server itself, in tests, has no camera.)"""
     camera = getattr(client, "camera", None)
     if camera is None:
         return
     start = starting_view(arm)
     near = 1e-3 * (arm.link1.length + arm.link2.length)  # [m] (what a browser sends back)
+    framed: list[tuple[tuple[int, int], tuple[np.ndarray, np.ndarray]]] = []  # size, view
 
-    def at_start(camera: viser.CameraHandle) -> None:
-        if all(np.allclose(now, then, atol=near)
-               for now, then in zip((camera.position, camera.look_at), start, strict=True)):
-            _step_back(camera, arm)
+    def at(pose: tuple[np.ndarray, np.ndarray], view: tuple[np.ndarray, np.ndarray]) -> bool:
+        return all(np.allclose(now, then, atol=near) for now, then in zip(pose, view,
+                                                                           strict=True))
 
-    camera.on_update(at_start)
+    def frame(camera: viser.CameraHandle) -> None:
+        pose, size = (camera.position, camera.look_at), (camera.image_width, camera.image_height)
+        resized = bool(framed) and framed[0][0] != size and at(pose, framed[0][1])
+        if not (at(pose, start) or resized):
+            return
+        view = fitted_view(camera, arm)
+        framed[:] = [(size, view)]
+        if not at(pose, view):
+            camera.position = view[0]
+            camera.look_at = view[1]  # (moving the camera moved it along)
+
+    camera.on_update(frame)
     with contextlib.suppress(AssertionError):  # (viser's: no camera pose yet)
-        at_start(camera)
+        frame(camera)
 
 
 def portrait(client: viser.ClientHandle | viser.ViserServer) -> bool:
@@ -236,19 +248,17 @@ def _upright(camera: viser.CameraHandle) -> bool:
     return camera.image_height > camera.image_width
 
 
-def _step_back(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
+def fitted_view(camera: viser.CameraHandle, arm: fc.ArmParams) -> tuple[np.ndarray, np.ndarray]:
+    """(camera position, look-at point) [m] of the starting view fitted to the tab's 3D view:
+    further back between docked panels narrower than FRAMED_GAP_PX, framed in what an upright
+    tab's control panel leaves free, or the starting view itself."""
+    position, look_at = starting_view(arm)
+    width, height = camera.image_width, camera.image_height
     if _upright(camera):  # no docked results panel, and the control panel over the view
-        width, height = camera.image_width, camera.image_height
-        position, look_at = framed_view(starting_view(arm), workspace(arm), camera.fov,
-                                        (width, height), upright_free_area(width, height))
-    else:
-        scale = min(FRAMED_GAP_PX / max(camera.image_width - PANELS_PX, 1), MAX_STEP_BACK)
-        if scale <= 1:
-            return
-        position, look_at = starting_view(arm)
-        position = look_at + scale * (position - look_at)
-    camera.position = position
-    camera.look_at = look_at  # (moving the camera moved it along)
+        return framed_view((position, look_at), workspace(arm), camera.fov, (width, height),
+                           upright_free_area(width, height))
+    scale = min(FRAMED_GAP_PX / max(width - PANELS_PX, 1), MAX_STEP_BACK)
+    return look_at + max(scale, 1.0) * (position - look_at), look_at
 
 
 MOBILE_VIEW_PX = 576  # viser's layout for a view this wide or less (Mantine's "xs"): the
