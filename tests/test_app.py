@@ -33,7 +33,7 @@ from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
-from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock, next_round
+from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
 from app.explorer.scene import PLANE_Z, fit_between_panels, starting_view
@@ -555,19 +555,6 @@ class FakeSession:
         self.closed = True
 
 
-def test_a_late_round_of_playback_does_not_make_the_next_late() -> None:
-    # On time, and late by a few milliseconds (a sleep ends, and the interpreter's lock comes
-    # later): the next round is due a frame after this one was, 30 a second either way.
-    assert next_round(due=10.0, start=10.0, busy=0.001) == pytest.approx(10.0 + FRAME_S)
-    assert next_round(due=10.0, start=10.005, busy=0.001) == pytest.approx(10.0 + FRAME_S)
-    # A whole frame late: from its start, with no burst of rounds to catch up.
-    late = 10.0 + 1.5 * FRAME_S
-    assert next_round(due=10.0, start=late, busy=0.001) == pytest.approx(late + FRAME_S)
-    # Drawing for longer than its share: the rest of the time is left to everything else.
-    assert next_round(due=10.0, start=10.005, busy=0.04) == pytest.approx(
-        10.005 + 0.04 / PLAYBACK_SHARE)
-
-
 def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -> None:
     # How many frames a second it draws, idle and under load, is `make bench`'s to measure
     # (bench.py, the playback clock rows); here, what holds however slow the machine is.
@@ -575,9 +562,7 @@ def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -
     light = FakeSession(0.0)
     clock.add(light)
     wait_until(lambda: len(light.ticks) >= 10, "ten frames")
-    times = [now for now, _ in list(light.ticks)]  # 30 a second at most: on its schedule, a
-    # round is never ahead of it, and never a frame behind it without moving it on
-    assert all(t - times[0] >= (k - 1) * FRAME_S - 1e-6 for k, t in enumerate(times))
+    assert min(dt for _, dt in list(light.ticks)) >= FRAME_S - 1e-6  # 30 a second at most
     heavy = [FakeSession(0.01) for _ in range(4)]  # a round of ticks now takes 40 ms or more
     for session in heavy:
         clock.add(session)

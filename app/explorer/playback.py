@@ -1,8 +1,7 @@
 """One playback clock for every session of the explorer.
 
-A single thread ticks every registered session FRAME_S apart, on a schedule (`next_round`): a
-round that wakes a little late does not make the next one late too. When drawing all of them
-takes longer than PLAYBACK_SHARE of the time, frames come further apart (playback stays in real
+A single thread ticks every registered session FRAME_S apart. When drawing all of them takes
+longer than PLAYBACK_SHARE of the time, frames come further apart (playback stays in real
 time, with fewer frames) instead of simulations and GUI updates waiting.
 """
 
@@ -48,9 +47,10 @@ class PlaybackClock:
                 self.sessions.remove(session)
 
     def _run(self) -> None:
-        last = due = time.perf_counter()  # the last round's start, and when the next is due
+        last = time.perf_counter()
+        busy = 0.0  # how long the last round of drawing took [s]
         while True:
-            time.sleep(max(0.0, due - time.perf_counter()))
+            time.sleep(max(FRAME_S - busy, busy * (1 / PLAYBACK_SHARE - 1)))
             now = time.perf_counter()
             dt, last = now - last, now
             with self.lock:
@@ -63,15 +63,3 @@ class PlaybackClock:
                     self.remove(session)
                     session.close()
             busy = time.perf_counter() - now
-            due = next_round(due, now, busy)
-
-
-def next_round(due: float, start: float, busy: float) -> float:
-    """When the round after one due at `due` that started at `start` and drew for `busy`
-    seconds is due (perf_counter times): FRAME_S after it was due, so a round that started late
-    (the interpreter's lock is handed over a few milliseconds after a sleep ends, when other
-    threads hold it) does not make every later one late too, and 30 rounds take a second; but
-    no earlier than busy / PLAYBACK_SHARE after its start, nor before its start if it was a
-    whole frame late (no burst of rounds to catch up)."""
-    on_time = due if start - due < FRAME_S else start
-    return max(on_time + FRAME_S, start + busy / PLAYBACK_SHARE)
