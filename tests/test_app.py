@@ -12,6 +12,7 @@ import re
 import threading
 import time
 import types
+import warnings
 import zipfile
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -36,7 +37,7 @@ from app.explorer.outbound import MAX_UNREAD_BYTES
 from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
-from app.explorer.scene import PLANE_Z, fit_between_panels, starting_view
+from app.explorer.scene import PLANE_Z, fit_between_panels, fitted_view, starting_view
 from app.explorer.session import CHECK_S, SETTLED_S, Session
 from app.explorer.typed_numbers import shown_number
 from app.explorer.unchecked import move_unchecked, set_unchecked
@@ -1036,6 +1037,17 @@ def test_a_framed_view_is_framed_again_for_its_new_size() -> None:
     camera.report(300, 400, turned)
     camera.report(1024, 768, turned)
     np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
+
+
+def test_any_size_or_angle_a_tab_reports_gives_it_a_finite_view() -> None:
+    # (inbound screening lets only finite numbers through, of any size)
+    arm = fc.load_preset("paper").arm
+    sizes = (0, 1, 2, 577, 1e9, -5, 1e-300)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow, no division by zero
+        for width, height, fov in itertools.product(sizes, sizes, (0.0, -1.0, 1.3, 1e300)):
+            camera = types.SimpleNamespace(image_width=width, image_height=height, fov=fov)
+            assert np.all(np.isfinite(np.concatenate(fitted_view(camera, arm))))
 
 
 def test_phase_portraits_are_xy_curves_drawn_whole() -> None:

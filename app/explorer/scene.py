@@ -253,14 +253,20 @@ def fitted_view(camera: viser.CameraHandle, arm: fc.ArmParams) -> tuple[np.ndarr
     further back between docked panels narrower than FRAMED_GAP_PX, framed in what an upright
     tab's control panel leaves free, or the starting view itself."""
     position, look_at = starting_view(arm)
-    width, height = camera.image_width, camera.image_height
+    # (what a tab reports is finite, inbound.camera_is_valid, but may be any size or angle)
+    width, height = (min(max(float(v), 1.0), MAX_VIEW_PX)
+                     for v in (camera.image_width, camera.image_height))
+    fov = camera.fov if FOV_RANGE[0] <= camera.fov <= FOV_RANGE[1] else VISER_FOV
     if _upright(camera):  # no docked results panel, and the control panel over the view
-        return framed_view((position, look_at), workspace(arm), camera.fov, (width, height),
+        return framed_view((position, look_at), workspace(arm), fov, (width, height),
                            upright_free_area(width, height))
     scale = min(FRAMED_GAP_PX / max(width - PANELS_PX, 1), MAX_STEP_BACK)
     return look_at + max(scale, 1.0) * (position - look_at), look_at
 
 
+MAX_VIEW_PX = 100_000.0  # a view's size as a tab reports it, taken as at most this [px]
+VISER_FOV = np.radians(75.0)  # viser's vertical field of view, for one a tab reports outside
+FOV_RANGE = (0.1, 3.0)  # [rad]
 MOBILE_VIEW_PX = 576  # viser's layout for a view this wide or less (Mantine's "xs"): the
 SHEET_TOP = 0.4  # control panel is a sheet over the bottom 60 % of the view, and wider,
 FLOATING_PANEL_PX = 335  # a panel floating at the right (320 px and its margin)
