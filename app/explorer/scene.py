@@ -335,7 +335,7 @@ def framed_view(start: tuple[np.ndarray, np.ndarray], points: np.ndarray, fov: f
     return look_at - distance * forward, look_at
 
 
-FRAMING_ROUNDS = 12  # (the box's size and place are within a pixel after 6 on a phone)
+FRAMING_ROUNDS = 12  # (the box is within a pixel of where it ends after 4, on a phone or a tablet)
 
 
 def starting_view(arm: fc.ArmParams) -> tuple[np.ndarray, np.ndarray]:
