@@ -958,33 +958,47 @@ class ReportedCamera:
             callback(self)
 
 
+def stepped_back(camera: ReportedCamera, start: tuple[np.ndarray, np.ndarray]) -> float:
+    """How far back from the starting view's look-at point the camera is, as a multiple of
+    the starting view's distance, asserting it is on the starting line of sight."""
+    position, look_at = start
+    away = camera.position - look_at
+    scale = float(np.linalg.norm(away) / np.linalg.norm(position - look_at))
+    np.testing.assert_allclose(camera.look_at, look_at, atol=1e-6)
+    np.testing.assert_allclose(away / scale, position - look_at, atol=1e-6)
+    return scale
+
+
 @pytest.mark.parametrize("reported_first", [True, False])
 def test_a_narrow_landscape_view_starts_further_back_whenever_its_size_comes(
         reported_first: bool) -> None:
-    """At 1024 x 768 the view starts further back on the starting line of sight, whether the
-    tab reported its starting view before its session was built or after, and again if its
-    page sets the starting view once more; at 1400 x 900 it starts where every tab does (the
-    browser test sees the arm). A view the tab has turned stays."""
+    """A tab reports its whole window first, then, its panels docked, the 3D view between
+    them (a projector's 1024 x 768 leaves 336 x 768, taller than wide): that view starts
+    further back on the starting line of sight, whether the tab reported its starting view
+    before its session was built or after, and again if its page sets the starting view once
+    more; 1400 x 900 leaves 712 x 900, which starts where every tab does (the browser test
+    sees the arm). A view the tab has turned stays."""
     arm = fc.load_preset("paper").arm
     position, look_at = starting_view(arm)
     turned = (position + np.array([0.3, 0.0, 0.0]), look_at)
-    for (width, height), stepped_back in (((1024, 768), True), ((1400, 900), False)):
+    for window, view, far in (((1024, 768), (336, 768), (1.8, 2.0)),
+                              ((1400, 900), (712, 900), (1.0, 1.0))):
         camera = ReportedCamera()
         client = types.SimpleNamespace(camera=camera)
         if reported_first:
-            camera.report(width, height, (position, look_at))
-        fit_between_panels(client, arm)
+            camera.report(*window, (position, look_at))
+        fit_between_panels(client, arm, upright=False)
         if not reported_first:
             assert camera.size is None  # nothing yet
-            camera.report(width, height, (position, look_at))
-        for pose in ((camera.position, camera.look_at), (position, look_at)):
-            camera.report(width, height, pose)  # (its new pose; the page's start once more)
-            away = camera.position - look_at
-            scale = np.linalg.norm(away) / np.linalg.norm(position - look_at)
-            np.testing.assert_allclose(camera.look_at, look_at, atol=1e-6)
-            np.testing.assert_allclose(away / scale, position - look_at, atol=1e-6)
-            assert 1.5 < scale <= 2.5 if stepped_back else scale == pytest.approx(1.0)
-        camera.report(width, height, turned)
+            camera.report(*window, (position, look_at))
+        assert stepped_back(camera, (position, look_at)) == pytest.approx(1.0)
+        # the view between the docked panels (before the tab has the view sent for its
+        # window), its new pose, the page's start once more
+        for pose in ((position, look_at), (camera.position, camera.look_at),
+                     (position, look_at)):
+            camera.report(*view, pose)
+            assert far[0] - 1e-6 <= stepped_back(camera, (position, look_at)) <= far[1] + 1e-6
+        camera.report(*view, turned)
         np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
 
 
@@ -997,7 +1011,7 @@ def test_an_upright_view_starts_further_back_on_the_same_line_of_sight(size) -> 
     arm = fc.load_preset("paper").arm
     position, look_at = starting_view(arm)
     camera = ReportedCamera()
-    fit_between_panels(types.SimpleNamespace(camera=camera), arm)
+    fit_between_panels(types.SimpleNamespace(camera=camera), arm, upright=True)
     for _ in range(2):  # its first pose, and the page's start once more
         camera.report(*size, (position, look_at))
         line = camera.look_at - camera.position
@@ -1016,27 +1030,31 @@ def test_an_upright_view_starts_further_back_on_the_same_line_of_sight(size) -> 
 
 
 def test_a_framed_view_is_framed_again_for_its_new_size() -> None:
-    """A tab whose first report has a size it soon leaves (a page still laying itself out, a
-    phone turned, a window resized) gets the view for each new size while it shows the view
-    framed for the last; once turned, it is left as it is."""
+    """A view still as it was framed gets the view for each new size the tab reports (its
+    panels docked, its window resized, a phone turned); once turned, it is left as it is."""
     arm = fc.load_preset("paper").arm
-    position, look_at = starting_view(arm)
+    start = starting_view(arm)
     camera = ReportedCamera()
-    fit_between_panels(types.SimpleNamespace(camera=camera), arm)
-    camera.report(300, 400, (position, look_at))  # upright at first
-    upright = camera.position.copy()
-    camera.report(1024, 768, (camera.position, camera.look_at))  # the same view, now wide
-    np.testing.assert_allclose(camera.look_at, look_at, atol=1e-6)
-    scale = np.linalg.norm(camera.position - look_at) / np.linalg.norm(position - look_at)
-    assert 1.5 < scale <= 2.5  # as a projector's view starts
-    camera.report(1400, 900, (camera.position, camera.look_at))
-    np.testing.assert_allclose(camera.position, position, atol=1e-6)  # the starting view
-    camera.report(300, 400, (camera.position, camera.look_at))
-    np.testing.assert_allclose(camera.position, upright, atol=1e-5)
+    fit_between_panels(types.SimpleNamespace(camera=camera), arm, upright=False)
+    camera.report(1024, 768, start)  # the window, then the view between the docked panels
+    camera.report(336, 768, (camera.position, camera.look_at))
+    assert 1.8 < stepped_back(camera, start) < 2.0
+    camera.report(712, 900, (camera.position, camera.look_at))  # the window made larger
+    assert stepped_back(camera, start) == pytest.approx(1.0)
+    camera.report(336, 768, (camera.position, camera.look_at))
+    assert 1.8 < stepped_back(camera, start) < 2.0
     turned = (camera.position + np.array([0.3, 0.0, 0.0]), camera.look_at)
-    camera.report(300, 400, turned)
-    camera.report(1024, 768, turned)
+    camera.report(336, 768, turned)
+    camera.report(712, 900, turned)
     np.testing.assert_allclose(camera.position, turned[0], atol=1e-6)  # left as it is
+    phone = ReportedCamera()
+    fit_between_panels(types.SimpleNamespace(camera=phone), arm, upright=True)
+    phone.report(390, 844, start)
+    held_upright = phone.position.copy()
+    phone.report(844, 390, (phone.position, phone.look_at))  # turned on its side
+    assert not np.allclose(phone.position, held_upright, atol=0.01)
+    phone.report(390, 844, (phone.position, phone.look_at))
+    np.testing.assert_allclose(phone.position, held_upright, atol=1e-5)
 
 
 def test_any_size_or_angle_a_tab_reports_gives_it_a_finite_view() -> None:
@@ -1045,9 +1063,11 @@ def test_any_size_or_angle_a_tab_reports_gives_it_a_finite_view() -> None:
     sizes = (0, 1, 2, 577, 1e9, -5, 1e-300)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no overflow, no division by zero
-        for width, height, fov in itertools.product(sizes, sizes, (0.0, -1.0, 1.3, 1e300)):
+        for width, height, fov, upright in itertools.product(sizes, sizes, (0.0, -1.0, 1.3,
+                                                                            1e300),
+                                                             (False, True)):
             camera = types.SimpleNamespace(image_width=width, image_height=height, fov=fov)
-            assert np.all(np.isfinite(np.concatenate(fitted_view(camera, arm))))
+            assert np.all(np.isfinite(np.concatenate(fitted_view(camera, arm, upright))))
 
 
 def test_phase_portraits_are_xy_curves_drawn_whole() -> None:

@@ -191,18 +191,19 @@ def view_from_above(camera: viser.CameraHandle, arm: fc.ArmParams) -> None:
     camera.look_at = (centre[0], centre[1] + 1e-3 * reach, 0.0)
 
 
-PANELS_PX = 690  # the results and control panels docked beside a landscape 3D view [px]
-FRAMED_GAP_PX = 640  # the width between them that the starting view frames the whole arm in
-MAX_STEP_BACK = 2.5  # at most this far back: narrower windows dock no results panel
+FRAMED_GAP_PX = 640  # the 3D view's width that the starting view frames the whole arm in
+MAX_STEP_BACK = 2.5  # at most this far back
 
 
-def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
-                       arm: fc.ArmParams) -> None:
+def fit_between_panels(client: viser.ClientHandle | viser.ViserServer, arm: fc.ArmParams,
+                       upright: bool) -> None:
     """Start a tab's view further back from the arm, along the same line of sight, where the
     3D view between the docked panels is narrower than the starting view is framed for (a
-    projector's 1024 px leaves about 330 px): the whole arm in sight between them, not behind
-    a panel. An upright tab's view (a phone's, a tablet's) is framed, on the same line of
-    sight, in what its control panel leaves free (`upright_free_area`). Done whenever the tab
+    projector's 1024 px leaves 336 px): the whole arm in sight between them, not behind a
+    panel. (Once the panels are docked, the 3D view the tab reports is the width between
+    them; before, the whole window's.) An `upright` tab's view (a phone's, a tablet's: its
+    panels are not docked, `portrait`) is framed, on the same line of sight, in what its
+    control panel leaves free (`upright_free_area`). Done whenever the tab
     reports the starting view itself (its first pose, one its page's start sets later, a view
     reset), whichever comes first, and at once if it already has, and again for a new size of
     a view still as framed (a window resized or turned); a view the tab has turned is left as
@@ -223,7 +224,7 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
         resized = bool(framed) and framed[0][0] != size and at(pose, framed[0][1])
         if not (at(pose, start) or resized):
             return
-        view = fitted_view(camera, arm)
+        view = fitted_view(camera, arm, upright)
         framed[:] = [(size, view)]
         if not at(pose, view):
             camera.position = view[0]
@@ -236,31 +237,29 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer,
 
 def portrait(client: viser.ClientHandle | viser.ViserServer) -> bool:
     """Whether the tab's 3D view is taller than it is wide (a phone held upright), as its first
-    camera pose says (the server itself, in tests, has none)."""
+    camera pose says, before any panel is docked beside it (the server itself, in tests, has
+    none)."""
     camera = getattr(client, "camera", None)
     try:
-        return camera is not None and _upright(camera)
+        return camera is not None and camera.image_height > camera.image_width
     except AssertionError:  # (viser's: no camera pose yet)
         return False
 
 
-def _upright(camera: viser.CameraHandle) -> bool:
-    return camera.image_height > camera.image_width
-
-
-def fitted_view(camera: viser.CameraHandle, arm: fc.ArmParams) -> tuple[np.ndarray, np.ndarray]:
+def fitted_view(camera: viser.CameraHandle, arm: fc.ArmParams,
+                upright: bool) -> tuple[np.ndarray, np.ndarray]:
     """(camera position, look-at point) [m] of the starting view fitted to the tab's 3D view:
-    further back between docked panels narrower than FRAMED_GAP_PX, framed in what an upright
-    tab's control panel leaves free, or the starting view itself."""
+    further back in a view narrower than FRAMED_GAP_PX, framed in what an upright tab's
+    control panel leaves free, or the starting view itself."""
     position, look_at = starting_view(arm)
     # (what a tab reports is finite, inbound.camera_is_valid, but may be any size or angle)
     width, height = (min(max(float(v), 1.0), MAX_VIEW_PX)
                      for v in (camera.image_width, camera.image_height))
     fov = camera.fov if FOV_RANGE[0] <= camera.fov <= FOV_RANGE[1] else VISER_FOV
-    if _upright(camera):  # no docked results panel, and the control panel over the view
+    if upright:  # no docked results panel, and the control panel over the view
         return framed_view((position, look_at), workspace(arm), fov, (width, height),
                            upright_free_area(width, height))
-    scale = min(FRAMED_GAP_PX / max(width - PANELS_PX, 1), MAX_STEP_BACK)
+    scale = min(FRAMED_GAP_PX / width, MAX_STEP_BACK)
     return look_at + max(scale, 1.0) * (position - look_at), look_at
 
 
