@@ -203,29 +203,31 @@ def fit_between_panels(client: viser.ClientHandle | viser.ViserServer, arm: fc.A
     panel. (Once the panels are docked, the 3D view the tab reports is the width between
     them; before, the whole window's.) An `upright` tab's view (a phone's, a tablet's: its
     panels are not docked, `portrait`) is framed, on the same line of sight, in what its
-    control panel leaves free (`upright_free_area`). Done whenever the tab
-    reports the starting view itself (its first pose, one its page's start sets later, a view
-    reset), whichever comes first, and at once if it already has, and again for a new size of
-    a view still as framed (a window resized or turned); a view the tab has turned is left as
-    it is. (The server itself, in tests, has no camera.)"""
+    control panel leaves free (`upright_free_area`). Done whenever the tab reports the
+    starting view itself (its first pose, one its page's start sets later, a view reset),
+    whichever comes first, and at once if it already has, and again for a new size of a view
+    still as framed (a window resized or turned); a view the tab has turned is left as it is.
+    (The server itself, in tests, has no camera.)"""
     camera = getattr(client, "camera", None)
     if camera is None:
         return
     start = starting_view(arm)
     near = 1e-3 * (arm.link1.length + arm.link2.length)  # [m] (what a browser sends back)
-    framed: list[tuple[tuple[int, int], tuple[np.ndarray, np.ndarray]]] = []  # size, view
+    framed_for: tuple[int, int] | None = None  # the size the tab's view was last framed for
+    framed = start  # and that view
 
     def at(pose: tuple[np.ndarray, np.ndarray], view: tuple[np.ndarray, np.ndarray]) -> bool:
         return all(np.allclose(now, then, atol=near) for now, then in zip(pose, view,
                                                                            strict=True))
 
     def frame(camera: viser.CameraHandle) -> None:
+        nonlocal framed_for, framed
         pose, size = (camera.position, camera.look_at), (camera.image_width, camera.image_height)
-        resized = bool(framed) and framed[0][0] != size and at(pose, framed[0][1])
+        resized = framed_for not in (None, size) and at(pose, framed)
         if not (at(pose, start) or resized):
             return
         view = fitted_view(camera, arm, upright)
-        framed[:] = [(size, view)]
+        framed_for, framed = size, view
         if not at(pose, view):
             camera.position = view[0]
             camera.look_at = view[1]  # (moving the camera moved it along)
