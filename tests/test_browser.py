@@ -203,6 +203,14 @@ def test_the_playback_boxes_read_what_is_typed(open_tab) -> None:
     wait_until(lambda: box.input_value(timeout=UPDATE_MS) == "20", "the box back at 20")
 
 
+def link_pixels(page) -> np.ndarray:
+    """(height, width) where a screenshot of the page is coloured: the arm's links (the grid,
+    the hubs and the panels are grey or white), the target marker and the axes' gizmo."""
+    pixels = matplotlib.image.imread(io.BytesIO(page.screenshot()))
+    rgb = (pixels[..., :3] * 255).astype(int)
+    return rgb.max(axis=-1) - rgb.min(axis=-1) > 40
+
+
 def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
     """At 1024 x 768, a common projector, the arm is drawn between the results panel and the
     control panel, not hidden behind them: its links' colours are drawn in the gap, clear of
@@ -221,15 +229,12 @@ def test_the_arm_is_in_view_on_a_projector(browser, server_url: str) -> None:
         right = page.get_by_text("Flexible two-link arm").bounding_box(timeout=UPDATE_MS)
         gap = (int(left["x"] + left["width"]) + 10, int(right["x"]) - 10)
         assert gap[1] - gap[0] > 250, f"the 3D view is {gap[1] - gap[0]} px wide"
-        pixels = matplotlib.image.imread(io.BytesIO(page.screenshot()))
-        rgb = (pixels[..., :3] * 255).astype(int)[:, gap[0]:gap[1]]
-        above_axes = rgb[:-100]  # (the axes' gizmo is drawn in the bottom corner)
-        arm = above_axes.max(axis=-1) - above_axes.min(axis=-1) > 40  # (the rest is grey)
+        arm = link_pixels(page)[:-100, gap[0]:gap[1]]  # (the axes' gizmo: bottom corner)
         assert np.count_nonzero(arm) > 120, f"{np.count_nonzero(arm)} pixels of the links"
         columns = np.flatnonzero(arm.any(axis=0))
         margin = (int(columns[0]), gap[1] - gap[0] - 1 - int(columns[-1]))
-        # (The links start 105 px from the results panel, 38 px when the view is not stepped
-        # back, and end 70 px or more from the control panel as the arm swings.)
+        # (The links start about 100 px from the results panel, 38 px when the view is not
+        # stepped back, and end 70 px or more from the control panel as the arm swings.)
         assert min(margin) >= 2 * HUB_PX, f"the links {margin} px from the panels' edges"
     finally:
         context.close()
@@ -252,14 +257,9 @@ def test_the_arm_is_in_view_above_a_phones_control_panel(browser, server_url: st
         box = sheet.bounding_box(timeout=UPDATE_MS)
         top, left = int(box["y"]), int(box["x"])
         assert 200 < top < 500, f"the control panel's top at {top} px"
-
-        def links() -> np.ndarray:
-            pixels = matplotlib.image.imread(io.BytesIO(page.screenshot()))
-            rgb = (pixels[..., :3] * 255).astype(int)
-            return rgb.max(axis=-1) - rgb.min(axis=-1) > 40  # the links (the rest is grey)
-
         shots: list[np.ndarray] = []
-        wait_until(lambda: shots.append(links()) or np.count_nonzero(shots[-1][:top]) > 120,
+        wait_until(lambda: shots.append(link_pixels(page))
+                   or np.count_nonzero(shots[-1][:top]) > 120,
                    "the links drawn above the control panel", UPDATE_MS / 1000)
         drawn = shots[-1]
         above = drawn[:top]
