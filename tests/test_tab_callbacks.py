@@ -1,7 +1,7 @@
 """The explorer's callback pool: one tab's callbacks one at a time in the order they came,
 other tabs' meanwhile, a failure carried by its own future, a callback reading the value its
-message carried, a tab shown a value that crossed its own sent its own after; and a real
-server uses it."""
+message carried, a tab shown a value that crossed its own sent its own after (and never its
+own after the explorer's new one); and a real server uses it."""
 
 from __future__ import annotations
 
@@ -9,11 +9,14 @@ import hashlib
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from types import SimpleNamespace
+from typing import Any
 
+import pytest
 import viser
 from viser_client import ViserTab
 from waiting import WAIT_S, wait_until
 
+from app.explorer import tab_callbacks
 from app.explorer.inbound import screen_values
 from app.explorer.tab_callbacks import TabCallbacks, carry, run_tab_callbacks_in_order, tab_of
 from app.ports import free_port
@@ -171,5 +174,55 @@ def test_a_tab_that_may_show_what_was_set_as_it_sent_a_value_is_sent_its_own() -
             tab.wait_for(lambda: sent[-2:] == ["0.1", "0.3"], "the explorer's value, then the "
                          "tab's own")
             assert tab.value(uuid) == "0.3" == boxes[0].value
+    finally:
+        server.stop()
+
+
+def test_a_value_the_explorer_sets_as_the_tabs_own_is_echoed_is_what_the_tab_ends_with(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """viser's setter sends a new value before it stores it. An echo of the tab's own value
+    (due once the tab has left the box alone) that came in between would send the tab the old
+    value after the explorer's, and the tab would show a value the server no longer holds
+    (which, as the server holds it already, it would never be sent again). Here the explorer's
+    value waits, sent but not stored, until the echo has come: the tab still ends with it."""
+    echo_came, echo_when_left = threading.Event(), tab_callbacks.echo_when_left
+
+    def echo_noted(handle: viser.GuiInputHandle) -> None:
+        echo_when_left(handle)
+        echo_came.set()
+
+    monkeypatch.setattr(tab_callbacks, "echo_when_left", echo_noted)
+    port = free_port()
+    server = viser.ViserServer(host="127.0.0.1", port=port, verbose=False)
+    run_tab_callbacks_in_order(server)
+    boxes: list[viser.GuiTextHandle] = []
+
+    @server.on_client_connect
+    def _(client: viser.ClientHandle) -> None:
+        screen_values(client.gui, lambda handle, value: True, lambda handle, value: None)
+        boxes.extend((client.gui.add_text("g11", "15"), client.gui.add_text("after", "")))
+
+    try:
+        with ViserTab(f"http://127.0.0.1:{port}") as tab:
+            uuid, (box, after) = tab.find("g11"), boxes
+            tab.send_update(uuid, {"value": "e,2"})
+            wait_until(lambda: box.value == "e,2", "the tab's value held")
+            interface = box._impl.gui_api._websock_interface
+            queue = interface.queue_message
+
+            def queue_then_wait(message: Any) -> None:
+                queue(message)
+                if getattr(message, "updates", None) == {"value": "15"}:
+                    assert echo_came.wait(WAIT_S), "no echo came"
+
+            interface.queue_message = queue_then_wait
+            setting = threading.Thread(target=tab_callbacks.assign, args=(box, "15"))
+            setting.start()
+            setting.join(WAIT_S)
+            interface.queue_message = queue
+            wait_until(lambda: not box._impl.echo_due, "the echo done")
+            after.value = "sent"  # (the tab has what was sent before once it has this)
+            tab.wait_for(lambda: tab.value(tab.find("after")) == "sent", "what was sent")
+            assert tab.value(uuid) == "15" == box.value
     finally:
         server.stop()

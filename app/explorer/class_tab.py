@@ -29,6 +29,7 @@ from .compare import KeptRunsPanel, default_label
 from .controls import PARAMS, ParamTabs
 from .lessons_tab import HIDE_ANSWER, SHOW_ANSWER, LessonsTab
 from .refusals import RefusedValues
+from .tab_callbacks import assign
 
 CHANGES_SHOWN = 6  # the values a notification or a board row names, at most
 SENT_TITLE = "From the instructor"  # the notification of a setting sent to the class
@@ -161,7 +162,8 @@ class ClassTab:
                         "every tab.")
 
     def become_instructor(self) -> None:
-        attempt, self.secret.value = self.secret.value, ""  # not kept in the tab
+        attempt = self.secret.value
+        assign(self.secret, "")  # not kept in the tab
         if self.member is None or self.instructor is not None:
             return
         ok, message = self.classroom.claim(self.member, attempt)

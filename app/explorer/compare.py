@@ -21,6 +21,7 @@ from ..runs import MAX_KEPT, MAX_KEPT_BYTES, KeptRun, result_bytes
 from ..style import KEPT, Color
 from .controls import NO_CHOICE, PARAMS
 from .run_queue import Batch, RunQueue, describe_failure
+from .tab_callbacks import assign
 
 PRESET_LABEL = "{} preset"  # the label of a run that differs from its preset in nothing
 PARAM_NAMES = {p.path: re.sub(r"\s*\[.*\]$", "", p.label) for p in PARAMS}  # "δ [s]" -> "δ"
@@ -185,7 +186,7 @@ class KeptRunsPanel:
 
     def new_run(self, result: fc.SimResult) -> None:
         """A new run on screen: its default label in the label box."""
-        self.controls.label.value = default_label(result.config)
+        assign(self.controls.label, default_label(result.config))
 
     def show(self) -> None:
         """The kept runs' controls as the kept runs are (within the tab's update)."""

@@ -21,6 +21,7 @@ from flexarm_core.config import allowed_text, field_metadata
 
 from ..labels import MAX_LABEL_CHARS
 from .inbound import is_finite_number
+from .tab_callbacks import assign
 from .typed_numbers import shown_number
 
 PAPER_GAINS = fc.load_preset("paper").controller
@@ -177,7 +178,7 @@ def widen_to(handle: viser.GuiInputHandle, value: Any) -> None:
 def show_value(handle: viser.GuiInputHandle, value: Any) -> None:
     """Put a value from the configuration into a control, widening a slider to reach it."""
     widen_to(handle, value)
-    handle.value = value
+    assign(handle, value)
 
 
 def accepts(handle: viser.GuiInputHandle, value: Any, within_span: bool = True) -> bool:

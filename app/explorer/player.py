@@ -24,6 +24,7 @@ from .charts import Plots
 from .controls import hide_slider_boxes
 from .playback import FRAME_S
 from .scene import ArmFrames, ArmScene, arm_frames, view_from_above
+from .tab_callbacks import assign
 from .typed_numbers import TypedNumbers
 
 MARKER_S = 1.0  # while playing, the chart marker moves this often [s]: each move sends every
@@ -111,7 +112,7 @@ class Player:
             if label == TIME_LABEL:
                 self.set_playing(False)  # (as scrubbing does)
                 self.t_now = float(value)
-            self.sliders[label].value = value
+            assign(self.sliders[label], value)
             self.request_redraw()
 
     def _refused(self, label: str, message: str) -> None:
@@ -198,7 +199,7 @@ class Player:
         with self.updating():
             self.arm.draw(frames, k, self.ghost.value)
             self.arm.draw_kept(kept, t, frames.magnification)
-            self.time.value = round(t, 3)
+            assign(self.time, round(t, 3))
             if not self.playing:  # (its box while playing would cost every tab frames)
                 self.typed.show(TIME_LABEL, round(t, 3))
             elif self.typed.shown[TIME_LABEL]:  # empty while playing, not a time long gone

@@ -17,6 +17,7 @@ from flexarm_core.config import MAX_CONFIG_BYTES, TOO_LARGE, one_line
 from ..files import config_from_bytes, shown_source
 from ..labels import file_safe, unique_label
 from .inbound import UploadGate
+from .tab_callbacks import assign
 
 
 def choice_label(config: fc.Config, source: str, taken: Sequence[str]) -> str:
@@ -112,9 +113,9 @@ class PresetPanel:
         self.syncing = True
         try:
             if choice is not None:
-                self.preset.value = choice
-            self.settings.name.value = config.name
-            self.settings.description.value = config.description
+                assign(self.preset, choice)
+            assign(self.settings.name, config.name)
+            assign(self.settings.description, config.description)
         finally:
             self.syncing = False
 

@@ -20,6 +20,7 @@ from .charts import add_sweep_charts, show_sweep
 from .compare import plain_number
 from .controls import NO_CHOICE, SWEEP_COUNTS, SWEEP_PATHS, sweep_span
 from .run_queue import Batch, RunQueue
+from .tab_callbacks import assign
 from .typed_numbers import read_number, read_whole_number, shown_number
 
 
@@ -83,7 +84,9 @@ class SweepTab:
     def _new_path(self) -> None:
         """A new value to sweep: its slider's span as the range."""
         c = self.controls
-        c.start.value, c.stop.value = (shown_number(end) for end in sweep_span(c.path.value))
+        start, stop = sweep_span(c.path.value)
+        assign(c.start, shown_number(start))
+        assign(c.stop, shown_number(stop))
 
     def start(self) -> None:
         """Sweep the chosen value over the typed range (each checked: the count an integer in

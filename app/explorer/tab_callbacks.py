@@ -22,9 +22,11 @@ A value the explorer sets in a control can also cross one the tab sends it (a pr
 way to the tab as a δ typed leaves it): the tab then shows the preset's while the server holds
 the one typed. So once a tab that sent a control a value after the explorer set it has left the
 control alone for ECHO_AFTER_S, it is sent the value the server holds, if that is still its own
-(not while the tab is typing: each message would overwrite what is typed since). This also
-uses viser 1.1's private state (a handle's `_impl`); tests/test_tab_callbacks.py fails if an
-upgrade moves it."""
+(not while the tab is typing: each message would overwrite what is typed since). viser's
+setter queues a new value for the tab before it stores it, so an echo in between would send
+the tab the old value after the new one; the explorer sets a control with `assign`, and an
+echo waits until no `assign` of its control is under way. This also uses viser 1.1's private
+state (a handle's `_impl`); tests/test_tab_callbacks.py fails if an upgrade moves it."""
 
 from __future__ import annotations
 
@@ -41,6 +43,8 @@ from viser import _messages
 Sent = tuple[viser.GuiInputHandle, Any]  # a control and the value a message of the tab set
 Call = tuple[Future, Callable[..., Any], tuple[Any, ...], dict[str, Any], Sent | None]
 ECHO_AFTER_S = 0.6  # [s] a tab left a control this long is sent its value, if it may not show it
+ECHO_RETRY_S = 0.05  # [s] an echo due while the explorer sets the control waits this long
+ASSIGNING = threading.Lock()  # over the counts of `assign`s under way and an echo's check and send
 
 
 def tab_of(args: tuple[Any, ...]) -> int | None:
@@ -81,15 +85,32 @@ def carry(handle: viser.GuiInputHandle, value: Any) -> None:
 
 def echo_when_left(handle: viser.GuiInputHandle) -> None:
     """Once the tab has sent `handle` nothing for ECHO_AFTER_S, send it the value held if that
-    is the tab's own last one (on viser's event loop)."""
+    is the tab's own last one (on viser's event loop), once no `assign` of it is under way."""
     state = handle._impl
     left_for = time.monotonic() - state.from_tab_at
     if left_for < ECHO_AFTER_S:
         state.gui_api._event_loop.call_later(ECHO_AFTER_S - left_for, echo_when_left, handle)
         return
-    state.echo_due = False
-    if state.value == state.from_tab:
-        send_held(handle)
+    with ASSIGNING:
+        if state.__dict__.get("assigning", 0):
+            state.gui_api._event_loop.call_later(ECHO_RETRY_S, echo_when_left, handle)
+            return
+        state.echo_due = False
+        if state.value == state.from_tab:
+            send_held(handle)
+
+
+def assign(handle: viser.GuiInputHandle, value: Any) -> None:
+    """`handle.value = value`, for the explorer's own values: viser's setter sends the value
+    and then stores it, and an echo (`echo_when_left`) waits until both are done."""
+    state = handle._impl
+    with ASSIGNING:
+        state.assigning = state.__dict__.get("assigning", 0) + 1
+    try:
+        handle.value = value
+    finally:
+        with ASSIGNING:
+            state.assigning -= 1
 
 
 def as_held(current: Any, value: Any) -> Any:

@@ -27,6 +27,7 @@ from .. import style
 from .charts import _fix_ranges, _replace, nice_range
 from .controls import NO_CHOICE
 from .run_queue import Batch, RunQueue
+from .tab_callbacks import assign
 from .typed_numbers import read_number, read_whole_number
 
 # The objectives a tab may tick: metric column -> (checkbox label, chart label, initially on).
@@ -236,8 +237,9 @@ class TuneTab:
                            for n, i in enumerate(result.front, start=1)}
             labels = tuple(self.points) or (NO_CHOICE,)
             c.point.options = labels
-            c.point.value = next((label for label, i in self.points.items() if i == chosen),
-                                 labels[0])
+            chosen_label = next((label for label, i in self.points.items() if i == chosen),
+                                labels[0])
+            assign(c.point, chosen_label)
             for handle in (c.point, c.use):
                 handle.disabled, handle.visible = not self.points, True
             self.show()

@@ -19,6 +19,8 @@ from typing import Any
 
 import viser
 
+from .tab_callbacks import assign
+
 NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:[.,][0-9]*)?|[.,][0-9]+)(?:[eE][+-]?[0-9]+)?")
 MAX_TYPED_CHARS = 40  # longer text is not a number anyone types
 TYPING_PAUSE_S = 0.6  # what is typed is read once typing has paused this long [s]
@@ -127,7 +129,7 @@ class TypedNumbers:
                 self.shown[path] = box.value
                 return
             self.shown[path] = text = shown_number(value)
-        box.value = text
+        assign(box, text)
 
     def clear(self, path: str) -> None:
         """Empty the box of `path` (it shows no value for now), unless it is being typed
@@ -136,7 +138,7 @@ class TypedNumbers:
             if path in self.pending:
                 return
             self.shown[path] = ""
-        self.boxes[path].value = ""
+        assign(self.boxes[path], "")
 
 
 def _spells(text: str, value: Any) -> bool:
