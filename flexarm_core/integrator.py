@@ -846,10 +846,11 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
 # variables: Butcher's explicit 6th-order method (7 stages; Butcher, J. Austral. Math. Soc. 4,
 # 1964) takes it in steps of at most REFERENCE_STEP (shorter for fast Eq. 6 gains), aligned
 # with the profile's breakpoints so that each step sees one polynomial piece of Eq. 4 (its
-# jerk jumps at them, and with delta = 0 its acceleration). The arm integrator needs the
-# reference at its own, finer step and stage times: there theta and theta' are the quintic
-# Hermite polynomial through the steps' [theta, theta', theta''], and theta'' is Eq. 6 itself
-# at that state. Against a DOP853 solution at rtol 1e-13 this is as accurate as Gauss-Legendre
+# jerk jumps at them, and with delta = 0 its acceleration; within a piece a step's first stage
+# is the step before's end, evaluated already). The arm integrator needs the reference at its
+# own, finer step and stage times: there theta and theta' are the quintic Hermite polynomial
+# through the steps' [theta, theta', theta''], and theta'' is Eq. 6 itself at that state
+# (cos and sin of theta2 from those at the step's start: sincos_near). Against a DOP853 solution at rtol 1e-13 this is as accurate as Gauss-Legendre
 # steps of 0.5 ms were on the paper preset (theta 5e-13 rad, theta'' 1e-9 rad/s^2), and more
 # accurate with delta = 0, for a seventh of the right-hand side evaluations.
 
@@ -881,6 +882,30 @@ def piece_value(s: cython.double, piece: cython.Py_ssize_t, coefs: cython.double
     for k in range(first, first + rows):
         value = value * s + coefs[k, piece]
     return value
+
+
+NEAR_ANGLE = cython.declare(cython.double, 0.1)  # [rad] how far sincos_near's polynomials reach
+
+
+@cython.cfunc
+@cython.inline
+@cython.nogil
+@cython.exceptval(check=False)
+def sincos_near(angle: cython.double, base: cython.double, cos_base: cython.double,
+                sin_base: cython.double) -> tuple[cython.double, cython.double]:
+    """(cos, sin) of `angle` from those of a `base` angle near it, by the angle-sum formulas
+    with the Taylor polynomials of the difference d to d^9 (within 3e-17 for |d| <=
+    NEAR_ANGLE: theta2 moves far less within one reference step), or by the library's
+    functions farther away."""
+    d: cython.double = angle - base
+    if not -NEAR_ANGLE <= d <= NEAR_ANGLE:
+        return cos(angle), sin(angle)
+    d2: cython.double = d * d
+    cos_d: cython.double = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 * (
+        1.0 / 720.0 - d2 * (1.0 / 40320.0))))
+    sin_d: cython.double = d * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 * (
+        1.0 / 5040.0 - d2 * (1.0 / 362880.0)))))
+    return cos_base * cos_d - sin_base * sin_d, sin_base * cos_d + cos_base * sin_d
 
 
 @cython.cfunc
@@ -997,6 +1022,8 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     u1: cython.double
     cos2: cython.double
     sin2: cython.double
+    cos_start: cython.double = cos(y0[1])  # and sin: of theta2 where step j starts
+    sin_start: cython.double = sin(y0[1])
     with cython.nogil:
         j = 0
         for i in range(counts.shape[0]):
@@ -1013,6 +1040,10 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
             s = times[j] - breaks[min(piece, last)]
             H = times[j + 1] - times[j]
             for i in range(7):
+                if i == 0 and j > 0 and pieces[j - 1] == piece:  # the last step's end: f
+                    for m in range(6):
+                        k_stages[0, m] = f[m]
+                    continue
                 for m in range(4):
                     Y[m] = nodes[j, m]
                     for k in range(i):
@@ -1045,6 +1076,7 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                 H = times[j + 1] - times[j]
                 if j != hermite_step:  # the quintic through step j's ends, in powers of x
                     hermite_step = j
+                    cos_start, sin_start = cos(nodes[j, 1]), sin(nodes[j, 1])
                     for m in range(2):
                         y_a, v_a, a_a = (nodes[j, m], H * nodes[j, m + 2],
                                          H * H * start_acc[j, m])
@@ -1065,7 +1097,7 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                                 + quintic[m, 1]) / H
                 piece = pieces[j]
                 s = t - breaks[min(piece, last)]
-            cos2, sin2 = cos(Y[1]), sin(Y[1])
+            cos2, sin2 = sincos_near(Y[1], nodes[j, 1], cos_start, sin_start)
             rigid_reference_rhs(piece, s, Y, cos2, coefs, constants, f)
             bias = l1e20 * sin2
             if e % 3 == 0:
