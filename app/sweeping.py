@@ -57,6 +57,9 @@ def parse_number(text: str, path: str, meta: Mapping[str, Any]) -> float | int:
         raise SweepArgumentError(f"--vary {path}: {shown(text)} is not "
                                  f"{'' if integer else 'a number in '}{allowed_text(meta)}"
                                  ) from None
+    if not integer and not math.isfinite(value):  # "inf", or beyond a double: as written
+        raise SweepArgumentError(f"--vary {path}: must be in {allowed_text(meta)}, got "
+                                 f"{shown(text)}")
     try:
         check_value(path, value)
     except fc.ConfigError as exc:

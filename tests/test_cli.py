@@ -452,13 +452,15 @@ TOO_MANY_DIGITS = "9" * 5000  # int() refuses to read more than 4300 digits
     (["--vary", f"maneuver.delta=0:1:{HUGE}"], "COUNT must be in [1, 10000]"),
     (["--vary", "maneuver.delta=-1.7e308:1.7e308:3"],  # STOP - START overflows
      "--vary maneuver.delta: must be in [0, 10] s, got -1.7e+308"),
+    (["--vary", f"maneuver.delta=0:{HUGE}:3"],  # beyond a double: quoted as written
+     "--vary maneuver.delta: must be in [0, 10] s, got '999"),
     (["--vary", "maneuver.delta=0.1", "--workers", TOO_MANY_DIGITS], "--workers must be in "
                                                                      "[1, 1024]"),
     (["--vary", "maneuver.delta=0.1", "--workers", HUGE], "--workers must be in [1, 1024]"),
     (["--vary", "maneuver.delta=0.1", "--workers", "two"], "--workers must be in [1, 1024]"),
 ], ids=["400-digit mode count", "400-digit delay", "5000-digit delay", "seed beyond 64 bits",
         "1e30 seed", "5000-digit COUNT", "400-digit COUNT", "overflowing range",
-        "5000-digit workers", "400-digit workers", "workers in words"])
+        "400-digit delta", "5000-digit workers", "400-digit workers", "workers in words"])
 def test_a_huge_number_in_a_sweep_exits_2_naming_the_option_and_range(args: list[str],
                                                                      needle: str,
                                                                      tmp_path: Path) -> None:
