@@ -850,9 +850,10 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
 # is the step before's end, evaluated already). The arm integrator needs the reference at its
 # own, finer step and stage times: there theta and theta' are the quintic Hermite polynomial
 # through the steps' [theta, theta', theta''], and theta'' is Eq. 6 itself at that state
-# (cos and sin of theta2 from those at the step's start: sincos_near). Against a DOP853 solution at rtol 1e-13 this is as accurate as Gauss-Legendre
-# steps of 0.5 ms were on the paper preset (theta 5e-13 rad, theta'' 1e-9 rad/s^2), and more
-# accurate with delta = 0, for a seventh of the right-hand side evaluations.
+# (cos and sin of theta2 from those at the step's start: sincos_near). Against a DOP853
+# solution at rtol 1e-13 this is as accurate as Gauss-Legendre steps of 0.5 ms were on the
+# paper preset (theta 5e-13 rad, theta'' 1e-9 rad/s^2), and more accurate with delta = 0, for
+# a seventh of the right-hand side evaluations.
 
 REFERENCE_STEP = cython.declare(cython.double, 3e-3)  # [s], and at most
 REFERENCE_STEP_RATE = cython.declare(cython.double, 0.12)  # over max(kv, sqrt(kp)), the
