@@ -1023,7 +1023,9 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     u1: cython.double
     cos2: cython.double
     sin2: cython.double
-    cos_start: cython.double = cos(y0[1])  # and sin: of theta2 where step j starts
+    # cos and sin of theta2 at the start of the reference step the arm's time is in (at y0
+    # until the first step is reached, or for good where no time passes)
+    cos_start: cython.double = cos(y0[1])
     sin_start: cython.double = sin(y0[1])
     with cython.nogil:
         j = 0

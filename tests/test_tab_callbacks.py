@@ -178,7 +178,7 @@ def test_a_tab_that_may_show_what_was_set_as_it_sent_a_value_is_sent_its_own() -
         server.stop()
 
 
-def test_a_value_the_explorer_sets_as_the_tabs_own_is_echoed_is_what_the_tab_ends_with(
+def test_a_value_the_explorer_sets_while_the_tabs_own_is_echoed_is_what_the_tab_shows(
         monkeypatch: pytest.MonkeyPatch) -> None:
     """viser's setter sends a new value before it stores it. An echo of the tab's own value
     (due once the tab has left the box alone) that came in between would send the tab the old
@@ -219,6 +219,7 @@ def test_a_value_the_explorer_sets_as_the_tabs_own_is_echoed_is_what_the_tab_end
             setting = threading.Thread(target=tab_callbacks.assign, args=(box, "15"))
             setting.start()
             setting.join(WAIT_S)
+            assert not setting.is_alive(), "the explorer's value never stored"
             interface.queue_message = queue
             wait_until(lambda: not box._impl.echo_due, "the echo done")
             after.value = "sent"  # (the tab has what was sent before once it has this)
