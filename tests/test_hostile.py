@@ -391,6 +391,12 @@ def test_tabs_that_leave_during_setup_leave_no_session_and_no_memory(served: Ser
 
 
 def test_downloads_release_their_recordings(served: Served) -> None:
+    """50 downloads of a recording (2.5 MB each) after 3: a recording kept for each would
+    raise the server's memory by 125 MB. They leave no thread behind and raise the process's
+    high-water mark (VmHWM) by at most MEMORY_TOLERANCE over where the first 3 took it. (Its
+    resident memory at one moment is no measure: the allocator returns freed memory when it
+    will, so it was 193 MB once after the first 3 and 215 MB after the 50, below the 228 MB
+    the first 3 had reached.)"""
     with running_tab(served.url) as tab:
         download = tab.find("Download recording (.rrd)")
 
@@ -408,7 +414,7 @@ def test_downloads_release_their_recordings(served: Served) -> None:
     print(f"50 downloads: {baseline} -> {after}")
     assert "Traceback" not in served.output()[log_start:]
     assert after["threads"] <= baseline["threads"] + 2, f"threads {baseline} -> {after}"
-    assert after["rss_kb"] <= baseline["rss_kb"] * (1 + MEMORY_TOLERANCE), (baseline, after)
+    assert after["peak_kb"] <= baseline["peak_kb"] * (1 + MEMORY_TOLERANCE), (baseline, after)
 
 
 def thread_count() -> int:
