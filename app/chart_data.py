@@ -140,28 +140,40 @@ def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (), t: np.ndarray | 
     a run is NaN past its end."""
     t = r.t if t is None else t
     series = r.series()
-    kept_tables = [(k.result, k.result.series()) for k in kept]
+    names = [IDEAL.get(name, name) if name not in series else name
+             for chart in CHARTS for name in chart.series]
+    own = iter(_at(t, r.t, [series[name].values for name in names]))
+    kept_curves = [iter(_at(t, run.result.t, [run.result.series()[name].values for chart in
+                                              CHARTS for name in kept_series(chart, references)]))
+                   for run in kept]
     charts = []
     for chart in CHARTS:
         scale = on_screen(units, chart.unit)[1]
-        curves = [scale * _at(t, r.t, series[IDEAL.get(name, name)].values
-                                    if name not in series else series[name].values)
-                  for name in chart.series]
+        curves = [scale * next(own) for _ in chart.series]
         if chart.peaks:
             for limit in r.config.maneuver.eta_ddot_max:
                 curves += [np.full_like(t, scale * limit), np.full_like(t, -scale * limit)]
-        for run, run_series in kept_tables:
-            curves += [scale * _at(t, run.t, run_series[name].values)
-                       for name in kept_series(chart, references)]
+        for run_curves in kept_curves:
+            curves += [scale * next(run_curves) for _ in kept_series(chart, references)]
         charts.append(curves)
     return charts
 
 
-def _at(t: np.ndarray, times: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """values sampled at `times`, at t (NaN after the last sample)."""
+def _at(t: np.ndarray, times: np.ndarray, values: Sequence[np.ndarray]) -> np.ndarray:
+    """Each of the arrays `values` sampled at the ascending `times`, linearly interpolated at t
+    (held before the first sample, NaN after the last): (len(values), len(t)), all from one
+    gather of the stacked arrays."""
+    rows = np.array(values, dtype=float).reshape(len(values), len(times))
     if t is times:
-        return values
-    return np.interp(t, times, values, right=np.nan)
+        return rows
+    if len(times) == 1:
+        return np.where(t <= times[0], rows, np.nan)
+    j = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    w = np.clip((t - times[j]) / (times[j + 1] - times[j]), 0.0, 1.0)
+    left = rows[:, j]
+    resampled = left + w * (rows[:, j + 1] - left)
+    resampled[:, t > times[-1]] = np.nan
+    return resampled
 
 
 def chart_times(result: fc.SimResult, kept: Sequence[KeptRun]) -> np.ndarray:

@@ -318,6 +318,21 @@ def iter_fields(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any, Mapping[
             yield f"{prefix}{f.name}", value, f.metadata
 
 
+def iter_changed_fields(obj: Any, other: Any, prefix: str = "",
+                        ) -> Iterator[tuple[str, Any, Any, Mapping[str, Any]]]:
+    """(path, value, other's value, metadata) of each leaf field in which a (nested)
+    configuration dataclass differs from another of its type, in iter_fields' order; the
+    parts that are equal are skipped whole."""
+    for f in dataclasses.fields(obj):
+        value, original = getattr(obj, f.name), getattr(other, f.name)
+        if value == original:
+            continue
+        if dataclasses.is_dataclass(value):
+            yield from iter_changed_fields(value, original, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", value, original, f.metadata
+
+
 def _parse(path: str) -> list[str | int]:
     """"maneuver.target_deg[1]" -> ["maneuver", "target_deg", 1]."""
     names, bracket, index = path.partition("[")

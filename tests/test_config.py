@@ -55,6 +55,19 @@ def test_iter_fields_walks_every_documented_value() -> None:
                                                 if p == path)
 
 
+@pytest.mark.parametrize("changes", [
+    {}, {"maneuver.delta": 0.2}, {"controller.kind": "open-loop", "arm.link2.tip_mass": 0.5},
+    {"maneuver.target_deg[1]": 40.0, "controller.sensor_noise.seed": 7, "name": "mine"},
+])
+def test_iter_changed_fields_yields_the_leaves_that_differ_in_order(changes) -> None:
+    config = fc.replace_paths(PAPER, changes)
+    every_leaf = [(path, value, original, meta) for (path, value, meta), (_, original, _)
+                  in zip(fc.iter_fields(config), fc.iter_fields(PAPER), strict=True)
+                  if value != original]
+    assert list(fc.iter_changed_fields(config, PAPER)) == every_leaf
+    assert {path.partition("[")[0] for path in changes} == {p for p, *_ in every_leaf}
+
+
 def test_field_metadata_and_allowed_text() -> None:
     assert allowed_text(field_metadata("arm.link1.EI")) == "(0, 1e+09] N m^2"
     assert allowed_text(field_metadata("controller.kind")).startswith("one of tracking")

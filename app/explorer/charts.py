@@ -158,7 +158,9 @@ class Plots:
             self.curves = chart_curves(result, kept, self.t, references, units)
             self.phase_curves = [phase_curves(result, kept, c.joint) for c in PHASE_CHARTS]
             for handle, chart, curves in zip(self.handles, CHARTS, self.curves, strict=True):
-                handle.title = chart_title(chart, units)
+                title = chart_title(chart, units)
+                if handle.title != title:
+                    set_unchecked(handle, "title", title)
                 _replace(handle, time_series(chart_lines(chart, kept, references)),
                          with_marker(self.t, curves, t_now))
                 _fix_ranges(handle, (0.0, float(self.t[-1])), nice_range(curves), marker=True)
@@ -207,7 +209,7 @@ def _fix_ranges(handle: viser.GuiUplotHandle, x_range: tuple[float, float],
     if marker:
         scales["marker"] = viser.uplot.Scale(auto=False, range=(0.0, 1.0))
     if handle.scales != scales:
-        handle.scales = scales
+        set_unchecked(handle, "scales", scales)
 
 
 def _replace(handle: viser.GuiUplotHandle, series: list[viser.uplot.Series],
@@ -219,9 +221,9 @@ def _replace(handle: viser.GuiUplotHandle, series: list[viser.uplot.Series],
         set_unchecked(handle, "data", data)
     elif len(series) > len(handle.series):
         set_unchecked(handle, "data", data)
-        handle.series = tuple(series)
+        set_unchecked(handle, "series", tuple(series))
     else:
-        handle.series = tuple(series)
+        set_unchecked(handle, "series", tuple(series))
         set_unchecked(handle, "data", data)
 
 

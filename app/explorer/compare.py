@@ -50,9 +50,8 @@ def describe_changes(config: fc.Config, preset: fc.Config) -> str:
     """What a configuration changes from its preset, as a short label: "δ = 0.2, open-loop"
     (the controller by its kind alone), "paper preset" if nothing, cut to MAX_LABEL_CHARS."""
     parts = []
-    for (path, value, meta), (_, original, _) in zip(fc.iter_fields(config),
-                                                     fc.iter_fields(preset), strict=True):
-        if "doc" not in meta or value == original:
+    for path, value, original, meta in fc.iter_changed_fields(config, preset):
+        if "doc" not in meta:
             continue
         pairs = (list(enumerate(value)) if isinstance(value, tuple) else [(None, value)])
         for index, item in pairs:
