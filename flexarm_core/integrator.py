@@ -1010,6 +1010,7 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     e: cython.Py_ssize_t
     piece: cython.Py_ssize_t
     H: cython.double
+    per_H: cython.double = 0.0  # 1 / H of the step the quintic is for
     s: cython.double
     t: cython.double
     x: cython.double
@@ -1076,9 +1077,10 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
             else:
                 while j < n_ref - 1 and t >= times[j + 1]:
                     j += 1
-                H = times[j + 1] - times[j]
                 if j != hermite_step:  # the quintic through step j's ends, in powers of x
                     hermite_step = j
+                    H = times[j + 1] - times[j]
+                    per_H = 1.0 / H
                     cos_start, sin_start = cos(nodes[j, 1]), sin(nodes[j, 1])
                     for m in range(2):
                         y_a, v_a, a_a = (nodes[j, m], H * nodes[j, m + 2],
@@ -1091,13 +1093,13 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
                         quintic[m, 3] = 10 * (y_b - y_a) - 6 * v_a - 4 * v_b - 1.5 * a_a + 0.5 * a_b
                         quintic[m, 4] = 15 * (y_a - y_b) + 8 * v_a + 7 * v_b + 1.5 * a_a - a_b
                         quintic[m, 5] = 6 * (y_b - y_a) - 3 * (v_a + v_b) - 0.5 * (a_a - a_b)
-                x = (t - times[j]) / H
+                x = (t - times[j]) * per_H
                 for m in range(2):
                     Y[m] = (((((quintic[m, 5] * x + quintic[m, 4]) * x + quintic[m, 3]) * x
                               + quintic[m, 2]) * x + quintic[m, 1]) * x + quintic[m, 0])
                     Y[m + 2] = ((((5 * quintic[m, 5] * x + 4 * quintic[m, 4]) * x
                                   + 3 * quintic[m, 3]) * x + 2 * quintic[m, 2]) * x
-                                + quintic[m, 1]) / H
+                                + quintic[m, 1]) * per_H
                 piece = pieces[j]
                 s = t - breaks[min(piece, last)]
             cos2, sin2 = sincos_near(Y[1], nodes[j, 1], cos_start, sin_start)
