@@ -416,9 +416,8 @@ def case_report(result: fc.SimResult, simulate_s: float, repeats: int) -> list[R
 
 
 class DrawingTab:
-    """A tab on the playback clock whose frames take `draw_s` of CPU time to draw (the clock
-    judges its share by the CPU time its thread takes); it notes each tick's dt and adds the
-    time it drew to `drawn` under the tick's time (one entry a round)."""
+    """A tab on the playback clock whose frames take `draw_s` to draw; it notes each tick's dt
+    and adds the time it drew to `drawn` under the tick's time (one entry a round)."""
 
     def __init__(self, draw_s: float, drawn: dict[float, float]) -> None:
         self.draw_s = draw_s
@@ -426,11 +425,10 @@ class DrawingTab:
         self.periods: list[float] = []
 
     def tick(self, now: float, dt: float) -> None:
-        start = time.thread_time()
+        start = time.perf_counter()
         self.periods.append(dt)
-        while time.thread_time() - start < self.draw_s:
-            pass
-        self.drawn[now] = self.drawn.get(now, 0.0) + time.thread_time() - start
+        time.sleep(self.draw_s)
+        self.drawn[now] = self.drawn.get(now, 0.0) + time.perf_counter() - start
 
     def close(self) -> None:
         pass

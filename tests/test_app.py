@@ -539,20 +539,16 @@ def test_other_sessions_keep_playing_while_one_runs(new_session, held_runs) -> N
 
 
 class FakeSession:
-    """Stands in for a Session on a PlaybackClock: each tick takes `cost` seconds of CPU time
-    (drawing), then waits `wait` seconds (as a thread waiting for the interpreter's lock)."""
+    """Stands in for a Session on a PlaybackClock: each tick takes `cost` seconds."""
 
-    def __init__(self, cost: float, fails: bool = False, wait: float = 0.0) -> None:
-        self.cost, self.fails, self.wait = cost, fails, wait
+    def __init__(self, cost: float, fails: bool = False) -> None:
+        self.cost, self.fails = cost, fails
         self.ticks: list[tuple[float, float]] = []  # (now, dt)
         self.closed = False
 
     def tick(self, now: float, dt: float) -> None:
         self.ticks.append((now, dt))
-        start = time.thread_time()
-        while time.thread_time() - start < self.cost:
-            pass
-        time.sleep(self.wait)
+        time.sleep(self.cost)
         if self.fails:
             raise ValueError("a broken session")
 
@@ -567,17 +563,14 @@ def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -
     light = FakeSession(0.0)
     clock.add(light)
     wait_until(lambda: len(light.ticks) >= 10, "ten frames")
-    ticks = list(light.ticks)
-    # 30 a second at most: the rounds keep to a grid FRAME_S apart (one may start late, by
-    # less than a period, and the next on time)
-    assert ticks[-1][0] - ticks[0][0] >= (len(ticks) - 2) * FRAME_S
+    assert min(dt for _, dt in list(light.ticks)) >= FRAME_S - 1e-6  # 30 a second at most
     heavy = [FakeSession(0.01) for _ in range(4)]  # a round of ticks now takes 40 ms or more
     for session in heavy:
         clock.add(session)
     wait_until(lambda: len(heavy[-1].ticks) >= 8, "eight frames under load")  # still animating
     ticks = list(heavy[-1].ticks)  # each after a round that drew all four (a copy: it goes on)
-    # The rest of the time is left to everything else: a round's 40 ms of drawing are
-    # PLAYBACK_SHARE of the time to the next at most.
+    # The rest of the time is left to everything else: a round's 40 ms are PLAYBACK_SHARE of
+    # the time to the next at most.
     assert min(dt for _, dt in ticks[1:]) >= 4 * 0.01 / PLAYBACK_SHARE - 1e-6
     assert len(ticks) >= 8
     dts = [dt for _, dt in ticks[1:]]
@@ -592,19 +585,6 @@ def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -
     assert len(light.ticks) > count  # the others go on
     for session in (light, *heavy):
         clock.remove(session)
-
-
-def test_the_playback_clock_judges_its_share_by_drawing_not_by_waiting() -> None:
-    # A tab whose frame takes 60 ms of waiting (for the interpreter's lock, say: the time of
-    # other threads) and no drawing: the rounds follow each other as the waits allow, not
-    # 60 ms / PLAYBACK_SHARE apart, as they would if the wait counted as drawing.
-    clock = PlaybackClock()
-    waiting = FakeSession(0.0, wait=0.06)
-    clock.add(waiting)
-    wait_until(lambda: len(waiting.ticks) >= 8, "eight frames")
-    clock.remove(waiting)
-    ticks = list(waiting.ticks)
-    assert (ticks[-1][0] - ticks[1][0]) / (len(ticks) - 2) < 0.06 / PLAYBACK_SHARE
 
 
 def test_frequencies_update_with_the_arm(new_session) -> None:

@@ -1,13 +1,8 @@
 """One playback clock for every session of the explorer.
 
-A single thread ticks every registered session, in rounds that start on a grid FRAME_S apart:
-a round that starts late (the thread may wait for the interpreter's lock after its sleep) does
-not move the grid, so the rounds keep their rate; one late by a whole frame starts the grid
-again. Under load a round starts no sooner than its drawing allows: drawing takes at most
-PLAYBACK_SHARE of the time from one round's start to the next's, so frames come further apart
-(playback stays in real time, with fewer frames) instead of simulations and GUI updates
-waiting. A round's drawing is the clock thread's own CPU time: the time it spends waiting for
-the lock while other threads run is theirs.
+A single thread ticks every registered session FRAME_S apart. When drawing all of them takes
+longer than PLAYBACK_SHARE of the time, frames come further apart (playback stays in real
+time, with fewer frames) instead of simulations and GUI updates waiting.
 """
 
 from __future__ import annotations
@@ -52,14 +47,11 @@ class PlaybackClock:
                 self.sessions.remove(session)
 
     def _run(self) -> None:
-        last = due = time.perf_counter()  # the last round's start, and when the next is due
-        drawing = 0.0  # the last round's CPU time [s]
+        last = time.perf_counter()
+        busy = 0.0  # how long the last round of drawing took [s]
         while True:
-            due = max(due + FRAME_S, last + drawing / PLAYBACK_SHARE)
-            if due < time.perf_counter() - FRAME_S:  # a whole frame late: the grid anew
-                due = time.perf_counter()
-            time.sleep(max(0.0, due - time.perf_counter()))
-            now, started = time.perf_counter(), time.thread_time()
+            time.sleep(max(FRAME_S - busy, busy * (1 / PLAYBACK_SHARE - 1)))
+            now = time.perf_counter()
             dt, last = now - last, now
             with self.lock:
                 sessions = list(self.sessions)
@@ -70,4 +62,4 @@ class PlaybackClock:
                     traceback.print_exc()
                     self.remove(session)
                     session.close()
-            drawing = time.thread_time() - started
+            busy = time.perf_counter() - now
