@@ -143,9 +143,12 @@ def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (), t: np.ndarray | 
     names = [IDEAL.get(name, name) if name not in series else name
              for chart in CHARTS for name in chart.series]
     own = iter(_at(t, r.t, [series[name].values for name in names]))
-    kept_curves = [iter(_at(t, run.result.t, [run.result.series()[name].values for chart in
-                                              CHARTS for name in kept_series(chart, references)]))
-                   for run in kept]
+    kept_names = [name for chart in CHARTS for name in kept_series(chart, references)]
+    kept_curves = []
+    for run in kept:
+        run_series = run.result.series()
+        kept_curves.append(iter(_at(t, run.result.t,
+                                    [run_series[name].values for name in kept_names])))
     charts = []
     for chart in CHARTS:
         scale = on_screen(units, chart.unit)[1]
