@@ -140,24 +140,25 @@ def chart_curves(r: fc.SimResult, kept: Sequence[KeptRun] = (), t: np.ndarray | 
     a run is NaN past its end."""
     t = r.t if t is None else t
     series = r.series()
-    names = [IDEAL.get(name, name) if name not in series else name
-             for chart in CHARTS for name in chart.series]
-    own = iter(_at(t, r.t, [series[name].values for name in names]))
+    names = [name for chart in CHARTS for name in chart.series]  # (each in one chart only)
+    own = dict(zip(names, _at(t, r.t, [series[IDEAL.get(name, name) if name not in series
+                                              else name].values for name in names]),
+                   strict=True))
     kept_names = [name for chart in CHARTS for name in kept_series(chart, references)]
     kept_curves = []
     for run in kept:
         run_series = run.result.series()
-        kept_curves.append(iter(_at(t, run.result.t,
-                                    [run_series[name].values for name in kept_names])))
+        kept_curves.append(dict(zip(kept_names, _at(
+            t, run.result.t, [run_series[name].values for name in kept_names]), strict=True)))
     charts = []
     for chart in CHARTS:
         scale = on_screen(units, chart.unit)[1]
-        curves = [scale * next(own) for _ in chart.series]
+        curves = [scale * own[name] for name in chart.series]
         if chart.peaks:
             for limit in r.config.maneuver.eta_ddot_max:
                 curves += [np.full_like(t, scale * limit), np.full_like(t, -scale * limit)]
         for run_curves in kept_curves:
-            curves += [scale * next(run_curves) for _ in kept_series(chart, references)]
+            curves += [scale * run_curves[name] for name in kept_series(chart, references)]
         charts.append(curves)
     return charts
 
