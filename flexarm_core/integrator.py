@@ -22,7 +22,8 @@ Coriolis and dM/dq ones, so 1-2 iterations converge. Where they are not slow (la
 deflections), a step falls back to the full finite-difference Jacobian. The arrays of the two
 stages hold them side by side (a last axis of 2), and their accelerations are computed and
 their mass matrices factored together, so that the two chains of dependent operations
-interleave.
+interleave. The helpers a step calls on every iteration are declared inline, so that the
+compiler works them into the step's own loop.
 
 This file is Cython in pure Python mode: `pip install` compiles it to a C extension (setup.py),
 which Python imports in place of this source. Where no C compiler was available, the same code
@@ -80,6 +81,7 @@ REFACTOR_ITERATIONS = cython.declare(cython.int, 4)  # ... or after a step needi
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def dot(x: cython.double[::1], y: cython.double[::1]) -> cython.double:
@@ -92,6 +94,7 @@ def dot(x: cython.double[::1], y: cython.double[::1]) -> cython.double:
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def mass_matrix_into(c: cython.double, sg: cython.double, M0: cython.double[:, ::1],
@@ -111,6 +114,7 @@ def mass_matrix_into(c: cython.double, sg: cython.double, M0: cython.double[:, :
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def ldlt_pair(L: cython.double[:, :, ::1]) -> cython.bint:
@@ -150,6 +154,7 @@ def ldlt_pair(L: cython.double[:, :, ::1]) -> cython.bint:
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def ldlt_pair_solve(L: cython.double[:, :, ::1], b: cython.double[:, ::1]) -> cython.void:
@@ -177,6 +182,7 @@ def ldlt_pair_solve(L: cython.double[:, :, ::1], b: cython.double[:, ::1]) -> cy
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def saturated(u: cython.double, limit: cython.double, dead: cython.double) -> cython.double:
@@ -221,6 +227,7 @@ def feedback_jacobian_into(Keff: cython.double[:, ::1], Deff: cython.double[:, :
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def accelerations_into(Q: cython.double[:, ::1], V: cython.double[:, ::1],
@@ -486,27 +493,37 @@ def factor_newton_matrix(h: cython.double, gauss_a: cython.double[:, ::1],
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def newton_step(W_inv: cython.double[:, ::1], residual: cython.double[::1],
                 step: cython.double[::1]) -> cython.void:
-    """step = -W^-1 residual (W_inv from factor_newton_matrix, an even size), each row's sum
-    in two halves, its even and odd terms, that add up side by side."""
+    """step = -W^-1 residual (W_inv from factor_newton_matrix, an even size), two rows at a
+    time and each row's sum in two halves, its even and odd terms: four sums that add up side
+    by side."""
     n: cython.Py_ssize_t = step.shape[0]
     i: cython.Py_ssize_t
     j: cython.Py_ssize_t
     even: cython.double
     odd: cython.double
-    for i in range(n):
+    even2: cython.double
+    odd2: cython.double
+    for i in range(0, n, 2):
         even = 0.0
         odd = 0.0
+        even2 = 0.0
+        odd2 = 0.0
         for j in range(0, n, 2):
             even += W_inv[i, j] * residual[j]
             odd += W_inv[i, j + 1] * residual[j + 1]
+            even2 += W_inv[i + 1, j] * residual[j]
+            odd2 += W_inv[i + 1, j + 1] * residual[j + 1]
         step[i] = -(even + odd)
+        step[i + 1] = -(even2 + odd2)
 
 
 @cython.cfunc
+@cython.inline
 @cython.nogil
 @cython.exceptval(check=False)
 def solve_stages(q: cython.double[::1], q_dot: cython.double[::1], h: cython.double,
