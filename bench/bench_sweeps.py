@@ -10,8 +10,11 @@ model, the reference's plan and the reference (flexarm_core.simulation keeps the
 lone simulate() has none of them and computes every series.
 
 Rates are compared within this run: the pool against cores × the one-by-one rate, Dask against
-the pool. Pools are started and warmed up (every worker has run once) before they are timed, as
-a study that runs for minutes would see them; the command starts its own, and its time is the
+the pool, each ratio the median of ROUNDS rounds that make the sweep one by one, on the pool and
+on Dask in turn (a shared machine's load drifts over a benchmark; one sweep of each can land in
+different loads). Pools are started and warmed up (every worker has run once) before they are
+timed, as a study that runs for minutes would see them, and both stay up through the rounds (the
+idle one's heartbeats are all it costs the other); the command starts its own, and its time is the
 process's from start to exit. The command's fixed cost (the 4-run sweep's whole process less
 its runs at the one-by-one rate) is judged against the simulate command's whole process, and its
 runs' rate (the 196 runs the 200-run sweep has beyond the 2 × 2 one, whose figure is of the
@@ -24,6 +27,7 @@ bench.py calls `run()`; alone:
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import statistics
@@ -46,6 +50,7 @@ TARGET_DASK_SHARE = 0.7  # Dask's rate >= this x the pool's
 TARGET_POINT_SHARE = 0.6  # a run inside a sweep takes <= this share of a full simulate()
 TARGET_COMMAND_EXTRA_S = 1.0  # the sweep command's fixed cost <= simulate's process + this
 DASK_WORKERS = 2
+ROUNDS = 5  # one-by-one, pool and Dask sweeps made in turn this many times (2 with --quick)
 ROOT = Path(__file__).resolve().parent.parent
 SIMULATE_ARGS = ["simulate", "--preset", "paper", "--json"]
 
@@ -170,37 +175,56 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     vary = grid(quick)
     n_runs = len(vary["maneuver.delta"]) * len(vary["controller.g13"])
     cores = os.cpu_count() or 1
-    one_by_one = timed_sweep(vary, None) / n_runs
-    with warmed(local_executor(cores), cores) as pool:
-        pooled = timed_sweep(vary, pool) / n_runs
-    rows = [
+    rows: list[dict[str, Any]] = []
+    with contextlib.ExitStack() as stack:
+        executors: dict[str, Executor | None] = {
+            "one by one": None,
+            "pool": warmed(stack.enter_context(local_executor(cores)), cores)}
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            rows.append({"case": "sweep: Dask cluster", "unit": "s", "samples": [],
+                         "target": None, "error": "dask[distributed] is not installed "
+                                                  "(pip install flexarm[cluster])"})
+        else:
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=DASK_WORKERS, threads_per_worker=1, processes=True,
+                dashboard_address=None))
+            client = stack.enter_context(Client(cluster))
+            executors["Dask"] = warmed(client.get_executor(), DASK_WORKERS)
+        per_run: dict[str, list[float]] = {name: [] for name in executors}
+        for _ in range(2 if quick else ROUNDS):
+            for name, executor in executors.items():
+                per_run[name].append(timed_sweep(vary, executor) / n_runs)
+
+    def ratio(baseline: str, name: str) -> float:
+        """The median over the rounds of baseline's time over name's."""
+        return statistics.median(b / t for b, t in zip(per_run[baseline], per_run[name],
+                                                      strict=True))
+
+    one_by_one = statistics.median(per_run["one by one"])
+    rounds = f"median of {len(per_run['pool'])} rounds in turn"
+    rows[:0] = [
         {"case": f"sweep: {n_runs} runs one by one in one process", "unit": "s",
-         "samples": [one_by_one], "target": None, "note": "per run; the rate pools are judged by"},
+         "samples": per_run["one by one"], "target": None,
+         "note": "per run; the rate pools are judged by"},
         {"case": f"sweep: {n_runs}-run δ×g13, local pool on {cores} cores", "unit": "s",
-         "samples": [pooled], "target": None, "baseline_s": one_by_one,
-         "ratio": one_by_one / pooled, "ratio_target": TARGET_POOL_EFFICIENCY * cores,
-         "note": f"per run; ratio: the pool's rate over one process's (target "
+         "samples": per_run["pool"], "target": None, "baseline_s": one_by_one,
+         "ratio": ratio("one by one", "pool"), "ratio_target": TARGET_POOL_EFFICIENCY * cores,
+         "note": f"per run; ratio: the pool's rate over one process's, {rounds} (target "
                  f"{TARGET_POOL_EFFICIENCY:g} x {cores} cores)"},
     ]
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        rows.append({"case": "sweep: Dask cluster", "unit": "s", "samples": [], "target": None,
-                     "error": "dask[distributed] is not installed (pip install flexarm[cluster])"})
-    else:
-        with LocalCluster(n_workers=DASK_WORKERS, threads_per_worker=1, processes=True,
-                          dashboard_address=None) as cluster, Client(cluster) as client:
-            dask = timed_sweep(vary, warmed(client.get_executor(), DASK_WORKERS)) / n_runs
+    if "Dask" in per_run:
         rows.append({"case": f"sweep: the same on a Dask cluster of {DASK_WORKERS} local "
-                             "workers", "unit": "s", "samples": [dask], "target": None,
-                     "baseline_s": pooled, "ratio": pooled / dask,
-                     "ratio_target": TARGET_DASK_SHARE,
-                     "note": f"per run; ratio: Dask's rate over the local pool's (target "
-                             f"{TARGET_DASK_SHARE:g})"})
+                             "workers", "unit": "s", "samples": per_run["Dask"], "target": None,
+                     "baseline_s": statistics.median(per_run["pool"]),
+                     "ratio": ratio("pool", "Dask"), "ratio_target": TARGET_DASK_SHARE,
+                     "note": f"per run; ratio: Dask's rate over the local pool's, {rounds} "
+                             f"(target {TARGET_DASK_SHARE:g})"})
     rows.extend(command_rows(cores, 3 if quick else 7))
     full = statistics.median(full_simulate_times(11 if quick else 41))
     rows.append({"case": "sweep: a run inside a sweep (metrics only)", "unit": "s",
-                 "samples": [one_by_one], "target": None, "baseline_s": full,
+                 "samples": per_run["one by one"], "target": None, "baseline_s": full,
                  "ratio": full / one_by_one, "ratio_target": 1 / TARGET_POINT_SHARE,
                  "note": f"per run of the one-by-one sweep; ratio: a lone full simulate() "
                          f"over it (target {1 / TARGET_POINT_SHARE:.2f}, i.e. <= "
