@@ -49,6 +49,7 @@ from __future__ import annotations
 import itertools
 import math
 import re
+import threading
 import tomllib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -196,9 +197,18 @@ def find_lesson(number: int) -> Lesson | None:
     return next((lesson for lesson in _shipped() if lesson.number == number), None)
 
 
-@cache
 def _shipped() -> tuple[Lesson, ...]:
-    """Every lesson file of the package, read and checked once, by number."""
+    """Every lesson file of the package, read and checked once, by number (0.15 s): the
+    first tabs of a class, opened at once, ask together, and wait for one of them to read."""
+    with _READING:
+        return _read_shipped()
+
+
+_READING = threading.Lock()
+
+
+@cache
+def _read_shipped() -> tuple[Lesson, ...]:
     found = sorted((parse_lesson(path.read_text(encoding="utf-8"), path.name)
                     for path in LABS.iterdir() if path.name.endswith(".md")),
                    key=lambda lesson: lesson.number)

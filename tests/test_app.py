@@ -12,6 +12,7 @@ import re
 import threading
 import time
 import types
+import typing
 import warnings
 import zipfile
 from collections.abc import Callable, Iterator
@@ -41,6 +42,7 @@ from app.explorer.scene import PLANE_Z, fit_between_panels, fitted_view, startin
 from app.explorer.session import CHECK_S, SETTLED_S, Session
 from app.explorer.typed_numbers import shown_number
 from app.explorer.unchecked import move_unchecked, set_unchecked
+from app.explorer.viser_lookups import share_viser_lookups
 from app.files import CSV_COLUMNS
 from app.labels import MAX_LABEL_CHARS, clean_label, download_name, file_safe
 from app.lessons import Lesson, find_lesson, lessons, measure
@@ -670,6 +672,32 @@ def test_updates_sent_unchecked_reach_the_tab_as_their_setters_send_them() -> No
         ball.remove()
         with pytest.raises(RuntimeError):  # as the setter does for a tab that has closed
             move_unchecked(ball, np.zeros(3))
+    finally:
+        server.stop()
+
+
+def test_viser_makes_its_icon_and_property_lookups_once(monkeypatch) -> None:
+    """share_viser_lookups (what `serve` does first): controls get the icons and property
+    types viser's own lookups give, the icons' zip is opened at most once for all of them, and
+    the types of a kind of control are worked out once for every control of the kind."""
+    icons = (viser.Icon.PLAYER_PLAY, viser.Icon.SEND, viser.Icon.TRASH, viser.Icon.QRCODE)
+    own_svg = viser._icons.svg_from_icon.__wrapped__  # viser's own lookup, uncached
+    expected = {icon: own_svg(icon) for icon in icons}
+    share_viser_lookups()
+    opened: list[object] = []
+    real_zip = zipfile.ZipFile
+    monkeypatch.setattr(zipfile, "ZipFile",
+                        lambda *args, **kwargs: opened.append(args) or real_zip(*args, **kwargs))
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    try:
+        buttons = [server.gui.add_button(str(icon), icon=icon) for icon in icons]
+        assert [b._impl.props._icon_html for b in buttons] == [expected[i] for i in icons]
+        assert len(opened) <= 1
+        kind = type(buttons[0]._impl.props)
+        assert buttons[0]._prop_hints is buttons[1]._prop_hints  # worked out once
+        assert buttons[0]._prop_hints == typing.get_type_hints(kind)
+        buttons[0].disabled = True  # still checked and cast as viser does
+        assert buttons[0].disabled is True
     finally:
         server.stop()
 

@@ -46,6 +46,7 @@ from .preset_panel import choice_label
 from .scene import set_initial_view
 from .session import Session
 from .tab_callbacks import run_tab_callbacks_in_order
+from .viser_lookups import share_viser_lookups
 
 if TYPE_CHECKING:
     from ..rerun_viewer import RerunOutput
@@ -349,6 +350,7 @@ def serve(
     first_host = host_names(address)[0]
     shared = not ipaddress.ip_address(address).is_loopback  # students open it
     log_connection_failures_in_one_line()
+    share_viser_lookups()
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     run_tab_callbacks_in_order(server)
     server.gui.configure_theme(control_width="medium", show_share_button=False)
