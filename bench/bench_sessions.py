@@ -10,10 +10,11 @@ playing class passes if the median update takes at most TARGET_S, nothing failed
 stayed flat and every tab got TARGET_FRAMES_PER_S or more.
 
 The server is the explorer itself, one process with its simulation worker processes, and its
-memory and CPU time are reported for both (from /proc). What is not here is a browser drawing
-the scene, which happens on the students' machines (bench_explorer.py times one real tab end
-to end; 30 headless tabs with software WebGL would take both cores from the server being
-measured).
+memory and CPU time are reported for both (from /proc), and how long the tabs, all opened at
+once as a class joining, took until every one showed its first run. What is not here is a
+browser drawing the scene, which happens on the students' machines (bench_explorer.py times
+one real tab end to end; 30 headless tabs with software WebGL would take both cores from the
+server being measured).
 
     .venv/bin/python bench/bench_sessions.py [--sessions 30] [--seconds 60] [--paused]
 """
@@ -177,9 +178,11 @@ async def measure(url: str, server_pid: int, sessions: int, seconds: float,
                   paused: bool) -> dict[str, Any]:
     texts = tf_texts()
     clients = [Client(url, texts, student_address(k)) for k in range(sessions)]
+    opened = time.monotonic()
     for client in clients:
         client.connect()
     ready = await asyncio.gather(*(c.start() for c in clients))
+    joined_s = time.monotonic() - opened
     if not all(ready):
         raise RuntimeError(f"{ready.count(False)} of {sessions} sessions never showed a result")
     if paused:
@@ -209,7 +212,7 @@ async def measure(url: str, server_pid: int, sessions: int, seconds: float,
         client.close()
     return {"latencies": latencies, "errors": [e for c in clients for e in c.errors],
             "memory_mb": memory, "frame_rates": frame_rates, "server_cpu": cpu[0],
-            "workers_cpu": cpu[1]}
+            "workers_cpu": cpu[1], "joined_s": joined_s}
 
 
 def run(sessions: int = SESSIONS, seconds: float = 60.0,
@@ -231,12 +234,15 @@ def run(sessions: int = SESSIONS, seconds: float = 60.0,
         "case": f"explorer: {sessions} sessions, 1 change/s each for {seconds:g} s, playback "
                 f"{'paused' if paused else 'on'}",
         "unit": "s", "samples": m["latencies"], "target": TARGET_S, "veto": veto,
-        "note": f"websocket clients on flexarm serve, {playback}; {len(m['latencies'])} "
-                f"updates, {len(errors)} errors; server CPU {m['server_cpu']:.0%} of a core, "
-                f"its simulation workers {m['workers_cpu']:.0%}; server RSS {memory[0]:.0f} → "
-                f"{memory[-1]:.0f} MB ({growth:+.1%} in the second half)",
+        "note": f"websocket clients on flexarm serve, {playback}; all {sessions}, opened at "
+                f"once, showed their first run after {m['joined_s']:.1f} s; "
+                f"{len(m['latencies'])} updates, {len(errors)} errors; server CPU "
+                f"{m['server_cpu']:.0%} of a core, its simulation workers "
+                f"{m['workers_cpu']:.0%}; server RSS {memory[0]:.0f} → {memory[-1]:.0f} MB "
+                f"({growth:+.1%} in the second half)",
         "extra": {"errors": errors[:20], "rss_mb": memory, "frames_per_s": frame_rates,
-                  "server_cpu_cores": m["server_cpu"], "workers_cpu_cores": m["workers_cpu"]},
+                  "server_cpu_cores": m["server_cpu"], "workers_cpu_cores": m["workers_cpu"],
+                  "joined_s": m["joined_s"]},
     }
 
 
