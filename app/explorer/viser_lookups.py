@@ -21,7 +21,7 @@ from __future__ import annotations
 import threading
 import typing
 import zipfile
-from functools import cache
+from functools import cache, cached_property
 from typing import Any
 
 import viser._gui_api
@@ -50,12 +50,11 @@ def property_types(kind: type) -> dict[str, Any]:
     return typing.get_type_hints(kind)
 
 
-def _prop_hints(handle: AssignablePropsBase) -> dict[str, Any]:
-    return property_types(type(handle._impl.props))
-
-
 def share_viser_lookups() -> None:
-    """Make viser take icons from svg_from_icon and property types from property_types."""
+    """Make viser take icons from svg_from_icon and property types from property_types (kept
+    by each control, as viser keeps its own)."""
     for module in (viser._icons, viser._gui_api, viser._gui_handles):
         module.svg_from_icon = svg_from_icon  # type: ignore[attr-defined]
-    AssignablePropsBase._prop_hints = property(_prop_hints)  # type: ignore[assignment]
+    hints = cached_property(lambda handle: property_types(type(handle._impl.props)))
+    hints.__set_name__(AssignablePropsBase, "_prop_hints")
+    AssignablePropsBase._prop_hints = hints  # type: ignore[assignment]
