@@ -370,14 +370,17 @@ def serve(
     playback = PlaybackClock()
 
     def new_session(client: viser.ClientHandle) -> Session:
-        session = Session(client, choice, executor, playback,
-                          None if rerun == "off" else stream, simulations.new_lane(), start,
-                          Connection(server, client.client_id), not hide_answers, classroom)
-        viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
-        if viewer is not None:
-            session.downloads.link_viewer(viewer)
-        if shared:
-            add_class_address(client.gui, url(first_host, server.get_port()))
+        # The tab's controls go out together: each message queued outside an atomic block
+        # wakes viser's event loop, which took half of a tab's build (73 ms against 34).
+        with client.atomic():
+            session = Session(client, choice, executor, playback,
+                              None if rerun == "off" else stream, simulations.new_lane(), start,
+                              Connection(server, client.client_id), not hide_answers, classroom)
+            viewer = rerun_output.viewer_link(browser_host(server, client) or first_host)
+            if viewer is not None:
+                session.downloads.link_viewer(viewer)
+            if shared:
+                add_class_address(client.gui, url(first_host, server.get_port()))
         return session
 
     tabs = Tabs(new_session, partial(tab_address, server), tabs_per_address)
