@@ -681,8 +681,8 @@ def test_viser_makes_its_icon_and_property_lookups_once(monkeypatch) -> None:
     types viser's own lookups give, the icons' zip is opened at most once for all of them, and
     the types of a kind of control are worked out once for every control of the kind."""
     icons = (viser.Icon.PLAYER_PLAY, viser.Icon.SEND, viser.Icon.TRASH, viser.Icon.QRCODE)
-    own_svg = viser._icons.svg_from_icon.__wrapped__  # viser's own lookup, uncached
-    expected = {icon: own_svg(icon) for icon in icons}
+    with zipfile.ZipFile(viser._icons.ICONS_DIR / "tabler-icons.zip") as shipped:
+        expected = {icon: shipped.read(f"{icon}.svg").decode("utf-8") for icon in icons}
     share_viser_lookups()
     opened: list[object] = []
     real_zip = zipfile.ZipFile

@@ -30,18 +30,19 @@ import viser._icons
 from viser._assignable_props_api import AssignablePropsBase
 
 ICONS_ZIP = viser._icons.ICONS_DIR / "tabler-icons.zip"
-_opened: list[zipfile.ZipFile] = []  # the zip, once opened
-_reading = threading.Lock()  # one read of the zip at a time
+_reading = threading.Lock()  # one read of the zip at a time (opening it the first)
+
+
+@cache
+def _icons_zip() -> zipfile.ZipFile:
+    return zipfile.ZipFile(ICONS_ZIP)
 
 
 @cache
 def svg_from_icon(icon_name: str) -> str:
     """The SVG of an icon, as viser's own function returns it."""
-    with _reading:
-        if not _opened:
-            _opened.append(zipfile.ZipFile(ICONS_ZIP))
-        with _opened[0].open(f"{icon_name}.svg") as icon_file:
-            return icon_file.read().decode("utf-8")
+    with _reading, _icons_zip().open(f"{icon_name}.svg") as icon_file:
+        return icon_file.read().decode("utf-8")
 
 
 @cache
