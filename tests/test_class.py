@@ -230,3 +230,36 @@ def test_serve_prints_a_random_secret_that_works_and_refuses_a_short_given_one(
         with running_tab(served.url) as tab:
             claim_ws(tab, secret)
             tab.find("Send to class")  # its Class tab
+
+
+def test_a_second_tab_given_the_secret_takes_the_class_and_the_first_becomes_a_students(
+        served: Served) -> None:
+    notices: list[str] = []
+
+    def noticed(message: dict) -> None:
+        if message["type"] == "NotificationShowMessage":
+            notices.append(message["props"].get("body", ""))
+
+    first = ViserTab(served.url, on_message=noticed)
+    second, student = running_tab(served.url), running_tab(served.url)
+    try:
+        first.wait_for(lambda: "Simulated in" in status_line(first), "the first run")
+        claim_ws(first, SECRET)
+        first.send_update(first.find("Goal"), {"value": "shortest tf"})  # every tab is told
+        claim_ws(second, SECRET)
+        second.find("Send to class")
+        first.wait_for(lambda: first.uuid_of("Send to class") is None, "the old Class tab gone")
+        first.wait_for(lambda: any("Another tab has become the instructor's" in n
+                                   for n in notices), "the old instructor's tab told")
+        assert "on the instructor's class board" in first.text_containing("You are")
+        # The class goes on: a student's named run reaches the new instructor's board.
+        tf = fc.simulate(fc.replace_path(fc.load_preset("paper"), "maneuver.delta", 0.2))
+        student.send_update(student.find("Your name"), {"value": "Ada"})
+        student.send_update(student.find("δ [s]"), {"value": "0.2"})
+        row = f"<td>Ada</td><td>maneuver.delta = 0.2</td><td>{tf.metrics.tf_s:.4f}</td>"
+        second.wait_for(lambda: row in second.text_containing("Class board"),
+                        "Ada's run on the board")
+        assert "board was not updated" not in served.output()
+    finally:
+        for tab in (first, second, student):
+            tab.close()

@@ -258,3 +258,38 @@ def test_the_instructor_is_told_of_new_runs_and_students_only_with_a_challenge(r
     assert student_tab.boards == 0  # nothing of the board is the student's to see
     room.set_challenge(teacher, Challenge("shortest tf"))
     wait_until(lambda: student_tab.boards > 0, "the student told of the challenge")
+
+
+def test_a_tab_that_claims_the_instructor_role_takes_it_and_the_old_one_is_told(room) -> None:
+    first_tab, second_tab = Tab(), Tab()
+    first, second = room.join(first_tab), room.join(second_tab)
+    room.claim(first, SECRET)
+    wait_until(lambda: first_tab.boards > 0, "the first instructor shown the board")
+    told = first_tab.boards
+    assert room.claim(second, SECRET)[0]
+    assert room.is_instructor(second) and not room.is_instructor(first)
+    wait_until(lambda: first_tab.boards > told, "the old instructor's tab told of its role")
+    with pytest.raises(NotInstructorError):
+        room.board(first)
+
+
+class BrokenTab(Tab):
+    """A tab whose update fails (it closed meanwhile, say)."""
+
+    def board_changed(self) -> None:
+        super().board_changed()
+        raise RuntimeError("this tab cannot show the board")
+
+
+def test_a_tab_whose_board_update_fails_leaves_the_board_to_the_others(room, log) -> None:
+    broken_tab, teacher_tab, student_tab = BrokenTab(), Tab(), Tab()
+    broken = room.join(broken_tab)
+    teacher, student = room.join(teacher_tab), room.join(student_tab)
+    room.claim(broken, SECRET)
+    wait_until(lambda: broken_tab.boards > 0, "the failing tab told")
+    room.claim(teacher, SECRET)  # the failing tab is told of its role, and fails again
+    wait_until(lambda: broken_tab.boards > 1, "the failing tab told of its role")
+    for k, delta in enumerate((0.1, 0.2, 0.3), start=1):  # the board goes on for the others
+        room.report(student, run(delta))
+        wait_until(lambda k=k: teacher_tab.boards >= k, f"the instructor told of run {k}")
+    assert any("RuntimeError: this tab cannot show the board" in line for line in log)

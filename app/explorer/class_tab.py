@@ -6,14 +6,15 @@ the locks, the answers, the challenge, the board, the runs shared and the board'
 A student's tab applies what the instructor sends at once, as loading a preset does (its kept
 runs stay), and says what changed in a notification; its locked controls are disabled, and a
 value for one is refused before viser takes it (refusals.py), so a websocket that sends it
-anyway changes nothing.
+anyway changes nothing. A tab that was the instructor's when another gave the secret loses its
+Class tab, with a notification, and is a student's from then on.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from contextlib import AbstractContextManager
+from contextlib import AbstractContextManager, suppress
 from html import escape
 from typing import Any
 
@@ -24,7 +25,16 @@ import viser.uplot
 import flexarm_core as fc
 
 from .. import style
-from .classroom import CONSTRAINTS, GOALS, Answers, BoardRow, Challenge, Classroom, differences
+from .classroom import (
+    CONSTRAINTS,
+    GOALS,
+    Answers,
+    BoardRow,
+    Challenge,
+    Classroom,
+    NotInstructorError,
+    differences,
+)
 from .compare import KeptRunsPanel, default_label
 from .controls import PARAMS, ParamTabs
 from .lessons_tab import HIDE_ANSWER, SHOW_ANSWER, LessonsTab
@@ -33,6 +43,7 @@ from .tab_callbacks import assign
 
 CHANGES_SHOWN = 6  # the values a notification or a board row names, at most
 SENT_TITLE = "From the instructor"  # the notification of a setting sent to the class
+INSTRUCTOR_TITLE = "Instructor"  # the notification of a tab no longer the instructor's
 PATHS = tuple(param.path for param in PARAMS)
 LOCKS = (  # the lock controls: label, the paths it locks
     ("Lock δ", ("maneuver.delta",)),
@@ -216,10 +227,26 @@ class ClassTab:
         """This tab's place in the class and, in the instructor's, the board."""
         if self.member is None:
             return
+        if self.instructor is not None and not self.classroom.is_instructor(self.member):
+            self.step_down()
         with self.updating():
             self.about.content = self.about_text(self.classroom.name_of(self.member))
             if self.instructor is not None:
-                self.instructor.show()
+                # (another tab may claim the role meanwhile: this one is told, Classroom.claim,
+                # and steps down then)
+                with suppress(NotInstructorError):
+                    self.instructor.show()
+
+    def step_down(self) -> None:
+        """Another tab has become the instructor's: this one's Class tab goes, and the class's
+        locks hold in it as in any student's."""
+        assert self.instructor is not None and self.member is not None
+        with self.updating():
+            self.instructor.tab.remove()
+        self.instructor = None
+        self.locks(self.classroom.locked_for(self.member))
+        self.notify(INSTRUCTOR_TITLE, "Another tab has become the instructor's: this tab is a "
+                                      "student's now.")
 
     def about_text(self, name: str) -> str:
         if self.instructor is not None:
@@ -250,7 +277,8 @@ class InstructorTab:
         assert part.member is not None
         self.member = part.member
         self.shared: dict[str, int] = {}
-        with part.tabs.add_tab("Class", viser.Icon.USERS):
+        self.tab = part.tabs.add_tab("Class", viser.Icon.USERS)
+        with self.tab:
             gui.add_markdown("Everything here reaches the students' tabs: they keep their own "
                              "kept runs. Names come from their *Your name* boxes.")
             self.send = gui.add_button("Send to class", icon=viser.Icon.SEND,

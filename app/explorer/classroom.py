@@ -53,7 +53,7 @@ class Listener(Protocol):
     def locks(self, paths: frozenset[str]) -> None: ...  # these fields are locked now
     def answers(self, mode: Answers) -> None: ...
     def shown_run(self, label: str, result: fc.SimResult) -> None: ...  # keep it
-    def board_changed(self) -> None: ...  # a row, a rank or the challenge changed
+    def board_changed(self) -> None: ...  # a row, a rank, the challenge or its role changed
 
 
 @dataclass(frozen=True)
@@ -262,7 +262,9 @@ class Classroom:
             self.attempts.append(now)
             right = hmac.compare_digest(attempt.encode(), self.secret)
             if right:
-                self.instructor = member
+                previous, self.instructor = self.instructor, member
+                if previous in self.members and previous != member:
+                    self.dirty.add(previous)  # its tab is a student's now: it is told
             self.log(f"flexarm explorer: {m.shown_name}'s tab "
                      + ("is the instructor's" if right else "gave a wrong instructor secret"))
         if not right:
@@ -460,8 +462,13 @@ class Classroom:
                              if n in self.members]
                 self.dirty = set()
             for listener in listeners:
-                if listener is not None:
+                if listener is None:
+                    continue
+                try:
                     listener.board_changed()
+                except Exception as exc:  # one tab's failure leaves the board to the others
+                    self.log(f"flexarm explorer: a tab's class board was not updated: "
+                             f"{type(exc).__name__}: {exc}")
             time.sleep(BOARD_EVERY_S)
 
 
