@@ -252,6 +252,7 @@ def test_a_second_tab_given_the_secret_takes_the_class_and_the_first_becomes_a_s
         first.wait_for(lambda: any("Another tab has become the instructor's" in n
                                    for n in notices), "the old instructor's tab told")
         assert "on the instructor's class board" in first.text_containing("You are")
+        first.wait_for(lambda: "instructor's" not in status_line(first), "its status line")
         # The class goes on: a student's named run reaches the new instructor's board.
         tf = fc.simulate(fc.replace_path(fc.load_preset("paper"), "maneuver.delta", 0.2))
         student.send_update(student.find("Your name"), {"value": "Ada"})

@@ -245,6 +245,7 @@ class ClassTab:
             self.instructor.tab.remove()
         self.instructor = None
         self.locks(self.classroom.locked_for(self.member))
+        self.tell(None, "")  # not the instructor's, as the status line may say
         self.notify(INSTRUCTOR_TITLE, "Another tab has become the instructor's: this tab is a "
                                       "student's now.")
 
