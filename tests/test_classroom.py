@@ -274,11 +274,15 @@ def test_a_tab_that_claims_the_instructor_role_takes_it_and_the_old_one_is_told(
 
 
 class BrokenTab(Tab):
-    """A tab whose update fails (it closed meanwhile, say)."""
+    """A tab whose updates fail (it closed meanwhile, say)."""
 
     def board_changed(self) -> None:
         super().board_changed()
         raise RuntimeError("this tab cannot show the board")
+
+    def sent(self, config: fc.Config, what: str) -> None:
+        super().sent(config, what)
+        raise RuntimeError("this tab cannot load the setting")
 
 
 def test_a_tab_whose_board_update_fails_leaves_the_board_to_the_others(room, log) -> None:
@@ -293,3 +297,14 @@ def test_a_tab_whose_board_update_fails_leaves_the_board_to_the_others(room, log
         room.report(student, run(delta))
         wait_until(lambda k=k: teacher_tab.boards >= k, f"the instructor told of run {k}")
     assert any("RuntimeError: this tab cannot show the board" in line for line in log)
+
+
+def test_a_setting_sent_reaches_the_tabs_after_one_that_fails(room, log) -> None:
+    teacher = room.join(Tab())
+    first, broken, last = Tab(), BrokenTab(), Tab()
+    for tab in (first, broken, last):
+        room.join(tab)
+    room.claim(teacher, SECRET)
+    assert room.send(teacher, with_delta(0.2), "δ = 0.2") == 3
+    assert [len(tab.settings) for tab in (first, broken, last)] == [1, 1, 1]
+    assert any("RuntimeError: this tab cannot load the setting" in line for line in log)

@@ -56,6 +56,19 @@ class Listener(Protocol):
     def board_changed(self) -> None: ...  # a row, a rank, the challenge or its role changed
 
 
+def tell_each(listeners: Iterable[Listener | None], what: Callable[[Listener], None],
+              log: Callable[[str], None]) -> None:
+    """what(tab) for each tab's listener (None: a tab gone): one tab's failure (a bug, or a
+    tab closing meanwhile) is logged and leaves the others theirs."""
+    for listener in listeners:
+        if listener is None:
+            continue
+        try:
+            what(listener)
+        except Exception as exc:
+            log(f"flexarm explorer: a tab missed news of the class: {type(exc).__name__}: {exc}")
+
+
 @dataclass(frozen=True)
 class RunSummary:
     """What the board holds of one run: its configuration and the metrics it shows."""
@@ -286,8 +299,7 @@ class Classroom:
             self._check_instructor(member)
             self.sent = config
             listeners = self._listeners(but=member)
-        for listener in listeners:
-            listener.sent(config, what)
+        tell_each(listeners, lambda tab: tab.sent(config, what), self.log)
         self._board_changed(instructor_only=True)
         return len(listeners)
 
@@ -297,16 +309,14 @@ class Classroom:
             self._check_instructor(member)
             self.locked = frozenset(paths) & frozenset(self.paths)
             locked, listeners = self.locked, self._listeners(but=member)
-        for listener in listeners:
-            listener.locks(locked)
+        tell_each(listeners, lambda tab: tab.locks(locked), self.log)
 
     def set_answers(self, member: int, mode: Answers) -> None:
         with self.lock:
             self._check_instructor(member)
             self.answer_mode = mode
             listeners = self._listeners(but=member)
-        for listener in listeners:
-            listener.answers(mode)
+        tell_each(listeners, lambda tab: tab.answers(mode), self.log)
 
     def set_challenge(self, member: int, challenge: Challenge | None) -> None:
         with self.lock:
@@ -353,8 +363,7 @@ class Classroom:
                 raise KeyError(student)
             label = clean_label(f"{self.members[student].shown_name}: {shared[0]}")
             listeners = self._listeners()
-        for listener in listeners:
-            listener.shown_run(label, shared[1])
+        tell_each(listeners, lambda tab: tab.shown_run(label, shared[1]), self.log)
         return label
 
     # The board ----------------------------------------------------------------------------
@@ -461,14 +470,7 @@ class Classroom:
                 listeners = [self.members[n].listener for n in self.dirty
                              if n in self.members]
                 self.dirty = set()
-            for listener in listeners:
-                if listener is None:
-                    continue
-                try:
-                    listener.board_changed()
-                except Exception as exc:  # one tab's failure leaves the board to the others
-                    self.log(f"flexarm explorer: a tab's class board was not updated: "
-                             f"{type(exc).__name__}: {exc}")
+            tell_each(listeners, lambda tab: tab.board_changed(), self.log)
             time.sleep(BOARD_EVERY_S)
 
 
