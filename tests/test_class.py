@@ -22,7 +22,7 @@ from test_browser import (
 from viser_client import ViserTab, running_tab, status_line
 
 import flexarm_core as fc
-from app.explorer.classroom import ATTEMPTS_PER_TAB
+from app.explorer.classroom import ATTEMPTS_PER_TAB, MISSED_NEWS
 
 SECRET = "lab-computer-secret-42"
 # No 3D view: three tabs drawing it with software WebGL leave Chromium no idle frame for a
@@ -260,7 +260,8 @@ def test_a_second_tab_given_the_secret_takes_the_class_and_the_first_becomes_a_s
         row = f"<td>Ada</td><td>maneuver.delta = 0.2</td><td>{tf.metrics.tf_s:.4f}</td>"
         second.wait_for(lambda: row in second.text_containing("Class board"),
                         "Ada's run on the board")
-        assert "board was not updated" not in served.output()
+        log = served.output()  # (the class's lines are in it: both claims)
+        assert log.count("tab is the instructor's") == 2 and MISSED_NEWS not in log
     finally:
         for tab in (first, second, student):
             tab.close()

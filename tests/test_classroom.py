@@ -20,6 +20,7 @@ from app.explorer.classroom import (
     ATTEMPTS_PER_TAB,
     LEFT_FOR_S,
     MAX_STUDENTS,
+    MISSED_NEWS,
     RUNS_PER_STUDENT,
     Challenge,
     Classroom,
@@ -296,7 +297,8 @@ def test_a_tab_whose_board_update_fails_leaves_the_board_to_the_others(room, log
     for k, delta in enumerate((0.1, 0.2, 0.3), start=1):  # the board goes on for the others
         room.report(student, run(delta))
         wait_until(lambda k=k: teacher_tab.boards >= k, f"the instructor told of run {k}")
-    assert any("RuntimeError: this tab cannot show the board" in line for line in log)
+    assert any(f"{MISSED_NEWS}: RuntimeError: this tab cannot show the board" in line
+               for line in log)
 
 
 def test_a_setting_sent_reaches_the_tabs_after_one_that_fails(room, log) -> None:
@@ -307,4 +309,5 @@ def test_a_setting_sent_reaches_the_tabs_after_one_that_fails(room, log) -> None
     room.claim(teacher, SECRET)
     assert room.send(teacher, with_delta(0.2), "δ = 0.2") == 3
     assert [len(tab.settings) for tab in (first, broken, last)] == [1, 1, 1]
-    assert any("RuntimeError: this tab cannot load the setting" in line for line in log)
+    assert any(f"{MISSED_NEWS}: RuntimeError: this tab cannot load the setting" in line
+               for line in log)

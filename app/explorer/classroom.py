@@ -56,6 +56,9 @@ class Listener(Protocol):
     def board_changed(self) -> None: ...  # a row, a rank, the challenge or its role changed
 
 
+MISSED_NEWS = "a tab missed news of the class"  # how the log says one failed (tell_each)
+
+
 def tell_each(listeners: Iterable[Listener | None], what: Callable[[Listener], None],
               log: Callable[[str], None]) -> None:
     """what(tab) for each tab's listener (None: a tab gone): one tab's failure (a bug, or a
@@ -66,7 +69,7 @@ def tell_each(listeners: Iterable[Listener | None], what: Callable[[Listener], N
         try:
             what(listener)
         except Exception as exc:
-            log(f"flexarm explorer: a tab missed news of the class: {type(exc).__name__}: {exc}")
+            log(f"flexarm explorer: {MISSED_NEWS}: {type(exc).__name__}: {exc}")
 
 
 @dataclass(frozen=True)
