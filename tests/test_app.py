@@ -31,6 +31,8 @@ import flexarm_core as fc
 from app import style
 from app.chart_data import CHARTS
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
+from app.explorer.class_tab import PATHS as CLASS_PATHS
+from app.explorer.classroom import Classroom
 from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
@@ -137,15 +139,16 @@ def held_runs(monkeypatch: pytest.MonkeyPatch) -> Iterator[HeldRuns]:
 
 @pytest.fixture
 def new_session(executor: ThreadPoolExecutor,
-                playback: PlaybackClock) -> Iterator[Callable[[], Session]]:
+                playback: PlaybackClock) -> Iterator[Callable[..., Session]]:
     """Makes sessions, each on its own in-process viser server (whose GUI and scene stand in
-    for one tab's), on a free loopback port."""
+    for one tab's), on a free loopback port; in a class if given one."""
     servers: list[viser.ViserServer] = []
     sessions: list[Session] = []
 
-    def make() -> Session:
+    def make(classroom: Classroom | None = None) -> Session:
         servers.append(viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False))
-        sessions.append(Session(servers[-1], "paper", executor, playback))
+        sessions.append(Session(servers[-1], "paper", executor, playback,
+                                classroom=classroom))
         wait_idle(sessions[-1])
         return sessions[-1]
 
@@ -1599,6 +1602,25 @@ def test_loading_presets_faster_than_a_person_does_is_refused(new_session, simul
     wait_idle(session)
     assert "Not loaded: a tab loads at most 4 presets" in shown_status(session)
     assert len(simulations) <= 1 + 10  # the first run, then at most the burst's loads
+
+
+def test_a_students_own_loads_never_refuse_the_setting_the_instructor_sends(
+        new_session) -> None:
+    room = Classroom("lab-computer-secret-42", fc.load_preset("paper"), CLASS_PATHS)
+    teacher, student = new_session(room), new_session(room)
+    teacher.class_tab.secret.value = "lab-computer-secret-42"
+    click(teacher.class_tab.become)
+    set_delta(teacher, 0.3)
+    for _ in range(20):  # the student's loads used up
+        student.presets.load_preset("de-luca-siciliano-1991")
+    click(teacher.class_tab.instructor.send)
+    wait_idle(student)
+    assert student.controls.params["maneuver.delta"].value == 0.3
+    assert "Not loaded" not in shown_status(student)
+    assert f"tf = {fc.simulate(teacher.config).metrics.tf_s:.4f} s" in \
+        student.controls.metrics.content
+    click(teacher.class_tab.instructor.send)  # again at once: the class takes one at a time
+    assert "Not sent: the class takes a setting at most every 0.5 s" in shown_status(teacher)
 
 
 def test_a_run_that_settles_before_tf_says_what_that_means() -> None:

@@ -22,9 +22,11 @@ from app.explorer.classroom import (
     MAX_STUDENTS,
     MISSED_NEWS,
     RUNS_PER_STUDENT,
+    SEND_GAP_S,
     Challenge,
     Classroom,
     NotInstructorError,
+    TooSoonError,
 )
 from app.labels import MAX_LABEL_CHARS
 
@@ -311,3 +313,17 @@ def test_a_setting_sent_reaches_the_tabs_after_one_that_fails(room, log) -> None
     assert [len(tab.settings) for tab in (first, broken, last)] == [1, 1, 1]
     assert any(f"{MISSED_NEWS}: RuntimeError: this tab cannot load the setting" in line
                for line in log)
+
+
+def test_settings_are_sent_at_most_every_send_gap(room, clock) -> None:
+    student_tab = Tab()
+    teacher, _ = room.join(Tab()), room.join(student_tab)
+    room.claim(teacher, SECRET)
+    assert room.send(teacher, with_delta(0.2), "δ = 0.2") == 1
+    clock.now += 0.9 * SEND_GAP_S
+    with pytest.raises(TooSoonError):  # each is a load and a run in every tab
+        room.send(teacher, with_delta(0.3), "δ = 0.3")
+    assert room.setting() == with_delta(0.2)
+    clock.now += 0.1 * SEND_GAP_S
+    assert room.send(teacher, with_delta(0.3), "δ = 0.3") == 1
+    assert [what for _, what in student_tab.settings] == ["δ = 0.2", "δ = 0.3"]

@@ -33,6 +33,7 @@ from .classroom import (
     Challenge,
     Classroom,
     NotInstructorError,
+    TooSoonError,
     differences,
 )
 from .compare import KeptRunsPanel, default_label
@@ -66,12 +67,12 @@ def listed(changes: list[str]) -> str:
 
 class ClassTab:
     """One tab's part of the class. It reaches the tab through `state()` (its configuration
-    and result on screen), `load(choice, config)` (Session.show_config), `tell(kind, text)`
-    and `updating()`, and the parts it works with: the tab's value controls (to disable the
-    locked ones), its refusals (to refuse values for them), its kept runs (a run shown to the
-    class is kept there; "Share with class" shares the one chosen there) and its lessons (the
-    answers, and which step the instructor sends). `start()` joins the class, once the tab is
-    complete; `close()` leaves it."""
+    and result on screen), `load(choice, config)` (Session.show_config, for the class's
+    settings), `tell(kind, text)` and `updating()`, and the parts it works with: the tab's
+    value controls (to disable the locked ones), its refusals (to refuse values for them),
+    its kept runs (a run shown to the class is kept there; "Share with class" shares the one
+    chosen there) and its lessons (the answers, and which step the instructor sends).
+    `start()` joins the class, once the tab is complete; `close()` leaves it."""
 
     def __init__(self, gui: viser.GuiApi, tabs: viser.GuiTabGroupHandle,
                  client: viser.ClientHandle | viser.ViserServer, classroom: Classroom | None,
@@ -341,7 +342,11 @@ class InstructorTab:
         step = self.part.lessons.step_shown(config)
         what = (f"lesson {step[0].number}, step {step[1]}" if step is not None
                 else default_label(config))
-        count = self.part.classroom.send(self.member, config, what)
+        try:
+            count = self.part.classroom.send(self.member, config, what)
+        except TooSoonError as exc:
+            self.part.tell("error", f"Not sent: {exc}.")
+            return
         self.part.tell("ok", f"Sent “{what}” to {count} tab{'s' if count != 1 else ''}.")
 
     def set_challenge(self) -> None:

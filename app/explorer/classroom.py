@@ -39,11 +39,16 @@ ATTEMPTS_PER_TAB = 3  # instructor secrets a tab may try within ATTEMPT_WINDOW_S
 ATTEMPTS_PER_SERVER = 10  # the same for all the tabs together
 ATTEMPT_WINDOW_S = 60.0
 BOARD_EVERY_S = 0.5  # a tab is told the board changed at most this often [s]
+SEND_GAP_S = 0.5  # settings sent at most this often: each is a load and a run in every tab [s]
 Answers = Literal["choice", "shown", "hidden"]  # each student's choice, or the class's
 
 
 class NotInstructorError(PermissionError):
     """A tab that is not the instructor's asked for what only the instructor may do."""
+
+
+class TooSoonError(RuntimeError):
+    """A setting sent within SEND_GAP_S of the last."""
 
 
 class Listener(Protocol):
@@ -201,6 +206,7 @@ class Classroom:
         self.joined = 0  # tabs that have joined so far
         self.instructor: int | None = None
         self.sent: fc.Config | None = None  # the last setting sent to the class
+        self.sent_at = -math.inf  # when, by `clock`
         self.locked: frozenset[str] = frozenset()
         self.answer_mode: Answers = "choice"
         self.challenge: Challenge | None = None
@@ -297,10 +303,14 @@ class Classroom:
 
     def send(self, member: int, config: fc.Config, what: str) -> int:
         """The instructor sends a setting (`what` says what it is): every other tab applies
-        it, and tabs that join later start from it. How many tabs it went to."""
+        it, and tabs that join later start from it. How many tabs it went to; TooSoonError
+        within SEND_GAP_S of the last."""
         with self.lock:
             self._check_instructor(member)
-            self.sent = config
+            now = self.clock()
+            if now - self.sent_at < SEND_GAP_S:
+                raise TooSoonError(f"the class takes a setting at most every {SEND_GAP_S:g} s")
+            self.sent, self.sent_at = config, now
             listeners = self._listeners(but=member)
         tell_each(listeners, lambda tab: tab.sent(config, what), self.log)
         self._board_changed(instructor_only=True)

@@ -24,6 +24,7 @@ option) is refused before viser takes it (`screen`); the status line names it.
 
 from __future__ import annotations
 
+import functools
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -62,7 +63,9 @@ from .typed_numbers import TypedNumbers
 
 SETTLED_S = 1.0  # a result on screen this long unchanged goes to `on_result` (Rerun) [s]
 CHECK_S = 1.0  # the tab's connection is checked this often (outbound.py) [s]
-LOADS_PER_S = 4  # presets, settings files and lesson steps a tab loads a second, at most
+# Presets, settings files and lesson steps a tab loads a second, at most: each sets every control
+# in the tab. The class's settings are not counted (Classroom.send bounds the instructor's).
+LOADS_PER_S = 4
 
 
 def in_range(path: str, value: Any) -> bool:
@@ -141,8 +144,9 @@ class Session:
         self.kept_runs.controls.show_arms.on_update(lambda _: self.player.request_redraw())
         self.kept_runs.controls.show_references.on_update(lambda _: self.show_runs())
         self.class_tab = ClassTab(gui, tabs, client, classroom, values, self.refusals,
-                                  self.kept_runs, self.lessons, self._state, self.show_config,
-                                  self.tell, self.updating_tab)
+                                  self.kept_runs, self.lessons, self._state,
+                                  functools.partial(self.show_config, from_class=True), self.tell,
+                                  self.updating_tab)
         self.downloads = Downloads(gui, client, self.runs, self.runner.run,
                                    lambda: (self.result, self.kept_runs.label(),
                                             self.kept_runs.kept), self.tell, connection,
@@ -214,11 +218,10 @@ class Session:
         self.typed.show(path, in_effect)
         self.show_status()
 
-    def show_config(self, choice: str | None, config: fc.Config) -> None:
+    def show_config(self, choice: str | None, config: fc.Config, from_class: bool = False) -> None:
         """Every value from a configuration into the controls (and the preset dropdown set to
-        `choice`, if given, without loading it again), then one run; at most LOADS_PER_S a
-        second (each sets every control in the tab)."""
-        if not self.loads.allows():
+        `choice`, if given), then one run; at most LOADS_PER_S a second unless `from_class`."""
+        if not from_class and not self.loads.allows():
             self.tell("error", f"Not loaded: a tab loads at most {LOADS_PER_S} presets, "
                                "settings files or lesson steps a second.")
             return
