@@ -49,12 +49,9 @@ from flexarm_core.model import build_model
 from flexarm_core.reference import plan_reference
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))  # see viser_client.py
+from conftest import CHROMIUM, CHROMIUM_ARGS  # the tests' browser, as they run it
 from serving import serve_flexarm
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run",
-                 "--disable-quic"]
 FIRST_LOAD_MS = 180_000  # software WebGL is slow to start, more so with many tabs
 UPDATE_MS = 30_000
 TARGET_LATENCY_S = 0.250
