@@ -1,7 +1,7 @@
 """Two lookups viser makes for every control of every tab, made once for the server.
 
 - An icon's SVG: viser reads it from its zip of the tabler icons (1.9 MB, some 5,000 files),
-  opening the zip anew for each icon (54 ms on this 2-core machine: the zip's directory is read
+  opening the zip anew for each icon (54 ms on a 2-core machine: the zip's directory is read
   every time) and keeping the last 32 it read. A tab of the explorer shows 21 icons, so its
   first tab took a second longer to build, and every tab opened before the first had finished
   (a class joining at once) read them all again.
