@@ -195,6 +195,29 @@ def test_failures_are_the_tabs_to_show_and_the_queue_goes_on(executor) -> None:
     assert tab.done[-1] == "tab 0.15"
 
 
+def test_a_fault_in_showing_a_run_is_said_and_the_next_runs_are_made(executor) -> None:
+    runs, tab = FakeRuns(), Tab()
+    queue: RunQueue
+
+    def done(outcome: object, _: float) -> None:
+        tab.done.append(outcome)
+        if len(tab.done) == 1:
+            raise RuntimeError("a fault in showing the first run")
+
+    def changed() -> None:
+        if not queue.running:
+            tab.idle.set()
+
+    queue = RunQueue(executor, runs.run("tab"), done, changed, tab.faults.append)
+    queue.request(config(0.1))
+    wait_idle(queue, tab)
+    assert [str(x) for x in tab.faults] == ["a fault in showing the first run"]
+    tab.idle.clear()
+    queue.request(config(0.2))  # the queue still makes the tab's runs
+    wait_idle(queue, tab)
+    assert tab.done == ["tab 0.1", "tab 0.2"] and len(tab.faults) == 1
+
+
 def test_tabs_take_turns_on_a_shared_executor(executor) -> None:
     """A tab with a long group of runs holds the only worker for one run at a time: another
     tab's run goes in between."""

@@ -102,8 +102,8 @@ class RunQueue:
 
     `simulate(config, budget)` makes a requested run, and `done(result or exception, seconds)`
     hears how it went; `changed()` is called whenever `running` or a group's progress may have
-    changed, and `fault(exception)` if a group's `ran` raised (the queue goes on). Groups are
-    taken in the order of `kinds` (a comparison before a sweep's next run, say)."""
+    changed, and `fault(exception)` if `done` or a group's `ran` raised (the queue goes on).
+    Groups are taken in the order of `kinds` (a comparison before a sweep's next run, say)."""
 
     def __init__(self, executor: Executor,
                  simulate: Callable[[fc.Config, fc.RunBudget | None], fc.SimResult],
@@ -183,7 +183,7 @@ class RunQueue:
             self.running = (pending is not None or job is not None) and not self.closed
             running = self.running
         if not running:
-            self.changed()
+            self._told(self.changed)
             return
         if pending is not None:
             start = time.perf_counter()
@@ -191,7 +191,8 @@ class RunQueue:
                 outcome: fc.SimResult | Exception = self.simulate(*pending)
             except Exception as exc:  # any failure is the tab's to show
                 outcome = exc
-            self.done(outcome, time.perf_counter() - start)
+            if not self._told(self.done, outcome, time.perf_counter() - start):
+                self._told(self.changed)
         elif job is not None:
             batch, index, item = job
             try:
@@ -199,9 +200,16 @@ class RunQueue:
             except Exception as exc:  # a row of the group, not a failure of the tab
                 made = exc
             batch.finished += 1
-            try:
-                batch.ran(batch, index, made)
-            except Exception as exc:  # a fault in showing it: said, and the tab goes on
-                self.fault(exc)
-            self.changed()
+            self._told(batch.ran, batch, index, made)
+            self._told(self.changed)
         self.executor.submit(self._run_next)
+
+    def _told(self, tell: Callable[..., None], *args: Any) -> bool:
+        """tell(*args), and whether it went through: a fault in it (in showing a run, say) is
+        said, and the queue goes on."""
+        try:
+            tell(*args)
+        except Exception as exc:
+            self.fault(exc)
+            return False
+        return True
