@@ -37,7 +37,7 @@ from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
 from app.explorer.outbound import MAX_UNREAD_BYTES
-from app.explorer.playback import FRAME_S, PLAYBACK_SHARE, PlaybackClock
+from app.explorer.playback import FAILED_TICKS, FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
 from app.explorer.scene import PLANE_Z, fit_between_panels, fitted_view, starting_view
@@ -544,24 +544,25 @@ def test_other_sessions_keep_playing_while_one_runs(new_session, held_runs) -> N
 
 
 class FakeSession:
-    """Stands in for a Session on a PlaybackClock: each tick takes `cost` seconds."""
+    """Stands in for a Session on a PlaybackClock: each tick takes `cost` seconds, and the
+    first `fails` ticks raise."""
 
-    def __init__(self, cost: float, fails: bool = False) -> None:
+    def __init__(self, cost: float, fails: int = 0) -> None:
         self.cost, self.fails = cost, fails
         self.ticks: list[tuple[float, float]] = []  # (now, dt)
-        self.closed = False
+        self.told: list[tuple[str | None, str]] = []  # what its status line was told
 
     def tick(self, now: float, dt: float) -> None:
         self.ticks.append((now, dt))
         time.sleep(self.cost)
-        if self.fails:
+        if len(self.ticks) <= self.fails:
             raise ValueError("a broken session")
 
-    def close(self) -> None:
-        self.closed = True
+    def tell(self, kind: str | None, text: str = "") -> None:
+        self.told.append((kind, text))
 
 
-def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -> None:
+def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time() -> None:
     # How many frames a second it draws, idle and under load, is `make bench`'s to measure
     # (bench.py, the playback clock rows); here, what holds however slow the machine is.
     clock = PlaybackClock()
@@ -580,16 +581,79 @@ def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time(capsys) -
     assert len(ticks) >= 8
     dts = [dt for _, dt in ticks[1:]]
     assert sum(dts) == pytest.approx(ticks[-1][0] - ticks[0][0], rel=1e-9)  # real time
-    broken = FakeSession(0.0, fails=True)
-    clock.add(broken)
-    wait_until(lambda: broken.closed, "the broken session to be closed")
-    assert broken.closed and broken not in clock.sessions
-    assert "a broken session" in capsys.readouterr().err
-    count = len(light.ticks)
-    wait_until(lambda: len(light.ticks) > count, "the others' next frame")
-    assert len(light.ticks) > count  # the others go on
     for session in (light, *heavy):
         clock.remove(session)
+
+
+def test_a_failing_tick_costs_its_tab_a_frame_and_failing_ones_its_playback(capsys) -> None:
+    clock = PlaybackClock()
+    light, hiccup, broken = FakeSession(0.0), FakeSession(0.0, fails=1), FakeSession(0.0, 10**9)
+    for session in (light, hiccup, broken):
+        clock.add(session)
+    wait_until(lambda: broken.told, "the broken session's tab to be told")
+    # One that fails now and then is animated on, and its tab is told nothing.
+    assert len(hiccup.ticks) > 1 and hiccup in clock.sessions and hiccup.told == []
+    # One that keeps failing is stopped after FAILED_TICKS in a row, and says so.
+    assert broken not in clock.sessions and len(broken.ticks) == FAILED_TICKS
+    assert broken.told == [("error", "Playback stopped: ValueError: a broken session. The rest "
+                                     "of this tab still works; reload the page to play again.")]
+    err = capsys.readouterr().err
+    assert err.count("Traceback") == 2  # once for each failing streak, not once a frame
+    assert f"a tab's playback stopped after {FAILED_TICKS} failed frames" in err
+    count = len(light.ticks)
+    wait_until(lambda: len(light.ticks) > count, "the others' next frame")
+    assert light.told == []  # the others go on
+    for session in (light, hiccup):
+        clock.remove(session)
+
+
+class TabConnection:
+    """Stands in for a tab's connection (outbound.Connection): open, or gone."""
+
+    def __init__(self, open_: bool) -> None:
+        self.open = open_
+
+    def unread(self) -> int:
+        return 0
+
+    def is_open(self) -> bool:
+        return self.open
+
+    def close(self, reason: str) -> None:
+        raise AssertionError(f"the tab was closed: {reason}")
+
+
+@pytest.mark.parametrize("connected", [True, False])
+def test_a_tab_whose_frames_fail_says_so_and_still_runs(executor, playback, monkeypatch,
+                                                        connected: bool) -> None:
+    """viser raises RuntimeError for a tab that has closed; from a tab still connected, a
+    fault must not end its session (which would leave the tab open and dead)."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    session = Session(server, "paper", executor, playback,
+                      connection=TabConnection(connected))  # type: ignore[arg-type]
+    try:
+        wait_idle(session)
+
+        def broken(*args: Any) -> None:
+            raise RuntimeError("the arm cannot be drawn")
+
+        monkeypatch.setattr(session.player.arm, "draw", broken)
+        session.player.request_redraw()
+        if not connected:  # the tab has gone: its session ends
+            wait_until(lambda: session.closed, "the session to end")
+            assert session not in playback.sessions
+            return
+        wait_until(lambda: "Playback stopped" in shown_status(session), "the tab to say so")
+        assert shown_status(session).startswith(
+            "Playback stopped: RuntimeError: the arm cannot be drawn. The rest of this tab "
+            "still works; reload the page to play again.")
+        assert not session.closed and session not in playback.sessions
+        set_delta(session, 0.3)  # its runs go on
+        assert session.result.config.maneuver.delta == 0.3
+        assert f"tf = {session.result.metrics.tf_s:.4f} s" in session.controls.metrics.content
+    finally:
+        session.close()
+        server.stop()
 
 
 def test_frequencies_update_with_the_arm(new_session) -> None:

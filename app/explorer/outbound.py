@@ -9,6 +9,9 @@ the last has left (`unread_bytes` small again: downloads.py), and a connection h
 than MAX_UNREAD_BYTES beyond the file it is being sent is closed (`close_connection`), which
 frees its buffers.
 
+`tab_updates` sends a group of updates to a tab and tells the updates refused because the tab
+has closed (its session ends) from a fault while it is still connected (raised, to be said).
+
 Like inbound.py, this reads viser 1.1's private state (`_client_state_from_id`,
 `_live_connections`); tests/test_hostile.py fails if an upgrade moves it.
 """
@@ -16,6 +19,8 @@ Like inbound.py, this reads viser 1.1's private state (`_client_state_from_id`,
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 import viser
 from viser import _messages
@@ -54,7 +59,8 @@ def close_connection(server: viser.ViserServer, client_id: int, reason: str) -> 
 
 
 class Connection:
-    """One tab's connection, as its session sees it: `unread()` and `close(reason)`."""
+    """One tab's connection, as its session sees it: `unread()`, `is_open()` and
+    `close(reason)`."""
 
     def __init__(self, server: viser.ViserServer, client_id: int) -> None:
         self.server, self.client_id = server, client_id
@@ -62,5 +68,24 @@ class Connection:
     def unread(self) -> int:
         return unread_bytes(self.server, self.client_id)
 
+    def is_open(self) -> bool:
+        return self.client_id in self.server.get_clients()
+
     def close(self, reason: str) -> None:
         close_connection(self.server, self.client_id, reason)
+
+
+@contextmanager
+def tab_updates(client: viser.ClientHandle | viser.ViserServer, connection: Connection | None,
+                closed: Callable[[], None]) -> Iterator[None]:
+    """A group of updates to a tab, sent together. viser raises RuntimeError for updates to
+    the handles of a tab that has closed, possibly before its session has been told: closed()
+    then. From a tab still connected it is a fault, and raised for the caller to report (a
+    session closed for it would leave the tab open and dead)."""
+    try:
+        with client.atomic():
+            yield
+    except RuntimeError:
+        if connection is not None and connection.is_open():
+            raise
+        closed()

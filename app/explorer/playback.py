@@ -2,11 +2,14 @@
 
 A single thread ticks every registered session FRAME_S apart. When drawing all of them takes
 longer than PLAYBACK_SHARE of the time, frames come further apart (playback stays in real
-time, with fewer frames) instead of simulations and GUI updates waiting.
+time, with fewer frames) instead of simulations and GUI updates waiting. A tick that raises
+costs its tab that frame (the error is logged); a tab whose ticks keep failing is no longer
+animated, and says so in its status line, while the rest of it goes on working.
 """
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 import traceback
@@ -16,14 +19,17 @@ FRAME_S = 1 / 30  # animation frame period [s]
 PLAYBACK_SHARE = 2 / 3  # under load, frames slow down so drawing takes at most this share of
 # the server's time (the rest is for simulations and GUI updates: a class's runs, one a student
 # every few seconds, need far less; `make soak` measures both)
+FAILED_TICKS = 30  # a tab's ticks failing in a row (a second of frames) stop its playback
+STOPPED = ("Playback stopped: {error}. The rest of this tab still works; reload the page to "
+           "play again.")
 
 
 class Animated(Protocol):
     def tick(self, now: float, dt: float) -> None:
         """Advance by dt seconds to time `now` (perf_counter) and draw if anything changed."""
 
-    def close(self) -> None:
-        """Stop: called when a tick raised."""
+    def tell(self, kind: str | None, text: str = "") -> None:
+        """Say this in the tab's status line ("error": what went wrong)."""
 
 
 class PlaybackClock:
@@ -31,6 +37,7 @@ class PlaybackClock:
 
     def __init__(self) -> None:
         self.sessions: list[Animated] = []
+        self.failed: dict[int, int] = {}  # id(session) -> its ticks failed in a row
         self.lock = threading.Lock()
         self.thread: threading.Thread | None = None
 
@@ -45,6 +52,7 @@ class PlaybackClock:
         with self.lock:
             if session in self.sessions:
                 self.sessions.remove(session)
+            self.failed.pop(id(session), None)
 
     def _run(self) -> None:
         last = time.perf_counter()
@@ -58,8 +66,23 @@ class PlaybackClock:
             for session in sessions:
                 try:
                     session.tick(now, dt)
-                except Exception:  # one broken session must not stop the others' playback
-                    traceback.print_exc()
-                    self.remove(session)
-                    session.close()
+                except Exception as exc:  # one broken session must not stop the others'
+                    self._failed(session, exc)
+                else:
+                    self.failed.pop(id(session), None)
             busy = time.perf_counter() - now
+
+    def _failed(self, session: Animated, exc: Exception) -> None:
+        """A session's tick raised: logged the first time in a row, and its playback stopped
+        (and the tab told) once FAILED_TICKS have in a row."""
+        count = self.failed[id(session)] = self.failed.get(id(session), 0) + 1
+        if count == 1:
+            traceback.print_exc()
+        if count >= FAILED_TICKS:
+            print(f"flexarm explorer: a tab's playback stopped after {count} failed frames: "
+                  f"{type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+            self.remove(session)
+            try:
+                session.tell("error", STOPPED.format(error=f"{type(exc).__name__}: {exc}"))
+            except Exception:  # (its tab has gone meanwhile)
+                traceback.print_exc()

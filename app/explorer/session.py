@@ -27,9 +27,8 @@ from __future__ import annotations
 import functools
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
-from contextlib import contextmanager
 from typing import Any
 
 import viser
@@ -48,7 +47,7 @@ from .downloads import Downloads
 from .handles import Controls
 from .inbound import MessageRate, screen_values
 from .lessons_tab import LessonsTab
-from .outbound import Connection
+from .outbound import Connection, tab_updates
 from .playback import PlaybackClock
 from .player import Player
 from .preset_panel import PresetPanel
@@ -94,6 +93,8 @@ class Session:
         False hides the lessons' answers (serve --hide-answers) unless the instructor shows
         them; the tab joins `classroom` (by default a class of its own)."""
         self.client, self.playback, self.on_result = client, playback, on_result
+        # A group of updates sent together (one to a tab that has closed ends the session):
+        self.updating_tab = functools.partial(tab_updates, client, connection, self.close)
         self.runner = runner or InProcess()
         self.lock = threading.Lock()
         self.closed = False
@@ -334,16 +335,6 @@ class Session:
     def _refused_upload(self, text: str) -> None:
         """An upload refused on viser's event loop: said at the next tick of the clock."""
         self.notice, self.status_stale = ("error", text), True
-
-    @contextmanager
-    def updating_tab(self) -> Iterator[None]:
-        """Send a group of updates to the tab. viser raises RuntimeError for updates to the
-        handles of a tab that has closed, possibly before `close` is called: end the session."""
-        try:
-            with self.client.atomic():
-                yield
-        except RuntimeError:
-            self.close()
 
     # Playback ---------------------------------------------------------------------------
 
