@@ -183,19 +183,22 @@ def case_baseline(cfg: fc.Config, t_eval: np.ndarray, rtol: float, repeats: int,
 
 
 def case_reference(cfg: fc.Config, repeats: int) -> Row:
-    """plan_reference + integrate_reference over the run's duration at simulate()'s step
-    (the model is built outside the timing)."""
+    """plan_reference + integrate_reference over the run's duration at simulate()'s step, as
+    simulate() asks for it (at every step's Gauss stages, and at the steps of its output
+    samples; the model is built outside the timing)."""
     model = build_model(cfg.arm)
     tf = plan_reference(model, cfg.maneuver).tf
-    h, n_steps, _ = simulation.time_grid(model, tf + cfg.simulation.settle,
-                                       cfg.simulation.sample_rate)
+    h, n_steps, stride = simulation.time_grid(model, tf + cfg.simulation.settle,
+                                            cfg.simulation.sample_rate)
 
     def run() -> Any:
-        return integrate_reference(model, plan_reference(model, cfg.maneuver), h, n_steps)
+        return integrate_reference(model, plan_reference(model, cfg.maneuver), h, n_steps,
+                                   every=stride)
 
     samples, _ = timed(run, repeats)
     return Row("rigid reference maneuver alone", "s", samples, TARGET_REFERENCE_S,
-               note=f"plan + integrate, {n_steps} steps of {h * 1e3:g} ms")
+               note=f"plan + integrate, {n_steps} steps of {h * 1e3:g} ms (their stages, "
+                    f"and one step in {stride}: the output samples')")
 
 
 # What a student's changes ask: δ dragged along its slider (in its steps of 0.01 s), and the

@@ -87,15 +87,15 @@ def held_reference(target: np.ndarray, t: np.ndarray) -> Reference:
 
 
 def followed_reference(model: ArmModel, gains: ControllerGains, plan: ReferencePlan, h: float,
-                       n_steps: int) -> tuple[Reference, Reference]:
-    """The reference the controller follows at the step times k h (n_steps + 1,) and at the
-    integrator's stage times (n_steps, 2). A planned maneuver is checked to come to rest at the
+                       n_steps: int, every: int = 1) -> tuple[Reference, Reference]:
+    """The reference the controller follows at the step times k h of every `every`-th step
+    (n_steps / every + 1,) and at the integrator's stage times (n_steps, 2), as
+    integrate_reference gives them. A planned maneuver is checked to come to rest at the
     target (UnreachableTargetError if not)."""
     if control_law(gains).holds_target:
-        t_steps = h * np.arange(n_steps + 1)
-        return (held_reference(plan.theta_target, t_steps),
-                held_reference(plan.theta_target, t_steps[:-1, None] + h * GAUSS_C))
-    steps, stages = integrate_reference(model, plan, h, n_steps)
+        return (held_reference(plan.theta_target, h * every * np.arange(n_steps // every + 1)),
+                held_reference(plan.theta_target, h * (np.arange(n_steps)[:, None] + GAUSS_C)))
+    steps, stages = integrate_reference(model, plan, h, n_steps, every)
     # Follow the reference past the run until it rests, to check where it ends.
     check_reaches_target(plan, resting_angles(model, plan, steps.t[-1], steps.theta[-1],
                                               steps.theta_dot[-1]))

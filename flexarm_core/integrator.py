@@ -865,8 +865,9 @@ def integrate_arm(h: cython.double, n_steps: cython.Py_ssize_t, stride: cython.P
 # with the profile's breakpoints so that each step sees one polynomial piece of Eq. 4 (its
 # jerk jumps at them, and with delta = 0 its acceleration; within a piece a step's first stage
 # is the step before's end, evaluated already). The arm integrator needs the reference at its
-# own, finer step and stage times: there theta and theta' are the quintic Hermite polynomial
-# through the steps' [theta, theta', theta''], and theta'' is Eq. 6 itself at that state
+# own, finer stage times, and a run at the steps of its output and control samples (one step
+# in two at 1 kHz, one in seven in the explorer): there theta and theta' are the quintic
+# Hermite polynomial through the steps' [theta, theta', theta''], and theta'' is Eq. 6 at that state
 # (cos and sin of theta2 from those at the step's start: sincos_near). Against a DOP853
 # solution at rtol 1e-13 this is as accurate as Gauss-Legendre steps of 0.5 ms were on the
 # paper preset (theta 5e-13 rad, theta'' 1e-9 rad/s^2), and more accurate with delta = 0, for
@@ -983,13 +984,17 @@ def _reference_intervals(t0: float, t_end: float, breaks: np.ndarray, kp: float,
 
 
 def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cython.Py_ssize_t,
-                              y0: cython.double[::1], breaks: cython.double[::1],
-                              coefs: cython.double[:, ::1], constants: cython.double[::1],
-                              gauss_c: cython.double[::1]) -> tuple[np.ndarray, np.ndarray]:
+                              every: cython.Py_ssize_t, y0: cython.double[::1],
+                              breaks: cython.double[::1], coefs: cython.double[:, ::1],
+                              constants: cython.double[::1], gauss_c: cython.double[::1]
+                              ) -> tuple[np.ndarray, np.ndarray]:
     """The Eq. 6 rigid arm from y0 at t0 (see above; coefs and constants as
-    rigid_reference_rhs takes them) at the P = n_steps + 1 times t = t0 + k h and at the
-    P = 2 n_steps times t0 + (k + gauss_c[i]) h: for each, one buffer (10 P,) of
-    [theta, theta', theta'', u] (P, 2) each, then R and t (P,) each, every one contiguous."""
+    rigid_reference_rhs takes them) at the P = n_steps / every + 1 times t = t0 + k h of
+    every `every`-th step (every divides n_steps) and at the P = 2 n_steps times
+    t0 + (k + gauss_c[i]) h of every step: for each, one buffer (10 P,) of [theta, theta',
+    theta'', u] (P, 2) each, then R and t (P,) each, every one contiguous."""
+    if every < 1 or n_steps % every != 0:
+        raise ValueError(f"every ({every}) must divide n_steps ({n_steps})")
     ends_array, counts_array, interval_pieces_array = _reference_intervals(
         t0, t0 + n_steps * h, np.asarray(breaks), constants[4], constants[5])
     ends: cython.double[::1] = ends_array
@@ -1010,11 +1015,13 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
     f: cython.double[::1] = np.empty(6)
     # the steps' and the stages' values (see above), written in time order: the step k, then
     # its stages
-    values_array = np.empty(10 * (n_steps + 1) + 20 * n_steps)  # the steps', the stages'
+    n_kept: cython.Py_ssize_t = n_steps // every + 1  # the steps whose values are kept
+    values_array = np.empty(10 * n_kept + 20 * n_steps)  # the steps', the stages'
     values: cython.double[::1] = values_array
     base: cython.Py_ssize_t  # where the step's or stage's buffer starts in it
     n_points: cython.Py_ssize_t
     point: cython.Py_ssize_t
+    stage: cython.Py_ssize_t
     quintic: cython.double[:, ::1] = np.empty((2, 6))  # theta's polynomial on one step, in x
     hermite_step: cython.Py_ssize_t = -1  # the step it is for
     last: cython.Py_ssize_t = breaks.shape[0] - 1
@@ -1084,8 +1091,16 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
         # At the arm's times: theta, theta' from the quintic Hermite polynomial through the
         # reference steps, theta'' from Eq. 6, u = M theta'' + N (Eq. 1).
         j = 0
-        for e in range(3 * n_steps + 1):
-            t = t0 + (e // 3 + (gauss_c[e % 3 - 1] if e % 3 > 0 else 0.0)) * h
+        for e in range(3 * n_steps + 1):  # step k = e // 3, then its two stages
+            k, stage = e // 3, e % 3
+            if stage == 0:
+                if k % every != 0:
+                    continue
+                t = t0 + k * h
+                base, n_points, point = 0, n_kept, k // every
+            else:
+                t = t0 + (k + gauss_c[stage - 1]) * h
+                base, n_points, point = 10 * n_kept, 2 * n_steps, 2 * k + stage - 1
             if n_ref == 0:  # no time passes: the start itself
                 for m in range(4):
                     Y[m] = nodes[0, m]
@@ -1122,10 +1137,6 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
             cos2, sin2 = sincos_near(Y[1], nodes[j, 1], cos_start, sin_start)
             rigid_reference_rhs(piece, s, Y, cos2, coefs, constants, f)
             bias = l1e20 * sin2
-            if e % 3 == 0:
-                base, n_points, point = 0, n_steps + 1, e // 3
-            else:
-                base, n_points, point = 10 * (n_steps + 1), 2 * n_steps, e - e // 3 - 1
             for m in range(2):
                 values[base + 2 * point + m] = Y[m]
                 values[base + 2 * n_points + 2 * point + m] = Y[m + 2]
@@ -1135,7 +1146,7 @@ def integrate_rigid_reference(t0: cython.double, h: cython.double, n_steps: cyth
             values[base + 6 * n_points + 2 * point + 1] = f[5] + bias * Y[2] * Y[2]
             values[base + 8 * n_points + point] = hub_inertia * f[2] - u1  # R = I1 theta1'' - u1
             values[base + 9 * n_points + point] = t
-    return values_array[:10 * (n_steps + 1)], values_array[10 * (n_steps + 1):]
+    return values_array[:10 * n_kept], values_array[10 * n_kept:]
 
 
 # The rigid arm under smoothed bang-bang torques (flexarm_core.minimum_time) -----------------
@@ -1775,8 +1786,9 @@ def arm_trajectory(*, h: float, n_steps: int, stride: int, q0: np.ndarray, q_dot
                          sample_steps, delay, _c(samples), GAUSS_A, GAUSS_D, GAUSS_P)
 
 
-def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndarray,
-                               profile_breaks: np.ndarray, accel_coefficients: np.ndarray,
+def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, every: int = 1,
+                               y0: np.ndarray, profile_breaks: np.ndarray,
+                               accel_coefficients: np.ndarray,
                                rate_coefficients: np.ndarray,
                                position_coefficients: np.ndarray, peaks: np.ndarray,
                                eta0: np.ndarray, kp: float, kv: float, m11: float, m12: float,
@@ -1788,8 +1800,9 @@ def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndar
     position (6, pieces)) with gains kp, kv; the rigid mass matrix is [[m11 + 2 l1e20 cos,
     m12 + l1e20 cos], [., m22]] in theta2. Returns [theta, theta', theta'', u, R, t] (u = M
     theta'' + N, the torque it needs, and R = hub_inertia theta1'' - u1, the reference root
-    moment) at the n_steps + 1 times t = t0 + k h and at the Gauss stages t = t0 + (k + c_i) h,
-    as integrate_rigid_reference lays them out."""
+    moment) at the steps t = t0 + k h of every `every`-th k (n_steps / every + 1 of them: every
+    divides n_steps) and at every step's Gauss stages t = t0 + (k + c_i) h, as
+    integrate_rigid_reference lays them out."""
     coefs = np.concatenate([accel_coefficients, rate_coefficients, position_coefficients])
     if coefs.shape[0] != 15:
         raise ValueError("the profile's pieces must be cubic in acceleration")
@@ -1797,5 +1810,5 @@ def rigid_reference_trajectory(*, t0: float, h: float, n_steps: int, y0: np.ndar
         position_coefficients.shape[0] - 1, -1, -1)
     constants = np.array([*peaks, *eta0, kp, kv, m11, m12, m22, l1e20, final, hub_inertia],
                          dtype=float)
-    return integrate_rigid_reference(t0, h, n_steps, _c(y0), _c(profile_breaks), _c(coefs),
-                                     constants, GAUSS_C)
+    return integrate_rigid_reference(t0, h, n_steps, every, _c(y0), _c(profile_breaks),
+                                     _c(coefs), constants, GAUSS_C)

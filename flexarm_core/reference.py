@@ -427,26 +427,31 @@ def minimum_time_reference(model: ArmModel, plan: ReferencePlan, t: np.ndarray) 
 
 
 def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_steps: int,
-                 y0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 y0: np.ndarray, every: int = 1) -> tuple[np.ndarray, np.ndarray]:
     pr = plan.profile
     assert pr is not None
     return rigid_reference_trajectory(
-        t0=t0, h=h, n_steps=n_steps, y0=y0, profile_breaks=pr.accel.x,
+        t0=t0, h=h, n_steps=n_steps, every=every, y0=y0, profile_breaks=pr.accel.x,
         accel_coefficients=pr.accel.c, rate_coefficients=pr.rate.c,
         position_coefficients=pr.position.c, peaks=plan.peaks, eta0=plan.eta0,
         kp=plan.kp, kv=plan.kv, m11=model.M0[0, 0], m12=model.M0[0, 1], m22=model.M0[1, 1],
         l1e20=model.alpha[0] * model.beta[0], hub_inertia=model.params.link1.hub_inertia)
 
 
-def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float,
-                        n_steps: int) -> tuple[Reference, Reference]:
-    """The reference at the step times k h (n_steps+1,) and at the Gauss stage times
-    k h + c_i h (n_steps, 2) used by the arm integrator."""
+def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float, n_steps: int,
+                        every: int = 1) -> tuple[Reference, Reference]:
+    """The reference at the step times k h of every `every`-th step (n_steps / every + 1,;
+    every divides n_steps: the run's output samples, say, are all that is needed there) and
+    at the Gauss stage times k h + c_i h of every step (n_steps, 2), which the arm integrator
+    uses."""
     if plan.kind == "paper":
         steps, stages = _paper_steps(model, plan, 0.0, h, n_steps,
-                                     np.concatenate([plan.theta0, [0.0, 0.0]]))
-        return _paper_reference(steps, (n_steps + 1,)), _paper_reference(stages, (n_steps, 2))
-    t_steps = h * np.arange(n_steps + 1)
+                                     np.concatenate([plan.theta0, [0.0, 0.0]]), every)
+        return (_paper_reference(steps, (n_steps // every + 1,)),
+                _paper_reference(stages, (n_steps, 2)))
+    if every < 1 or n_steps % every != 0:
+        raise ValueError(f"every ({every}) must divide n_steps ({n_steps})")
+    t_steps = h * every * np.arange(n_steps // every + 1)
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
     if plan.motion is not None:
         return minimum_time_reference(model, plan, t_steps), minimum_time_reference(

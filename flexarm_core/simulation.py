@@ -407,11 +407,12 @@ def reused_plan(arm: ArmParams, maneuver: Maneuver, shaper: Shaper | None) -> Re
 
 @lru_cache(maxsize=REUSED_RUNS)
 def reused_reference(arm: ArmParams, maneuver: Maneuver, law: ControllerGains,
-                     shaper: Shaper | None, h: float, n_steps: int) -> tuple[Reference, Reference]:
+                     shaper: Shaper | None, h: float, n_steps: int,
+                     every: int) -> tuple[Reference, Reference]:
     """followed_reference for the arm, maneuver and shaper (law: only the controller's kind
     matters), kept read-only for the next runs."""
     references = followed_reference(arm_model(arm), law, reused_plan(arm, maneuver, shaper),
-                                    h, n_steps)
+                                    h, n_steps, every)
     for reference in references:
         for f in dataclasses.fields(reference):
             getattr(reference, f.name).setflags(write=False)
@@ -468,21 +469,24 @@ def simulate(config: Config, budget: RunBudget | None = None) -> SimResult:
     if budget is None or budget.tf != plan.tf:
         budget = run_budget(config, model, plan)
     h, n_steps, stride = budget.step, budget.n_steps, budget.stride
+    p = budget.sample_steps
+    # The reference at the steps of the output samples and of the control samples (if any).
+    every = math.gcd(stride, p) if p else stride
     if n_steps <= REUSED_STEPS:
         steps, stages = reused_reference(config.arm, config.maneuver,
-                                         ControllerGains(kind=gains.kind), shaper, h, n_steps)
+                                         ControllerGains(kind=gains.kind), shaper, h, n_steps,
+                                         every)
     else:
-        steps, stages = followed_reference(model, gains, plan, h, n_steps)
+        steps, stages = followed_reference(model, gains, plan, h, n_steps, every)
     Gq, Gv = feedback_matrices(model, gains)
     q0 = np.zeros(model.n_coords)
     q0[:2] = plan.theta0
-    p = budget.sample_steps
     # Sensor noise: one draw per integrator step (continuous) or per control sample.
     noise = sensor_noise(config, budget.n_control_samples if p else n_steps + 1)
     real = RealLoop(limits_and_dead_zones=torque_limits_and_dead_zones(config), noise=noise)
     q_dot0 = np.zeros_like(q0)
     if p:  # the digital controller: u held over each period
-        w_samples = control_input(gains, steps[:n_steps:p])
+        w_samples = control_input(gains, steps[:n_steps // every:p // every])
         if noise is not None:
             w_samples = w_samples + noise_torque(gains, noise)
         q, q_dot, real.u_samples = integrate_real(
@@ -497,7 +501,8 @@ def simulate(config: Config, budget: RunBudget | None = None) -> SimResult:
                                          Gv, real.limits_and_dead_zones)
         else:  # the paper's continuous, linear loop: the fast path
             q, q_dot = integrate(model, h, n_steps, stride, q0, q_dot0, w_stages, Gq, Gv)
-    return assemble_result(config, model, plan, q, q_dot, steps[::stride], Gq, Gv, real, budget)
+    return assemble_result(config, model, plan, q, q_dot, steps[::stride // every], Gq, Gv, real,
+                           budget)
 
 
 @dataclass
@@ -581,7 +586,8 @@ def reference_times(config: Config,
                                      input_shaper(model, maneuver, config.controller))
             if kind == "paper":  # does it come to rest at the target? (Eq. 6, coarse step)
                 h = min(MAX_STEP, 0.5 / max(plan.kv, math.sqrt(plan.kp)))
-                steps, _ = integrate_reference(model, plan, h, math.ceil(plan.tf / h))
+                n_steps = math.ceil(plan.tf / h)  # (only the last step's values are used)
+                steps, _ = integrate_reference(model, plan, h, n_steps, every=n_steps)
                 check_reaches_target(plan, resting_angles(
                     model, plan, steps.t[-1], steps.theta[-1], steps.theta_dot[-1]))
         except (UnreachableTargetError, ConfigError):

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import flexarm_core as fc
+from flexarm_core.config import REFERENCE_KINDS
 from flexarm_core.model import build_model, rigid_mass_matrix
 from flexarm_core.reference import (
     REACH_TOLERANCE_RAD,
@@ -19,6 +20,7 @@ from flexarm_core.reference import (
     resting_angles,
     smoothed_bang_bang,
 )
+from flexarm_core.simulation import planned_reference
 
 PAPER = fc.load_preset("paper")
 
@@ -242,3 +244,22 @@ def test_the_eq6_reference_at_the_arms_steps_and_stages_agrees_with_dop853(delta
         np.testing.assert_allclose(reference.theta, want[..., :2], rtol=0, atol=1e-11)
         np.testing.assert_allclose(reference.theta_dot, want[..., 2:4], rtol=0, atol=1e-9)
         np.testing.assert_allclose(reference.theta_ddot, want[..., 4:], rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("kind", REFERENCE_KINDS)
+def test_the_reference_kept_at_every_kth_step_is_the_same_reference(kind):
+    """A run keeps the reference's steps only where it samples them: the values kept are those
+    of every step, and the stages the arm integrator uses are all there."""
+    model = build_model(PAPER.arm)
+    plan = planned_reference(model, dataclasses.replace(PAPER.maneuver, reference=kind), None)
+    h, n_steps = 5e-4, 3 * 700
+    all_steps, all_stages = integrate_reference(model, plan, h, n_steps)
+    steps, stages = integrate_reference(model, plan, h, n_steps, every=3)
+    assert steps.t.shape == (n_steps // 3 + 1,) and steps.t[-1] == pytest.approx(n_steps * h)
+    for field in dataclasses.fields(steps):
+        np.testing.assert_array_equal(getattr(steps, field.name),
+                                      getattr(all_steps, field.name)[::3])
+        np.testing.assert_array_equal(getattr(stages, field.name),
+                                      getattr(all_stages, field.name))
+    with pytest.raises(ValueError, match="must divide"):
+        integrate_reference(model, plan, h, n_steps, every=11)
