@@ -598,7 +598,7 @@ def test_a_failing_tick_costs_its_tab_a_frame_and_failing_ones_its_playback(caps
     assert broken.told == [("error", "Playback stopped: ValueError: a broken session. The rest "
                                      "of this tab still works; reload the page to play again.")]
     err = capsys.readouterr().err
-    assert err.count("Traceback") == 2  # once for each failing streak, not once a frame
+    assert err.count("Traceback") == 2  # once for each failing session, not once a frame
     assert f"a tab's playback stopped after {FAILED_TICKS} failed frames" in err
     count = len(light.ticks)
     wait_until(lambda: len(light.ticks) > count, "the others' next frame")

@@ -38,6 +38,7 @@ class PlaybackClock:
     def __init__(self) -> None:
         self.sessions: list[Animated] = []
         self.failed: dict[int, int] = {}  # id(session) -> its ticks failed in a row
+        self.logged: set[int] = set()  # the sessions whose failure the log has
         self.lock = threading.Lock()
         self.thread: threading.Thread | None = None
 
@@ -53,6 +54,7 @@ class PlaybackClock:
             if session in self.sessions:
                 self.sessions.remove(session)
             self.failed.pop(id(session), None)
+            self.logged.discard(id(session))
 
     def _run(self) -> None:
         last = time.perf_counter()
@@ -73,10 +75,12 @@ class PlaybackClock:
             busy = time.perf_counter() - now
 
     def _failed(self, session: Animated, exc: Exception) -> None:
-        """A session's tick raised: logged the first time in a row, and its playback stopped
-        (and the tab told) once FAILED_TICKS have in a row."""
+        """A session's tick raised: logged the first time (a tab failing every other frame
+        would fill the log), and its playback stopped (and the tab told) once FAILED_TICKS
+        have in a row."""
         count = self.failed[id(session)] = self.failed.get(id(session), 0) + 1
-        if count == 1:
+        if id(session) not in self.logged:
+            self.logged.add(id(session))
             traceback.print_exc()
         if count >= FAILED_TICKS:
             print(f"flexarm explorer: a tab's playback stopped after {count} failed frames: "
