@@ -440,17 +440,17 @@ def _paper_steps(model: ArmModel, plan: ReferencePlan, t0: float, h: float, n_st
 
 def integrate_reference(model: ArmModel, plan: ReferencePlan, h: float, n_steps: int,
                         every: int = 1) -> tuple[Reference, Reference]:
-    """The reference at the step times k h of every `every`-th step (n_steps / every + 1,;
-    every divides n_steps: the run's output samples, say, are all that is needed there) and
+    """The reference at the step times k h of every `every`-th step (n_steps / every + 1,),
+    where every divides n_steps (a run needs it only at its output samples' steps, say), and
     at the Gauss stage times k h + c_i h of every step (n_steps, 2), which the arm integrator
     uses."""
+    if every < 1 or n_steps % every != 0:
+        raise ValueError(f"every ({every}) must divide n_steps ({n_steps})")
     if plan.kind == "paper":
         steps, stages = _paper_steps(model, plan, 0.0, h, n_steps,
                                      np.concatenate([plan.theta0, [0.0, 0.0]]), every)
         return (_paper_reference(steps, (n_steps // every + 1,)),
                 _paper_reference(stages, (n_steps, 2)))
-    if every < 1 or n_steps % every != 0:
-        raise ValueError(f"every ({every}) must divide n_steps ({n_steps})")
     t_steps = h * every * np.arange(n_steps // every + 1)
     t_stages = h * (np.arange(n_steps)[:, None] + GAUSS_C)
     if plan.motion is not None:

@@ -65,8 +65,9 @@ STEP_PHASE = 1.0
 # runs took up to 1.7 times their estimate). A run's time is RUN_SETUP_S, planning, and its
 # step-coordinates (integrator steps x coordinates) at STEP_COORDINATE_S, plus what the real
 # arm's switches add to each:
-RUN_SETUP_S = 0.006  # [s] the arm's model, the reference's plan, the result's series (2-3 ms
-# of a short paper-preset run's 8 ms; 10 ms made its estimate 3.0x the time)
+RUN_SETUP_S = 0.006  # [s] the arm's model, the reference's plan, the result's series (a new
+# configuration's paper-preset run took 2-3 ms more than a repeated one; with 10 ms two short
+# torque-limit runs were estimated at 3.0-3.1x their time)
 MINIMUM_TIME_PLANNING_S = 0.027  # [s] a new minimum-time reference's planning at delta = 0
 # (0.014-0.051 s over the presets' arms and targets all round) ...
 MINIMUM_TIME_STEP_S = 0.015  # [s] ... and more per smoothing step of its continuation
