@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from cli_run import run_flexarm
 from html_page import Page
+from playwright.sync_api import Error as PlaywrightError
 from rerun.chunk import RrdReader
 from waiting import wait_until
 
@@ -426,20 +427,30 @@ def test_a_sweep_fills_its_progress_bar_and_draws_its_charts(open_tab) -> None:
                            timeout=UPDATE_MS)
     chart = page.locator(".uplot", has_text="tf [s] against maneuver.delta")
     chart.wait_for(timeout=UPDATE_MS)
-    pixels = matplotlib.image.imread(io.BytesIO(chart.locator("canvas").first.screenshot(
-        timeout=UPDATE_MS)))
-    rgb = (pixels[..., :3] * 255).astype(int)
+    rgb = chart_pixels(page, "tf [s] against maneuver.delta")
     drawn = np.count_nonzero(np.all(np.abs(rgb - style.TF) < 40, axis=-1))  # the tf line
     assert drawn > 50, "the sweep's tf line is not drawn"
     page.get_by_role("button", name="Use this value").wait_for(timeout=UPDATE_MS)
 
 
+def chart_pixels(page, title: str) -> np.ndarray:
+    """The chart's canvas as the screen shows it, RGB 0-255 (H, W, 3). The chart builds a new
+    canvas when its ranges change, which can detach the one being shot: then the new one is
+    shot (within UPDATE_MS)."""
+    canvas = page.locator(".uplot", has_text=title).locator("canvas").first
+    deadline = time.monotonic() + UPDATE_MS / 1000
+    while True:
+        try:
+            return pixels(canvas)
+        except PlaywrightError as exc:
+            if "not attached" not in str(exc) or time.monotonic() > deadline:
+                raise
+
+
 def drawn_extent(page, title: str) -> tuple[float, float]:
     """How much of a chart its curves span, read from the screen: (the share of the canvas's
     columns, the share of its rows) holding coloured pixels (the grid and axes are grey)."""
-    canvas = page.locator(".uplot", has_text=title).locator("canvas").first
-    pixels = matplotlib.image.imread(io.BytesIO(canvas.screenshot(timeout=UPDATE_MS)))
-    rgb = (pixels[..., :3] * 255).astype(int)
+    rgb = chart_pixels(page, title)
     coloured = rgb.max(axis=-1) - rgb.min(axis=-1) > 60
     return float(np.mean(coloured.any(axis=0))), float(np.mean(coloured.any(axis=1)))
 
@@ -694,9 +705,7 @@ def test_a_tune_draws_its_front_and_a_point_of_it_loads_its_gains(open_tab) -> N
     wait_for_text(page, f"Tune of the gains: 10 runs, {len(expected.front)} on the front.")
     chart = page.locator(".uplot", has_text="Pareto front")
     chart.wait_for(timeout=UPDATE_MS)
-    pixels = matplotlib.image.imread(io.BytesIO(chart.locator("canvas").first.screenshot(
-        timeout=UPDATE_MS)))
-    rgb = (pixels[..., :3] * 255).astype(int)
+    rgb = chart_pixels(page, "Pareto front")
     front = np.count_nonzero(np.all(np.abs(rgb - style.PEAK) < 40, axis=-1))
     assert front > 20 * len(expected.front), "the front's points are not drawn"
     choose(page, "Front point", point_label(1, expected, int(expected.front[0])))
