@@ -35,18 +35,14 @@ KEPT_WIDTH = 0.012  # drawn width of a kept run's beams [m]
 KEPT_OPACITY = 0.45
 
 
-def _segments(polylines: np.ndarray) -> np.ndarray:
-    """Polylines (..., P, 2) in the plane -> their line segments (..., P - 1, 2, 3) at PLANE_Z,
-    as float32 (what the tab is sent)."""
-    points = np.empty((*polylines.shape[:-1], 3), np.float32)
-    points[..., :2] = polylines
-    points[..., 2] = PLANE_Z
-    return np.stack([points[..., :-1, :], points[..., 1:, :]], axis=-2)
-
-
-def _from_axis(axis: np.ndarray, polyline: np.ndarray) -> np.ndarray:
-    """A polyline (..., P, 2) with its joint axis (..., 2) put before its first point."""
-    return np.concatenate([axis[..., None, :], polyline], axis=-2)
+def _segments(segments: np.ndarray, start: np.ndarray, polyline: np.ndarray) -> None:
+    """Into segments (F, P, 2, 3) (float32, what the tab is sent): the line segments at
+    PLANE_Z of the polylines (F, P, 2) in the plane that start at `start` (F, 2), each
+    polyline's first point."""
+    segments[:, 0, 0, :2] = start
+    segments[:, 1:, 0, :2] = polyline[:, :-1]
+    segments[:, :, 1, :2] = polyline
+    segments[..., 2] = PLANE_Z
 
 
 @dataclass(frozen=True)
@@ -79,19 +75,21 @@ def arm_frames(result: fc.SimResult, times: np.ndarray, magnification: float) ->
     index = sample_at(result, times)
     q = result.q[index]  # (F, N), a copy
     q[:, 2:] *= magnification
-    rigid = np.zeros_like(q)  # the ghost: the reference angles, no deflection
+    rigid = np.zeros((len(index), q.shape[1]))  # the ghost: the reference angles, undeflected
     rigid[:, :2] = result.theta_ref[index]
     link1, link2 = beam_points(result.model, q, BEAM_POINTS)
-    ghost1, ghost2 = beam_points(result.model, rigid, BEAM_POINTS)
-    elbow = link1[:, -1]
+    ghost1, ghost2 = beam_points(result.model, rigid, 2)  # (its ends only)
+    elbow, payload = link1[:, -1], link2[:, -1]
     shoulder = np.zeros_like(elbow)
-    # Each polyline starts at its joint axis, so the rigid hub is drawn too.
-    beams = np.concatenate([_segments(_from_axis(shoulder, link1)),
-                            _segments(_from_axis(elbow, link2))], axis=1)
-    ghost = _segments(np.stack([shoulder, ghost1[:, -1], ghost2[:, -1]], axis=1))
+    # Each beam starts at its joint axis, so the rigid hub is drawn too.
+    beams = np.empty((len(index), 2 * BEAM_POINTS, 2, 3), np.float32)
+    _segments(beams[:, :BEAM_POINTS], shoulder, link1)
+    _segments(beams[:, BEAM_POINTS:], elbow, link2)
+    ghost = np.empty((len(index), 2, 2, 3), np.float32)
+    _segments(ghost, shoulder, np.stack([ghost1[:, -1], ghost2[:, -1]], axis=1))
     height = np.full((len(times), 1), PLANE_Z)
     return ArmFrames(np.array(times, dtype=float), magnification, beams, ghost,
-                     np.hstack([elbow, height]), np.hstack([link2[:, -1], height]))
+                     np.hstack([elbow, height]), np.hstack([payload, height]))
 
 
 class ArmScene:
