@@ -17,6 +17,7 @@ import warnings
 import zipfile
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -36,7 +37,7 @@ from app.explorer.classroom import Classroom
 from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
-from app.explorer.outbound import MAX_UNREAD_BYTES
+from app.explorer.outbound import MAX_UNREAD_BYTES, one_wakeup
 from app.explorer.playback import FAILED_TICKS, FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
@@ -585,6 +586,40 @@ def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time() -> None
         clock.remove(session)
 
 
+def test_the_playback_clock_draws_each_round_of_every_tab_in_one_block() -> None:
+    """The clock's each_round (one_wakeup in the explorer) holds a whole round: every tab's
+    frame of a round is drawn inside one block of it."""
+    rounds: list[list[int]] = []  # the tabs drawn in each block, by their number
+
+    @contextmanager
+    def each_round() -> Iterator[None]:
+        rounds.append([])
+        yield
+        rounds[-1].append(-1)  # the block's end
+
+    class Tab(FakeSession):
+        def __init__(self, number: int) -> None:
+            super().__init__(0.0)
+            self.number = number
+
+        def tick(self, now: float, dt: float) -> None:
+            super().tick(now, dt)
+            rounds[-1].append(self.number)
+
+    clock = PlaybackClock(each_round)
+    tabs = [Tab(0), Tab(1)]
+    for tab in tabs:
+        clock.add(tab)
+    wait_until(lambda: len(tabs[1].ticks) >= 5, "five frames of both")
+    drawn = [list(tabs) for tabs in list(rounds)]  # (as they are now: the clock goes on)
+    for tab in tabs:
+        clock.remove(tab)
+    whole = [tabs for tabs in drawn if tabs[-1:] == [-1]]  # (the last may be under way)
+    both = whole[[1 in tabs for tabs in whole].index(True):]  # (tab 1 came a round later?)
+    assert len(both) >= 4
+    assert all(tabs == [0, 1, -1] for tabs in both)
+
+
 def test_a_failing_tick_costs_its_tab_a_frame_and_failing_ones_its_playback(capsys) -> None:
     clock = PlaybackClock()
     light, hiccup, broken = FakeSession(0.0), FakeSession(0.0, fails=1), FakeSession(0.0, 10**9)
@@ -739,6 +774,41 @@ def test_updates_sent_unchecked_reach_the_tab_as_their_setters_send_them() -> No
         ball.remove()
         with pytest.raises(RuntimeError):  # as the setter does for a tab that has closed
             move_unchecked(ball, np.zeros(3))
+    finally:
+        server.stop()
+
+
+def test_a_round_of_updates_to_every_tab_reaches_each_when_it_ends() -> None:
+    """one_wakeup (the playback clock's round): each tab's updates made inside, in a block of
+    its own as a frame is, go out when it ends, with nothing else to wake viser's loop. Each
+    round is made once both tabs' senders wait for a message (a sender still in its short
+    wait after the last one would pick the updates up without being woken); without the
+    wake-up they would leave at the websocket's next keep-alive ping, 20 s on."""
+    server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    seen: list[list[dict]] = [[], []]
+    url = f"http://127.0.0.1:{server.get_port()}"
+    try:
+        with ViserTab(url, on_message=seen[0].append), ViserTab(url, on_message=seen[1].append):
+            wait_until(lambda: len(server.get_clients()) == 2, "two tabs")
+            clients = list(server.get_clients().values())
+            balls = [client.scene.add_icosphere("/ball", 0.1, (0, 0, 0)) for client in clients]
+            buffers = [state.message_buffer for state in
+                       server._websock_server._client_state_from_id.values()]
+
+            def positions(tab: int) -> list[list[float]]:
+                return [m["position"] for m in seen[tab] if m["type"] == "SetPositionMessage"]
+
+            for round_ in range(1, 4):
+                wait_until(lambda: all(b.message_event._waiters for b in buffers),
+                           "both tabs' senders waiting for a message")
+                with one_wakeup(server):
+                    for ball, client in zip(balls, clients, strict=True):
+                        with client.atomic():  # as a tab's frame is drawn
+                            ball.position = (0.1 * round_, 0.0, 0.0)
+                sent = [[0.1 * round_, 0.0, 0.0]]
+                for tab in (0, 1):
+                    wait_until(lambda tab=tab, sent=sent: positions(tab)[-1:] == sent,
+                               f"round {round_}'s position in tab {tab}", timeout_s=10.0)
     finally:
         server.stop()
 

@@ -11,16 +11,19 @@ frees its buffers.
 
 `tab_updates` sends a group of updates to a tab and tells the updates refused because the tab
 has closed (its session ends) from a fault while it is still connected (raised, to be said).
+`one_wakeup` sends the updates of many tabs in a row (a round of playback frames) with one
+wake-up of viser's event loop instead of one a tab.
 
 Like inbound.py, this reads viser 1.1's private state (`_client_state_from_id`,
-`_live_connections`); tests/test_hostile.py fails if an upgrade moves it.
+`_live_connections`, a tab buffer's atomic blocks); tests/test_hostile.py and tests/test_app.py
+fail if an upgrade moves it.
 """
 
 from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 
 import viser
 from viser import _messages
@@ -89,3 +92,33 @@ def tab_updates(client: viser.ClientHandle | viser.ViserServer, connection: Conn
         if connection is not None and connection.is_open():
             raise
         closed()
+
+
+@contextmanager
+def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
+    """Every tab's updates inside, sent together when it ends, with one wake-up of viser's
+    event loop. viser wakes its loop at the end of each atomic block, from the thread that ends
+    it, by writing to the loop's pipe; that write lets go of the interpreter's lock, and the
+    thread then waits for the loop to give it back (up to 5 ms) before its next tab: a round
+    of 30 tabs' frames took three times its own time. Here every connected tab's buffer is held
+    in an atomic block for the round (the tabs' own blocks nest inside it), and one call on
+    the loop lets them all go."""
+    websock = server._websock_server
+    loop = websock._background_event_loop
+    buffers = [state.message_buffer for state in list(websock._client_state_from_id.values())]
+    for buffer in buffers:
+        buffer.atomic_start()
+    try:
+        yield
+    finally:
+        for buffer in buffers:
+            with buffer.buffer_lock:
+                buffer.atomic_counter -= 1
+
+        def wake() -> None:
+            for buffer in buffers:
+                buffer.message_event.set()
+
+        if loop is not None:
+            with suppress(RuntimeError):  # (the loop has stopped: nothing to wake)
+                loop.call_soon_threadsafe(wake)

@@ -1,10 +1,12 @@
 """One playback clock for every session of the explorer.
 
-A single thread ticks every registered session FRAME_S apart. When drawing all of them takes
-longer than PLAYBACK_SHARE of the time, frames come further apart (playback stays in real
-time, with fewer frames) instead of simulations and GUI updates waiting. A tick that raises
-costs its tab that frame (the error is logged); a tab whose ticks keep failing is no longer
-animated, and says so in its status line, while the rest of it goes on working.
+A single thread ticks every registered session FRAME_S apart, each round of them inside
+`each_round` (in the explorer, one_wakeup: a round's frames leave with one wake-up of viser's
+event loop). When drawing all of them takes longer than PLAYBACK_SHARE of the time, frames
+come further apart (playback stays in real time, with fewer frames) instead of simulations and
+GUI updates waiting. A tick that raises costs its tab that frame (the error is logged); a tab
+whose ticks keep failing is no longer animated, and says so in its status line, while the rest
+of it goes on working.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ import sys
 import threading
 import time
 import traceback
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from typing import Protocol
 
 FRAME_S = 1 / 30  # animation frame period [s]
@@ -35,7 +39,9 @@ class Animated(Protocol):
 class PlaybackClock:
     """Ticks its sessions from one daemon thread, started with the first session."""
 
-    def __init__(self) -> None:
+    def __init__(self, each_round: Callable[[], AbstractContextManager[None]] = nullcontext
+                 ) -> None:
+        self.each_round = each_round  # the context of a round of every session's frames
         self.sessions: list[Animated] = []
         self.failed: dict[int, int] = {}  # id(session) -> its ticks failed in a row
         self.logged: set[int] = set()  # the sessions whose failure the log has
@@ -65,14 +71,21 @@ class PlaybackClock:
             dt, last = now - last, now
             with self.lock:
                 sessions = list(self.sessions)
-            for session in sessions:
-                try:
-                    session.tick(now, dt)
-                except Exception as exc:  # one broken session must not stop the others'
-                    self._failed(session, exc)
-                else:
-                    self.failed.pop(id(session), None)
+            try:
+                with self.each_round():
+                    self._tick_all(sessions, now, dt)
+            except Exception:  # (the round's block itself failed: logged, and the clock goes on)
+                traceback.print_exc()
             busy = time.perf_counter() - now
+
+    def _tick_all(self, sessions: list[Animated], now: float, dt: float) -> None:
+        for session in sessions:
+            try:
+                session.tick(now, dt)
+            except Exception as exc:  # one broken session must not stop the others'
+                self._failed(session, exc)
+            else:
+                self.failed.pop(id(session), None)
 
     def _failed(self, session: Animated, exc: Exception) -> None:
         """A session's tick raised: logged the first time (a tab failing every other frame

@@ -40,7 +40,7 @@ from .inbound import (
     log_connection_failures_in_one_line,
 )
 from .join import add_class_address, class_address_message
-from .outbound import Connection
+from .outbound import Connection, one_wakeup
 from .playback import PlaybackClock
 from .preset_panel import choice_label
 from .scene import set_initial_view
@@ -367,7 +367,7 @@ def serve(
         # Off the simulation thread, in order; a viewer that went away is reported, not fatal.
         streamer.submit(rerun_output.send, result).add_done_callback(report_stream_failure)
 
-    playback = PlaybackClock()
+    playback = PlaybackClock(lambda: one_wakeup(server))
 
     def new_session(client: viser.ClientHandle) -> Session:
         # The tab's controls go out together: each message queued outside an atomic block
