@@ -29,6 +29,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
     os.environ[_var] = "1"
 
 import argparse
+import contextlib
 import dataclasses
 import datetime
 import itertools
@@ -38,9 +39,10 @@ import platform
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +80,7 @@ TARGET_ANGLE_RAD = 1e-5
 TARGET_DRIFT = 1e-7
 TARGET_RECORDING_S = 1.0  # the paper run's .rrd, written
 TARGET_IDLE_FRAME_S = 0.050  # the playback clock with nothing to draw: 20 frames a second or more
+TARGET_BUSY_FRAME_S = 1 / 29  # ... beside a busy thread: 29 frames a second, as a class's tabs
 TARGET_LOADED_FRAME_S = 0.125  # ... with 40 ms to draw a frame: still 8 frames a second or more
 TARGET_CLI_SHARE = 1.5  # `flexarm simulate --json` takes <= this x the numpy + scipy import
 
@@ -425,16 +428,41 @@ class DrawingTab:
     def __init__(self, draw_s: float, drawn: dict[float, float]) -> None:
         self.draw_s = draw_s
         self.drawn = drawn
-        self.periods: list[float] = []
+        self.ticked: list[float] = []  # when each tick came (perf_counter)
+
+    @property
+    def periods(self) -> list[float]:
+        """The times between its ticks [s], the first tick's left out (it may have come in the
+        middle of a round)."""
+        return np.diff(self.ticked[1:]).tolist()
 
     def tick(self, now: float, dt: float) -> None:
         start = time.perf_counter()
-        self.periods.append(dt)
+        self.ticked.append(start)
         time.sleep(self.draw_s)
         self.drawn[now] = self.drawn.get(now, 0.0) + time.perf_counter() - start
 
     def close(self) -> None:
         pass
+
+
+@contextlib.contextmanager
+def python_running() -> Iterator[None]:
+    """A thread running Python (holding the interpreter's lock but when made to give it up)
+    while inside."""
+    stop = threading.Event()
+
+    def run() -> None:
+        while not stop.is_set():
+            sum(range(1000))
+
+    thread = threading.Thread(target=run, name="running Python", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def case_playback_clock() -> list[Row]:
@@ -462,12 +490,22 @@ def case_playback_clock() -> list[Row]:
     time.sleep(CLOCK_S)
     for tab in loaded:
         clock.remove(tab)
+    busy = DrawingTab(0.0, {})
+    with python_running():
+        clock.add(busy)
+        time.sleep(CLOCK_S)
+        clock.remove(busy)
     idle_row = Row("playback clock, 1 tab drawing nothing: frame period", "s",
-                   idle.periods[1:], TARGET_IDLE_FRAME_S, baseline_s=bare,
+                   idle.periods, TARGET_IDLE_FRAME_S, baseline_s=bare,
                    note=f"{FRAME_S * 1e3:.1f} ms by design (30 frames a second); baseline: a "
                         "bare time.sleep of that")
     idle_row.ratio = bare / idle_row.median
-    periods = loaded[-1].periods[1:]  # each after a round that drew all four
+    busy_row = Row("playback clock, 1 tab beside a thread running Python: frame period", "s",
+                   busy.periods, TARGET_BUSY_FRAME_S, baseline_s=idle_row.median,
+                   note="the thread holds the interpreter's lock as viser's busy event loop "
+                        "does: each wake-up waits for it; baseline: the idle clock's period")
+    busy_row.ratio = idle_row.median / busy_row.median
+    periods = loaded[-1].periods  # each after a round that drew all four
     loaded_row = Row(f"playback clock, {len(loaded)} tabs drawing {DRAW_S * 1e3:g} ms a frame: "
                      "frame period", "s", periods, TARGET_LOADED_FRAME_S,
                      baseline_s=idle_row.median,
@@ -478,7 +516,7 @@ def case_playback_clock() -> list[Row]:
     share_row = Row(f"playback clock, {len(loaded)} tabs drawing {DRAW_S * 1e3:g} ms a frame: "
                     "share of the time drawing", "1", shares, PLAYBACK_SHARE,
                     note="the rest is left to the runs and GUI updates")
-    return [idle_row, loaded_row, share_row]
+    return [idle_row, busy_row, loaded_row, share_row]
 
 
 # --- output ------------------------------------------------------------------------------

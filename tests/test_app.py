@@ -31,6 +31,7 @@ from waiting import wait_until
 import flexarm_core as fc
 from app import style
 from app.chart_data import CHARTS
+from app.explorer import playback as playback_module
 from app.explorer.charts import OFF_CHART, nice_range, phase_curves, phase_data, with_marker
 from app.explorer.class_tab import PATHS as CLASS_PATHS
 from app.explorer.classroom import Classroom
@@ -584,6 +585,36 @@ def test_under_load_the_playback_clock_draws_fewer_frames_in_real_time() -> None
     assert sum(dts) == pytest.approx(ticks[-1][0] - ticks[0][0], rel=1e-9)  # real time
     for session in (light, *heavy):
         clock.remove(session)
+
+
+def test_a_late_wake_up_delays_one_round_of_frames_not_the_ones_after(monkeypatch) -> None:
+    """On a busy server the clock's thread wakes late (it waits for the interpreter's lock):
+    here every sleep ends 5 ms after it should, by the clock's own time. Each round is still
+    drawn for its due time, FRAME_S after the last, so frames keep FRAME_S apart on screen
+    instead of each late wake-up pushing all the later ones back."""
+    late = 0.005
+
+    class LateTime:  # a time of each thread's own (other tests' clocks go on beside)
+        def __init__(self) -> None:
+            self.now: dict[int, float] = {}
+
+        def perf_counter(self) -> float:
+            return self.now.setdefault(threading.get_ident(), 100.0)
+
+        def sleep(self, seconds: float) -> None:
+            self.now[threading.get_ident()] = self.perf_counter() + seconds + late
+            time.sleep(0.001)  # (the test's own thread goes on meanwhile)
+
+    monkeypatch.setattr(playback_module, "time", LateTime())
+    clock = PlaybackClock()
+    tab = FakeSession(0.0)
+    clock.add(tab)
+    wait_until(lambda: len(tab.ticks) >= 20, "twenty frames")
+    clock.remove(tab)
+    ticks = list(tab.ticks)
+    assert [dt for _, dt in ticks[1:]] == pytest.approx([FRAME_S] * (len(ticks) - 1), abs=1e-9)
+    assert [b - a for (a, _), (b, _) in itertools.pairwise(ticks)] == pytest.approx(
+        [FRAME_S] * (len(ticks) - 1), abs=1e-9)
 
 
 def test_the_playback_clock_draws_each_round_of_every_tab_in_one_block() -> None:

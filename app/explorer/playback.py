@@ -64,11 +64,14 @@ class PlaybackClock:
 
     def _run(self) -> None:
         last = time.perf_counter()
-        busy = 0.0  # how long the last round of drawing took [s]
+        due = last + FRAME_S  # when the next round of frames is due
         while True:
-            time.sleep(max(FRAME_S - busy, busy * (1 / PLAYBACK_SHARE - 1)))
-            now = time.perf_counter()
-            dt, last = now - last, now
+            time.sleep(max(0.0, due - time.perf_counter()))
+            start = time.perf_counter()
+            # A round's frames are for its due time: a late wake-up (the sleep's own, or the
+            # interpreter's lock taken meanwhile) delays that round alone, and rounds FRAME_S
+            # apart show frames FRAME_S apart.
+            now, dt, last = due, due - last, due
             with self.lock:
                 sessions = list(self.sessions)
             try:
@@ -76,7 +79,8 @@ class PlaybackClock:
                     self._tick_all(sessions, now, dt)
             except Exception:  # (the round's block itself failed: logged, and the clock goes on)
                 traceback.print_exc()
-            busy = time.perf_counter() - now
+            end = time.perf_counter()
+            due = max(due + FRAME_S, end + (end - start) * (1 / PLAYBACK_SHARE - 1))
 
     def _tick_all(self, sessions: list[Animated], now: float, dt: float) -> None:
         for session in sessions:
