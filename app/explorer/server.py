@@ -165,6 +165,8 @@ class Collector:
 
 
 COLLECT_AFTER_S = (1.0, 2.0, 4.0, 8.0)  # pauses between a close's collections [s]
+FULL_COLLECTION_AFTER = 100  # Python's full collections: after this many of its middle
+# generation's (its default: 10)
 
 
 MAPPED_BLOCK_BYTES = 1 << 20  # blocks of this size or more come from, and go back to, the system
@@ -351,6 +353,10 @@ def serve(
     shared = not ipaddress.ip_address(address).is_loopback  # students open it
     log_connection_failures_in_one_line()
     share_viser_lookups()
+    # Python's own full collections, rarer: with a class's 30 tabs each took 50-110 ms, all of
+    # the server stopped meanwhile (every tab's playback), and freed almost nothing (0-200
+    # objects); a closed tab's memory is freed by the collections made as it closes (Collector).
+    gc.set_threshold(*gc.get_threshold()[:2], FULL_COLLECTION_AFTER)
     server = viser.ViserServer(host=host, port=port, label="flexarm explorer")
     run_tab_callbacks_in_order(server)
     server.gui.configure_theme(control_width="medium", show_share_button=False)
