@@ -75,7 +75,7 @@ class PlaybackClock:
             with self.lock:
                 sessions = list(self.sessions)
             try:
-                with self.each_round():
+                with self.each_round() if sessions else nullcontext():
                     self._tick_all(sessions, now, dt)
             except Exception:  # (the round's block itself failed: logged, and the clock goes on)
                 traceback.print_exc()
