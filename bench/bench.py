@@ -422,8 +422,8 @@ def case_report(result: fc.SimResult, simulate_s: float, repeats: int) -> list[R
 
 
 class DrawingTab:
-    """A tab on the playback clock whose frames take `draw_s` to draw; it notes each tick's dt
-    and adds the time it drew to `drawn` under the tick's time (one entry a round)."""
+    """A tab on the playback clock whose frames take `draw_s` to draw; it notes when each tick
+    came and adds the time it drew to `drawn` under the tick's time (one entry a round)."""
 
     def __init__(self, draw_s: float, drawn: dict[float, float]) -> None:
         self.draw_s = draw_s

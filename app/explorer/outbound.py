@@ -100,9 +100,9 @@ def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
     event loop. viser wakes its loop at the end of each atomic block, from the thread that ends
     it, by writing to the loop's pipe; that write lets go of the interpreter's lock, and the
     thread then waits for the loop to give it back (up to 5 ms) before its next tab: a round
-    of 30 tabs' frames took three times its own time. Here every connected tab's buffer is held
-    in an atomic block for the round (the tabs' own blocks nest inside it), and one call on
-    the loop lets them all go."""
+    of 30 playing tabs' frames took 6.6-7.8 ms (median), against 4.5-5.4 ms with one wake-up.
+    Here every connected tab's buffer is held in an atomic block for the round (the tabs' own
+    blocks nest inside it), and one call on the loop lets them all go."""
     websock = server._websock_server
     loop = websock._background_event_loop
     buffers = [state.message_buffer for state in list(websock._client_state_from_id.values())]
