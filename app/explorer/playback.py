@@ -68,19 +68,18 @@ class PlaybackClock:
         while True:
             time.sleep(max(0.0, due - time.perf_counter()))
             start = time.perf_counter()
-            # A round's frames are for its due time: a late wake-up (the sleep's own, or the
-            # interpreter's lock taken meanwhile) delays that round alone, and rounds FRAME_S
-            # apart show frames FRAME_S apart.
-            now, dt, last = due, due - last, due
             with self.lock:
                 sessions = list(self.sessions)
             try:
+                # A round's frames are for its due time: a late wake-up (the sleep's own, or
+                # the interpreter's lock taken meanwhile) delays that round alone, and rounds
+                # FRAME_S apart show frames FRAME_S apart.
                 with self.each_round() if sessions else nullcontext():
-                    self._tick_all(sessions, now, dt)
+                    self._tick_all(sessions, due, due - last)
             except Exception:  # (the round's block itself failed: logged, and the clock goes on)
                 traceback.print_exc()
             end = time.perf_counter()
-            due = max(due + FRAME_S, end + (end - start) * (1 / PLAYBACK_SHARE - 1))
+            last, due = due, max(due + FRAME_S, end + (end - start) * (1 / PLAYBACK_SHARE - 1))
 
     def _tick_all(self, sessions: list[Animated], now: float, dt: float) -> None:
         for session in sessions:
