@@ -17,9 +17,10 @@ All are timed by the page's own clock, from the input (or click) event that carr
 value to the moment the new text is in the page (Playwright's own round trips and polling
 would add 100s of ms). They are timed without WebGL drawing: the single tab and the two sweep
 tabs keep their 3D view (paused, so it is not redrawn continuously; the sweep's charts are
-canvases too); the concurrent tabs hide their canvas (`HIDE_3D`), since with software WebGL
+canvases too); the concurrent tabs hide their canvases (`HIDE_3D`), since with software WebGL
 one frame takes ~200 ms of a page's main thread and 20 such tabs would take both cores from
-the server being measured.
+the server being measured. (A hidden canvas keeps its size and is still drawn into, once a
+second, by Chromium's GPU process: bench/soak.py's tabs also lose their WebGL contexts.)
 
 bench.py calls `run()` when Chromium and Playwright are there; alone:
 
@@ -156,7 +157,7 @@ class Tab:
                                           arg=text, timeout=timeout_ms, polling=POLL_MS)
 
     async def open(self, url: str, hide_3d: bool = False) -> None:
-        if hide_3d:  # from the first paint on: the canvas never gets a size to draw into
+        if hide_3d:
             await self.page.add_init_script(HIDE_3D_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[0.1], FIRST_LOAD_MS)

@@ -23,15 +23,20 @@ passes when, for the class:
 - every setting the instructor sends reaches every websocket tab of the class (its
   notification) within 2 s of the click.
 
-The Chromium tabs draw no 3D scene: they hide their canvases (bench_explorer.HIDE_3D) and their
-animation frames come once a second (SLOW_FRAMES_JS). With software WebGL a frame takes ~200 ms
-of a page's main thread, and a hidden scene is still drawn each animation frame, by Chromium's
-GPU process: one playing tab took 1.8 cores of the two (0.5 with frames once a second). What is
-measured here is the server. For the same reason the class (this process, its clients and the
-tabs) runs at a lower CPU priority than the server: in a classroom it runs on the students'
-machines, not on the server's cores. Chromium, run as root, raises its own processes' priority
-(its GPU process above the server's, its pages to the server's), which starved the tabs' pages
-behind the GPU process: every second the soak sets each of its threads back to the class's
+The Chromium tabs draw no 3D scene. Software WebGL (SwiftShader, in Chromium's GPU process)
+makes the explorer's scene costly even in a hidden canvas: one playing tab's GPU process took
+1.2-1.4 cores of the two, and 0.2-0.3 with the page's animation frames once a second, in bursts
+of 1.7 cores for 4 s every ~34 s. Beside the server's busy workers two such tabs took 0.85 of the
+two cores, more than the server, and both pages stopped for 30 s and more at a time, waiting
+on their GPU process. So each tab hides its canvases (bench_explorer.HIDE_3D), takes its
+animation frames once a second (SLOW_FRAMES_JS) and, once the explorer is up, loses its WebGL
+contexts (LOSE_3D_JS): three.js draws nothing into a lost context, the GPU process idles (0.00
+cores), and the page's GUI plays, updates and downloads as before. What is measured here is
+the server. For the same reason the class (this process, its clients and the tabs) runs at a
+lower CPU priority than the server: in a classroom it runs on the students' machines, not on
+the server's cores. Chromium, run as root, raises its own processes' priority (its GPU process
+above the server's, its pages to the server's), which starved the tabs' pages behind the GPU
+process: every second the soak sets each of its threads back to the class's
 (`keep_class_priority`).
 
     make soak       (or .venv/bin/python bench/soak.py [--clients 30] [--tabs 2] [--minutes 10])
@@ -90,6 +95,12 @@ CLASS_NICENESS = 10  # the clients' and tabs' CPU priority below the server's (s
 # does not wait for them: viser applies what the server sends as it arrives.
 SLOW_FRAMES_JS = ("window.requestAnimationFrame = "
                   "callback => setTimeout(() => callback(performance.now()), 1000);")
+# Once the explorer is up: its WebGL contexts lost for good (see above; three.js skips drawing
+# into a lost context, and nothing asks for it back).
+LOSE_3D_JS = """[...document.querySelectorAll("canvas")].forEach(canvas => {
+  const gl = canvas.getContext("webgl2");
+  if (gl) gl.getExtension("WEBGL_lose_context")?.loseContext();
+});"""
 RESULTS = Path(__file__).with_name("soak.json")
 SECRET = "soak-instructor-secret"
 SEND_EVERY = 30  # [s] the instructor sends the class a new δ
@@ -301,6 +312,7 @@ class SoakTab(Tab):
         await self.page.add_init_script(SLOW_FRAMES_JS)
         await self.page.goto(url, timeout=FIRST_LOAD_MS)
         await self.wait_for_text(self.texts[PRESET_DELTA], FIRST_LOAD_MS)
+        await self.page.evaluate(LOSE_3D_JS)
         await self.show_maneuver()
 
     async def scrub(self) -> None:
