@@ -30,7 +30,7 @@ of 1.7 cores for 4 s every ~34 s. Beside the server's busy workers two such tabs
 two cores, more than the server, and both pages stopped for 30 s and more at a time, waiting
 on their GPU process. So each tab hides its canvases (bench_explorer.HIDE_3D), takes its
 animation frames once a second (SLOW_FRAMES_JS) and, once the explorer is up, loses its WebGL
-contexts (LOSE_3D_JS): three.js draws nothing into a lost context, the GPU process idles (0.00
+contexts (LOSE_3D_JS): three.js draws nothing into a lost context, the GPU process idles (0-0.02
 cores), and the page's GUI plays, updates and downloads as before. What is measured here is
 the server. For the same reason the class (this process, its clients and the tabs) runs at a
 lower CPU priority than the server: in a classroom it runs on the students' machines, not on
