@@ -26,18 +26,18 @@ passes when, for the class:
 The Chromium tabs draw no 3D scene. Software WebGL (SwiftShader, in Chromium's GPU process)
 makes the explorer's scene costly even in a hidden canvas: one playing tab's GPU process took
 1.2-1.4 cores of the two, and 0.2-0.3 with the page's animation frames once a second, in bursts
-of 1.7 cores for 4 s every ~34 s. Beside the server's busy workers two such tabs took 0.85 of the
-two cores, more than the server, and both pages stopped for 30 s and more at a time, waiting
-on their GPU process. So each tab hides its canvases (bench_explorer.HIDE_3D), takes its
-animation frames once a second (SLOW_FRAMES_JS) and, once the explorer is up, loses its WebGL
-contexts (LOSE_3D_JS): three.js draws nothing into a lost context, the GPU process idles (0-0.02
-cores), and the page's GUI plays, updates and downloads as before. What is measured here is
-the server. For the same reason the class (this process, its clients and the tabs) runs at a
-lower CPU priority than the server: in a classroom it runs on the students' machines, not on
-the server's cores. Chromium, run as root, raises its own processes' priority (its GPU process
-above the server's, its pages to the server's), which starved the tabs' pages behind the GPU
-process: every second the soak sets each of its threads back to the class's
-(`keep_class_priority`).
+of 1.7 cores for 4 s every ~34 s. Beside the server's busy workers two such tabs took 0.85 of
+the two cores, more than the server, and both pages stopped for 30 s and more at a time (their
+own CPU down to 0.04 cores meanwhile: waiting on the GPU process they share). So each tab hides
+its canvases (bench_explorer.HIDE_3D), takes its animation frames once a second
+(SLOW_FRAMES_JS) and, once the explorer is up, loses its WebGL contexts (LOSE_3D_JS): three.js
+draws nothing into a lost context, the GPU process idles (0-0.02 cores), and the page's GUI
+plays, updates and downloads as before. What is measured here is the server. For the same
+reason the class (this process, its clients and the tabs) runs at a lower CPU priority than the
+server: in a classroom it runs on the students' machines, not on the server's cores. Chromium,
+run as root, raises its own processes' priority (its GPU process above the server's, its pages
+to the server's), which starved the tabs' pages behind the GPU process: every second the soak
+sets each of its threads back to the class's (`keep_class_priority`).
 
     make soak       (or .venv/bin/python bench/soak.py [--clients 30] [--tabs 2] [--minutes 10])
 
@@ -91,8 +91,9 @@ MEMORY_GROWTH_LIMIT = 0.10
 WARM_UP_S = 60.0  # memory is judged after this
 CHANGE_EVERY, SCRUB_EVERY, DOWNLOAD_EVERY = 5, 30, 60  # [s], for each member of the class
 CLASS_NICENESS = 10  # the clients' and tabs' CPU priority below the server's (see main)
-# The page's animation frames once a second (the hidden scene's drawing; see above). The GUI
-# does not wait for them: viser applies what the server sends as it arrives.
+# The page's animation frames once a second (the hidden scene's drawing; see above). Not
+# fewer: viser's client applies part of what the server sends in its render loop, and with no
+# animation frames at all the explorer never showed its first run.
 SLOW_FRAMES_JS = ("window.requestAnimationFrame = "
                   "callback => setTimeout(() => callback(performance.now()), 1000);")
 # Once the explorer is up: its WebGL contexts lost for good (see above; three.js skips drawing
