@@ -311,6 +311,12 @@ def in_view(page, locator) -> bool:
             and box["x"] + box["width"] <= size["width"])
 
 
+def wait_in_view(page, locator, what: str) -> None:
+    """Until an element is in view: a notification slides in from the side, so it is on the
+    page (visible) a moment before it is all on the screen."""
+    wait_until(lambda: in_view(page, locator), f"{what} in view")
+
+
 def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_are_old(
         open_tab) -> None:
     """A value refused deep in the Real arm tab: the error is shown where it is seen (over the
@@ -323,8 +329,7 @@ def test_an_error_is_in_view_wherever_the_student_is_and_the_results_say_they_ar
     type_value(page, "Elbow limit [N·m]", "-1")
     message = "controller.torque_limit[1]: must be in [0, "
     notification = page.locator(".mantine-Notification-root", has_text=message)
-    notification.first.wait_for(timeout=UPDATE_MS)
-    assert in_view(page, notification.first)
+    wait_in_view(page, notification.first, "the elbow limit's error")
     page.wait_for_function("box => box.value === '0'", arg=box.element_handle())
     type_value(page, "Sampling rate [Hz]", "100")  # too slow for the paper's gains: it fails
     wait_for_text(page, "Showing the last good run: paper preset.")
@@ -366,8 +371,7 @@ def test_on_every_screen_numbers_read_as_typed_errors_in_view_and_charts_drawn(
         type_value(page, "δ [s]", "abc")
         notification = page.locator(".mantine-Notification-root",
                                     has_text="maneuver.delta: 'abc' is not a number")
-        notification.first.wait_for(timeout=UPDATE_MS)
-        assert in_view(page, notification.first)
+        wait_in_view(page, notification.first, "δ's error")
         box = value_box(page, "δ [s]")
         wait_until(lambda: box.input_value(timeout=UPDATE_MS) == "0.3", "δ's box back at 0.3")
         page.evaluate("document.activeElement.blur()")  # no hint left over the chart: one
