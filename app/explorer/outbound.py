@@ -102,7 +102,10 @@ def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
     thread then waits for the loop to give it back (up to 5 ms) before its next tab: a round
     of 30 playing tabs' frames took 6.6-7.8 ms (median), against 4.5-5.4 ms with one wake-up.
     Here every connected tab's buffer is held in an atomic block for the round (the tabs' own
-    blocks nest inside it), and one call on the loop lets them all go."""
+    blocks nest inside it), and one call on the loop lets them all go, and flushes them: a
+    sender woken for a message otherwise first waits out its batching window (1/60 s), and
+    when the next round begins within it, the frame is held back until that round has
+    replaced it (30 playing tabs: the median tab got 28 frames a second, 29 with the flush)."""
     websock = server._websock_server
     loop = websock._background_event_loop
     buffers = [state.message_buffer for state in list(websock._client_state_from_id.values())]
@@ -118,6 +121,7 @@ def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
         def wake() -> None:
             for buffer in buffers:
                 buffer.message_event.set()
+                buffer.flush_event.set()
 
         if loop is not None:
             with suppress(RuntimeError):  # (the loop has stopped: nothing to wake)
