@@ -38,7 +38,7 @@ from app.explorer.classroom import Classroom
 from app.explorer.compare import default_label
 from app.explorer.controls import NO_CHOICE, PARAMS
 from app.explorer.lessons_tab import NO_LESSON, lesson_label
-from app.explorer.outbound import MAX_UNREAD_BYTES, one_wakeup
+from app.explorer.outbound import MAX_UNREAD_BYTES, one_wakeup, tab_updates
 from app.explorer.playback import FAILED_TICKS, FRAME_S, PLAYBACK_SHARE, PlaybackClock
 from app.explorer.player import MAGNIFICATION_LABEL, SPEED_LABEL, TIME_LABEL
 from app.explorer.results_text import comparison_markdown, max_error, metrics_markdown
@@ -811,7 +811,8 @@ def test_updates_sent_unchecked_reach_the_tab_as_their_setters_send_them() -> No
 
 def test_a_round_of_updates_to_every_tab_reaches_each_when_it_ends() -> None:
     """one_wakeup (the playback clock's round): each tab's updates made inside, in a block of
-    its own as a frame is, go out when it ends, with nothing else to wake viser's loop. Each
+    its own as a frame is (tab_updates), go out when it ends, with nothing else to wake viser's
+    loop: each tab's buffer is held from its first update to the round's end. Each
     round is made once both tabs' senders wait for a message (a sender still in its short
     wait after the last one would pick the updates up without being woken); without the
     wake-up they would leave at the websocket's next keep-alive ping, 20 s on."""
@@ -834,8 +835,10 @@ def test_a_round_of_updates_to_every_tab_reaches_each_when_it_ends() -> None:
                            "both tabs' senders waiting for a message")
                 with one_wakeup(server):
                     for ball, client in zip(balls, clients, strict=True):
-                        with client.atomic():  # as a tab's frame is drawn
+                        with tab_updates(client, None, lambda: None):  # as a frame is drawn
                             ball.position = (0.1 * round_, 0.0, 0.0)
+                    assert [b.atomic_counter for b in buffers] == [1, 1]  # held to the end
+                assert [b.atomic_counter for b in buffers] == [0, 0]
                 sent = [[0.1 * round_, 0.0, 0.0]]
                 for tab in (0, 1):
                     wait_until(lambda tab=tab, sent=sent: positions(tab)[-1:] == sent,

@@ -15,15 +15,17 @@ has closed (its session ends) from a fault while it is still connected (raised, 
 wake-up of viser's event loop instead of one a tab.
 
 Like inbound.py, this reads viser 1.1's private state (`_client_state_from_id`,
-`_live_connections`, a tab buffer's atomic blocks); tests/test_hostile.py and tests/test_app.py
-fail if an upgrade moves it.
+`_live_connections`, a tab's `_websock_connection`, its buffer's atomic blocks);
+tests/test_hostile.py and tests/test_app.py fail if an upgrade moves it.
 """
 
 from __future__ import annotations
 
 import asyncio
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
+from typing import Any
 
 import viser
 from viser import _messages
@@ -81,11 +83,13 @@ class Connection:
 @contextmanager
 def tab_updates(client: viser.ClientHandle | viser.ViserServer, connection: Connection | None,
                 closed: Callable[[], None]) -> Iterator[None]:
-    """A group of updates to a tab, sent together. viser raises RuntimeError for updates to
-    the handles of a tab that has closed, possibly before its session has been told: closed()
-    then. From a tab still connected it is a fault, and raised for the caller to report (a
-    session closed for it would leave the tab open and dead)."""
+    """A group of updates to a tab, sent together (inside `one_wakeup`, when the round ends).
+    viser raises RuntimeError for updates to the handles of a tab that has closed, possibly
+    before its session has been told: closed() then. From a tab still connected it is a fault,
+    and raised for the caller to report (a session closed for it would leave the tab open and
+    dead)."""
     try:
+        _hold_for_round(client)
         with client.atomic():
             yield
     except RuntimeError:
@@ -94,26 +98,47 @@ def tab_updates(client: viser.ClientHandle | viser.ViserServer, connection: Conn
         closed()
 
 
+_round = threading.local()  # .held: the buffers a round on this thread holds, by id
+
+
+def _hold_for_round(client: viser.ClientHandle | viser.ViserServer) -> None:
+    """Inside `one_wakeup` on this thread, the tab's buffer held until the round ends."""
+    held: dict[int, Any] | None = getattr(_round, "held", None)
+    if held is None or not isinstance(client, viser.ClientHandle):
+        return
+    buffer = client._websock_connection.get_message_buffer()
+    if id(buffer) not in held:
+        buffer.atomic_start()
+        held[id(buffer)] = buffer
+
+
 @contextmanager
 def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
-    """Every tab's updates inside, sent together when it ends, with one wake-up of viser's
-    event loop. viser wakes its loop at the end of each atomic block, from the thread that ends
-    it, by writing to the loop's pipe; that write lets go of the interpreter's lock, and the
-    thread then waits for the loop to give it back (up to 5 ms) before its next tab: a round
-    of 30 playing tabs' frames took 6.6-7.8 ms (median), against 4.5-5.4 ms with one wake-up.
-    Here every connected tab's buffer is held in an atomic block for the round (the tabs' own
-    blocks nest inside it), and one call on the loop lets them all go, and flushes them: a
-    sender woken for a message otherwise first waits out its batching window (1/60 s), and
-    when the next round begins within it, the frame is held back until that round has
-    replaced it (30 playing tabs: the median tab got 28 frames a second, 29 with the flush)."""
-    websock = server._websock_server
-    loop = websock._background_event_loop
-    buffers = [state.message_buffer for state in list(websock._client_state_from_id.values())]
-    for buffer in buffers:
-        buffer.atomic_start()
+    """Every tab's updates inside (made in `tab_updates` blocks, on this thread), sent together
+    when it ends, with one wake-up of viser's event loop. viser wakes its loop at the end of
+    each atomic block, from the thread that ends it, by writing to the loop's pipe; that write
+    lets go of the interpreter's lock, and the thread then waits for the loop to give it back
+    (up to 5 ms) before its next tab: a round of 30 playing tabs' frames took 6.6-7.8 ms
+    (median), against 4.5-5.4 ms with one wake-up. Here a tab's buffer is held in an atomic
+    block from its first update in the round to the round's end (its own blocks nest inside
+    it), and one call on the loop lets them all go and flushes them. Measured with 30 playing
+    tabs (bench/bench_sessions.py):
+
+    - the flush: a sender woken for a message otherwise first waits out its batching window
+      (1/60 s), and when the next round began within it, the frame was held back until that
+      round had replaced it (the median tab 28 frames a second, 29 with the flush);
+    - the hold from a tab's first update: held from the round's start, the tabs drawn late in
+      it could not send the frames of the round before meanwhile, and the later a tab was
+      drawn, the more frames it lost (29.3-29.5 frames a second in the first, 27.3-27.6 in
+      the slowest; 28.4-28.8 in the slowest held from its first update)."""
+    loop = server._websock_server._background_event_loop
+    held: dict[int, Any] = {}
+    _round.held = held
     try:
         yield
     finally:
+        _round.held = None
+        buffers = list(held.values())
         for buffer in buffers:
             with buffer.buffer_lock:
                 buffer.atomic_counter -= 1
@@ -123,6 +148,6 @@ def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
                 buffer.message_event.set()
                 buffer.flush_event.set()
 
-        if loop is not None:
+        if loop is not None and buffers:
             with suppress(RuntimeError):  # (the loop has stopped: nothing to wake)
                 loop.call_soon_threadsafe(wake)
