@@ -25,10 +25,10 @@ import asyncio
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, suppress
-from typing import Any
 
 import viser
 from viser import _messages
+from viser.infra._async_message_buffer import AsyncMessageBuffer
 
 MAX_UNREAD_BYTES = 16 * 1024 * 1024  # beyond the file being sent, a tab is closed
 SENT_BYTES = 256 * 1024  # a download has left once no more than this is unread
@@ -103,7 +103,7 @@ _round = threading.local()  # .held: the buffers a round on this thread holds, b
 
 def _hold_for_round(client: viser.ClientHandle | viser.ViserServer) -> None:
     """Inside `one_wakeup` on this thread, the tab's buffer held until the round ends."""
-    held: dict[int, Any] | None = getattr(_round, "held", None)
+    held: dict[int, AsyncMessageBuffer] | None = getattr(_round, "held", None)
     if held is None or not isinstance(client, viser.ClientHandle):
         return
     buffer = client._websock_connection.get_message_buffer()
@@ -132,7 +132,7 @@ def one_wakeup(server: viser.ViserServer) -> Iterator[None]:
       drawn, the more frames it lost (29.3-29.5 frames a second in the first, 27.3-27.6 in
       the slowest; 28.4-28.8 in the slowest held from its first update)."""
     loop = server._websock_server._background_event_loop
-    held: dict[int, Any] = {}
+    held: dict[int, AsyncMessageBuffer] = {}
     _round.held = held
     try:
         yield
