@@ -504,6 +504,8 @@ def main() -> int:
         "median_send_s": statistics.median(m["sends"]) if m["sends"] else None,
         "checks": checks,
         "first_errors": m["errors"][:20], "rss_mb": memory,
+        "frames_per_s": {"websocket": m["frame_rates"][:args.clients],  # each tab's
+                         "chromium": m["frame_rates"][args.clients:]},
     }
     RESULTS.write_text(json.dumps(figures, indent=2, ensure_ascii=False) + "\n")
     print(f"{args.clients} websocket clients + {args.tabs} Chromium tabs, each changing δ "
@@ -514,7 +516,9 @@ def main() -> int:
           f"{median * 1e3:.0f} ms (95th percentile {figures['p95_update_s'] * 1e3:.0f} ms); "
           f"{m['downloads']} downloads; {len(m['errors'])} errors; playback "
           f"{slowest_frames:.1f} frames/s in the slowest tab (median "
-          f"{figures['median_frames_per_s']:.1f}); server RSS {after_warm_up:.0f} MB after "
+          f"{figures['median_frames_per_s']:.1f}; the Chromium tabs "
+          f"{', '.join(f'{r:.1f}' for r in m['frame_rates'][args.clients:])}); server RSS "
+          f"{after_warm_up:.0f} MB after "
           f"{WARM_UP_S:g} s, at most {peak:.0f} MB after it ({growth:+.1%}), "
           f"{memory[-1]:.0f} MB at the end; {len(m['sends'])} sends to the class, the slowest "
           f"reaching every tab in {max(m['sends'], default=float('nan')):.2f} s")
