@@ -517,7 +517,7 @@ def main() -> int:
           f"{m['downloads']} downloads; {len(m['errors'])} errors; playback "
           f"{slowest_frames:.1f} frames/s in the slowest tab (median "
           f"{figures['median_frames_per_s']:.1f}; the Chromium tabs "
-          f"{', '.join(f'{r:.1f}' for r in m['frame_rates'][args.clients:])}); server RSS "
+          f"{', '.join(f'{r:.1f}' for r in figures['frames_per_s']['chromium'])}); server RSS "
           f"{after_warm_up:.0f} MB after "
           f"{WARM_UP_S:g} s, at most {peak:.0f} MB after it ({growth:+.1%}), "
           f"{memory[-1]:.0f} MB at the end; {len(m['sends'])} sends to the class, the slowest "
